@@ -1,0 +1,1 @@
+"""`oc-mappo`: one console script, one module per subcommand."""

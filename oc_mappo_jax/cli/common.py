@@ -1,0 +1,86 @@
+"""Arguments every subcommand shares: --preset, --seed, --out and EnvParams overrides."""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+
+from ..env import EnvParams, get_preset
+from ..env.params import BAYES_MODES, BOUNDARIES, REWARD_MODES, TPM_INITS
+from ..env.presets import PRESETS
+
+# (flag, EnvParams field, type, help). Pairs of ints are given as "R,C"; lists as "R,C;R,C".
+ENV_OVERRIDES = [
+    ("--height", "height", int, "grid rows"),
+    ("--width", "width", int, "grid columns"),
+    ("--num-uavs", "num_uavs", int, "number of UAVs (give --uav-starts/--uav-headings to match)"),
+    ("--sensor-radius", "sensor_radius", int, "footprint Chebyshev radius (1 = 3x3)"),
+    ("--p-detect", "p_detect", float, "detection probability tp on a footprint cell, in (0, 1]"),
+    ("--min-separation", "min_separation", int, "min Chebyshev distance between UAVs"),
+    ("--separation-penalty", "separation_penalty", float, "penalty per breaking pair per step"),
+    ("--max-steps", "max_steps", int, "episode length T"),
+    ("--turn-steps", "turn_steps", int, "max turn alpha in units of 45 degrees"),
+    ("--time-since-lost", "time_since_lost", int, "diffusion steps before the UAVs start"),
+    ("--reward-scale", "reward_scale", float, "OC reward scale (paper: 10)"),
+]
+
+
+def _pair(s: str) -> tuple[int, int]:
+    try:
+        r, c = (int(x) for x in s.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected 'ROW,COL', got {s!r}") from None
+    return r, c
+
+
+def _pairs(s: str) -> tuple[tuple[int, int], ...]:
+    return tuple(_pair(x) for x in s.split(";"))
+
+
+def _ints(s: str) -> tuple[int, ...]:
+    try:
+        return tuple(int(x) for x in s.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected comma-separated ints, got {s!r}") from None
+
+
+def add_common_args(p: argparse.ArgumentParser, *, out_required: bool = True) -> None:
+    g = p.add_argument_group("scenario (a preset, then overrides of its EnvParams fields)")
+    g.add_argument("--preset", default="quick", choices=sorted(PRESETS), help="named scenario (default: quick)")
+    for flag, _field, typ, hlp in ENV_OVERRIDES:
+        g.add_argument(flag, type=typ, default=None, help=hlp)
+    g.add_argument("--target-start", type=_pair, default=None, help="target's last known cell 'ROW,COL'")
+    g.add_argument("--target-spread", type=int, default=None,
+                   help="training distribution: target start uniform within +-N cells (preset's default)")
+    g.add_argument("--uav-starts", type=_pairs, default=None, help="UAV start cells 'R,C;R,C;...'")
+    g.add_argument("--uav-headings", type=_ints, default=None, help="UAV start headings 0..7 'K,K,...'")
+    g.add_argument("--bayes", choices=BAYES_MODES, default=None, help="scan update: exact posterior or paper Eq. 2")
+    g.add_argument("--boundary", choices=BOUNDARIES, default=None, help="target motion at the border")
+    g.add_argument("--reward-mode", choices=REWARD_MODES, default=None, help="oc objective or sparse detection reward")
+    g.add_argument("--tpm-init", choices=TPM_INITS, default=None, help="initial TPM shape")
+    p.add_argument("--seed", type=int, default=0, help="PRNG seed (default 0)")
+    p.add_argument("--out", required=out_required, default=None, help="run directory to create (must be new or empty)")
+
+
+def env_from_args(args: argparse.Namespace) -> tuple[EnvParams, int]:
+    """The preset's EnvParams with the given overrides applied, and the target spread.
+    Raises ValueError naming the field (and so the flag) that is wrong."""
+    preset = get_preset(args.preset)
+    over = {}
+    for _flag, field, _t, _h in ENV_OVERRIDES:
+        v = getattr(args, field, None)
+        if v is not None:
+            over[field] = v
+    for field in ("target_start", "uav_starts", "uav_headings", "bayes", "boundary", "reward_mode", "tpm_init"):
+        v = getattr(args, field, None)
+        if v is not None:
+            over[field] = v
+    base = preset.env
+    if "num_uavs" in over and over["num_uavs"] != base.num_uavs:
+        if "uav_starts" not in over or "uav_headings" not in over:
+            raise ValueError("--num-uavs: give --uav-starts and --uav-headings for the new number of UAVs")
+    params = dataclasses.replace(base, **over)
+    spread = preset.target_spread if args.target_spread is None else args.target_spread
+    if spread < 0:
+        raise ValueError(f"--target-spread: must be >= 0, got {spread}")
+    return params, spread

@@ -1,0 +1,42 @@
+"""Entry point of `oc-mappo`. Each subcommand is a module with `register(subparsers)` that sets
+`func` on its parser; errors in what the user typed come back as one clear line, exit code 2."""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+SUBCOMMANDS = ("train", "eval", "ga", "bench")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="oc-mappo",
+        description="OC-MAPPO multi-UAV cooperative search in JAX: train, evaluate, plan, benchmark.",
+    )
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    for name in SUBCOMMANDS:
+        try:
+            mod = importlib.import_module(f"oc_mappo_jax.cli.{name}_cmd")
+        except ModuleNotFoundError as e:
+            if e.name != f"oc_mappo_jax.cli.{name}_cmd":
+                raise
+            continue
+        mod.register(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        rc = args.func(args)
+    except ValueError as e:
+        print(f"oc-mappo {args.command}: error: {e}", file=sys.stderr)
+        return 2
+    return int(rc or 0)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

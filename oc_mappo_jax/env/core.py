@@ -1,0 +1,156 @@
+"""reset / step / rollout: the search model as pure functions (Gymnax 1.0 conventions).
+
+Order inside one step (DESIGN.md, paper Algorithm 1): move every UAV, diffuse the TPM with M, then
+scan-update it with B for each UAV in index order. Reset does not scan: the UAVs first look after
+their first move.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+from . import dynamics as dyn
+from .observe import observe
+from .params import EnvParams
+
+
+@struct.dataclass
+class EnvState:
+    tpm: jax.Array  # [H, W] target probability map, given no detection so far
+    off_mass: jax.Array  # [] probability that the target has left the grid (absorb borders)
+    pos: jax.Array  # [U, 2] int32 (row, col)
+    heading: jax.Array  # [U] int32, 0..7
+    t: jax.Array  # [] int32 steps taken
+    target: jax.Array  # [2] int32 hidden target (sparse mode and simulation); -1 = off grid
+
+
+@struct.dataclass
+class Trajectory:
+    tpm: jax.Array  # [T+1, H, W], index 0 = after reset
+    pos: jax.Array  # [T+1, U, 2]
+    heading: jax.Array  # [T+1, U]
+    up: jax.Array  # [T, U]
+    reward: jax.Array  # [T]
+    violations: jax.Array  # [T]
+
+
+def initial_tpm(params: EnvParams) -> tuple[jax.Array, jax.Array]:
+    """The TPM at reset: a one-hot (or Gaussian blob) at target_start, diffused time_since_lost
+    times. Returns (tpm, off_mass)."""
+    start = jnp.asarray(params.target_start, jnp.int32)
+    if params.tpm_init == "onehot":
+        tpm = jnp.zeros((params.height, params.width), jnp.float32).at[start[0], start[1]].set(1.0)
+    else:
+        r = jnp.arange(params.height)[:, None] - start[0]
+        c = jnp.arange(params.width)[None, :] - start[1]
+        blob = jnp.exp(-(r**2 + c**2) / (2.0 * jnp.asarray(params.init_sigma, jnp.float32) ** 2))
+        tpm = blob / jnp.sum(blob)
+
+    def body(_, carry):
+        tpm, off = carry
+        tpm, d_off = dyn.diffuse(tpm, params.boundary)
+        return tpm, off + d_off
+
+    n = jnp.asarray(params.time_since_lost, jnp.int32)
+    return jax.lax.fori_loop(0, n, body, (tpm, jnp.zeros((), jnp.float32)))
+
+
+def sample_target(key: jax.Array, tpm: jax.Array, off_mass: jax.Array) -> jax.Array:
+    """Draw the hidden target's cell from the TPM (or off grid with probability off_mass)."""
+    w = tpm.shape[1]
+    logits = jnp.log(jnp.concatenate([tpm.ravel(), off_mass[None]]))
+    i = jax.random.categorical(key, logits)
+    cell = jnp.stack([i // w, i % w]).astype(jnp.int32)
+    return jnp.where(i == tpm.size, dyn.OFF_GRID, cell)
+
+
+def reset(key: jax.Array, params: EnvParams):
+    """-> (obs [U, H, W, C], state)."""
+    tpm, off = initial_tpm(params)
+    state = EnvState(
+        tpm=tpm,
+        off_mass=off,
+        pos=jnp.asarray(params.uav_starts, jnp.int32).reshape(params.num_uavs, 2),
+        heading=jnp.asarray(params.uav_headings, jnp.int32).reshape(params.num_uavs),
+        t=jnp.zeros((), jnp.int32),
+        target=sample_target(key, tpm, off),
+    )
+    return observe(state, params), state
+
+
+def step_state(key: jax.Array, state: EnvState, actions: jax.Array, params: EnvParams):
+    """One step without building the observation: -> (state, reward, terminated, truncated, info).
+
+    The trainer uses this directly and builds observations only where it needs them.
+    """
+    actions = jnp.asarray(actions, jnp.int32)
+    pos, heading = dyn.move(state.pos, state.heading, actions, params)
+    tpm, d_off = dyn.diffuse(state.tpm, params.boundary)
+    tpm, off, up = dyn.scan_update(tpm, state.off_mass + d_off, pos, params)
+    violations = dyn.separation_violations(pos, params.min_separation)
+    penalty = jnp.asarray(params.separation_penalty, jnp.float32) * violations
+    log_miss = dyn.team_log_miss(up)
+
+    k_walk, k_detect = jax.random.split(key)
+    target = dyn.walk_target(k_walk, state.target, params)
+    if params.reward_mode == "sparse":
+        miss = dyn.target_miss_prob(target, pos, params)
+        detected = jax.random.uniform(k_detect) >= miss
+        reward = detected.astype(jnp.float32) - penalty
+    else:
+        detected = jnp.zeros((), bool)
+        reward = -jnp.asarray(params.reward_scale, jnp.float32) * log_miss - penalty
+
+    t = state.t + 1
+    new_state = EnvState(tpm=tpm, off_mass=off, pos=pos, heading=heading, t=t, target=target)
+    terminated = detected
+    truncated = (t >= params.max_steps) & ~terminated
+    info = {
+        "avail": dyn.available_actions(pos, heading, params),
+        "up": up,
+        "violations": violations,
+        "log_miss": log_miss,
+    }
+    return new_state, reward, terminated, truncated, info
+
+
+def step(key: jax.Array, state: EnvState, actions: jax.Array, params: EnvParams):
+    """-> (obs, state, reward, terminated, truncated, info). No auto-reset: the caller decides."""
+    state, reward, terminated, truncated, info = step_state(key, state, actions, params)
+    return observe(state, params), state, reward, terminated, truncated, info
+
+
+def available_actions(state: EnvState, params: EnvParams) -> jax.Array:
+    """bool [U, 3] mask for the next action (also returned by `step` as info["avail"])."""
+    return dyn.available_actions(state.pos, state.heading, params)
+
+
+def rollout(params: EnvParams, actions: jax.Array, key: jax.Array | None = None) -> Trajectory:
+    """Play a fixed plan `actions` int32 [T, U] from reset and record the trajectory.
+
+    The reward is always the OC objective (deterministic), whatever params.reward_mode says: a plan
+    is scored by what it predicts, and this is the GA's fitness. Monte Carlo is
+    `monte_carlo_detection`'s job.
+    """
+    if params.reward_mode != "oc":
+        params = params.replace(reward_mode="oc")
+    key = jax.random.PRNGKey(0) if key is None else key
+    _, state0 = reset(key, params)
+
+    def body(state, a):
+        state, reward, _, _, info = step_state(key, state, a, params)
+        out = (state.tpm, state.pos, state.heading, info["up"], reward, info["violations"])
+        return state, out
+
+    _, (tpm, pos, heading, up, reward, violations) = jax.lax.scan(body, state0, actions)
+    cat = lambda first, rest: jnp.concatenate([first[None], rest])  # noqa: E731
+    return Trajectory(
+        tpm=cat(state0.tpm, tpm),
+        pos=cat(state0.pos, pos),
+        heading=cat(state0.heading, heading),
+        up=up,
+        reward=reward,
+        violations=violations,
+    )

@@ -1,0 +1,55 @@
+"""Detection probability of a fixed plan: predicted from the OC return, and simulated.
+
+The simulation is the ground truth the Bayes update is judged against: draw the target's start from
+the initial TPM, walk it with the same kernel as `diffuse`, and let every UAV whose footprint holds
+it detect it with probability p, step by step along the plan's UAV tracks.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+from . import dynamics as dyn
+from .core import initial_tpm, rollout, sample_target
+from .params import EnvParams
+
+
+def predicted_detection(reward_sum, reward_scale=10.0):
+    """P = 1 - exp(-R / reward_scale) for an undiscounted OC return R without penalties."""
+    return 1.0 - jnp.exp(-jnp.asarray(reward_sum) / reward_scale)
+
+
+def predicted_detection_of_plan(params: EnvParams, actions: jax.Array) -> jax.Array:
+    """1 - prod_t prod_u (1 - up_u): the plan's predicted detection probability (no penalties)."""
+    up = rollout(params, actions).up
+    return 1.0 - jnp.exp(jnp.sum(jnp.log1p(-jnp.clip(up, 0.0, 1.0 - dyn.LOG_GUARD))))
+
+
+def detect_walks(key: jax.Array, params: EnvParams, uav_pos: jax.Array, num_walks: int) -> jax.Array:
+    """bool [num_walks]: whether each simulated target is detected by UAV tracks uav_pos [T+1, U, 2]
+    (index 0 = start, not scanned)."""
+    k_start, k_walk = jax.random.split(key)
+    tpm, off = initial_tpm(params)
+    starts = jax.vmap(lambda k: sample_target(k, tpm, off))(jax.random.split(k_start, num_walks))
+
+    def body(carry, xs):
+        target, found = carry
+        pos, k = xs
+        kw, kd = jax.random.split(k)
+        target = jax.vmap(lambda k, x: dyn.walk_target(k, x, params))(jax.random.split(kw, num_walks), target)
+        miss = jax.vmap(lambda x: dyn.target_miss_prob(x, pos, params))(target)
+        found = found | (jax.random.uniform(kd, (num_walks,)) >= miss)
+        return (target, found), None
+
+    t = uav_pos.shape[0] - 1
+    xs = (uav_pos[1:], jax.random.split(k_walk, t))
+    (_, found), _ = jax.lax.scan(body, (starts, jnp.zeros(num_walks, bool)), xs)
+    return found
+
+
+def monte_carlo_detection(params: EnvParams, actions: jax.Array, key: jax.Array, num_walks: int = 1000):
+    """-> (p_hat, stderr) over num_walks simulated target walks against the fixed plan."""
+    found = detect_walks(key, params, rollout(params, actions).pos, num_walks).astype(jnp.float32)
+    p_hat = jnp.mean(found)
+    return p_hat, jnp.sqrt(p_hat * (1.0 - p_hat) / num_walks)

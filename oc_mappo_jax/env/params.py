@@ -1,0 +1,201 @@
+"""EnvParams: every number that defines a search scenario, validated at construction.
+
+Shape-defining fields (grid size, number of UAVs, footprint radius, modes) are static
+(`pytree_node=False`): changing them means a new compile. Scenario fields (target start, time since
+lost, UAV starts and headings, p_detect, penalties) are pytree leaves, so a batch of *different*
+scenarios is one EnvParams whose leaves carry a leading batch axis, and `jax.vmap` maps over it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from typing import Any
+
+import jax
+import numpy as np
+from flax import struct
+
+BAYES_MODES = ("exact", "paper")
+BOUNDARIES = ("reflect", "absorb")
+REWARD_MODES = ("oc", "sparse")
+TPM_INITS = ("onehot", "gaussian")
+
+# Fields that are pytree leaves: they may differ per environment inside one vmapped batch.
+SCENARIO_FIELDS = (
+    "p_detect",
+    "separation_penalty",
+    "target_start",
+    "time_since_lost",
+    "uav_starts",
+    "uav_headings",
+    "reward_scale",
+    "init_sigma",
+)
+
+
+@struct.dataclass
+class EnvParams:
+    """One search scenario (or, with a leading batch axis on the scenario leaves, a batch of them).
+
+    Defaults are the "paper" preset of DESIGN.md. Invalid values raise ValueError naming the field.
+    """
+
+    # --- static: shapes and modes -------------------------------------------------------------
+    height: int = struct.field(pytree_node=False, default=32)
+    width: int = struct.field(pytree_node=False, default=32)
+    num_uavs: int = struct.field(pytree_node=False, default=3)
+    sensor_radius: int = struct.field(pytree_node=False, default=1)
+    min_separation: int = struct.field(pytree_node=False, default=2)
+    max_steps: int = struct.field(pytree_node=False, default=60)
+    turn_steps: int = struct.field(pytree_node=False, default=1)  # alpha / 45 degrees
+    bayes: str = struct.field(pytree_node=False, default="exact")
+    boundary: str = struct.field(pytree_node=False, default="reflect")
+    reward_mode: str = struct.field(pytree_node=False, default="oc")
+    tpm_init: str = struct.field(pytree_node=False, default="onehot")
+    # --- scenario leaves ----------------------------------------------------------------------
+    p_detect: Any = 0.9
+    separation_penalty: Any = 1.0
+    target_start: Any = (20, 20)
+    time_since_lost: Any = 0
+    uav_starts: Any = ((0, 0), (0, 2), (2, 0))
+    uav_headings: Any = (1, 1, 1)
+    reward_scale: Any = 10.0
+    init_sigma: Any = 1.0  # only read when tpm_init == "gaussian"
+
+    def __post_init__(self):
+        # flax re-runs __init__ when JAX unflattens the pytree (under jit/vmap the leaves are
+        # tracers or placeholders); validate only values a user actually handed us.
+        leaves = [getattr(self, f) for f in SCENARIO_FIELDS]
+        if all(_is_concrete(x) for x in jax.tree_util.tree_leaves(leaves)):
+            validate(self)
+
+    # --- conveniences -------------------------------------------------------------------------
+    @property
+    def footprint(self) -> int:
+        return 2 * self.sensor_radius + 1
+
+    @property
+    def batch_shape(self) -> tuple[int, ...]:
+        """Leading batch shape of the scenario leaves (() for a single scenario)."""
+        return np.shape(np.asarray(self.target_start))[:-1]
+
+    def to_dict(self) -> dict:
+        """JSON-ready dict of every field (arrays become nested lists)."""
+        out = {}
+        for f in dataclasses.fields(self):
+            v = getattr(self, f.name)
+            out[f.name] = np.asarray(v).tolist() if not isinstance(v, str) else v
+        return out
+
+    def to_json(self) -> str:
+        return json.dumps(self.to_dict())
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "EnvParams":
+        known = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(d) - known)
+        if unknown:
+            raise ValueError(f"EnvParams: unknown field(s) {unknown}; known fields: {sorted(known)}")
+        kw = {}
+        for k, v in d.items():
+            if k in ("target_start",) and isinstance(v, list):
+                v = tuple(v)
+            elif k == "uav_starts" and isinstance(v, list):
+                v = tuple(tuple(x) for x in v)
+            elif k == "uav_headings" and isinstance(v, list):
+                v = tuple(v)
+            kw[k] = v
+        return cls(**kw)
+
+
+def _is_concrete(x) -> bool:
+    if isinstance(x, jax.core.Tracer):
+        return False
+    return isinstance(x, (int, float, bool, np.ndarray, np.number, np.bool_, jax.Array))
+
+
+def _err(field: str, msg: str) -> ValueError:
+    return ValueError(f"EnvParams.{field}: {msg}")
+
+
+def validate(p: EnvParams) -> None:
+    """Raise ValueError naming the first invalid field; works on batched scenario leaves too."""
+    for name in ("height", "width", "num_uavs", "max_steps", "turn_steps"):
+        v = getattr(p, name)
+        if not isinstance(v, (int, np.integer)) or isinstance(v, bool) or v < 1:
+            raise _err(name, f"must be a positive int, got {v!r}")
+    for name in ("sensor_radius", "min_separation"):
+        v = getattr(p, name)
+        if not isinstance(v, (int, np.integer)) or isinstance(v, bool) or v < 0:
+            raise _err(name, f"must be a non-negative int, got {v!r}")
+    if p.turn_steps > 3:
+        raise _err("turn_steps", f"must be 1..3 (alpha = 45..135 degrees), got {p.turn_steps}")
+    if p.footprint > min(p.height, p.width):
+        raise _err(
+            "sensor_radius",
+            f"footprint {p.footprint}x{p.footprint} does not fit the {p.height}x{p.width} grid",
+        )
+    for name, allowed in (
+        ("bayes", BAYES_MODES),
+        ("boundary", BOUNDARIES),
+        ("reward_mode", REWARD_MODES),
+        ("tpm_init", TPM_INITS),
+    ):
+        v = getattr(p, name)
+        if v not in allowed:
+            raise _err(name, f"unknown mode {v!r}; choose one of {allowed}")
+
+    def arr(name, dtype=float):
+        try:
+            a = np.asarray(getattr(p, name))
+        except Exception as e:  # ragged tuples and the like
+            raise _err(name, f"cannot be read as an array: {e}") from None
+        if not np.issubdtype(a.dtype, np.number) and a.dtype != np.bool_:
+            raise _err(name, f"must be numeric, got {getattr(p, name)!r}")
+        if dtype is int and not np.all(a == np.round(a)):
+            raise _err(name, f"must hold integers, got {getattr(p, name)!r}")
+        return a
+
+    pd = arr("p_detect")
+    if not np.all((pd > 0) & (pd <= 1)):
+        raise _err("p_detect", f"must lie in (0, 1], got {p.p_detect!r}")
+    for name in ("separation_penalty",):
+        if not np.all(arr(name) >= 0):
+            raise _err(name, f"must be >= 0, got {getattr(p, name)!r}")
+    if not np.all(arr("reward_scale") > 0):
+        raise _err("reward_scale", f"must be > 0, got {p.reward_scale!r}")
+    if not np.all(arr("init_sigma") > 0):
+        raise _err("init_sigma", f"must be > 0, got {p.init_sigma!r}")
+    tsl = arr("time_since_lost", int)
+    if not np.all(tsl >= 0):
+        raise _err("time_since_lost", f"must be >= 0, got {p.time_since_lost!r}")
+
+    ts = arr("target_start", int)
+    if ts.shape[-1:] != (2,):
+        raise _err("target_start", f"must be (row, col), got shape {ts.shape}")
+    if not np.all((ts[..., 0] >= 0) & (ts[..., 0] < p.height) & (ts[..., 1] >= 0) & (ts[..., 1] < p.width)):
+        raise _err("target_start", f"{p.target_start!r} is off the {p.height}x{p.width} grid")
+
+    us = arr("uav_starts", int)
+    if us.shape[-2:] != (p.num_uavs, 2):
+        raise _err("uav_starts", f"must be {p.num_uavs} (row, col) pairs (num_uavs), got shape {us.shape}")
+    if not np.all((us[..., 0] >= 0) & (us[..., 0] < p.height) & (us[..., 1] >= 0) & (us[..., 1] < p.width)):
+        raise _err("uav_starts", f"{p.uav_starts!r} puts a UAV off the {p.height}x{p.width} grid")
+    uh = arr("uav_headings", int)
+    if uh.shape[-1:] != (p.num_uavs,):
+        raise _err("uav_headings", f"must be {p.num_uavs} ints (num_uavs), got shape {uh.shape}")
+    if not np.all((uh >= 0) & (uh <= 7)):
+        raise _err("uav_headings", f"headings are 0..7 (k * 45 degrees), got {p.uav_headings!r}")
+    if p.min_separation > 0 and p.num_uavs > 1:
+        d = np.abs(us[..., :, None, :] - us[..., None, :, :]).max(-1)
+        iu = np.triu_indices(p.num_uavs, 1)
+        if np.any(d[..., iu[0], iu[1]] < p.min_separation):
+            raise _err(
+                "uav_starts",
+                f"{p.uav_starts!r} already breaks min_separation={p.min_separation} (Chebyshev)",
+            )
+    batch = ts.shape[:-1]
+    for name, a in (("uav_starts", us[..., 0, 0]), ("uav_headings", uh[..., 0])):
+        if a.ndim and batch and a.shape != batch:
+            raise _err(name, f"batch shape {a.shape} differs from target_start's {batch}")

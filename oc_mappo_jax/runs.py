@@ -1,0 +1,95 @@
+"""Run directories: config.json, metrics.jsonl, summary.json, plan.json; written so that a crash
+never leaves a directory that looks finished.
+
+`summary.json` is written last, atomically (temp file + rename): a run directory without it is
+incomplete, whatever else it holds.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+
+def _default(o):
+    if isinstance(o, (np.generic,)):
+        return o.item()
+    if hasattr(o, "tolist"):
+        return o.tolist()
+    raise TypeError(f"not JSON serialisable: {type(o).__name__}")
+
+
+def write_json(path: str | os.PathLike, obj: Any) -> None:
+    """Atomic JSON write: readers see the old file or the new one, never half of one."""
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    with os.fdopen(fd, "w") as f:
+        json.dump(obj, f, indent=2, default=_default)
+        f.write("\n")
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+
+
+def read_json(path: str | os.PathLike) -> Any:
+    with open(path) as f:
+        return json.load(f)
+
+
+def prepare_out_dir(out: str | os.PathLike, *, flag: str = "--out") -> Path:
+    """Create `out`, refusing one that exists and is not empty (nothing gets overwritten)."""
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"{flag} {out}: exists and is not a directory")
+    if out.exists() and any(out.iterdir()):
+        raise ValueError(f"{flag} {out}: directory exists and is not empty; choose a new one")
+    out.mkdir(parents=True, exist_ok=True)
+    return out
+
+
+def is_complete(run_dir: str | os.PathLike) -> bool:
+    return (Path(run_dir) / "summary.json").is_file()
+
+
+class MetricsLog:
+    """Append-only metrics.jsonl: one JSON object a line, flushed after each write."""
+
+    def __init__(self, path: str | os.PathLike):
+        self.path = Path(path)
+
+    def write(self, record: dict) -> None:
+        with open(self.path, "a") as f:
+            f.write(json.dumps(record, default=_default) + "\n")
+            f.flush()
+
+    def read(self) -> list[dict]:
+        if not self.path.exists():
+            return []
+        with open(self.path) as f:
+            return [json.loads(line) for line in f if line.strip()]
+
+    def truncate_after(self, update: int, key: str = "update") -> None:
+        """Drop records logged after `update` (a resumed run re-logs what it redoes)."""
+        kept = [r for r in self.read() if r.get(key, -1) <= update]
+        tmp = self.path.with_suffix(".jsonl.tmp")
+        with open(tmp, "w") as f:
+            for r in kept:
+                f.write(json.dumps(r, default=_default) + "\n")
+        os.replace(tmp, self.path)
+
+
+def write_plan(out_dir: str | os.PathLike, params, actions, detection_prob_predicted: float) -> None:
+    """plan.json as API.md defines it: the scenario, the actions [T][U], and its predicted P."""
+    write_json(
+        Path(out_dir) / "plan.json",
+        {
+            "scenario": params.to_dict(),
+            "actions": np.asarray(actions).astype(int).tolist(),
+            "detection_prob_predicted": float(detection_prob_predicted),
+        },
+    )
