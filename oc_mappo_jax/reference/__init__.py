@@ -17,6 +17,9 @@ from .numpy_env import (
     np_rollout,
     np_separation_violations,
     np_step,
+    random_scenario,
+    random_static,
+    stack_params,
 )
 
 __all__ = [name for name in dir() if not name.startswith("_")]

@@ -19,6 +19,10 @@ import math
 import numpy as np
 
 LOG_GUARD = 1e-6  # up is clipped to [0, 1 - LOG_GUARD] inside the log of the reward
+# ... as the float32 env sees it: 1 - 1e-6 rounds to 0.999998987 in float32, and ln(1 - up) at the
+# guard differs by 0.013 between the two roundings. In `paper` mode up can exceed 1 (the printed
+# update inflates small probabilities when p < 0.5), so the guard is really reached there.
+UP_MAX = float(np.float32(1.0 - LOG_GUARD))
 
 # (d_row, d_col) for heading k, straight from the definition.
 HEADING_DELTAS = np.array(
@@ -207,7 +211,7 @@ def np_step(state: dict, actions, params):
     tpm, lost = np_diffuse(state["tpm"], params.boundary)
     tpm, off, up = _scan(tpm, state["off_mass"] + lost, pos, params, s["p"])
     violations = np_separation_violations(pos, params.min_separation)
-    log_miss = sum(math.log(1.0 - min(max(x, 0.0), 1.0 - LOG_GUARD)) for x in up)
+    log_miss = sum(math.log(1.0 - min(max(x, 0.0), UP_MAX)) for x in up)
     reward = -s["scale"] * log_miss - s["penalty"] * violations
     new_state = dict(tpm=tpm, off_mass=off, pos=pos, heading=heading, t=state["t"] + 1)
     info = dict(up=up, violations=violations, avail=np_available_actions(pos, heading, params))
@@ -309,9 +313,19 @@ class NumpyBatchEnv:
     vectorised over the batch; only the (few) UAVs are looped over, since the update is sequential
     in UAV index. State is a dict of arrays with a leading batch axis: tpm [B, H, W], off_mass [B],
     pos [B, U, 2], heading [B, U], t [B].
+
+    `dtype` is float32 by default, like the JAX env (benchmarks compare like with like); the tests
+    use float64 to check it against the reference to 1e-10.
+
+    Two ways to drive it:
+    - functional: `reset_state() -> state`, `step_state(state, actions [B, U]) -> (state, reward [B],
+      info)`, `rollout(actions [B, T, U])`;
+    - gym-style vector env (benchmarks): `reset() -> avail [B, U, 3]`, `step(actions) -> avail`; the
+      state, last reward and info live in `self.state`, `self.reward`, `self.info`, and an env that
+      reaches max_steps is put back to its reset state (auto-reset).
     """
 
-    def __init__(self, params, batch_size: int | None = None, dtype=np.float64):
+    def __init__(self, params, batch_size: int | None = None, dtype=np.float32):
         self.params = params
         self.dtype = np.dtype(dtype)
         bshape = np.shape(np.asarray(params.target_start))[:-1]
@@ -400,7 +414,7 @@ class NumpyBatchEnv:
             off = off + np.where(go, lost, 0)
         return tpm, off
 
-    def reset(self) -> dict:
+    def reset_state(self) -> dict:
         tpm, off = self.initial_tpm()
         return dict(
             tpm=tpm,
@@ -410,7 +424,7 @@ class NumpyBatchEnv:
             t=np.zeros(self.batch_size, np.int64),
         )
 
-    def step(self, state: dict, actions):
+    def step_state(self, state: dict, actions):
         """actions int [B, U] -> (state, reward [B], info) with info up [B, U], violations [B],
         avail [B, U, 3]."""
         prm = self.params
@@ -437,21 +451,45 @@ class NumpyBatchEnv:
         d = np.abs(pos[:, :, None, :] - pos[:, None, :, :]).max(-1)  # [B, U, U]
         iu = np.triu_indices(prm.num_uavs, 1)
         violations = np.sum(d[:, iu[0], iu[1]] < prm.min_separation, axis=1)
-        log_miss = np.sum(np.log1p(-np.clip(up, 0, 1 - LOG_GUARD)), axis=1)
+        log_miss = np.sum(np.log1p(-np.clip(up, 0, UP_MAX)), axis=1)
         reward = -self.scale * log_miss - self.penalty * violations
         new_state = dict(tpm=tpm, off_mass=off, pos=pos, heading=heading, t=state["t"] + 1)
         info = dict(up=up, violations=violations, avail=self._avail(pos, heading))
         return new_state, reward, info
 
+    def reset(self) -> np.ndarray:
+        """Gym-style: reset every env; -> the available-actions mask [B, U, 3]."""
+        self._reset_state = self.reset_state()
+        self._reset_avail = self._avail(self._reset_state["pos"], self._reset_state["heading"])
+        self.state = {k: v.copy() for k, v in self._reset_state.items()}
+        self.reward = np.zeros(self.batch_size, self.dtype)
+        self.info = {}
+        return self._reset_avail.copy()
+
+    def step(self, actions) -> np.ndarray:
+        """Gym-style: step every env, auto-resetting those that reach max_steps; -> the mask for
+        the next action [B, U, 3]. The reward and info of this step are in self.reward / self.info."""
+        state, self.reward, self.info = self.step_state(self.state, actions)
+        done = state["t"] >= self.params.max_steps
+        self.info["truncated"] = done
+        avail = self.info["avail"]
+        if done.any():
+            for k, v in state.items():
+                shape = (-1,) + (1,) * (v.ndim - 1)
+                state[k] = np.where(done.reshape(shape), self._reset_state[k], v)
+            avail = np.where(done[:, None, None], self._reset_avail, avail)
+        self.state = state
+        return avail
+
     def rollout(self, actions) -> dict:
         """actions [B, T, U] -> dict like np_rollout with a leading batch axis
         (tpm [B, T+1, H, W], pos, heading, off_mass, up [B, T, U], reward, violations, avail)."""
         actions = np.asarray(actions)
-        state = self.reset()
+        state = self.reset_state()
         rec = {k: [state[k]] for k in ("tpm", "pos", "heading", "off_mass")}
         outs = {k: [] for k in ("up", "reward", "violations", "avail")}
         for t in range(actions.shape[1]):
-            state, r, info = self.step(state, actions[:, t])
+            state, r, info = self.step_state(state, actions[:, t])
             for k in rec:
                 rec[k].append(state[k])
             outs["reward"].append(r)
@@ -460,3 +498,62 @@ class NumpyBatchEnv:
         res = {k: np.stack(v, axis=1) for k, v in rec.items()}
         res.update({k: np.stack(v, axis=1) for k, v in outs.items()})
         return res
+
+
+# ------------------------------------------------------------------------------------------------
+# random scenarios for tests
+# ------------------------------------------------------------------------------------------------
+def random_static(rng: np.random.Generator, **fixed) -> dict:
+    """Random static (shape / mode) fields of a small EnvParams; `fixed` overrides any of them."""
+    d = dict(
+        height=int(rng.integers(5, 13)),
+        width=int(rng.integers(5, 13)),
+        num_uavs=int(rng.integers(1, 5)),
+        sensor_radius=int(rng.integers(0, 3)),
+        min_separation=int(rng.integers(0, 3)),
+        turn_steps=int(rng.integers(1, 4)),
+        bayes=str(rng.choice(["exact", "paper"])),
+        boundary=str(rng.choice(["reflect", "absorb"])),
+        tpm_init=str(rng.choice(["onehot", "gaussian"], p=[0.75, 0.25])),
+    )
+    d.update(fixed)
+    return d
+
+
+def random_scenario(rng: np.random.Generator, static: dict, **fixed) -> dict:
+    """Random scenario leaves valid for `static` (UAV starts respect min_separation); `fixed`
+    overrides any of them. Returns a dict of EnvParams keywords (static ones included)."""
+    h, w, u, sep = static["height"], static["width"], static["num_uavs"], static["min_separation"]
+    for _ in range(10_000):
+        starts = np.stack([rng.integers(0, h, u), rng.integers(0, w, u)], axis=1)
+        d = np.abs(starts[:, None] - starts[None]).max(-1)
+        if u == 1 or np.all(d[np.triu_indices(u, 1)] >= sep):
+            break
+    else:  # pragma: no cover
+        raise ValueError(f"could not place {u} UAVs {sep} apart on a {h}x{w} grid")
+    kw = dict(
+        static,
+        p_detect=float(rng.uniform(0.05, 0.95)),
+        separation_penalty=float(rng.uniform(0.0, 2.0)),
+        target_start=(int(rng.integers(0, h)), int(rng.integers(0, w))),
+        time_since_lost=int(rng.integers(0, 4)),
+        uav_starts=tuple((int(r), int(c)) for r, c in starts),
+        uav_headings=tuple(int(k) for k in rng.integers(0, 8, u)),
+        reward_scale=float(rng.uniform(1.0, 20.0)),
+        init_sigma=float(rng.uniform(0.5, 3.0)),
+    )
+    kw.update(fixed)
+    return kw
+
+
+def stack_params(params_list, xp=np):
+    """One EnvParams whose scenario leaves carry a leading batch axis, from unbatched EnvParams that
+    share their static fields. Tuples (target_start, uav_starts, ...) are stacked as whole arrays,
+    not element by element. `xp` is numpy or jax.numpy."""
+    import jax
+
+    return jax.tree.map(
+        lambda *x: xp.stack([xp.asarray(v) for v in x]),
+        *params_list,
+        is_leaf=lambda x: isinstance(x, tuple),
+    )
