@@ -1,0 +1,117 @@
+"""TrainConfig: every setting of a training run, frozen, validated, JSON round-trippable.
+
+Defaults are the paper's Table 1 where it has a number; the rest are marked as our choices.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from typing import Any
+
+from ..env import EnvParams, get_preset
+
+RATIOS = ("joint", "per_agent")
+ALGOS = ("mappo", "d3qn")
+
+
+@dataclasses.dataclass(frozen=True)
+class TrainConfig:
+    env: EnvParams = dataclasses.field(default_factory=lambda: get_preset("quick").env)
+    target_spread: int = 0  # training distribution of the target start (paper 5.3)
+    preset: str = "quick"  # the name the env came from (informational)
+    algo: str = "mappo"
+    # --- sampling: num_envs x rollout_steps env-steps per update (paper: 10 x 819 ~ 8192)
+    num_envs: int = 64
+    rollout_steps: int = 48
+    num_updates: int = 100
+    # --- PPO, Table 1
+    gamma: float = 0.99
+    gae_lambda: float = 0.95
+    update_epochs: int = 4
+    num_minibatches: int = 4  # our choice (Table 1 is silent)
+    clip_eps: float = 0.2
+    vf_coef: float = 0.05
+    ent_coef: float = 0.005
+    actor_lr: float = 3e-4
+    critic_lr: float = 1e-3
+    ratio: str = "joint"  # paper Eq. 14; "per_agent" = standard MAPPO
+    # --- options beyond the paper (paper setting: off)
+    max_grad_norm: float = 0.0  # 0 = no clipping
+    anneal_lr: bool = False
+    normalize_advantages: bool = True  # paper Algorithm 1: "compute reward-to-go ... and normalize"
+    bootstrap_truncation: bool = True  # bootstrap V at the time limit (Gymnax convention)
+    # --- networks (paper Fig. 4; conv sizes are ours: the paper leaves them open)
+    hidden: int = 128
+    conv_features: tuple[int, ...] = (16, 32)
+    conv_patches: tuple[int, ...] = (4, 2)
+    activation: str = "tanh"
+    # --- experiment mode
+    num_seeds: int = 1
+    log_every: int = 10  # updates per jitted block (metrics, progress, checkpoint between blocks)
+    eval_envs: int = 64
+    eval_walks: int = 200
+
+    def __post_init__(self):
+        def bad(field, msg):
+            raise ValueError(f"TrainConfig.{field}: {msg}")
+
+        if not isinstance(self.env, EnvParams):
+            bad("env", f"must be an EnvParams, got {type(self.env).__name__}")
+        for f in ("num_envs", "rollout_steps", "num_updates", "update_epochs", "num_minibatches",
+                  "hidden", "num_seeds", "log_every", "eval_envs", "eval_walks"):
+            v = getattr(self, f)
+            if not isinstance(v, int) or isinstance(v, bool) or v < 1:
+                bad(f, f"must be a positive int, got {v!r}")
+        if (self.num_envs * self.rollout_steps) % self.num_minibatches:
+            bad("num_minibatches", f"must divide num_envs * rollout_steps = {self.num_envs * self.rollout_steps}")
+        for f in ("gamma", "gae_lambda"):
+            v = getattr(self, f)
+            if not 0.0 <= v <= 1.0:
+                bad(f, f"must lie in [0, 1], got {v!r}")
+        for f in ("clip_eps", "actor_lr", "critic_lr"):
+            if not getattr(self, f) > 0:
+                bad(f, f"must be > 0, got {getattr(self, f)!r}")
+        for f in ("vf_coef", "ent_coef", "max_grad_norm"):
+            if not getattr(self, f) >= 0:
+                bad(f, f"must be >= 0, got {getattr(self, f)!r}")
+        if self.target_spread < 0:
+            bad("target_spread", f"must be >= 0, got {self.target_spread}")
+        if self.ratio not in RATIOS:
+            bad("ratio", f"unknown {self.ratio!r}; choose one of {RATIOS}")
+        if self.algo not in ALGOS:
+            bad("algo", f"unknown {self.algo!r}; choose one of {ALGOS}")
+        if self.activation not in ("tanh", "relu"):
+            bad("activation", f"unknown {self.activation!r}; choose tanh or relu")
+        if len(self.conv_features) != len(self.conv_patches) or not self.conv_features:
+            bad("conv_patches", "needs one patch size per conv layer (conv_features)")
+        if any(p < 1 for p in self.conv_patches) or any(f < 1 for f in self.conv_features):
+            bad("conv_features", "sizes must be positive")
+
+    @property
+    def batch_size(self) -> int:
+        return self.num_envs * self.rollout_steps
+
+    def to_dict(self) -> dict[str, Any]:
+        d = dataclasses.asdict(self)
+        d["env"] = self.env.to_dict()
+        d["conv_features"] = list(self.conv_features)
+        d["conv_patches"] = list(self.conv_patches)
+        return d
+
+    def to_json(self) -> str:
+        return json.dumps(self.to_dict(), indent=2)
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> "TrainConfig":
+        known = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(d) - known)
+        if unknown:
+            raise ValueError(f"TrainConfig: unknown field(s) {unknown}")
+        d = dict(d)
+        if "env" in d and isinstance(d["env"], dict):
+            d["env"] = EnvParams.from_dict(d["env"])
+        for k in ("conv_features", "conv_patches"):
+            if k in d:
+                d[k] = tuple(d[k])
+        return cls(**d)

@@ -1,0 +1,268 @@
+"""OC-MAPPO fused end to end: rollout + GAE + PPO epochs, all under one jit (PureJaxRL style).
+
+    train = make_train(config); out = jax.jit(train)(key)                # the whole run
+    trainer = make_trainer(config); rs = trainer.init(key)               # experiment mode:
+    rs, metrics = trainer.run_block(rs)                                   #   log_every updates a call
+
+One update: `rollout_steps` steps of `num_envs` environments (scan over steps, vmap over envs;
+every environment draws its own scenario at each reset, paper 5.3), GAE on the shared team reward,
+then `update_epochs` x `num_minibatches` PPO steps with separate actor and critic optimisers. The
+rollout buffer holds env *states* (TPM, positions, headings, time), not observations: the network
+inputs are rebuilt per minibatch, which keeps memory at T x N x H x W floats.
+Seeds: `jax.vmap` over the key (the `init`/`run_block` of experiment mode are vmapped already).
+"""
+
+from __future__ import annotations
+
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import optax
+from flax import struct
+
+from ..env import EnvState, available_actions, global_state, reset, sample_scenario, step_state
+from .config import TrainConfig
+from .gae import gae
+from .nets import ActorNet, CriticNet, masked_logits
+
+
+@struct.dataclass
+class RunnerState:
+    actor_params: Any
+    critic_params: Any
+    actor_opt: Any
+    critic_opt: Any
+    env_state: EnvState  # [N]
+    ep_return: jax.Array  # [N] running episode return (with penalties)
+    ep_log_miss: jax.Array  # [N] running sum of ln(1 - up): predicted miss probability, log
+    ep_violations: jax.Array  # [N]
+    key: jax.Array
+    update: jax.Array  # [] int32 updates done
+
+
+class Transition(NamedTuple):
+    tpm: jax.Array
+    pos: jax.Array
+    heading: jax.Array
+    t: jax.Array
+    actions: jax.Array  # [U]
+    logp: jax.Array  # [U]
+    value: jax.Array
+    reward: jax.Array
+    terminated: jax.Array
+    truncated: jax.Array
+    next_value: jax.Array  # V of the pre-reset next state (used where truncated)
+
+
+def networks(config: TrainConfig):
+    kw = dict(features=config.conv_features, patches=config.conv_patches, hidden=config.hidden,
+              activation=config.activation)
+    return ActorNet(num_uavs=config.env.num_uavs, **kw), CriticNet(**kw)
+
+
+def _state_of(tr) -> EnvState:
+    """An EnvState with just the fields the networks read (batched like `tr`)."""
+    z = jnp.zeros(tr.t.shape, jnp.float32)
+    return EnvState(tpm=tr.tpm, off_mass=z, pos=tr.pos, heading=tr.heading, t=tr.t,
+                    target=jnp.zeros(tr.pos.shape[:-2] + (2,), jnp.int32))
+
+
+def make_policy_fns(config: TrainConfig):
+    """Pure functions on ONE environment: logits(actor_params, state), value(critic_params, state)."""
+    actor, critic = networks(config)
+    params = config.env
+
+    def logits_fn(actor_params, state: EnvState):
+        g = global_state(state, params)
+        lg = actor.apply(actor_params, g, state.pos, state.heading)
+        return masked_logits(lg, available_actions(state, params))
+
+    def value_fn(critic_params, state: EnvState):
+        return critic.apply(critic_params, global_state(state, params))
+
+    return actor, critic, logits_fn, value_fn
+
+
+def _optimizer(lr, config: TrainConfig):
+    chain = []
+    if config.max_grad_norm > 0:
+        chain.append(optax.clip_by_global_norm(config.max_grad_norm))
+    if config.anneal_lr:
+        total = config.num_updates * config.update_epochs * config.num_minibatches
+        lr = optax.linear_schedule(lr, 0.0, total)
+    chain.append(optax.adam(lr, eps=1e-5))
+    return optax.chain(*chain)
+
+
+class Trainer(NamedTuple):
+    init: Any  # key -> RunnerState
+    collect: Any  # RunnerState -> (RunnerState, data, (traj, stats))
+    learn: Any  # (RunnerState, data) -> (RunnerState, aux)
+    update: Any  # RunnerState -> (RunnerState, metrics)
+    run_block: Any  # jitted, vmapped over seeds: RunnerState[K] -> (RunnerState[K], metrics[K, log_every])
+    init_seeds: Any  # jitted: keys [K] -> RunnerState[K]
+    logits_fn: Any
+    value_fn: Any
+
+
+def make_trainer(config: TrainConfig) -> Trainer:
+    env = config.env
+    n, t_roll, u = config.num_envs, config.rollout_steps, env.num_uavs
+    actor, critic, logits_fn, value_fn = make_policy_fns(config)
+    actor_tx = _optimizer(config.actor_lr, config)
+    critic_tx = _optimizer(config.critic_lr, config)
+
+    def reset_env(key):
+        k_scn, k_reset = jax.random.split(key)
+        _, state = reset(k_reset, sample_scenario(k_scn, env, config.target_spread))
+        return state
+
+    def init(key) -> RunnerState:
+        k_a, k_c, k_env, key = jax.random.split(key, 4)
+        _, s0 = reset(k_env, env)
+        actor_params = actor.init(k_a, global_state(s0, env), s0.pos, s0.heading)
+        critic_params = critic.init(k_c, global_state(s0, env))
+        env_state = jax.vmap(reset_env)(jax.random.split(k_env, n))
+        zeros = jnp.zeros(n, jnp.float32)
+        return RunnerState(actor_params, critic_params, actor_tx.init(actor_params), critic_tx.init(critic_params),
+                           env_state, zeros, zeros, zeros, key, jnp.zeros((), jnp.int32))
+
+    def env_step(rs: RunnerState, key):
+        """One step of all N environments, with auto-reset. -> (rs, Transition [N], episode stats)."""
+        k_act, k_step, k_reset = jax.random.split(key, 3)
+
+        def one(state, k_act, k_step, k_reset):
+            lg = logits_fn(rs.actor_params, state)
+            a = jax.random.categorical(k_act, lg)
+            logp = jnp.take_along_axis(jax.nn.log_softmax(lg), a[:, None], -1)[:, 0]
+            v = value_fn(rs.critic_params, state)
+            nxt, r, term, trunc, info = step_state(k_step, state, a, env)
+            v_next = value_fn(rs.critic_params, nxt)
+            done = term | trunc
+            fresh = reset_env(k_reset)
+            nxt = jax.tree.map(lambda f, s: jnp.where(done, f, s), fresh, nxt)
+            tr = Transition(state.tpm, state.pos, state.heading, state.t, a, logp, v, r, term, trunc, v_next)
+            return nxt, tr, info["log_miss"], info["violations"], done
+
+        split = lambda k: jax.random.split(k, n)  # noqa: E731
+        nxt, tr, log_miss, viol, done = jax.vmap(one)(rs.env_state, split(k_act), split(k_step), split(k_reset))
+        ep_return = rs.ep_return + tr.reward
+        ep_log_miss = rs.ep_log_miss + log_miss
+        ep_viol = rs.ep_violations + viol
+        stats = (done, ep_return, ep_log_miss, ep_viol, tr.terminated)
+        keep = 1.0 - done.astype(jnp.float32)
+        rs = rs.replace(env_state=nxt, ep_return=ep_return * keep, ep_log_miss=ep_log_miss * keep,
+                        ep_violations=ep_viol * keep)
+        return rs, (tr, stats)
+
+    def loss_actor(actor_params, batch, adv):
+        lg = jax.vmap(logits_fn, (None, 0))(actor_params, _state_of(batch))  # [B, U, 3]
+        logp_all = jax.nn.log_softmax(lg)
+        logp = jnp.take_along_axis(logp_all, batch.actions[..., None], -1)[..., 0]  # [B, U]
+        probs = jnp.exp(logp_all)
+        entropy = -jnp.sum(jnp.where(probs > 0, probs * logp_all, 0.0), -1)  # [B, U]
+        diff = logp - batch.logp
+        if config.ratio == "joint":  # paper Eq. 14: product of per-UAV ratios
+            log_ratio, a = jnp.sum(diff, -1), adv
+        else:
+            log_ratio, a = diff, adv[:, None]
+        ratio = jnp.exp(log_ratio)
+        clipped = jnp.clip(ratio, 1 - config.clip_eps, 1 + config.clip_eps)
+        pg = -jnp.mean(jnp.minimum(ratio * a, clipped * a))
+        ent = jnp.mean(entropy)
+        aux = {
+            "entropy": ent,
+            "approx_kl": jnp.mean((ratio - 1) - log_ratio),
+            "clip_frac": jnp.mean((jnp.abs(ratio - 1) > config.clip_eps).astype(jnp.float32)),
+            "actor_loss": pg,
+        }
+        return pg - config.ent_coef * ent, aux
+
+    def loss_critic(critic_params, batch, returns):
+        v = jax.vmap(value_fn, (None, 0))(critic_params, _state_of(batch))
+        return config.vf_coef * jnp.mean((v - returns) ** 2)
+
+    def collect(rs: RunnerState):
+        """Rollout + GAE: -> (rs, (traj, adv, returns) flattened to [T*N, ...], episode stats)."""
+        key, k_roll = jax.random.split(rs.key)
+        rs, (traj, stats) = jax.lax.scan(env_step, rs.replace(key=key), jax.random.split(k_roll, t_roll))
+        last_value = jax.vmap(value_fn, (None, 0))(rs.critic_params, rs.env_state)
+        adv, returns = gae(traj.reward, traj.value, traj.next_value, last_value, traj.terminated, traj.truncated,
+                           config.gamma, config.gae_lambda, config.bootstrap_truncation)
+        flat = lambda x: x.reshape((t_roll * n,) + x.shape[2:])  # noqa: E731
+        return rs, (jax.tree.map(flat, traj), flat(adv), flat(returns)), (traj, stats)
+
+    def learn(rs: RunnerState, data):
+        """update_epochs x num_minibatches PPO steps on the collected data. -> (rs, aux [E, M])."""
+        key, k_perm = jax.random.split(rs.key)
+        mb = config.batch_size // config.num_minibatches
+
+        def epoch(carry, k):
+            def minibatch(carry, idx):
+                ap, cp, ao, co = carry
+                batch, a, ret = jax.tree.map(lambda x: x[idx], data)
+                if config.normalize_advantages:
+                    a = (a - a.mean()) / (a.std() + 1e-8)
+                (_, aux), ga = jax.value_and_grad(loss_actor, has_aux=True)(ap, batch, a)
+                vloss, gc = jax.value_and_grad(loss_critic)(cp, batch, ret)
+                upd, ao = actor_tx.update(ga, ao, ap)
+                ap = optax.apply_updates(ap, upd)
+                upd, co = critic_tx.update(gc, co, cp)
+                cp = optax.apply_updates(cp, upd)
+                aux["critic_loss"] = vloss
+                return (ap, cp, ao, co), aux
+
+            perm = jax.random.permutation(k, config.batch_size).reshape(config.num_minibatches, mb)
+            return jax.lax.scan(minibatch, carry, perm)
+
+        carry = (rs.actor_params, rs.critic_params, rs.actor_opt, rs.critic_opt)
+        carry, aux = jax.lax.scan(epoch, carry, jax.random.split(k_perm, config.update_epochs))
+        ap, cp, ao, co = carry
+        rs = rs.replace(actor_params=ap, critic_params=cp, actor_opt=ao, critic_opt=co, key=key,
+                        update=rs.update + 1)
+        return rs, aux
+
+    def update(rs: RunnerState):
+        rs, data, (traj, stats) = collect(rs)
+        rs, aux = learn(rs, data)
+        done, ep_return, ep_log_miss, ep_viol, term = stats
+        d = done.astype(jnp.float32)
+        cnt = jnp.maximum(d.sum(), 1.0)
+        mean_done = lambda x: jnp.sum(x * d) / cnt  # noqa: E731
+        metrics = {k: jnp.mean(v) for k, v in aux.items()}  # reduced inside jit: O(1) memory per update
+        metrics.update(
+            episodes=d.sum(),
+            episode_return=mean_done(ep_return),
+            detection_prob_predicted=mean_done(1.0 - jnp.exp(ep_log_miss)),
+            detection_rate_sampled=mean_done(term.astype(jnp.float32)),
+            separation_violations=mean_done(ep_viol),
+            value_mean=jnp.mean(traj.value),
+        )
+        return rs, metrics
+
+    def block(rs):
+        return jax.lax.scan(lambda r, _: update(r), rs, None, length=config.log_every)
+
+    return Trainer(
+        init=init,
+        collect=collect,
+        learn=learn,
+        update=update,
+        run_block=jax.jit(jax.vmap(block)),
+        init_seeds=jax.jit(jax.vmap(init)),
+        logits_fn=logits_fn,
+        value_fn=value_fn,
+    )
+
+
+def make_train(config: TrainConfig):
+    """PureJaxRL's single entry point: train(key) -> (RunnerState, metrics [num_updates]) that
+    jit-compiles whole. vmap it over keys for seeds."""
+    trainer = make_trainer(config)
+
+    def train(key):
+        rs = trainer.init(key)
+        return jax.lax.scan(lambda r, _: trainer.update(r), rs, None, length=config.num_updates)
+
+    return train
