@@ -42,9 +42,9 @@ def get_preset(name: str) -> Preset:
 def sample_scenario(key: jax.Array, params: EnvParams, target_spread: int) -> EnvParams:
     """Draw one training scenario: the target start moved uniformly within +-target_spread cells
     on each axis (clipped to the grid). Jittable and vmappable over keys."""
-    if target_spread == 0:
-        return params
     base = jnp.asarray(params.target_start, jnp.int32)
+    if target_spread == 0:  # still an array, so the pytree has one structure whatever the spread
+        return params.replace(target_start=base)
     d = jax.random.randint(key, (2,), -target_spread, target_spread + 1)
     lim = jnp.array([params.height - 1, params.width - 1])
     return params.replace(target_start=jnp.clip(base + d, 0, lim))
