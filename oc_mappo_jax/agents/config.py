@@ -115,3 +115,20 @@ class TrainConfig:
             if k in d:
                 d[k] = tuple(d[k])
         return cls(**d)
+
+
+# Per-preset training defaults (our measured choices; see README "What a run costs").
+TRAIN_DEFAULTS: dict[str, dict[str, Any]] = {
+    "quick": dict(num_envs=64, rollout_steps=48, num_updates=150, log_every=10),
+    "paper": dict(num_envs=128, rollout_steps=60, num_updates=300, log_every=10),
+    "various": dict(num_envs=128, rollout_steps=60, num_updates=400, log_every=10),
+}
+
+
+def default_config(preset: str, **overrides) -> TrainConfig:
+    """The TrainConfig for a named preset, with its training defaults, then `overrides`."""
+    p = get_preset(preset)
+    kw: dict[str, Any] = dict(env=p.env, target_spread=p.target_spread, preset=preset)
+    kw.update(TRAIN_DEFAULTS.get(preset, {}))
+    kw.update(overrides)
+    return TrainConfig(**kw)

@@ -1,15 +1,15 @@
 """OC-MAPPO fused end to end: rollout + GAE + PPO epochs, all under one jit (PureJaxRL style).
 
     train = make_train(config); out = jax.jit(train)(key)                # the whole run
-    trainer = make_trainer(config); rs = trainer.init(key)               # experiment mode:
-    rs, metrics = trainer.run_block(rs)                                   #   log_every updates a call
+    trainer = make_trainer(config); rs = trainer.init(key)               # experiment mode
+    rs, metrics = trainer.update(rs)                                      #   (experiment.py)
 
 One update: `rollout_steps` steps of `num_envs` environments (scan over steps, vmap over envs;
 every environment draws its own scenario at each reset, paper 5.3), GAE on the shared team reward,
 then `update_epochs` x `num_minibatches` PPO steps with separate actor and critic optimisers. The
 rollout buffer holds env *states* (TPM, positions, headings, time), not observations: the network
 inputs are rebuilt per minibatch, which keeps memory at T x N x H x W floats.
-Seeds: `jax.vmap` over the key (the `init`/`run_block` of experiment mode are vmapped already).
+Seeds: `jax.vmap` over the key (`init_seeds` is that, jitted).
 """
 
 from __future__ import annotations
@@ -100,7 +100,6 @@ class Trainer(NamedTuple):
     collect: Any  # RunnerState -> (RunnerState, data, (traj, stats))
     learn: Any  # (RunnerState, data) -> (RunnerState, aux)
     update: Any  # RunnerState -> (RunnerState, metrics)
-    run_block: Any  # jitted, vmapped over seeds: RunnerState[K] -> (RunnerState[K], metrics[K, log_every])
     init_seeds: Any  # jitted: keys [K] -> RunnerState[K]
     logits_fn: Any
     value_fn: Any
@@ -241,15 +240,11 @@ def make_trainer(config: TrainConfig) -> Trainer:
         )
         return rs, metrics
 
-    def block(rs):
-        return jax.lax.scan(lambda r, _: update(r), rs, None, length=config.log_every)
-
     return Trainer(
         init=init,
         collect=collect,
         learn=learn,
         update=update,
-        run_block=jax.jit(jax.vmap(block)),
         init_seeds=jax.jit(jax.vmap(init)),
         logits_fn=logits_fn,
         value_fn=value_fn,

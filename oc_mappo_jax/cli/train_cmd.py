@@ -1,0 +1,109 @@
+"""`oc-mappo train`: train OC-MAPPO (or the D3QN baseline) into a run directory."""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+
+from ..agents.config import TRAIN_DEFAULTS, TrainConfig, default_config
+from .common import add_common_args, env_from_args
+
+# TrainConfig fields exposed as flags (env, preset, target_spread come from the scenario group).
+_HIDDEN = {"env", "preset", "target_spread"}
+
+
+def _bool(s: str) -> bool:
+    if s.lower() in ("1", "true", "yes", "on"):
+        return True
+    if s.lower() in ("0", "false", "no", "off"):
+        return False
+    raise argparse.ArgumentTypeError(f"expected true/false, got {s!r}")
+
+
+def _ints(s: str) -> tuple[int, ...]:
+    try:
+        return tuple(int(x) for x in s.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected comma-separated ints, got {s!r}") from None
+
+
+_HELP = {
+    "algo": "mappo (OC-MAPPO) or d3qn (the value-based baseline)",
+    "num_envs": "parallel environments",
+    "rollout_steps": "steps per environment per update (num_envs x rollout_steps samples)",
+    "num_updates": "PPO updates (iterations)",
+    "ratio": "joint (paper Eq. 14) or per_agent (standard MAPPO)",
+    "max_grad_norm": "global-norm gradient clipping, 0 = off (paper)",
+    "anneal_lr": "linear learning-rate decay to 0",
+    "normalize_advantages": "normalise advantages per minibatch",
+    "bootstrap_truncation": "bootstrap V at the time limit",
+    "conv_features": "channels of each patch-conv layer, e.g. 16,32",
+    "conv_patches": "patch size (= stride) of each conv layer, e.g. 4,2",
+    "num_seeds": "independent seeds trained in one vmapped call",
+    "log_every": "updates per jitted block (metrics, progress, checkpoint between blocks)",
+    "eval_envs": "scenarios per evaluation",
+    "eval_walks": "Monte Carlo target walks per evaluated scenario",
+}
+
+
+def register(sub) -> None:
+    p = sub.add_parser("train", help="train a policy (OC-MAPPO by default)", description=__doc__,
+                       formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    add_common_args(p, out_required=False)
+    g = p.add_argument_group("training (defaults: paper Table 1; per-preset sizes: "
+                             + "; ".join(f"{k}: {v}" for k, v in TRAIN_DEFAULTS.items()) + ")")
+    for f in dataclasses.fields(TrainConfig):
+        if f.name in _HIDDEN:
+            continue
+        flag = "--" + f.name.replace("_", "-")
+        default = f.default
+        if isinstance(default, bool):
+            typ = _bool
+        elif isinstance(default, tuple):
+            typ = _ints
+        else:
+            typ = type(default)
+        g.add_argument(flag, type=typ, default=None, help=f"{_HELP.get(f.name, f.name)} (default {default})")
+    g.add_argument("--lr", type=float, default=None, help="alias of --actor-lr")
+    p.add_argument("--resume", metavar="DIR", default=None, help="continue the stopped run in DIR")
+    p.add_argument("--no-progress", action="store_true", help="no progress line on stderr")
+    p.set_defaults(func=run)
+
+
+def config_from_args(args) -> TrainConfig:
+    env, spread = env_from_args(args)
+    over = {}
+    for f in dataclasses.fields(TrainConfig):
+        if f.name in _HIDDEN:
+            continue
+        v = getattr(args, f.name, None)
+        if v is not None:
+            over[f.name] = v
+    if args.lr is not None:
+        over["actor_lr"] = args.lr
+    return default_config(args.preset, env=env, target_spread=spread, **over)
+
+
+def run(args) -> int:
+    from ..experiment import train_run
+
+    if args.resume:
+        if args.out and args.out != args.resume:
+            raise ValueError("--resume: give the run directory once (--resume DIR), not a different --out")
+        summary = train_run(None, args.resume, resume=True, progress=not args.no_progress)
+        out = args.resume
+    else:
+        if not args.out:
+            raise ValueError("--out: required (the run directory to create)")
+        config = config_from_args(args)
+        if config.algo == "d3qn":
+            from ..agents.d3qn_run import train_run as d3qn_run
+
+            summary = d3qn_run(config, args.out, seed=args.seed, progress=not args.no_progress)
+        else:
+            summary = train_run(config, args.out, seed=args.seed, progress=not args.no_progress)
+        out = args.out
+    print(f"detection probability (argmax policy): predicted {summary['detection_prob_predicted']:.3f}, "
+          f"Monte Carlo {summary['detection_prob_monte_carlo']:.3f} +- {summary['stderr']:.3f}; "
+          f"{summary['env_steps']:,} env-steps in {summary['wall_s']:.0f} s -> {out}")
+    return 0

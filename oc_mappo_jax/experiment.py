@@ -1,0 +1,169 @@
+"""Experiment mode: the jitted trainer cut into blocks of updates, with the host work in between
+(metrics.jsonl, progress, evaluation, orbax checkpoints) and a run directory at the end.
+
+Resuming replays nothing: the checkpoint holds the whole RunnerState (RNG included) at a block
+boundary, and the blocks after it are the same compiled computations, so a resumed run ends
+exactly where an uninterrupted one does.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from . import runs
+from .agents.config import TrainConfig
+from .agents.mappo import make_trainer
+from .checkpoint import Checkpoints
+from .evaluate import actor_policy, make_evaluator, to_host
+
+
+class Progress:
+    """One status line on stderr, rewritten in place (plain lines when stderr is not a terminal)."""
+
+    def __init__(self, total: int, enabled: bool = True):
+        self.total, self.enabled, self.tty = total, enabled, sys.stderr.isatty()
+
+    def show(self, done: int, text: str) -> None:
+        if not self.enabled:
+            return
+        width = 24
+        bar = "#" * int(width * done / self.total) + "-" * (width - int(width * done / self.total))
+        line = f"[{bar}] {done}/{self.total} {text}"
+        print(("\r" + line) if self.tty else line, end="" if self.tty else "\n", file=sys.stderr, flush=True)
+
+    def close(self) -> None:
+        if self.enabled and self.tty:
+            print(file=sys.stderr)
+
+
+def _seed_keys(seed: int, num_seeds: int) -> jax.Array:
+    return jax.random.split(jax.random.PRNGKey(seed), num_seeds)
+
+
+def _take_seed(tree, i: int):
+    return jax.tree.map(lambda x: x[i], tree)
+
+
+def train_run(config: TrainConfig | None, out: str | Path, seed: int = 0, resume: bool = False,
+              progress: bool = True, stop_after: int | None = None) -> dict:
+    """Train `config` into the run directory `out` (or continue it with resume=True).
+    stop_after: leave after that many updates, as a crash would (for tests and budgets).
+    Returns the summary dict (also in summary.json), or {} when stopped early."""
+    out = Path(out)
+    if resume:
+        if not (out / "config.json").is_file():
+            raise ValueError(f"--resume {out}: no config.json there; not a training run directory")
+        saved = runs.read_json(out / "config.json")
+        stored = TrainConfig.from_dict(saved["train"])
+        if config is not None and config != stored:
+            raise ValueError(f"--resume {out}: the given options differ from the run's config.json")
+        config, seed = stored, saved["seed"]
+        if runs.is_complete(out):
+            raise ValueError(f"--resume {out}: the run is complete (summary.json exists)")
+    else:
+        runs.prepare_out_dir(out)
+        runs.write_json(out / "config.json", {"train": config.to_dict(), "seed": seed})
+
+    trainer = make_trainer(config)
+    evaluator = make_evaluator(config.env, config.eval_envs, config.eval_walks, config.target_spread)
+    quick_eval = jax.jit(jax.vmap(
+        lambda ap, k: evaluator(actor_policy(trainer.logits_fn, ap, True), k, with_mc=False)[0]
+        ["detection_prob_predicted"]))
+    blocks: dict[int, object] = {}
+    compile_s = 0.0
+
+    def block(n: int, rs):
+        """The compiled block of n updates (compiled ahead of time, so compile time is apart)."""
+        nonlocal compile_s
+        if n not in blocks:
+            t = time.perf_counter()
+            fn = jax.jit(jax.vmap(lambda r: jax.lax.scan(lambda r, _: trainer.update(r), r, None, length=n)))
+            blocks[n] = fn.lower(rs).compile()
+            compile_s += time.perf_counter() - t
+        return blocks[n]
+
+    rs = trainer.init_seeds(_seed_keys(seed, config.num_seeds))
+    ckpt = Checkpoints(out / "checkpoints")
+    log = runs.MetricsLog(out / "metrics.jsonl")
+    done, wall_before = 0, 0.0
+    if resume:
+        rs, meta = ckpt.restore(rs)
+        done, wall_before = int(meta["update"]), float(meta["wall_s"])
+        log.truncate_after(done - 1)
+
+    bar = Progress(config.num_updates, progress)
+    t_start = time.perf_counter() - wall_before
+    eval_key = jax.random.PRNGKey(seed + 1)
+    try:
+        while done < config.num_updates:
+            n = min(config.log_every, config.num_updates - done)
+            if stop_after is not None:
+                n = min(n, stop_after - done)
+                if n <= 0:
+                    return {}
+            fn = block(n, rs)
+            t0 = time.perf_counter()
+            rs, m = fn(rs)
+            m = jax.device_get(m)
+            dt = time.perf_counter() - t0
+            evals = np.asarray(quick_eval(rs.actor_params, jax.random.split(eval_key, config.num_seeds)))
+            steps_per_s = n * config.batch_size * config.num_seeds / dt
+            for j in range(n):
+                rec = {"update": done + j, "env_steps": (done + j + 1) * config.batch_size,
+                       "wall_s": time.perf_counter() - t_start, "env_steps_per_s": steps_per_s}
+                rec.update({k: np.asarray(v)[:, j].tolist() for k, v in m.items()})
+                if j == n - 1:
+                    rec["eval_detection_prob_predicted"] = evals.tolist()
+                log.write(rec)
+            done += n
+            ckpt.save(done, rs, {"update": done, "wall_s": time.perf_counter() - t_start})
+            p_train = float(np.mean(m["detection_prob_predicted"][:, -1]))
+            bar.show(done, f"P(train) {p_train:.3f}  P(eval, argmax) {float(evals.mean()):.3f}  "
+                           f"{steps_per_s:,.0f} env-steps/s")
+    finally:
+        bar.close()
+        ckpt.close()
+    wall = time.perf_counter() - t_start
+    summary = report(config, trainer, rs, out, seed)
+    env_steps = config.num_updates * config.batch_size * config.num_seeds
+    summary.update(wall_s=wall, compile_s=compile_s, env_steps=env_steps, env_steps_per_s=env_steps / wall,
+                   updates=config.num_updates, num_seeds=config.num_seeds)
+    runs.write_json(out / "summary.json", summary)
+    return summary
+
+
+def report(config: TrainConfig, trainer, rs, out: Path, seed: int) -> dict:
+    """Evaluate every seed's actor (argmax and sampled), write plan.json and tracks.png for seed 0.
+    -> summary figures (seed 0 at top level, every seed under per_seed)."""
+    from .plotting import plot_tracks
+
+    evaluator = make_evaluator(config.env, config.eval_envs, config.eval_walks, config.target_spread)
+    key = jax.random.PRNGKey(seed + 2)
+    per_seed = []
+    for i in range(config.num_seeds):
+        ap = _take_seed(rs.actor_params, i)
+        det, actions, traj, scen = jax.jit(lambda k: evaluator(actor_policy(trainer.logits_fn, ap, True), k))(key)
+        sto, *_ = jax.jit(lambda k: evaluator(actor_policy(trainer.logits_fn, ap, False), k))(key)
+        fig = {k: v for k, v in to_host(det).items() if not k.startswith("per_scenario")}
+        fig["stochastic"] = {k: v for k, v in to_host(sto).items() if not k.startswith("per_scenario")}
+        per_seed.append(fig)
+        if i == 0:
+            p0 = float(to_host(det)["per_scenario_predicted"][0])
+            runs.write_plan(out, _host_params(scen), np.asarray(actions), p0)
+            plot_tracks(out / "tracks.png", _host_params(scen), traj,
+                        f"OC-MAPPO (argmax), predicted P = {p0:.3f}")
+    summary = dict(per_seed[0])
+    summary["per_seed"] = per_seed
+    summary["policy"] = "mappo"
+    return summary
+
+
+def _host_params(p):
+    """EnvParams with host (numpy) leaves, for JSON and plotting."""
+    return jax.tree.map(lambda x: np.asarray(x).tolist() if np.ndim(x) else np.asarray(x).item(), p)
