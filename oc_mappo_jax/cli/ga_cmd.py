@@ -80,9 +80,14 @@ def run(args) -> int:
                    * params.max_steps})
 
     best = np.asarray(result.best_actions)
-    traj = rollout(params, best)
-    p_pred = float(predicted_detection_of_plan(params, best))
-    p_mc, stderr = monte_carlo_detection(params, best, k_mc, args.num_walks)
+
+    @jax.jit  # one compile instead of op-by-op dispatch of three rollouts
+    def score(actions, key):
+        p_mc, stderr = monte_carlo_detection(params, actions, key, args.num_walks)
+        return rollout(params, actions), predicted_detection_of_plan(params, actions), p_mc, stderr
+
+    traj, p_pred, p_mc, stderr = score(result.best_actions, k_mc)
+    p_pred = float(p_pred)
     write_plan(out, params, best, p_pred)
 
     from ..plotting import plot_tracks
