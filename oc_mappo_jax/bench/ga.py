@@ -1,0 +1,259 @@
+"""`oc-mappo bench ga`: the JAX genetic algorithm against PyGAD on the same budget, in one run.
+
+Same budget and operators (the paper's Table 3, PyGAD's names): population 100, 300 generations,
+20 parents (steady-state selection "sss"), 10 elites (keep_elitism), single-point crossover,
+per-gene mutation probability 0.1 over gene_space [0, 1, 2] (PyGAD's mutation_probability; the
+JAX GA draws one of the two other actions, as PyGAD 3.x does). Same fitness: the OC objective
+sum(rollout(params, plan).reward), one jitted function per call shape.
+
+Rows, each over `--seeds` seeds (median reported, per-seed values in the JSON):
+- jax:         `make_ga`, the whole run as one XLA program (vmap over the population, lax.scan over
+               generations). Compile time (lower + compile, once) is reported apart from wall time.
+- pygad:       PyGAD as usually run: the fitness function is called once per solution, and calls
+               the jitted single-plan rollout.
+- pygad_batch: PyGAD with fitness_batch_size = population: one call per batch of solutions, which
+               calls the vmapped rollout (batches padded to a fixed size so nothing recompiles).
+Both PyGAD rows compile their jitted fitness before the clock starts. Fitness of PyGAD's best is
+re-checked with rollout. env_steps counts the rollout steps the fitness calls simulated.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import time
+
+MODES = ("jax", "pygad", "pygad_batch")
+
+
+def _modes(s: str) -> tuple[str, ...]:
+    out = tuple(x.strip() for x in s.split(",") if x.strip())
+    bad = [m for m in out if m not in MODES]
+    if bad or not out:
+        raise argparse.ArgumentTypeError(f"modes are {','.join(MODES)}; got {s!r}")
+    return out
+
+
+def add_args(p: argparse.ArgumentParser) -> None:
+    from ..cli.common import add_common_args
+
+    add_common_args(p, out_required=False)
+    p.set_defaults(preset="paper")
+    g = p.add_argument_group("benchmark (defaults: the paper's Table 3)")
+    g.add_argument("--seeds", type=int, default=5, help="seeds per row, median reported (5)")
+    g.add_argument("--generations", type=int, default=300, help="generations (300)")
+    g.add_argument("--population", type=int, default=100, help="population (100)")
+    g.add_argument("--parents", type=int, default=20, help="parents mating (20)")
+    g.add_argument("--elites", type=int, default=10, help="elites kept (10)")
+    g.add_argument("--mutation-rate", type=float, default=0.1, help="per-gene mutation probability (0.1)")
+    g.add_argument("--modes", type=_modes, default=MODES, help=f"rows to measure (default {','.join(MODES)})")
+    g.add_argument("--json", default="results/bench_ga.json", help="where to write the results")
+
+
+def _pygad():
+    try:
+        import pygad
+    except ImportError:
+        raise ValueError(
+            "PyGAD is not installed: pip install -e '.[bench]' (or pip install pygad), "
+            "or run --modes jax"
+        ) from None
+    return pygad
+
+
+def _measure_jax(params, config, seed: int, compiled=None):
+    import jax
+
+    from ..planners.ga import ga_env_steps, make_ga
+
+    compile_s = None
+    if compiled is None:
+        t0 = time.perf_counter()
+        compiled = make_ga(params, config).lower(jax.random.PRNGKey(0)).compile()
+        compile_s = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    res = jax.block_until_ready(compiled(jax.random.PRNGKey(seed)))
+    wall = time.perf_counter() - t0
+    return compiled, {
+        "seed": seed,
+        "wall_s": wall,
+        "compile_s": compile_s,
+        "best_fitness": float(res.best_fitness),
+        "best_actions": res.best_actions,
+        "env_steps": ga_env_steps(params, config),
+    }
+
+
+def _fitness_fns(params, batch: int):
+    import jax
+    import jax.numpy as jnp
+
+    from ..planners.ga import make_fitness
+
+    fit = make_fitness(params)
+    single = jax.jit(fit)
+    batched = jax.jit(jax.vmap(fit))
+    shape = (params.max_steps, params.num_uavs)
+    jax.block_until_ready(single(jnp.zeros(shape, jnp.int32)))  # compile before the clock
+    jax.block_until_ready(batched(jnp.zeros((batch, *shape), jnp.int32)))
+    return single, batched
+
+
+def _measure_pygad(params, config, seed: int, batched_mode: bool, fns):
+    import numpy as np
+
+    pygad = _pygad()
+    single, batched = fns
+    t, u = params.max_steps, params.num_uavs
+    calls = {"solutions": 0}
+
+    if batched_mode:
+        b = config.population
+
+        def fitness_func(ga, solutions, idx):
+            sols = np.asarray(solutions, np.int32).reshape(-1, t, u)
+            n = sols.shape[0]
+            calls["solutions"] += n
+            pad = np.zeros((b, t, u), np.int32)
+            pad[:n] = sols
+            return np.asarray(batched(pad))[:n].tolist()
+    else:
+
+        def fitness_func(ga, solution, idx):
+            calls["solutions"] += 1
+            return float(single(np.asarray(solution, np.int32).reshape(t, u)))
+
+    ga = pygad.GA(
+        num_generations=config.iterations,
+        num_parents_mating=config.parents,
+        sol_per_pop=config.population,
+        num_genes=t * u,
+        gene_space=[0, 1, 2],
+        gene_type=int,
+        fitness_func=fitness_func,
+        fitness_batch_size=config.population if batched_mode else None,
+        parent_selection_type="sss",
+        crossover_type="single_point",
+        mutation_type="random",
+        mutation_probability=config.mutation_rate,
+        keep_elitism=config.elites,
+        random_seed=seed,
+        suppress_warnings=True,
+    )
+    t0 = time.perf_counter()
+    ga.run()
+    wall = time.perf_counter() - t0
+    fit = np.asarray(ga.last_generation_fitness, float)
+    i = int(np.argmax(fit))
+    best = np.asarray(ga.population[i], np.int32).reshape(t, u)
+    return {
+        "seed": seed,
+        "wall_s": wall,
+        "compile_s": None,
+        "best_fitness": float(fit[i]),
+        "best_actions": best,
+        "env_steps": calls["solutions"] * t,
+    }
+
+
+def _fmt(x, spec):
+    return "-" if x is None else format(x, spec)
+
+
+def run(args: argparse.Namespace) -> int:
+    import jax
+    import jax.numpy as jnp
+    import numpy as np
+
+    from ..cli.common import env_from_args
+    from ..env import predicted_detection_of_plan, rollout
+    from ..planners.ga import GAConfig
+
+    params, _ = env_from_args(args)
+    if args.seeds < 1:
+        raise ValueError(f"--seeds: must be >= 1, got {args.seeds}")
+    config = GAConfig(iterations=args.generations, population=args.population, parents=args.parents,
+                      elites=args.elites, mutation_rate=args.mutation_rate)
+    if any(m.startswith("pygad") for m in args.modes):
+        _pygad()  # fail before any work if it is missing
+    seeds = [args.seed + i for i in range(args.seeds)]
+    score = jax.jit(lambda a: (jnp.sum(rollout(params, a).reward), predicted_detection_of_plan(params, a)))
+
+    rows = []
+    fns = None
+    for mode in args.modes:
+        per_seed = []
+        compiled = None
+        compile_s = None
+        for s in seeds:
+            if mode == "jax":
+                compiled, r = _measure_jax(params, config, s, compiled)
+                compile_s = r["compile_s"] if compile_s is None else compile_s
+            else:
+                if fns is None:
+                    t0 = time.perf_counter()
+                    fns = _fitness_fns(params, config.population)
+                    fit_compile_s = time.perf_counter() - t0
+                compile_s = fit_compile_s
+                r = _measure_pygad(params, config, s, mode == "pygad_batch", fns)
+            j, p = score(jnp.asarray(r.pop("best_actions")))
+            r["rescored_fitness"] = float(j)
+            r["detection_prob_predicted"] = float(p)
+            r["env_steps_per_s"] = r["env_steps"] / r["wall_s"]
+            per_seed.append(r)
+            print(f"  {mode:12s} seed {s}: best J {r['best_fitness']:.3f} (rollout {float(j):.3f}), "
+                  f"P_pred {float(p):.4f}, wall {r['wall_s']:.2f} s", flush=True)
+        med = lambda k: statistics.median(x[k] for x in per_seed)  # noqa: E731
+        rows.append({
+            "mode": mode,
+            "wall_s": med("wall_s"),
+            "compile_s": compile_s,
+            "best_fitness": med("best_fitness"),
+            "detection_prob_predicted": med("detection_prob_predicted"),
+            "env_steps": med("env_steps"),
+            "env_steps_per_s": med("env_steps_per_s"),
+            "per_seed": per_seed,
+        })
+
+    base = next((r["wall_s"] for r in rows if r["mode"] == "pygad"), None)
+    print(f"\nbench ga: preset {args.preset}, {params.height}x{params.width}, {params.num_uavs} UAVs, "
+          f"T={params.max_steps}; population {config.population}, {config.iterations} generations, "
+          f"{config.parents} parents, {config.elites} elites, mutation {config.mutation_rate}; "
+          f"median over {len(seeds)} seeds; device {jax.devices()[0]}")
+    hdr = f"{'mode':12s} {'wall_s':>9s} {'compile_s':>9s} {'speedup':>8s} {'best_J':>8s} {'P_pred':>7s} {'steps/s':>10s}"
+    print(hdr)
+    print("-" * len(hdr))
+    for r in rows:
+        sp = base / r["wall_s"] if base else None
+        print(f"{r['mode']:12s} {r['wall_s']:9.2f} {_fmt(r['compile_s'], '9.2f')} {_fmt(sp, '7.1f') + 'x' if sp else '       -'} "
+              f"{r['best_fitness']:8.3f} {r['detection_prob_predicted']:7.4f} {r['env_steps_per_s']:10.3g}")
+    out = {
+        "bench": "ga",
+        "preset": args.preset,
+        "env": params.to_dict(),
+        "ga": config.to_dict(),
+        "seeds": seeds,
+        "device": str(jax.devices()[0]),
+        "jax_version": jax.__version__,
+        "pygad_version": _pygad_version(),
+        "cpu_count": os.cpu_count(),
+        "rows": rows,
+    }
+    if args.json:
+        os.makedirs(os.path.dirname(os.path.abspath(args.json)), exist_ok=True)
+        with open(args.json, "w") as f:
+            json.dump(out, f, indent=2, default=lambda o: o.tolist() if hasattr(o, "tolist") else str(o))
+        print(f"wrote {args.json}")
+    del np
+    return 0
+
+
+def _pygad_version():
+    try:
+        import pygad
+
+        return pygad.__version__
+    except ImportError:
+        return None
