@@ -146,9 +146,9 @@ def test_separation_counts_brute_force(pos, min_sep):
 
 
 # ---------------------------------------------------------------------------------- edge case
-@pytest.mark.xfail(reason="p_detect=1 with the whole mass under a footprint: 1 - up = 0, the exact "
-                   "update divides 0 by 0 (DESIGN.md does not say what to do); reported", strict=False)
 def test_certain_detection_stays_finite():
+    """p_detect=1 with the whole mass under a footprint: detection is certain (up = 1), and the
+    undefined no-detection posterior keeps the unscanned map instead of 0 / 0."""
     params = EnvParams(height=5, width=5, num_uavs=1, sensor_radius=1, min_separation=0, p_detect=1.0,
                        target_start=(2, 2), uav_starts=((2, 1),), uav_headings=(0,))
     tpm, _, _ = episode(params, jnp.ones((3, 1), jnp.int32))

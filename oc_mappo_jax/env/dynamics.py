@@ -133,9 +133,14 @@ def scan_update(tpm: jax.Array, off_mass: jax.Array, pos: jax.Array, params: Env
         partial = jnp.cumprod(1.0 - p * masks, axis=0)  # [U, H, W]
         z = jnp.sum(tpm * partial, axis=(1, 2)) + off_mass  # mass left after UAV u
         z_all = jnp.concatenate([(jnp.sum(tpm) + off_mass)[None], z])  # z_0 .. z_U
-        up = (z_all[:-1] - z_all[1:]) / z_all[:-1]
-        new = tpm * partial[-1] / z_all[-1]
-        return new, off_mass / z_all[-1], up
+        # With p = 1 a footprint can cover all the mass (z = 0: detection is certain); the
+        # no-detection posterior is then undefined, so keep the unscanned map rather than 0 / 0.
+        prev, last = z_all[:-1], z_all[-1]
+        up = jnp.where(prev > 0, (prev - z_all[1:]) / jnp.where(prev > 0, prev, 1.0), 1.0)
+        ok = last > 0
+        safe = jnp.where(ok, last, 1.0)
+        new = jnp.where(ok, tpm * partial[-1] / safe, tpm)
+        return new, jnp.where(ok, off_mass / safe, off_mass), up
     if params.bayes == "paper":
         # The per-cell formula as printed (paper Eq. 2), applied once per scanning UAV, no
         # renormalisation: an approximation whose error the experiments measure.

@@ -110,9 +110,11 @@ class EnvParams:
 
 
 def _is_concrete(x) -> bool:
+    """A value a user handed us (strings included: they are wrong and must be reported), as
+    opposed to a tracer or placeholder JAX puts in while it unflattens."""
     if isinstance(x, jax.core.Tracer):
         return False
-    return isinstance(x, (int, float, bool, np.ndarray, np.number, np.bool_, jax.Array))
+    return isinstance(x, (int, float, bool, str, np.ndarray, np.number, np.bool_, np.str_, jax.Array))
 
 
 def _err(field: str, msg: str) -> ValueError:
