@@ -81,3 +81,29 @@ def to_host(figures: dict) -> dict:
         a = np.asarray(v)
         out[k] = float(a) if a.ndim == 0 else a.tolist()
     return out
+
+
+def evaluate_to_dir(out, params: EnvParams, target_spread: int, deterministic, stochastic, *, num_scenarios: int,
+                    num_walks: int, key: jax.Array, title: str, write_files: bool = True) -> dict:
+    """Evaluate a deterministic policy (and optionally its stochastic twin) and write plan.json and
+    tracks.png for the first (nominal) scenario into `out`. -> summary figures (the deterministic
+    ones at top level, the stochastic ones under "stochastic")."""
+    from pathlib import Path
+
+    from . import runs
+    from .plotting import plot_tracks
+
+    evaluator = make_evaluator(params, num_scenarios, num_walks, target_spread)
+    det, actions, traj, scen = jax.jit(lambda k: evaluator(deterministic, k))(key)
+    det = to_host(det)
+    summary = {k: v for k, v in det.items() if not k.startswith("per_scenario")}
+    summary["num_scenarios"], summary["num_walks"] = num_scenarios, num_walks
+    if stochastic is not None:
+        sto = to_host(jax.jit(lambda k: evaluator(stochastic, k))(key)[0])
+        summary["stochastic"] = {k: v for k, v in sto.items() if not k.startswith("per_scenario")}
+    if write_files:
+        p0 = float(det["per_scenario_predicted"][0])
+        host = jax.tree.map(lambda x: np.asarray(x).tolist() if np.ndim(x) else np.asarray(x).item(), scen)
+        runs.write_plan(out, host, np.asarray(actions), p0)
+        plot_tracks(Path(out) / "tracks.png", host, traj, f"{title}, predicted P = {p0:.3f}")
+    return summary

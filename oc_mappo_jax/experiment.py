@@ -20,7 +20,7 @@ from . import runs
 from .agents.config import TrainConfig
 from .agents.mappo import make_trainer
 from .checkpoint import Checkpoints
-from .evaluate import actor_policy, make_evaluator, to_host
+from .evaluate import actor_policy, evaluate_to_dir, make_evaluator
 
 
 class Progress:
@@ -139,31 +139,17 @@ def train_run(config: TrainConfig | None, out: str | Path, seed: int = 0, resume
 
 
 def report(config: TrainConfig, trainer, rs, out: Path, seed: int) -> dict:
-    """Evaluate every seed's actor (argmax and sampled), write plan.json and tracks.png for seed 0.
+    """Evaluate every seed's actor (argmax and sampled); plan.json and tracks.png for seed 0.
     -> summary figures (seed 0 at top level, every seed under per_seed)."""
-    from .plotting import plot_tracks
-
-    evaluator = make_evaluator(config.env, config.eval_envs, config.eval_walks, config.target_spread)
-    key = jax.random.PRNGKey(seed + 2)
     per_seed = []
     for i in range(config.num_seeds):
         ap = _take_seed(rs.actor_params, i)
-        det, actions, traj, scen = jax.jit(lambda k: evaluator(actor_policy(trainer.logits_fn, ap, True), k))(key)
-        sto, *_ = jax.jit(lambda k: evaluator(actor_policy(trainer.logits_fn, ap, False), k))(key)
-        fig = {k: v for k, v in to_host(det).items() if not k.startswith("per_scenario")}
-        fig["stochastic"] = {k: v for k, v in to_host(sto).items() if not k.startswith("per_scenario")}
-        per_seed.append(fig)
-        if i == 0:
-            p0 = float(to_host(det)["per_scenario_predicted"][0])
-            runs.write_plan(out, _host_params(scen), np.asarray(actions), p0)
-            plot_tracks(out / "tracks.png", _host_params(scen), traj,
-                        f"OC-MAPPO (argmax), predicted P = {p0:.3f}")
+        per_seed.append(evaluate_to_dir(
+            out, config.env, config.target_spread,
+            actor_policy(trainer.logits_fn, ap, True), actor_policy(trainer.logits_fn, ap, False),
+            num_scenarios=config.eval_envs, num_walks=config.eval_walks, key=jax.random.PRNGKey(seed + 2),
+            title=f"OC-MAPPO ({config.preset}, argmax)", write_files=(i == 0)))
     summary = dict(per_seed[0])
     summary["per_seed"] = per_seed
-    summary["policy"] = "mappo"
+    summary["policy"] = config.algo
     return summary
-
-
-def _host_params(p):
-    """EnvParams with host (numpy) leaves, for JSON and plotting."""
-    return jax.tree.map(lambda x: np.asarray(x).tolist() if np.ndim(x) else np.asarray(x).item(), p)

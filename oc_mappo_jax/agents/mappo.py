@@ -55,6 +55,22 @@ class Transition(NamedTuple):
     next_value: jax.Array  # V of the pre-reset next state (used where truncated)
 
 
+def clipped_surrogate(logp, logp_old, adv, clip_eps, ratio_mode):
+    """PPO's clipped policy loss. logp, logp_old [B, U]; adv [B] (the team advantage).
+
+    joint (paper Eq. 14): one ratio per sample, the product over UAVs of the per-UAV ratios,
+    i.e. exp of the summed log-ratio. per_agent: one ratio per UAV, each with the team advantage.
+    -> (loss, ratio, log_ratio)."""
+    diff = logp - logp_old
+    if ratio_mode == "joint":
+        log_ratio, a = jnp.sum(diff, -1), adv
+    else:
+        log_ratio, a = diff, adv[:, None]
+    ratio = jnp.exp(log_ratio)
+    clipped = jnp.clip(ratio, 1 - clip_eps, 1 + clip_eps)
+    return -jnp.mean(jnp.minimum(ratio * a, clipped * a)), ratio, log_ratio
+
+
 def networks(config: TrainConfig):
     kw = dict(features=config.conv_features, patches=config.conv_patches, hidden=config.hidden,
               activation=config.activation)
@@ -161,14 +177,7 @@ def make_trainer(config: TrainConfig) -> Trainer:
         logp = jnp.take_along_axis(logp_all, batch.actions[..., None], -1)[..., 0]  # [B, U]
         probs = jnp.exp(logp_all)
         entropy = -jnp.sum(jnp.where(probs > 0, probs * logp_all, 0.0), -1)  # [B, U]
-        diff = logp - batch.logp
-        if config.ratio == "joint":  # paper Eq. 14: product of per-UAV ratios
-            log_ratio, a = jnp.sum(diff, -1), adv
-        else:
-            log_ratio, a = diff, adv[:, None]
-        ratio = jnp.exp(log_ratio)
-        clipped = jnp.clip(ratio, 1 - config.clip_eps, 1 + config.clip_eps)
-        pg = -jnp.mean(jnp.minimum(ratio * a, clipped * a))
+        pg, ratio, log_ratio = clipped_surrogate(logp, batch.logp, adv, config.clip_eps, config.ratio)
         ent = jnp.mean(entropy)
         aux = {
             "entropy": ent,

@@ -1,0 +1,83 @@
+"""`oc-mappo eval`: evaluate the last checkpoint of a training run (--run DIR) or a classic
+planner (--policy random|lawnmower|greedy) over a batch of scenarios."""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+import jax
+
+from .. import runs
+from .common import add_common_args, env_from_args
+
+
+def register(sub) -> None:
+    p = sub.add_parser("eval", help="evaluate a trained run or a classic planner", description=__doc__,
+                       formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    src = p.add_mutually_exclusive_group(required=True)
+    src.add_argument("--run", metavar="TRAIN_DIR", help="training run directory (its last checkpoint)")
+    src.add_argument("--policy", choices=("random", "lawnmower", "greedy"), help="classic planner")
+    add_common_args(p)
+    p.add_argument("--num-scenarios", type=int, default=64, help="scenarios evaluated")
+    p.add_argument("--num-walks", type=int, default=1000, help="Monte Carlo target walks per scenario")
+    p.add_argument("--lookahead", type=int, default=3, help="greedy planner: steps looked ahead")
+    p.set_defaults(func=run)
+
+
+def _load_run(run_dir: Path):
+    from ..agents.config import TrainConfig
+    from ..agents.mappo import make_trainer
+    from ..checkpoint import Checkpoints
+
+    if not (run_dir / "config.json").is_file():
+        raise ValueError(f"--run {run_dir}: no config.json; not a training run directory")
+    saved = runs.read_json(run_dir / "config.json")
+    config = TrainConfig.from_dict(saved["train"])
+    if config.algo != "mappo":
+        raise ValueError(f"--run {run_dir}: algo {config.algo!r} runs are evaluated by their own train command")
+    trainer = make_trainer(config)
+    like = trainer.init_seeds(jax.random.split(jax.random.PRNGKey(0), config.num_seeds))
+    ckpt = Checkpoints(run_dir / "checkpoints")
+    try:
+        rs, meta = ckpt.restore(like)
+    finally:
+        ckpt.close()
+    return config, trainer, rs, meta
+
+
+def run(args) -> int:
+    from ..evaluate import actor_policy, evaluate_to_dir
+
+    if args.num_scenarios < 1 or args.num_walks < 1:
+        raise ValueError("--num-scenarios / --num-walks: must be >= 1")
+    t0 = time.perf_counter()
+    if args.run:
+        config, trainer, rs, meta = _load_run(Path(args.run))
+        params, spread = config.env, config.target_spread
+        ap = jax.tree.map(lambda x: x[0], rs.actor_params)
+        det, sto = actor_policy(trainer.logits_fn, ap, True), actor_policy(trainer.logits_fn, ap, False)
+        title, what = f"OC-MAPPO from {args.run} (argmax)", {"run": str(args.run), "update": meta["update"]}
+    else:
+        from ..planners.classic import get_policy
+
+        params, spread = env_from_args(args)
+        kw = {"k": args.lookahead} if args.policy == "greedy" else {}
+        det = get_policy(args.policy, params, **kw)
+        sto = None
+        title, what = f"{args.policy} planner", {"policy": args.policy}
+    out = runs.prepare_out_dir(args.out)
+    runs.write_json(out / "config.json", {"eval": what, "env": params.to_dict(), "target_spread": spread,
+                                          "num_scenarios": args.num_scenarios, "num_walks": args.num_walks,
+                                          "seed": args.seed})
+    summary = evaluate_to_dir(out, params, spread, det, sto, num_scenarios=args.num_scenarios,
+                              num_walks=args.num_walks, key=jax.random.PRNGKey(args.seed), title=title)
+    wall = time.perf_counter() - t0
+    env_steps = args.num_scenarios * params.max_steps * (2 if sto is not None else 1)
+    summary.update(what, wall_s=wall, env_steps=env_steps, env_steps_per_s=env_steps / wall)
+    runs.write_json(out / "summary.json", summary)
+    print(f"{title}: predicted {summary['detection_prob_predicted']:.3f}, Monte Carlo "
+          f"{summary['detection_prob_monte_carlo']:.3f} +- {summary['stderr']:.3f}, "
+          f"separation violations {summary['separation_violations']:.2f} -> {out}")
+    return 0

@@ -1,0 +1,104 @@
+"""The fused MAPPO trainer: ratio maths, masking, data order, learning, seeds."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from oc_mappo_jax.agents.config import TrainConfig, default_config
+from oc_mappo_jax.agents.mappo import _state_of, clipped_surrogate, make_train, make_trainer
+from oc_mappo_jax.env import EnvParams, available_actions
+from oc_mappo_jax.evaluate import actor_policy, make_evaluator
+from oc_mappo_jax.planners.classic import get_policy
+
+TINY_ENV = EnvParams(height=8, width=8, num_uavs=2, max_steps=8, target_start=(5, 5), time_since_lost=1,
+                     uav_starts=((0, 0), (0, 2)), uav_headings=(1, 1))
+
+
+def tiny_config(**kw):
+    base = dict(env=TINY_ENV, preset="tiny", num_envs=6, rollout_steps=10, num_updates=2, num_minibatches=2,
+                conv_features=(8, 8), conv_patches=(2, 2), hidden=32, log_every=1, eval_envs=4, eval_walks=50)
+    base.update(kw)
+    return TrainConfig(**base)
+
+
+def test_joint_ratio_is_product_of_per_uav_ratios():
+    rng = np.random.default_rng(1)
+    logp, logp_old = (jnp.asarray(rng.normal(size=(7, 3)) * 0.1) for _ in range(2))
+    adv = jnp.asarray(rng.normal(size=7))
+    _, ratio, _ = clipped_surrogate(logp, logp_old, adv, 0.2, "joint")
+    per_uav = np.exp(np.asarray(logp) - np.asarray(logp_old))
+    np.testing.assert_allclose(np.asarray(ratio), per_uav.prod(-1), rtol=1e-5)
+    _, ratio_pa, _ = clipped_surrogate(logp, logp_old, adv, 0.2, "per_agent")
+    np.testing.assert_allclose(np.asarray(ratio_pa), per_uav, rtol=1e-5)
+    # the clipped objective by hand, joint mode
+    r, a = per_uav.prod(-1), np.asarray(adv)
+    expect = -np.mean(np.minimum(r * a, np.clip(r, 0.8, 1.2) * a))
+    loss, _, _ = clipped_surrogate(logp, logp_old, adv, 0.2, "joint")
+    assert float(loss) == pytest.approx(expect, rel=1e-5)
+
+
+@pytest.fixture(scope="module")
+def collected():
+    config = tiny_config()
+    trainer = make_trainer(config)
+    rs = trainer.init(jax.random.PRNGKey(0))
+    rs, data, (traj, stats) = jax.jit(trainer.collect)(rs)
+    return config, trainer, rs, data, traj
+
+
+def test_masked_actions_are_never_sampled(collected):
+    config, _, _, (batch, _, _), _ = collected
+    state = _state_of(batch)
+    avail = jax.vmap(lambda s: available_actions(s, config.env))(state)  # [B, U, 3]
+    taken = np.take_along_axis(np.asarray(avail), np.asarray(batch.actions)[..., None], -1)
+    assert taken.all()
+    assert not np.asarray(avail).all(), "the tiny grid must have unavailable actions for this test to bite"
+
+
+def test_stored_logp_and_values_match_recomputation_in_loss_order(collected):
+    """The flattened [T*N] batch the loss sees lines up env by env, UAV by UAV, with the rollout."""
+    _, trainer, rs, (batch, adv, ret), traj = collected
+    state = _state_of(batch)
+    lg = jax.vmap(trainer.logits_fn, (None, 0))(rs.actor_params, state)
+    logp = jnp.take_along_axis(jax.nn.log_softmax(lg), batch.actions[..., None], -1)[..., 0]
+    np.testing.assert_allclose(np.asarray(logp), np.asarray(batch.logp), rtol=1e-5, atol=1e-5)
+    v = jax.vmap(trainer.value_fn, (None, 0))(rs.critic_params, state)
+    np.testing.assert_allclose(np.asarray(v), np.asarray(batch.value), rtol=1e-5, atol=1e-5)
+    # and the flattening is step-major: sample i*N + e is step i of env e
+    n = traj.pos.shape[1]
+    np.testing.assert_array_equal(np.asarray(batch.pos[3 * n + 2]), np.asarray(traj.pos[3, 2]))
+    np.testing.assert_allclose(np.asarray(ret - adv), np.asarray(batch.value), rtol=1e-5, atol=1e-5)
+
+
+def test_vmapped_seeds_equal_separate_runs():
+    config = tiny_config()
+    train = jax.jit(make_train(config))
+    keys = jax.random.split(jax.random.PRNGKey(3), 2)
+    rs_v, m_v = jax.jit(jax.vmap(make_train(config)))(keys)
+    for i, k in enumerate(keys):
+        rs_i, m_i = train(k)
+        for a, b in zip(jax.tree.leaves(rs_i.actor_params), jax.tree.leaves(rs_v.actor_params)):
+            np.testing.assert_allclose(np.asarray(a), np.asarray(b[i]), rtol=1e-4, atol=1e-6)
+        np.testing.assert_allclose(np.asarray(m_i["episode_return"]), np.asarray(m_v["episode_return"][i]),
+                                   rtol=1e-4, atol=1e-5)
+    # different seeds really differ
+    assert not np.allclose(np.asarray(m_v["actor_loss"][0]), np.asarray(m_v["actor_loss"][1]))
+
+
+@pytest.mark.slow
+def test_trains_past_random_on_quick_preset():
+    """Measured: random ~0.45 predicted detection on `quick`, 20 updates of this config ~0.76 (argmax);
+    the sampled policy's training curve rose from ~0.44 to ~0.52."""
+    config = default_config("quick", num_envs=32, rollout_steps=48, num_updates=20, eval_envs=16)
+    rs, metrics = jax.jit(make_train(config))(jax.random.PRNGKey(0))
+    trainer = make_trainer(config)
+    evaluate = make_evaluator(config.env, 16, 10, 0)
+    trained, *_ = jax.jit(lambda k: evaluate(actor_policy(trainer.logits_fn, rs.actor_params, True), k,
+                                             with_mc=False))(jax.random.PRNGKey(1))
+    rand, *_ = jax.jit(lambda k: evaluate(get_policy("random", config.env), k, with_mc=False))(jax.random.PRNGKey(1))
+    p_trained, p_random = float(trained["detection_prob_predicted"]), float(rand["detection_prob_predicted"])
+    print(f"quick preset: trained {p_trained:.3f} vs random {p_random:.3f}")
+    assert p_trained > p_random + 0.15
+    curve = np.asarray(metrics["detection_prob_predicted"])
+    assert curve[-5:].mean() > curve[:5].mean() + 0.03  # the training curve rises
