@@ -83,23 +83,26 @@ def to_host(figures: dict) -> dict:
     return out
 
 
-def evaluate_to_dir(out, params: EnvParams, target_spread: int, deterministic, stochastic, *, num_scenarios: int,
-                    num_walks: int, key: jax.Array, title: str, write_files: bool = True) -> dict:
-    """Evaluate a deterministic policy (and optionally its stochastic twin) and write plan.json and
-    tracks.png for the first (nominal) scenario into `out`. -> summary figures (the deterministic
-    ones at top level, the stochastic ones under "stochastic")."""
+def evaluate_to_dir(out, params: EnvParams, target_spread: int, make_policy, policy_args=None, *,
+                    stochastic: bool = False, num_scenarios: int, num_walks: int, key: jax.Array, title: str,
+                    write_files: bool = True) -> dict:
+    """Evaluate `make_policy(policy_args, deterministic=True)` (and, with stochastic=True, its
+    sampling twin) and write plan.json and tracks.png for the first (nominal) scenario into `out`.
+    policy_args (e.g. network params) are jit arguments, not baked-in constants, so one compile
+    serves every seed. -> summary figures (deterministic at top level, sampled under "stochastic")."""
     from pathlib import Path
 
     from . import runs
     from .plotting import plot_tracks
 
     evaluator = make_evaluator(params, num_scenarios, num_walks, target_spread)
-    det, actions, traj, scen = jax.jit(lambda k: evaluator(deterministic, k))(key)
+    run = jax.jit(lambda a, k, det: evaluator(make_policy(a, det), k), static_argnums=2)
+    det, actions, traj, scen = run(policy_args, key, True)
     det = to_host(det)
     summary = {k: v for k, v in det.items() if not k.startswith("per_scenario")}
     summary["num_scenarios"], summary["num_walks"] = num_scenarios, num_walks
-    if stochastic is not None:
-        sto = to_host(jax.jit(lambda k: evaluator(stochastic, k))(key)[0])
+    if stochastic:
+        sto = to_host(run(policy_args, key, False)[0])
         summary["stochastic"] = {k: v for k, v in sto.items() if not k.startswith("per_scenario")}
     if write_files:
         p0 = float(det["per_scenario_predicted"][0])

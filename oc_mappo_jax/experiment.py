@@ -145,9 +145,8 @@ def report(config: TrainConfig, trainer, rs, out: Path, seed: int) -> dict:
     for i in range(config.num_seeds):
         ap = _take_seed(rs.actor_params, i)
         per_seed.append(evaluate_to_dir(
-            out, config.env, config.target_spread,
-            actor_policy(trainer.logits_fn, ap, True), actor_policy(trainer.logits_fn, ap, False),
-            num_scenarios=config.eval_envs, num_walks=config.eval_walks, key=jax.random.PRNGKey(seed + 2),
+            out, config.env, config.target_spread, lambda a, det: actor_policy(trainer.logits_fn, a, det), ap,
+            stochastic=True, num_scenarios=config.eval_envs, num_walks=config.eval_walks, key=jax.random.PRNGKey(seed + 2),
             title=f"OC-MAPPO ({config.preset}, argmax)", write_files=(i == 0)))
     summary = dict(per_seed[0])
     summary["per_seed"] = per_seed

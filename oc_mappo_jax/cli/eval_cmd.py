@@ -57,24 +57,24 @@ def run(args) -> int:
         config, trainer, rs, meta = _load_run(Path(args.run))
         params, spread = config.env, config.target_spread
         ap = jax.tree.map(lambda x: x[0], rs.actor_params)
-        det, sto = actor_policy(trainer.logits_fn, ap, True), actor_policy(trainer.logits_fn, ap, False)
+        make, args_, sto = (lambda a, det: actor_policy(trainer.logits_fn, a, det)), ap, True
         title, what = f"OC-MAPPO from {args.run} (argmax)", {"run": str(args.run), "update": meta["update"]}
     else:
         from ..planners.classic import get_policy
 
         params, spread = env_from_args(args)
         kw = {"k": args.lookahead} if args.policy == "greedy" else {}
-        det = get_policy(args.policy, params, **kw)
-        sto = None
+        policy = get_policy(args.policy, params, **kw)
+        make, args_, sto = (lambda a, det: policy), None, False
         title, what = f"{args.policy} planner", {"policy": args.policy}
     out = runs.prepare_out_dir(args.out)
     runs.write_json(out / "config.json", {"eval": what, "env": params.to_dict(), "target_spread": spread,
                                           "num_scenarios": args.num_scenarios, "num_walks": args.num_walks,
                                           "seed": args.seed})
-    summary = evaluate_to_dir(out, params, spread, det, sto, num_scenarios=args.num_scenarios,
+    summary = evaluate_to_dir(out, params, spread, make, args_, stochastic=sto, num_scenarios=args.num_scenarios,
                               num_walks=args.num_walks, key=jax.random.PRNGKey(args.seed), title=title)
     wall = time.perf_counter() - t0
-    env_steps = args.num_scenarios * params.max_steps * (2 if sto is not None else 1)
+    env_steps = args.num_scenarios * params.max_steps * (2 if sto else 1)
     summary.update(what, wall_s=wall, env_steps=env_steps, env_steps_per_s=env_steps / wall)
     runs.write_json(out / "summary.json", summary)
     print(f"{title}: predicted {summary['detection_prob_predicted']:.3f}, Monte Carlo "

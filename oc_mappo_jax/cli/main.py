@@ -30,6 +30,9 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    from .. import compile_cache
+
+    compile_cache.enable()
     try:
         rc = args.func(args)
     except ValueError as e:

@@ -1,0 +1,111 @@
+"""Experiment mode and the train/eval CLI: run directories, resume, clear errors."""
+
+import dataclasses
+import json
+
+import numpy as np
+import pytest
+
+from oc_mappo_jax import runs
+from oc_mappo_jax.agents.config import TrainConfig
+from oc_mappo_jax.cli.main import main
+from oc_mappo_jax.experiment import train_run
+
+from test_mappo import tiny_config
+
+TINY_FLAGS = ["--height", "8", "--width", "8", "--num-uavs", "2", "--uav-starts", "0,0;0,2", "--uav-headings", "1,1",
+              "--target-start", "5,5", "--max-steps", "8", "--num-envs", "4", "--rollout-steps", "8",
+              "--num-minibatches", "2", "--conv-features", "8,8", "--conv-patches", "2,2", "--hidden", "16",
+              "--eval-envs", "2", "--eval-walks", "20", "--log-every", "1", "--no-progress"]
+
+
+def _records(path):
+    drop = {"wall_s", "env_steps_per_s"}
+    return [{k: v for k, v in r.items() if k not in drop} for r in runs.MetricsLog(path).read()]
+
+
+def test_resume_ends_where_an_uninterrupted_run_ends(tmp_path):
+    config = tiny_config(num_updates=4, log_every=2)
+    full = train_run(config, tmp_path / "full", seed=5, progress=False)
+    assert train_run(config, tmp_path / "cut", seed=5, progress=False, stop_after=2) == {}
+    assert not runs.is_complete(tmp_path / "cut")  # a stopped run does not look finished
+    resumed = train_run(None, tmp_path / "cut", resume=True, progress=False)
+    for key in ("detection_prob_predicted", "detection_prob_monte_carlo", "separation_violations"):
+        assert resumed[key] == pytest.approx(full[key], abs=1e-6)
+    assert _records(tmp_path / "cut" / "metrics.jsonl") == _records(tmp_path / "full" / "metrics.jsonl")
+    plan_a = runs.read_json(tmp_path / "full" / "plan.json")
+    plan_b = runs.read_json(tmp_path / "cut" / "plan.json")
+    assert plan_a["actions"] == plan_b["actions"]
+
+
+def test_train_cli_writes_a_complete_run_directory(tmp_path, capsys):
+    out = tmp_path / "run"
+    assert main(["train", *TINY_FLAGS, "--num-updates", "2", "--num-seeds", "2", "--out", str(out)]) == 0
+    for name in ("config.json", "metrics.jsonl", "summary.json", "plan.json", "tracks.png"):
+        assert (out / name).is_file(), name
+    summary = runs.read_json(out / "summary.json")
+    for key in ("detection_prob_predicted", "detection_prob_monte_carlo", "stderr", "separation_violations",
+                "wall_s", "env_steps", "env_steps_per_s"):
+        assert key in summary
+    assert len(summary["per_seed"]) == 2
+    assert 0.0 <= summary["detection_prob_monte_carlo"] <= 1.0
+    rec = runs.MetricsLog(out / "metrics.jsonl").read()
+    assert [r["update"] for r in rec] == [0, 1] and len(rec[0]["entropy"]) == 2  # per seed
+    config = TrainConfig.from_dict(runs.read_json(out / "config.json")["train"])
+    assert config.num_seeds == 2 and config.env.height == 8
+    plan = runs.read_json(out / "plan.json")
+    assert np.asarray(plan["actions"]).shape == (8, 2)
+
+    # eval of the run's last checkpoint reproduces the train-time deterministic figure
+    ev = tmp_path / "eval"
+    assert main(["eval", "--run", str(out), "--out", str(ev), "--num-scenarios", "2", "--num-walks", "20"]) == 0
+    assert runs.read_json(ev / "plan.json")["actions"] == plan["actions"]
+
+
+def test_cli_errors_are_clear(tmp_path, capsys):
+    with pytest.raises(SystemExit) as e:
+        main(["train", "--no-such-option", "1", "--out", str(tmp_path / "x")])
+    assert e.value.code == 2 and "--no-such-option" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(["train", "--num-envs", "many", "--out", str(tmp_path / "x")])
+    assert "--num-envs" in capsys.readouterr().err
+
+    assert main(["train", "--num-envs", "0", "--out", str(tmp_path / "x")]) == 2
+    assert "num_envs" in capsys.readouterr().err
+    assert main(["train", "--p-detect", "1.5", "--out", str(tmp_path / "x")]) == 2
+    assert "p_detect" in capsys.readouterr().err
+    assert main(["train", "--num-minibatches", "7", "--out", str(tmp_path / "x")]) == 2
+    assert "num_minibatches" in capsys.readouterr().err
+    assert not (tmp_path / "x").exists()  # nothing half-written
+
+    busy = tmp_path / "busy"
+    busy.mkdir()
+    (busy / "something").write_text("keep me")
+    assert main(["train", "--out", str(busy)]) == 2
+    assert "not empty" in capsys.readouterr().err
+    assert main(["eval", "--run", str(tmp_path / "nowhere"), "--out", str(tmp_path / "e")]) == 2
+    assert "config.json" in capsys.readouterr().err
+
+
+def test_resume_rejects_a_checkpoint_of_another_config(tmp_path, capsys):
+    config = tiny_config(num_updates=2, log_every=1)
+    train_run(config, tmp_path / "run", progress=False, stop_after=1)
+    cfg_path = tmp_path / "run" / "config.json"
+    saved = runs.read_json(cfg_path)
+    saved["train"]["hidden"] = 48  # other network shapes than the checkpoint holds
+    cfg_path.write_text(json.dumps(saved))
+    with pytest.raises(ValueError, match="does not match"):
+        train_run(None, tmp_path / "run", resume=True, progress=False)
+    with pytest.raises(ValueError, match="differ"):
+        train_run(dataclasses.replace(config, hidden=64), tmp_path / "run", resume=True, progress=False)
+
+
+def test_help_documents_every_option(capsys):
+    with pytest.raises(SystemExit):
+        main(["train", "--help"])
+    text = capsys.readouterr().out
+    for f in dataclasses.fields(TrainConfig):
+        if f.name not in ("env", "preset", "target_spread"):
+            assert "--" + f.name.replace("_", "-") in text, f.name
+    for flag in ("--preset", "--seed", "--out", "--resume", "--target-start", "--bayes"):
+        assert flag in text
