@@ -13,7 +13,8 @@ Rows, each over `--seeds` seeds (median reported, per-seed values in the JSON):
                the jitted single-plan rollout.
 - pygad_batch: PyGAD with fitness_batch_size = population: one call per batch of solutions, which
                calls the vmapped rollout (batches padded to a fixed size so nothing recompiles).
-Both PyGAD rows compile their jitted fitness before the clock starts. Fitness of PyGAD's best is
+Both PyGAD rows compile their jitted fitness before the clock starts; fitness_s is the time spent
+inside the fitness function (the rest of wall_s is PyGAD's own Python). Fitness of PyGAD's best is
 re-checked with rollout. env_steps counts the rollout steps the fitness calls simulated.
 """
 
@@ -107,23 +108,29 @@ def _measure_pygad(params, config, seed: int, batched_mode: bool, fns):
     pygad = _pygad()
     single, batched = fns
     t, u = params.max_steps, params.num_uavs
-    calls = {"solutions": 0}
+    calls = {"solutions": 0, "fitness_s": 0.0}
 
     if batched_mode:
         b = config.population
 
         def fitness_func(ga, solutions, idx):
+            t0 = time.perf_counter()
             sols = np.asarray(solutions, np.int32).reshape(-1, t, u)
             n = sols.shape[0]
             calls["solutions"] += n
             pad = np.zeros((b, t, u), np.int32)
             pad[:n] = sols
-            return np.asarray(batched(pad))[:n].tolist()
+            out = np.asarray(batched(pad))[:n].tolist()
+            calls["fitness_s"] += time.perf_counter() - t0
+            return out
     else:
 
         def fitness_func(ga, solution, idx):
+            t0 = time.perf_counter()
             calls["solutions"] += 1
-            return float(single(np.asarray(solution, np.int32).reshape(t, u)))
+            out = float(single(np.asarray(solution, np.int32).reshape(t, u)))
+            calls["fitness_s"] += time.perf_counter() - t0
+            return out
 
     ga = pygad.GA(
         num_generations=config.iterations,
@@ -152,6 +159,7 @@ def _measure_pygad(params, config, seed: int, batched_mode: bool, fns):
         "seed": seed,
         "wall_s": wall,
         "compile_s": None,
+        "fitness_s": calls["fitness_s"],  # time inside the fitness function; the rest is PyGAD
         "best_fitness": float(fit[i]),
         "best_actions": best,
         "env_steps": calls["solutions"] * t,
@@ -159,13 +167,12 @@ def _measure_pygad(params, config, seed: int, batched_mode: bool, fns):
 
 
 def _fmt(x, spec):
-    return "-" if x is None else format(x, spec)
+    return "-".rjust(int(spec.split(".")[0] or 0)) if x is None else format(x, spec)
 
 
 def run(args: argparse.Namespace) -> int:
     import jax
     import jax.numpy as jnp
-    import numpy as np
 
     from ..cli.common import env_from_args
     from ..env import predicted_detection_of_plan, rollout
@@ -210,6 +217,7 @@ def run(args: argparse.Namespace) -> int:
             "mode": mode,
             "wall_s": med("wall_s"),
             "compile_s": compile_s,
+            "fitness_s": med("fitness_s") if mode != "jax" else None,
             "best_fitness": med("best_fitness"),
             "detection_prob_predicted": med("detection_prob_predicted"),
             "env_steps": med("env_steps"),
@@ -222,12 +230,14 @@ def run(args: argparse.Namespace) -> int:
           f"T={params.max_steps}; population {config.population}, {config.iterations} generations, "
           f"{config.parents} parents, {config.elites} elites, mutation {config.mutation_rate}; "
           f"median over {len(seeds)} seeds; device {jax.devices()[0]}")
-    hdr = f"{'mode':12s} {'wall_s':>9s} {'compile_s':>9s} {'speedup':>8s} {'best_J':>8s} {'P_pred':>7s} {'steps/s':>10s}"
+    hdr = (f"{'mode':12s} {'wall_s':>9s} {'fitness_s':>9s} {'compile_s':>9s} {'speedup':>8s} {'best_J':>8s} "
+           f"{'P_pred':>7s} {'steps/s':>10s}")
     print(hdr)
     print("-" * len(hdr))
     for r in rows:
         sp = base / r["wall_s"] if base else None
-        print(f"{r['mode']:12s} {r['wall_s']:9.2f} {_fmt(r['compile_s'], '9.2f')} {_fmt(sp, '7.1f') + 'x' if sp else '       -'} "
+        print(f"{r['mode']:12s} {r['wall_s']:9.2f} {_fmt(r['fitness_s'], '9.2f')} {_fmt(r['compile_s'], '9.2f')} "
+              f"{_fmt(sp, '7.1f') + 'x' if sp else '       -'} "
               f"{r['best_fitness']:8.3f} {r['detection_prob_predicted']:7.4f} {r['env_steps_per_s']:10.3g}")
     out = {
         "bench": "ga",
@@ -246,7 +256,6 @@ def run(args: argparse.Namespace) -> int:
         with open(args.json, "w") as f:
             json.dump(out, f, indent=2, default=lambda o: o.tolist() if hasattr(o, "tolist") else str(o))
         print(f"wrote {args.json}")
-    del np
     return 0
 
 

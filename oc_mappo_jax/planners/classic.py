@@ -40,7 +40,9 @@ is swept east for even l, west for odd l. From (row, col, heading) the UAV deriv
 
 The action is the one whose new heading is angularly closest to the desired heading, among the
 available actions (ties: lowest action index). The geometry is designed for 45-degree turns
-(turn_steps = 1); with larger turns it is best effort, still never leaving the grid.
+(turn_steps = 1) and lanes >= 3 rows apart (sensor_radius >= 1); otherwise it is best effort,
+still never leaving the grid. After the first pass the cycle repeats lanes l*..last, so a strip
+with an odd number of lanes >= 3 re-sweeps its first lane only on the first pass.
 
 Greedy rule
 -----------
@@ -136,12 +138,10 @@ def lawnmower_desired_heading(state: EnvState, params: EnvParams) -> jax.Array:
     lo_np, cnt_np = lawnmower_strips(params)
     rank = _strip_rank(params)
     lo, cnt = jnp.asarray(lo_np)[rank], jnp.asarray(cnt_np)[rank]  # [U]
-    big = params.height + 10
 
     def one(pos, heading, lo, cnt):
         j = jnp.arange(n_all)
-        mine = (j >= lo) & (j < lo + cnt)
-        lanes = jnp.where(mine, lanes_all, big)  # this UAV's lanes, others pushed out of the way
+        mine = (j >= lo) & (j < lo + cnt)  # this UAV's lanes
         row, col = pos[0], pos[1]
         first = lanes_all[lo]
         last_i = cnt - 1
@@ -160,7 +160,6 @@ def lawnmower_desired_heading(state: EnvState, params: EnvParams) -> jax.Array:
         # l*: the lowest lane swept opposite to the last lane (0 if the strip has one lane)
         l_star = jnp.where(cnt == 1, 0, jnp.where(east(last_i), 1, 0))
         y_star = lanes_all[lo + l_star]
-        del lanes
 
         below = jnp.where(row == first - 1, diag_up(0), N)
         on_lane_sweep = jnp.where(near_end, jnp.where(li_c == last_i, S, N), along(li_c))
