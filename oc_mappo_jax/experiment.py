@@ -63,6 +63,8 @@ def train_run(config: TrainConfig | None, out: str | Path, seed: int = 0, resume
         stored = TrainConfig.from_dict(saved["train"])
         if config is not None and config != stored:
             raise ValueError(f"--resume {out}: the given options differ from the run's config.json")
+        if stored.algo != "mappo":
+            raise ValueError(f"--resume {out}: resuming is implemented for mappo runs, not {stored.algo!r}")
         config, seed = stored, saved["seed"]
         if runs.is_complete(out):
             raise ValueError(f"--resume {out}: the run is complete (summary.json exists)")
