@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import argparse
 import time
-from pathlib import Path
 
 import jax
 
@@ -26,27 +25,6 @@ def register(sub) -> None:
     p.set_defaults(func=run)
 
 
-def _load_run(run_dir: Path):
-    from ..agents.config import TrainConfig
-    from ..agents.mappo import make_trainer
-    from ..checkpoint import Checkpoints
-
-    if not (run_dir / "config.json").is_file():
-        raise ValueError(f"--run {run_dir}: no config.json; not a training run directory")
-    saved = runs.read_json(run_dir / "config.json")
-    config = TrainConfig.from_dict(saved["train"])
-    if config.algo != "mappo":
-        raise ValueError(f"--run {run_dir}: algo {config.algo!r} runs are evaluated by their own train command")
-    trainer = make_trainer(config)
-    like = trainer.init_seeds(jax.random.split(jax.random.PRNGKey(0), config.num_seeds))
-    ckpt = Checkpoints(run_dir / "checkpoints")
-    try:
-        rs, meta = ckpt.restore(like)
-    finally:
-        ckpt.close()
-    return config, trainer, rs, meta
-
-
 def run(args) -> int:
     from ..evaluate import actor_policy, evaluate_to_dir
 
@@ -54,11 +32,14 @@ def run(args) -> int:
         raise ValueError("--num-scenarios / --num-walks: must be >= 1")
     t0 = time.perf_counter()
     if args.run:
-        config, trainer, rs, meta = _load_run(Path(args.run))
+        from ..experiment import load_run
+
+        config, algo, state, meta = load_run(args.run)
         params, spread = config.env, config.target_spread
-        ap = jax.tree.map(lambda x: x[0], rs.actor_params)
-        make, args_, sto = (lambda a, det: actor_policy(trainer.logits_fn, a, det)), ap, True
-        title, what = f"OC-MAPPO from {args.run} (argmax)", {"run": str(args.run), "update": meta["update"]}
+        args_ = jax.tree.map(lambda x: x[0], algo.policy_params(state))  # seed 0
+        make, sto = (lambda a, det: actor_policy(algo.logits_fn, a, det)), algo.sampled_eval
+        title = f"{config.algo.upper()} from {args.run} (argmax)"
+        what = {"run": str(args.run), "update": meta["update"], "algo": config.algo}
     else:
         from ..planners.classic import get_policy
 

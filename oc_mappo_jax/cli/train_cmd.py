@@ -96,12 +96,7 @@ def run(args) -> int:
         if not args.out:
             raise ValueError("--out: required (the run directory to create)")
         config = config_from_args(args)
-        if config.algo == "d3qn":
-            from ..agents.d3qn_run import train_run as d3qn_run
-
-            summary = d3qn_run(config, args.out, seed=args.seed, progress=not args.no_progress)
-        else:
-            summary = train_run(config, args.out, seed=args.seed, progress=not args.no_progress)
+        summary = train_run(config, args.out, seed=args.seed, progress=not args.no_progress)
         out = args.out
     print(f"detection probability (argmax policy): predicted {summary['detection_prob_predicted']:.3f}, "
           f"Monte Carlo {summary['detection_prob_monte_carlo']:.3f} +- {summary['stderr']:.3f}; "
