@@ -462,8 +462,10 @@ def _print_flops(rows: list[dict], num_uavs: int) -> None:
         ps = row["flops_per_sample"]
         print(f"FLOPs, N={row['num_envs']} R={row['rollout_steps']} (minibatch {row['minibatch']}): "
               f"per sample actor fwd {ps['actor_fwd'] / m:.2f} M, critic fwd {ps['critic_fwd'] / m:.2f} M, "
-              f"actor fwd+bwd {ps['actor_fwd_bwd'] / m:.2f} M, critic fwd+bwd {ps['critic_fwd_bwd'] / m:.2f} M")
+              f"actor fwd+bwd {ps['actor_fwd_bwd'] / m:.2f} M, "
+              f"critic fwd+bwd {ps['critic_fwd_bwd'] / m:.2f} M")
         print(f"  per env-step of training {row['flops_per_env_step'] / m:.2f} MFLOP (rollout "
-              f"{row['flops_per_env_step_rollout'] / m:.2f} + learn {row['flops_per_env_step_learn'] / m:.2f}, "
+              f"{row['flops_per_env_step_rollout'] / m:.2f} + learn "
+              f"{row['flops_per_env_step_learn'] / m:.2f}, "
               f"{row['update_epochs']} epochs); per agent-step ({num_uavs} UAVs) "
               f"{row['flops_per_agent_step'] / m:.2f} MFLOP")
