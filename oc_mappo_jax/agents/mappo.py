@@ -117,6 +117,8 @@ class Trainer(NamedTuple):
     learn: Any  # (RunnerState, data) -> (RunnerState, aux)
     update: Any  # RunnerState -> (RunnerState, metrics)
     init_seeds: Any  # jitted: keys [K] -> RunnerState[K]
+    loss_actor: Any  # (actor_params, Transition batch, adv) -> (loss, aux)
+    loss_critic: Any  # (critic_params, Transition batch, returns) -> loss
     logits_fn: Any
     value_fn: Any
 
@@ -255,6 +257,8 @@ def make_trainer(config: TrainConfig) -> Trainer:
         learn=learn,
         update=update,
         init_seeds=jax.jit(jax.vmap(init)),
+        loss_actor=loss_actor,
+        loss_critic=loss_critic,
         logits_fn=logits_fn,
         value_fn=value_fn,
     )

@@ -152,7 +152,7 @@ def _network_fns(config, trainer):
     import jax
     import jax.numpy as jnp
 
-    from ..agents.mappo import _state_of, clipped_surrogate
+    from ..agents.mappo import _state_of
 
     logits_fn, value_fn = trainer.logits_fn, trainer.value_fn
     n, t_roll = config.num_envs, config.rollout_steps
@@ -165,22 +165,11 @@ def _network_fns(config, trainer):
     def critic_fwd(cp, tr):
         return jax.vmap(value_fn, (None, 0))(cp, _state_of(tr))  # [B]
 
-    def loss_actor(ap, tr, adv):
-        logp_all = jax.nn.log_softmax(actor_fwd(ap, tr))
-        logp = jnp.take_along_axis(logp_all, tr.actions[..., None], -1)[..., 0]
-        probs = jnp.exp(logp_all)
-        ent = jnp.mean(-jnp.sum(jnp.where(probs > 0, probs * logp_all, 0.0), -1))
-        pg, _, _ = clipped_surrogate(logp, tr.logp, adv, config.clip_eps, config.ratio)
-        return pg - config.ent_coef * ent
-
-    def loss_critic(cp, tr, ret):
-        return config.vf_coef * jnp.mean((critic_fwd(cp, tr) - ret) ** 2)
-
-    def actor_fwd_bwd(ap, tr, adv):
-        return jax.value_and_grad(loss_actor)(ap, tr, adv)
+    def actor_fwd_bwd(ap, tr, adv):  # the trainer's own losses, so the bench times what training runs
+        return jax.value_and_grad(lambda *a: trainer.loss_actor(*a)[0])(ap, tr, adv)
 
     def critic_fwd_bwd(cp, tr, ret):
-        return jax.value_and_grad(loss_critic)(cp, tr, ret)
+        return jax.value_and_grad(trainer.loss_critic)(cp, tr, ret)
 
     def sgd(p, g):
         return jax.tree.map(lambda a, b: a - lr * b, p, g)
