@@ -102,3 +102,14 @@ def test_trains_past_random_on_quick_preset():
     assert p_trained > p_random + 0.15
     curve = np.asarray(metrics["detection_prob_predicted"])
     assert curve[-5:].mean() > curve[:5].mean() + 0.03  # the training curve rises
+
+
+def test_sparse_reward_baseline_trains_end_to_end():
+    """reward_mode='sparse' (paper Fig. 6 baseline) is one flag: a hidden target, reward 1 on detection,
+    episodes that end early (terminated) and are not bootstrapped."""
+    env = TINY_ENV.replace(reward_mode="sparse", p_detect=1.0, target_start=(2, 2), time_since_lost=0)
+    config = tiny_config(env=env, num_updates=2)
+    rs, m = jax.jit(make_train(config))(jax.random.PRNGKey(0))
+    assert np.all(np.asarray(m["detection_rate_sampled"]) > 0)  # targets near the start get found
+    assert np.all(np.isfinite(np.asarray(m["actor_loss"])))
+    assert np.all(np.asarray(m["episode_return"]) <= 1.0)  # at most one unit of reward per episode
