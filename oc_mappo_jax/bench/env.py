@@ -65,13 +65,16 @@ def add_args(p: argparse.ArgumentParser) -> None:
     g.add_argument("--obs-num-envs", type=_ints_or_none, default=(768,),
                    help="batch sizes that also get the row with observations built ('none' for none; "
                         "default 768)")
+    g.add_argument("--prng", default="threefry2x32",
+                   choices=("threefry2x32", "philox2x32", "philox4x32", "rbg", "unsafe_rbg"),
+                   help="JAX PRNG implementation of the per-env keys (default: JAX's default, threefry2x32)")
     g.add_argument("--devices", type=int, default=1,
                    help="force this many XLA host devices and also measure the batch sharded over them")
     g.add_argument("--json", default="results/bench_env.json", help="where to write the results")
 
 
 # ----------------------------------------------------------------------------------------- JAX
-def _jax_runner(params, steps: int, with_obs: bool):
+def _jax_runner(params, steps: int, with_obs: bool, chunk: int = 0):
     """-> (init(key, n) -> carry, loop(carry) -> carry): `steps` env steps of a batch of envs."""
     import jax
     import jax.numpy as jnp
@@ -82,10 +85,14 @@ def _jax_runner(params, steps: int, with_obs: bool):
     u = params.num_uavs
 
     def policy(key, avail):
-        """Uniform among the available actions of each UAV: the k-th True of avail, k ~ U{0..n-1}."""
-        n = jnp.sum(avail, axis=-1)
+        """Uniform among the available actions of each UAV: the k-th True of avail, k ~ U{0..n-1}.
+        It ends in an argmax, as a network policy's sampling does: XLA materialises a reduction,
+        where an all-elementwise sampler would be fused into (recomputed by) every consumer of
+        the actions."""
+        a = avail.astype(jnp.int32)
+        n = a[:, 0] + a[:, 1] + a[:, 2]
         k = jnp.minimum((jax.random.uniform(key, (u,)) * n).astype(jnp.int32), n - 1)
-        rank = jnp.cumsum(avail, axis=-1) - 1
+        rank = jnp.stack([jnp.zeros_like(n), a[:, 0], a[:, 0] + a[:, 1]], axis=-1)  # of each action
         return jnp.argmax(avail & (rank == k[:, None]), axis=-1).astype(jnp.int32)
 
     def reset_one(key):
@@ -131,9 +138,19 @@ def _jax_runner(params, steps: int, with_obs: bool):
             carry["obs"] = tile(s0["obs"])
         return carry, s0
 
-    def loop(carry, s0):
+    def scan_steps(carry, s0):
         body = lambda c, _: (jax.vmap(step_one, in_axes=(0, None))(c, s0), None)  # noqa: E731
         return jax.lax.scan(body, carry, None, length=steps)[0]
+
+    def loop(carry, s0):
+        n = carry["ret"].shape[0]
+        if not chunk or chunk >= n:
+            return scan_steps(carry, s0)
+        # Cache blocking: all steps of `chunk` envs at a time (their maps stay in L2), then the next
+        # chunk. Envs are independent, so this is the same computation in another order.
+        split = lambda x: x.reshape((n // chunk, chunk) + x.shape[1:])  # noqa: E731
+        out = jax.lax.map(lambda c: scan_steps(c, s0), jax.tree.map(split, carry))
+        return jax.tree.map(lambda x: x.reshape((n,) + x.shape[2:]), out)
 
     return init, loop
 
@@ -151,12 +168,16 @@ def _mem_bytes(compiled) -> int | None:
         return None
 
 
-def _measure_jax(params, n: int, steps: int, repeats: int, seed: int, *, with_obs=False, mesh=None):
+def _measure_jax(params, n: int, steps: int, repeats: int, seed: int, *, with_obs=False, mesh=None,
+                 prng: str = "threefry2x32", chunk: int = 0):
     import jax
 
     rss0 = _maxrss_mb()
-    init, loop = _jax_runner(params, steps, with_obs)
-    carry, s0 = jax.jit(init, static_argnums=1)(jax.random.PRNGKey(seed), n)
+    if chunk and n % chunk:
+        raise ValueError(f"--chunk: {chunk} does not divide the batch size {n}")
+    init, loop = _jax_runner(params, steps, with_obs, chunk)
+    key = jax.random.PRNGKey(seed) if prng == "threefry2x32" else jax.random.key(seed, impl=prng)
+    carry, s0 = jax.jit(init, static_argnums=1)(key, n)
     if mesh is not None:
         from jax.sharding import NamedSharding, PartitionSpec as P
 
@@ -173,16 +194,18 @@ def _measure_jax(params, n: int, steps: int, repeats: int, seed: int, *, with_ob
     compiled = fn.lower(carry, s0).compile()
     compile_s = time.perf_counter() - t0
     carry = jax.block_until_ready(compiled(carry, s0))  # warm-up call
-    best = float("inf")
+    best = best_cpu = float("inf")
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         carry = jax.block_until_ready(compiled(carry, s0))
         best = min(best, time.perf_counter() - t0)
+        best_cpu = min(best_cpu, time.process_time() - c0)
     ret = float(carry["ret"].sum())
     if ret != ret:
         raise RuntimeError(f"JAX env returned NaN reward at N={n}")
     return {
         "steps_per_s": n * steps / best,
+        "cpu_steps_per_s": n * steps / best_cpu,  # per second of CPU time, all threads: immune to a busy machine
         "best_call_s": best,
         "steps": steps,
         "compile_s": compile_s,
@@ -313,7 +336,8 @@ def run(args: argparse.Namespace) -> int:
         for label, with_obs, m in variants:
             st = max(60, steps // 4) if with_obs else steps  # obs rows are ~10x dearer
             row = {"num_envs": n, "measured": label,
-                   "jax": _measure_jax(params, n, st, args.repeats, args.seed, with_obs=with_obs, mesh=m)}
+                   "jax": _measure_jax(params, n, st, args.repeats, args.seed, with_obs=with_obs, mesh=m,
+                                       prng=args.prng)}
             if have_ref and label == "step_state":
                 row["numpy_loop"] = _measure_numpy_loop(params, n, args.numpy_budget_s, args.seed)
                 row["numpy_batch"] = _measure_numpy_batch(params, n, args.numpy_budget_s, args.seed)

@@ -36,12 +36,16 @@ def neighbour_count(height: int, width: int) -> np.ndarray:
 
 
 def _box3(x: jax.Array) -> jax.Array:
-    """Zero-padded 3x3 box sum, as two separable passes of shifted slices (cheaper than lax.conv
-    for this size on CPU, and it fuses with the surrounding elementwise work)."""
-    p = jnp.pad(x, ((1, 1), (0, 0)))
-    x = p[:-2] + p[1:-1] + p[2:]
-    p = jnp.pad(x, ((0, 0), (1, 1)))
-    return p[:, :-2] + p[:, 1:-1] + p[:, 2:]
+    """Zero-padded 3x3 box sum: one pad, then the sum of its 9 shifted slices.
+
+    Why this form: XLA:CPU emits a pad (like any data movement: concatenate, dynamic_update_slice)
+    as scalar code, but a sum of slices of a materialised array as vector code. One pad instead of
+    the two of the separable form is the cheaper trade (measured 1.6x on the paper grid under vmap;
+    lax.conv, lax.reduce_window and the separable sums inside one fusion were slower).
+    """
+    h, w = x.shape
+    p = jnp.pad(x, 1)
+    return sum(p[i : i + h, j : j + w] for i in range(3) for j in range(3))
 
 
 def diffuse(tpm: jax.Array, boundary: str) -> tuple[jax.Array, jax.Array]:
@@ -52,10 +56,10 @@ def diffuse(tpm: jax.Array, boundary: str) -> tuple[jax.Array, jax.Array]:
     """
     h, w = tpm.shape
     if boundary == "reflect":
-        out = _box3(tpm / jnp.asarray(neighbour_count(h, w)))
+        out = _box3(tpm * jnp.asarray(1.0 / neighbour_count(h, w)))
         return out, jnp.zeros((), tpm.dtype)
     if boundary == "absorb":
-        out = _box3(tpm) / 9.0
+        out = _box3(tpm) * (1.0 / 9.0)
         off = (9.0 - jnp.asarray(neighbour_count(h, w))) / 9.0  # share of each cell leaving
         return out, jnp.sum(tpm * off)
     raise ValueError(f"EnvParams.boundary: unknown mode {boundary!r}")
@@ -68,7 +72,15 @@ def turn(heading: jax.Array, actions: jax.Array, turn_steps: int) -> jax.Array:
 
 
 def heading_delta(heading: jax.Array) -> jax.Array:
-    return jnp.asarray(HEADING_DELTAS)[heading]
+    """[..., 2] (d_row, d_col) of headings 0..7, i.e. HEADING_DELTAS[heading], by arithmetic: under
+    vmap a table lookup is a gather, which XLA:CPU runs element by element.
+    d_row(k) = round(sin(k * 45deg)) is +1 for k in 1..3, -1 for k in 5..7, else 0; d_col(k) = d_row(k + 2).
+    """
+
+    def d_row(k):
+        return ((k >= 1) & (k <= 3)).astype(jnp.int32) - (k >= 5).astype(jnp.int32)
+
+    return jnp.stack([d_row(heading), d_row((heading + 2) % 8)], axis=-1)
 
 
 def _limits(params: EnvParams) -> jax.Array:
@@ -82,14 +94,25 @@ def move(pos: jax.Array, heading: jax.Array, actions: jax.Array, params: EnvPara
     return new_pos, new_heading
 
 
+def _sum_small(x: jax.Array) -> jax.Array:
+    """Sum over the last (small: UAVs, actions, footprint cells) axis as a chain of adds. Under vmap
+    a reduction over so few elements becomes a kernel of its own (often several, one per batch
+    dimension layout); the adds fuse with the elementwise work around them."""
+    total = x[..., 0]
+    for k in range(1, x.shape[-1]):
+        total = total + x[..., k]
+    return total
+
+
 def available_actions(pos: jax.Array, heading: jax.Array, params: EnvParams) -> jax.Array:
     """bool [U, 3]: actions whose move stays on the grid. A UAV with none (facing out of a
     corner) gets all three, since the clipped move is then the only thing that can happen."""
     acts = jnp.arange(NUM_ACTIONS, dtype=jnp.int32)
     cand = turn(heading[:, None], acts[None, :], params.turn_steps)  # [U, 3]
     dest = pos[:, None, :] + heading_delta(cand)  # [U, 3, 2]
-    ok = jnp.all((dest >= 0) & (dest <= _limits(params)), axis=-1)
-    return ok | ~jnp.any(ok, axis=-1, keepdims=True)
+    ok = (dest[..., 0] >= 0) & (dest[..., 0] < params.height) & (dest[..., 1] >= 0) & (dest[..., 1] < params.width)
+    none = ~(ok[:, 0] | ok[:, 1] | ok[:, 2])  # written out: tiny reductions are kernels of their own
+    return ok | none[:, None]
 
 
 def separation_violations(pos: jax.Array, min_separation: int) -> jax.Array:
@@ -97,20 +120,18 @@ def separation_violations(pos: jax.Array, min_separation: int) -> jax.Array:
     u = pos.shape[0]
     if u < 2 or min_separation <= 0:
         return jnp.zeros((), jnp.int32)
-    d = jnp.max(jnp.abs(pos[:, None, :] - pos[None, :, :]), axis=-1)
-    close = (d < min_separation) & jnp.triu(jnp.ones((u, u), bool), 1)
-    return jnp.sum(close).astype(jnp.int32)
+    count = jnp.zeros((), jnp.int32)
+    for i, j in zip(*np.triu_indices(u, 1)):  # pairs written out (see _sum_small)
+        d = jnp.maximum(jnp.abs(pos[i, 0] - pos[j, 0]), jnp.abs(pos[i, 1] - pos[j, 1]))
+        count = count + (d < min_separation).astype(jnp.int32)
+    return count
 
 
 # --------------------------------------------------------------------------- scan update B
 def footprint_masks(pos: jax.Array, params: EnvParams) -> jax.Array:
     """float [U, H, W]: 1 on each UAV's square footprint of Chebyshev radius sensor_radius."""
-    rows = jnp.arange(params.height)[None, :, None]
-    cols = jnp.arange(params.width)[None, None, :]
-    r = params.sensor_radius
-    inside_r = jnp.abs(rows - pos[:, 0, None, None]) <= r
-    inside_c = jnp.abs(cols - pos[:, 1, None, None]) <= r
-    return (inside_r & inside_c).astype(jnp.float32)
+    rows, cols = _footprint_rows_cols(pos, params)
+    return (rows[:, :, None] & cols[:, None, :]).astype(jnp.float32)
 
 
 def miss_likelihood(pos: jax.Array, params: EnvParams) -> jax.Array:
@@ -118,46 +139,106 @@ def miss_likelihood(pos: jax.Array, params: EnvParams) -> jax.Array:
     return jnp.prod(1.0 - params.p_detect * footprint_masks(pos, params), axis=0)
 
 
+def _footprint_rows_cols(pos: jax.Array, params: EnvParams):
+    """bool [U, H] and [U, W]: the rows and the columns within sensor_radius of each UAV. D_u is
+    their outer product, so a full-map mask is computed where it is used and never stored."""
+    r = params.sensor_radius
+    rows = jnp.abs(jnp.arange(params.height)[None, :] - pos[:, 0:1]) <= r
+    cols = jnp.abs(jnp.arange(params.width)[None, :] - pos[:, 1:2]) <= r
+    return rows, cols
+
+
+def _footprint_blocks(x: jax.Array, pos: jax.Array, params: EnvParams):
+    """The F x F block of x (F = footprint side) around each UAV, its corner clamped into the grid
+    so that it holds all of D_u on the grid: blocks [U, F, F]. With it, own [U, F, F] (cell (i, j)
+    of block u lies in D_u) and cover [V, U, F, F] (it lies in D_v). The per-UAV sums of the scan
+    update only need these few cells: a gather of F*F cells per UAV instead of a pass over the map."""
+    r, f = params.sensor_radius, params.footprint
+    corner = jnp.clip(pos - r, 0, jnp.array([params.height - f, params.width - f], jnp.int32))  # [U, 2]
+    rows = corner[:, 0:1] + jnp.arange(f)  # [U, F] grid rows of block u
+    cols = corner[:, 1:2] + jnp.arange(f)
+    # One flat gather with indices known to be in range: XLA:CPU computes a gather's index
+    # arithmetic (and clamping) per element, so the simplest form is the cheapest.
+    flat = rows[:, :, None] * params.width + cols[:, None, :]  # [U, F, F]
+    blocks = x.reshape(-1).at[flat].get(mode="promise_in_bounds")
+
+    in_r = jnp.abs(rows - pos[:, None, 0:1]) <= r  # [V, U, F]
+    in_c = jnp.abs(cols - pos[:, None, 1:2]) <= r
+    cover = in_r[..., :, None] & in_c[..., None, :]  # [V, U, F, F]
+    own = (jnp.abs(rows - pos[:, 0:1]) <= r)[:, :, None] & (jnp.abs(cols - pos[:, 1:2]) <= r)[:, None, :]
+    return blocks, own, cover
+
+
+def _sum_cells(x: jax.Array) -> jax.Array:
+    """Sum over the last two (small) axes, see _sum_small."""
+    return _sum_small(x.reshape(x.shape[:-2] + (-1,)))
+
+
 def scan_update(tpm: jax.Array, off_mass: jax.Array, pos: jax.Array, params: EnvParams):
     """Bayes update B for a no-detection step, UAVs in index order.
 
     Returns (tpm', off_mass', up [U]). `off_mass` is the probability that the target has walked
     off the grid (absorb borders; 0 under reflect); exact mode keeps it in the normalisation.
+
+    Full-map work is one or two elementwise passes with the footprints rebuilt from row and column
+    indicators inside them; the per-UAV sums (up_u) come from each UAV's footprint block alone.
     """
     p = jnp.asarray(params.p_detect, tpm.dtype)
-    masks = footprint_masks(pos, params)  # [U, H, W]
+    q = 1.0 - p
+    one = jnp.ones((), tpm.dtype)
+    rows, cols = _footprint_rows_cols(pos, params)
+    inside = [rows[u][:, None] & cols[u][None, :] for u in range(params.num_uavs)]  # fused, not stored
+    blocks, own, cover = _footprint_blocks(tpm, pos, params)
     if params.bayes == "exact":
-        # Joint-likelihood form: partial products L_u = prod_{v<=u} (1 - p m_v) give every UAV's
-        # unnormalised survival mass at once; normalise by the actual final sum, never by 1 - up
+        # Joint-likelihood form: TPM' = TPM * L / z with L = prod_u (1 - p 1[c in D_u]) and z the
+        # actual sum of TPM * L (+ off-grid mass): normalise by the measured mass, never by 1 - up
         # (which would amplify rounding in the total mass at every step).
-        partial = jnp.cumprod(1.0 - p * masks, axis=0)  # [U, H, W]
-        z = jnp.sum(tpm * partial, axis=(1, 2)) + off_mass  # mass left after UAV u
-        z_all = jnp.concatenate([(jnp.sum(tpm) + off_mass)[None], z])  # z_0 .. z_U
+        like = jnp.where(inside[0], q, one)
+        for m in inside[1:]:
+            like = like * jnp.where(m, q, one)
+        z = jnp.sum(tpm * like) + off_mass  # mass left after every UAV's scan
+        # UAV u removes p * (its footprint's mass as UAVs 0..u-1 left it); the mass before UAV u is
+        # z plus what u and the later UAVs removed: sums of positive terms, so no cancellation.
+        n_uav = params.num_uavs
+        seen_before = jnp.ones_like(blocks)
+        for v in range(n_uav - 1):  # prod over v < u of (1 - p 1[cell in D_v]), all blocks at once
+            later = (np.arange(n_uav) > v)[:, None, None]  # blocks u > v
+            seen_before = seen_before * jnp.where(cover[v] & later, q, one)
+        removed = p * _sum_cells(jnp.where(own, blocks * seen_before, 0.0))  # [U]
+        before = [z + removed[n_uav - 1]]
+        for u in reversed(range(n_uav - 1)):
+            before.append(before[-1] + removed[u])
+        before = jnp.stack(before[::-1])
         # With p = 1 a footprint can cover all the mass (z = 0: detection is certain); the
         # no-detection posterior is then undefined, so keep the unscanned map rather than 0 / 0.
-        prev, last = z_all[:-1], z_all[-1]
-        up = jnp.where(prev > 0, (prev - z_all[1:]) / jnp.where(prev > 0, prev, 1.0), 1.0)
-        ok = last > 0
-        safe = jnp.where(ok, last, 1.0)
-        new = jnp.where(ok, tpm * partial[-1] / safe, tpm)
+        up = jnp.where(before > 0, removed / jnp.where(before > 0, before, 1.0), 1.0)
+        ok = z > 0
+        safe = jnp.where(ok, z, 1.0)
+        new = jnp.where(ok, tpm * like / safe, tpm)
         return new, jnp.where(ok, off_mass / safe, off_mass), up
     if params.bayes == "paper":
         # The per-cell formula as printed (paper Eq. 2), applied once per scanning UAV, no
         # renormalisation: an approximation whose error the experiments measure.
-        def one(t, m):
-            up_u = jnp.sum(p * m * t)
-            denom = (1 - p) * t + p * (1 - t)  # 0 only when p = 1 and t = 1
-            scanned = t * (1 - p) / jnp.where(denom > 0, denom, 1.0)
-            return jnp.where(m > 0, scanned, t), up_u
+        def scanned(t):
+            denom = q * t + p * (1 - t)  # 0 only when p = 1 and t = 1
+            return t * q / jnp.where(denom > 0, denom, 1.0)
 
-        new, up = jax.lax.scan(one, tpm, masks)
+        n_uav = params.num_uavs
+        seen = blocks  # block u as UAVs 0..u-1 left it, all blocks at once
+        for v in range(n_uav - 1):
+            hit = cover[v] & (np.arange(n_uav) > v)[:, None, None]
+            seen = jnp.where(hit, scanned(seen), seen)
+        up = p * _sum_cells(jnp.where(own, seen, 0.0))
+        new = tpm
+        for m in inside:
+            new = jnp.where(m, scanned(new), new)
         return new, off_mass, up
     raise ValueError(f"EnvParams.bayes: unknown mode {params.bayes!r}")
 
 
 def team_log_miss(up: jax.Array) -> jax.Array:
     """sum_u ln(1 - up_u), with up guarded below 1 so the log stays finite."""
-    return jnp.sum(jnp.log1p(-jnp.clip(up, 0.0, 1.0 - LOG_GUARD)))
+    return _sum_small(jnp.log1p(-jnp.clip(up, 0.0, 1.0 - LOG_GUARD)))
 
 
 # --------------------------------------------------------------------------- the hidden target
