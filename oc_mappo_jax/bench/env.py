@@ -68,6 +68,8 @@ def add_args(p: argparse.ArgumentParser) -> None:
     g.add_argument("--prng", default="threefry2x32",
                    choices=("threefry2x32", "philox2x32", "philox4x32", "rbg", "unsafe_rbg"),
                    help="JAX PRNG implementation of the per-env keys (default: JAX's default, threefry2x32)")
+    g.add_argument("--chunk", type=int, default=0,
+                   help="cache blocking: run all steps of CHUNK envs at a time (lax.map over chunks); 0 = off")
     g.add_argument("--devices", type=int, default=1,
                    help="force this many XLA host devices and also measure the batch sharded over them")
     g.add_argument("--json", default="results/bench_env.json", help="where to write the results")
@@ -84,24 +86,34 @@ def _jax_runner(params, steps: int, with_obs: bool, chunk: int = 0):
 
     u = params.num_uavs
 
-    def policy(key, avail):
+    def policy(uniform, avail):
         """Uniform among the available actions of each UAV: the k-th True of avail, k ~ U{0..n-1}.
         It ends in an argmax, as a network policy's sampling does: XLA materialises a reduction,
         where an all-elementwise sampler would be fused into (recomputed by) every consumer of
         the actions."""
         a = avail.astype(jnp.int32)
         n = a[:, 0] + a[:, 1] + a[:, 2]
-        k = jnp.minimum((jax.random.uniform(key, (u,)) * n).astype(jnp.int32), n - 1)
+        k = jnp.minimum((uniform * n).astype(jnp.int32), n - 1)
         rank = jnp.stack([jnp.zeros_like(n), a[:, 0], a[:, 0] + a[:, 1]], axis=-1)  # of each action
         return jnp.argmax(avail & (rank == k[:, None]), axis=-1).astype(jnp.int32)
+
+    def draw(key):
+        """-> (next key, key for the env step, U uniforms) from one hash of `key`: on CPU each
+        threefry call is a loop of its own (split, then uniform, would be two)."""
+        typed = jnp.issubdtype(key.dtype, jax.dtypes.prng_key)
+        width = jax.random.key_data(key).shape[-1] if typed else key.shape[-1]
+        bits = jax.random.bits(key, (2 * width + u,), jnp.uint32)
+        wrap = (lambda b: jax.random.wrap_key_data(b, impl=jax.random.key_impl(key))) if typed else (lambda b: b)
+        uniform = jax.lax.bitcast_convert_type((bits[2 * width :] >> 9) | jnp.uint32(0x3F800000), jnp.float32) - 1.0
+        return wrap(bits[:width]), wrap(bits[width : 2 * width]), uniform
 
     def reset_one(key):
         obs, state = reset(key, params)
         return {"state": state, "avail": available_actions(state, params), "obs": obs}
 
     def step_one(c, s0):
-        key, k_a, k_s = jax.random.split(c["key"], 3)
-        actions = policy(k_a, c["avail"])
+        key, k_s, uniform = draw(c["key"])
+        actions = policy(uniform, c["avail"])
         if with_obs:
             obs, state, reward, term, trunc, info = step(k_s, c["state"], actions, params)
         else:
@@ -241,7 +253,7 @@ def _measure_numpy_loop(params, n: int, budget_s: float, seed: int):
     avails = [avail0] * n
     total = 0.0
     done_steps, chunk = 0, min(n, 64)  # check the clock every `chunk` env-steps
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     # Env i steps at k = i, i + n, ...: a gym-style round robin over the N envs, stopped when the
     # budget is spent (one sweep of 4096 envs would take ~30 s), so at large N it times fewer steps
     # per env than JAX does; env-steps/s does not depend on how many were timed.
@@ -255,8 +267,9 @@ def _measure_numpy_loop(params, n: int, budget_s: float, seed: int):
             else:
                 avails[i] = info["avail"]
         done_steps += chunk
-    dt = time.perf_counter() - t0
-    return {"steps_per_s": done_steps / dt, "env_steps_timed": done_steps, "wall_s": dt,
+    dt, dc = time.perf_counter() - t0, time.process_time() - c0
+    return {"steps_per_s": done_steps / dt, "cpu_steps_per_s": done_steps / dc,
+            "env_steps_timed": done_steps, "wall_s": dt,
             "maxrss_delta_mb": _maxrss_mb() - rss0, "reward_sum": total}
 
 
@@ -272,13 +285,13 @@ def _measure_numpy_batch(params, n: int, budget_s: float, seed: int):
     env = NumpyBatchEnv(params, n)
     avail = env.reset()
     steps = 0
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     while steps == 0 or time.perf_counter() - t0 < budget_s:
         a = _np_masked_uniform(rng, avail)
         avail = env.step(a)
         steps += 1
-    dt = time.perf_counter() - t0
-    return {"steps_per_s": n * steps / dt, "steps": steps, "wall_s": dt,
+    dt, dc = time.perf_counter() - t0, time.process_time() - c0
+    return {"steps_per_s": n * steps / dt, "cpu_steps_per_s": n * steps / dc, "steps": steps, "wall_s": dt,
             "maxrss_delta_mb": _maxrss_mb() - rss0}
 
 
@@ -337,12 +350,15 @@ def run(args: argparse.Namespace) -> int:
             st = max(60, steps // 4) if with_obs else steps  # obs rows are ~10x dearer
             row = {"num_envs": n, "measured": label,
                    "jax": _measure_jax(params, n, st, args.repeats, args.seed, with_obs=with_obs, mesh=m,
-                                       prng=args.prng)}
+                                       prng=args.prng, chunk=args.chunk)}
             if have_ref and label == "step_state":
                 row["numpy_loop"] = _measure_numpy_loop(params, n, args.numpy_budget_s, args.seed)
                 row["numpy_batch"] = _measure_numpy_batch(params, n, args.numpy_budget_s, args.seed)
                 row["jax_over_loop"] = row["jax"]["steps_per_s"] / row["numpy_loop"]["steps_per_s"]
                 row["jax_over_batch"] = row["jax"]["steps_per_s"] / row["numpy_batch"]["steps_per_s"]
+                # the same ratios per second of CPU time (robust to other processes on the machine)
+                row["cpu_jax_over_loop"] = row["jax"]["cpu_steps_per_s"] / row["numpy_loop"]["cpu_steps_per_s"]
+                row["cpu_jax_over_batch"] = row["jax"]["cpu_steps_per_s"] / row["numpy_batch"]["cpu_steps_per_s"]
             rows.append(row)
             _print_row(row, header=len(rows) == 1)
 
@@ -354,12 +370,20 @@ def run(args: argparse.Namespace) -> int:
         "devices": [str(d) for d in jax.devices()],
         "cpu_count": os.cpu_count(),
         "jax_version": jax.__version__,
+        "prng": args.prng,
+        "chunk": args.chunk,
+        "load_average": os.getloadavg(),
         "notes": [
-            "env-steps/s = environments x steps / best wall time of --repeats calls",
+            "env-steps/s = environments x steps / best wall time of --repeats calls; cpu_steps_per_s "
+            "divides by the process's CPU time instead (all threads), which other processes do not inflate",
             "measured=step_state: no observation (under jit an unused obs is dead code anyway); "
             "measured=step+obs: step() with the observation carried out of the loop, so built every step",
             "random actions uniform among info['avail']; envs reset to their reset state at episode end",
-            "numpy_loop times whole sweeps over the N envs (fewer steps than JAX at large N)",
+            "numpy_loop: np_step on one env after another (round robin over the N envs) until the time "
+            "budget is spent, so at large N far fewer steps than JAX are timed (env_steps_timed)",
+            "numpy_batch: NumpyBatchEnv (float32, auto-reset) on all N envs at once",
+            "xla_mem_mb: XLA's arguments + outputs + temporaries of the compiled loop (per device when "
+            "sharded); maxrss_delta_mb: growth of the process's peak RSS over the measurement",
         ],
         "rows": rows,
     }
@@ -373,13 +397,13 @@ def run(args: argparse.Namespace) -> int:
 
 def _print_row(row: dict, header: bool) -> None:
     if header:
-        print(f"{'N':>5} {'measured':<18} {'JAX st/s':>11} {'compile s':>9} {'steps':>5} "
+        print(f"{'N':>5} {'measured':<18} {'JAX st/s':>11} {'per CPU-s':>11} {'compile s':>9} {'steps':>5} "
               f"{'NP-loop st/s':>12} {'NP-batch st/s':>13} {'JAX/loop':>8} {'JAX/batch':>9} "
               f"{'XLA MB':>7} {'dRSS MB':>7}")
     j = row["jax"]
     lp, bt = row.get("numpy_loop"), row.get("numpy_batch")
-    print(f"{row['num_envs']:>5} {row['measured']:<18} {j['steps_per_s']:>11,.0f} {j['compile_s']:>9.2f} "
-          f"{j['steps']:>5} {_fmt(lp and lp['steps_per_s'], '>12,.0f'):>12} "
-          f"{_fmt(bt and bt['steps_per_s'], '>13,.0f'):>13} {_fmt(row.get('jax_over_loop'), '>8.1f'):>8} "
+    print(f"{row['num_envs']:>5} {row['measured']:<18} {j['steps_per_s']:>11,.0f} {j['cpu_steps_per_s']:>11,.0f} "
+          f"{j['compile_s']:>9.2f} {j['steps']:>5} {_fmt(lp and lp['steps_per_s'], '>12,.0f'):>12} "
+          f"{_fmt(bt and bt['steps_per_s'], '>13,.0f'):>13} {_fmt(row.get('jax_over_loop'), '>8.0f'):>8} "
           f"{_fmt(row.get('jax_over_batch'), '>9.1f'):>9} {_fmt(j['xla_mem_mb'], '>7.1f'):>7} "
           f"{j['maxrss_delta_mb']:>7.1f}", flush=True)

@@ -93,7 +93,10 @@ def step_state(key: jax.Array, state: EnvState, actions: jax.Array, params: EnvP
     penalty = jnp.asarray(params.separation_penalty, jnp.float32) * violations
     log_miss = dyn.team_log_miss(up)
 
-    k_walk, k_detect = jax.random.split(key)
+    if params.reward_mode == "sparse":
+        k_walk, k_detect = jax.random.split(key)
+    else:  # no detection draw: the walk takes the key itself (on CPU every threefry call is a loop)
+        k_walk = key
     target = dyn.walk_target(k_walk, state.target, params)
     if params.reward_mode == "sparse":
         miss = dyn.target_miss_prob(target, pos, params)
