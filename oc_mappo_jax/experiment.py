@@ -14,7 +14,6 @@ from pathlib import Path
 from typing import Callable, NamedTuple
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 
 from . import runs

@@ -36,6 +36,13 @@ def write_json(path: str | os.PathLike, obj: Any) -> None:
     os.replace(tmp, path)
 
 
+def write_results(path: str | os.PathLike, obj: Any) -> None:
+    """A benchmark's JSON output: parent folders created, written atomically, path printed."""
+    Path(path).absolute().parent.mkdir(parents=True, exist_ok=True)
+    write_json(path, obj)
+    print(f"wrote {path}")
+
+
 def read_json(path: str | os.PathLike) -> Any:
     with open(path) as f:
         return json.load(f)

@@ -12,7 +12,7 @@ from oc_mappo_jax.env import EnvParams, global_state, observe, reset, step
 def dense_reference(net: ActorNet, variables, obs):
     """The unfactored network: conv over the full observation image [U, H, W, C]."""
     p = variables["params"]
-    p0, f0 = net.patches[0], net.features[0]
+    p0 = net.patches[0]
     kernel = p["first_kernel"]  # [p0*p0*C, f0], patch-major then channel, as patchify lays it out
     x = patchify(pad_to_multiple(obs, p0), p0) @ kernel + p["first_bias"]
     x = jax.nn.relu(x)

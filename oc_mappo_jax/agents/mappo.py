@@ -125,7 +125,7 @@ class Trainer(NamedTuple):
 
 def make_trainer(config: TrainConfig) -> Trainer:
     env = config.env
-    n, t_roll, u = config.num_envs, config.rollout_steps, env.num_uavs
+    n, t_roll = config.num_envs, config.rollout_steps
     actor, critic, logits_fn, value_fn = make_policy_fns(config)
     actor_tx = _optimizer(config.actor_lr, config)
     critic_tx = _optimizer(config.critic_lr, config)

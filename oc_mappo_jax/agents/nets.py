@@ -23,7 +23,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..env.observe import GLOBAL_CHANNELS, _ANGLES
+from ..env.observe import _ANGLES
 
 ACTIVATIONS = {"tanh": nn.tanh, "relu": nn.relu}
 

@@ -21,10 +21,11 @@ re-checked with rollout. env_steps counts the rollout steps the fitness calls si
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import statistics
 import time
+
+from ..runs import write_results
 
 MODES = ("jax", "pygad", "pygad_batch")
 
@@ -252,10 +253,7 @@ def run(args: argparse.Namespace) -> int:
         "rows": rows,
     }
     if args.json:
-        os.makedirs(os.path.dirname(os.path.abspath(args.json)), exist_ok=True)
-        with open(args.json, "w") as f:
-            json.dump(out, f, indent=2, default=lambda o: o.tolist() if hasattr(o, "tolist") else str(o))
-        print(f"wrote {args.json}")
+        write_results(args.json, out)
     return 0
 
 

@@ -39,21 +39,14 @@ import sys
 import tempfile
 import time
 
+from ..cli.common import positive_ints
+from ..runs import write_results
+
 _DEFAULT_NUM_ENVS = (10, 768)
 # Rollout length per N when --rollout-steps is not given: the paper's 10 envs x 819 steps
 # (~8192 samples per update), and one 60-step round (an episode) for the large batches.
 _DEFAULT_ROLLOUT = {10: 819}
 _DEFAULT_ROLLOUT_OTHER = 60
-
-
-def _ints(s: str) -> tuple[int, ...]:
-    try:
-        out = tuple(int(x) for x in s.split(","))
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected comma-separated ints, got {s!r}") from None
-    if not out or min(out) < 1:
-        raise argparse.ArgumentTypeError(f"values must be >= 1, got {s!r}")
-    return out
 
 
 def add_args(p: argparse.ArgumentParser) -> None:
@@ -62,9 +55,9 @@ def add_args(p: argparse.ArgumentParser) -> None:
     add_common_args(p, out_required=False)
     p.set_defaults(preset="paper")
     g = p.add_argument_group("benchmark")
-    g.add_argument("--num-envs", type=_ints, default=_DEFAULT_NUM_ENVS,
+    g.add_argument("--num-envs", type=positive_ints, default=_DEFAULT_NUM_ENVS,
                    help="batch sizes N, comma-separated (default 10,768)")
-    g.add_argument("--rollout-steps", type=_ints, default=None,
+    g.add_argument("--rollout-steps", type=positive_ints, default=None,
                    help="rollout steps R: one value for every N, or one per N (default: 819 for N=10, "
                         "the paper's 10 x 819; 60 otherwise, one episode)")
     g.add_argument("--num-minibatches", type=int, default=None,
@@ -428,10 +421,7 @@ def run(args: argparse.Namespace) -> int:
         "time_to": time_to,
     }
     if args.json:
-        os.makedirs(os.path.dirname(os.path.abspath(args.json)), exist_ok=True)
-        with open(args.json, "w") as f:
-            json.dump(out, f, indent=2)
-        print(f"wrote {args.json}")
+        write_results(args.json, out)
     return 0
 
 

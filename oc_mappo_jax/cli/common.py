@@ -37,11 +37,19 @@ def _pairs(s: str) -> tuple[tuple[int, int], ...]:
     return tuple(_pair(x) for x in s.split(";"))
 
 
-def _ints(s: str) -> tuple[int, ...]:
+def parse_ints(s: str, min_value: int | None = None) -> tuple[int, ...]:
+    """argparse type for 'K,K,...' (every flag that takes a list of ints)."""
     try:
-        return tuple(int(x) for x in s.split(","))
+        out = tuple(int(x) for x in s.split(","))
     except ValueError:
         raise argparse.ArgumentTypeError(f"expected comma-separated ints, got {s!r}") from None
+    if min_value is not None and min(out) < min_value:
+        raise argparse.ArgumentTypeError(f"values must be >= {min_value}, got {s!r}")
+    return out
+
+
+def positive_ints(s: str) -> tuple[int, ...]:
+    return parse_ints(s, 1)
 
 
 def add_common_args(p: argparse.ArgumentParser, *, out_required: bool = True) -> None:
@@ -53,7 +61,7 @@ def add_common_args(p: argparse.ArgumentParser, *, out_required: bool = True) ->
     g.add_argument("--target-spread", type=int, default=None,
                    help="training distribution: target start uniform within +-N cells (preset's default)")
     g.add_argument("--uav-starts", type=_pairs, default=None, help="UAV start cells 'R,C;R,C;...'")
-    g.add_argument("--uav-headings", type=_ints, default=None, help="UAV start headings 0..7 'K,K,...'")
+    g.add_argument("--uav-headings", type=parse_ints, default=None, help="UAV start headings 0..7 'K,K,...'")
     g.add_argument("--bayes", choices=BAYES_MODES, default=None, help="scan update: exact posterior or paper Eq. 2")
     g.add_argument("--boundary", choices=BOUNDARIES, default=None, help="target motion at the border")
     g.add_argument("--reward-mode", choices=REWARD_MODES, default=None, help="oc objective or sparse detection reward")

@@ -6,7 +6,7 @@ import argparse
 import dataclasses
 
 from ..agents.config import TRAIN_DEFAULTS, TrainConfig, default_config
-from .common import add_common_args, env_from_args
+from .common import add_common_args, env_from_args, parse_ints
 
 # TrainConfig fields exposed as flags (env, preset, target_spread come from the scenario group).
 _HIDDEN = {"env", "preset", "target_spread"}
@@ -18,13 +18,6 @@ def _bool(s: str) -> bool:
     if s.lower() in ("0", "false", "no", "off"):
         return False
     raise argparse.ArgumentTypeError(f"expected true/false, got {s!r}")
-
-
-def _ints(s: str) -> tuple[int, ...]:
-    try:
-        return tuple(int(x) for x in s.split(","))
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected comma-separated ints, got {s!r}") from None
 
 
 _HELP = {
@@ -60,7 +53,7 @@ def register(sub) -> None:
         if isinstance(default, bool):
             typ = _bool
         elif isinstance(default, tuple):
-            typ = _ints
+            typ = parse_ints
         else:
             typ = type(default)
         g.add_argument(flag, type=typ, default=None, help=f"{_HELP.get(f.name, f.name)} (default {default})")
