@@ -7,7 +7,12 @@ What is measured, per batch size N:
   state (one for all envs: they play the same scenario). The reward is summed into the carry, so nothing the env computes is dead code except the
   observation: the main rows use `step_state`, which never builds it. The "obs" row uses `step` and
   carries the last observation out of the loop, so XLA has to build it on every step.
-  Compile time is measured apart (lower + compile); the best of `--repeats` timed calls is kept.
+  Compile time is measured apart (lower + compile, with the persistent compilation cache off
+  unless `--compile-cache`); the best of `--repeats` timed calls is kept, as env-steps per second
+  of wall time and per second of the process's CPU time (the latter is what a busy, shared
+  machine does not distort). `--prng` picks the key implementation (JAX's default threefry2x32 is
+  a rolled loop on CPU; philox2x32 is one fused kernel); `--chunk C` runs all steps of C envs at
+  a time (cache blocking).
 - NumPy loop: the reference `np_step`, one env after another in a Python loop, gym-style, with the
   same random masked actions and resets. At large N it times fewer steps (at least one full sweep
   over the N envs, up to `--numpy-budget-s`); the rate is env-steps/s either way.
@@ -72,6 +77,9 @@ def add_args(p: argparse.ArgumentParser) -> None:
                    help="cache blocking: run all steps of CHUNK envs at a time (lax.map over chunks); 0 = off")
     g.add_argument("--devices", type=int, default=1,
                    help="force this many XLA host devices and also measure the batch sharded over them")
+    g.add_argument("--compile-cache", action="store_true",
+                   help="let the persistent compilation cache serve the compiles (default: off while "
+                        "measuring, so compile s is a real compile)")
     g.add_argument("--json", default="results/bench_env.json", help="where to write the results")
 
 
@@ -183,6 +191,7 @@ def _mem_bytes(compiled) -> int | None:
 def _measure_jax(params, n: int, steps: int, repeats: int, seed: int, *, with_obs=False, mesh=None,
                  prng: str = "threefry2x32", chunk: int = 0):
     import jax
+    import numpy as np
 
     rss0 = _maxrss_mb()
     if chunk and n % chunk:
@@ -212,8 +221,7 @@ def _measure_jax(params, n: int, steps: int, repeats: int, seed: int, *, with_ob
         carry = jax.block_until_ready(compiled(carry, s0))
         best = min(best, time.perf_counter() - t0)
         best_cpu = min(best_cpu, time.process_time() - c0)
-    ret = float(carry["ret"].sum())
-    if ret != ret:
+    if not np.isfinite(float(carry["ret"].sum())):
         raise RuntimeError(f"JAX env returned NaN reward at N={n}")
     return {
         "steps_per_s": n * steps / best,
@@ -338,6 +346,18 @@ def run(args: argparse.Namespace) -> int:
     if args.devices > 1:
         mesh = jax.make_mesh((args.devices,), ("env",), devices=jax.devices()[: args.devices])
 
+    cache_was = jax.config.jax_enable_compilation_cache
+    if not args.compile_cache:
+        jax.config.update("jax_enable_compilation_cache", False)
+    try:
+        rows = _measure_all(args, params, have_ref, mesh)
+    finally:
+        jax.config.update("jax_enable_compilation_cache", cache_was)
+    _write_json(args, params, rows)
+    return 0
+
+
+def _measure_all(args, params, have_ref: bool, mesh) -> list:
     rows = []
     for n in sorted(args.num_envs):
         steps = args.steps or _default_steps(n)
@@ -347,7 +367,7 @@ def run(args: argparse.Namespace) -> int:
         if mesh is not None and n % args.devices == 0:
             variants.append((f"step_state x{args.devices}dev", False, mesh))
         for label, with_obs, m in variants:
-            st = max(60, steps // 4) if with_obs else steps  # obs rows are ~10x dearer
+            st = max(60, steps // 10) if with_obs else steps  # building the obs costs ~10x the step
             row = {"num_envs": n, "measured": label,
                    "jax": _measure_jax(params, n, st, args.repeats, args.seed, with_obs=with_obs, mesh=m,
                                        prng=args.prng, chunk=args.chunk)}
@@ -361,6 +381,11 @@ def run(args: argparse.Namespace) -> int:
                 row["cpu_jax_over_batch"] = row["jax"]["cpu_steps_per_s"] / row["numpy_batch"]["cpu_steps_per_s"]
             rows.append(row)
             _print_row(row, header=len(rows) == 1)
+    return rows
+
+
+def _write_json(args, params, rows) -> None:
+    import jax
 
     out = {
         "bench": "env",
@@ -371,19 +396,20 @@ def run(args: argparse.Namespace) -> int:
         "cpu_count": os.cpu_count(),
         "jax_version": jax.__version__,
         "prng": args.prng,
+        "compile_cache": bool(args.compile_cache),
         "chunk": args.chunk,
         "load_average": os.getloadavg(),
         "notes": [
-            "env-steps/s = environments x steps / best wall time of --repeats calls; cpu_steps_per_s "
-            "divides by the process's CPU time instead (all threads), which other processes do not inflate",
-            "measured=step_state: no observation (under jit an unused obs is dead code anyway); "
-            "measured=step+obs: step() with the observation carried out of the loop, so built every step",
+            ("env-steps/s = environments x steps / best wall time of --repeats calls; cpu_steps_per_s "
+            "divides by the process's CPU time instead (all threads), which other processes do not inflate"),
+            ("measured=step_state: no observation (under jit an unused obs is dead code anyway); "
+            "measured=step+obs: step() with the observation carried out of the loop, so built every step"),
             "random actions uniform among info['avail']; envs reset to their reset state at episode end",
-            "numpy_loop: np_step on one env after another (round robin over the N envs) until the time "
-            "budget is spent, so at large N far fewer steps than JAX are timed (env_steps_timed)",
+            ("numpy_loop: np_step on one env after another (round robin over the N envs) until the time "
+            "budget is spent, so at large N far fewer steps than JAX are timed (env_steps_timed)"),
             "numpy_batch: NumpyBatchEnv (float32, auto-reset) on all N envs at once",
-            "xla_mem_mb: XLA's arguments + outputs + temporaries of the compiled loop (per device when "
-            "sharded); maxrss_delta_mb: growth of the process's peak RSS over the measurement",
+            ("xla_mem_mb: XLA's arguments + outputs + temporaries of the compiled loop (per device when "
+            "sharded); maxrss_delta_mb: growth of the process's peak RSS over the measurement"),
         ],
         "rows": rows,
     }
@@ -392,7 +418,6 @@ def run(args: argparse.Namespace) -> int:
         with open(args.json, "w") as f:
             json.dump(out, f, indent=2)
         print(f"wrote {args.json}")
-    return 0
 
 
 def _print_row(row: dict, header: bool) -> None:
