@@ -29,7 +29,6 @@ re-executes itself with XLA_FLAGS set) and also measures the batch split over th
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import resource
 import sys
@@ -39,27 +38,19 @@ _DEVICES_ENV = "OC_MAPPO_BENCH_ENV_DEVICES"  # set in the re-executed child, sto
 _DEFAULT_NUM_ENVS = (1, 10, 768, 4096)
 
 
-def _ints(s: str) -> tuple[int, ...]:
-    try:
-        out = tuple(int(x) for x in s.split(","))
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected comma-separated ints, got {s!r}") from None
-    if not out or min(out) < 1:
-        raise argparse.ArgumentTypeError(f"batch sizes must be >= 1, got {s!r}")
-    return out
-
-
 def _ints_or_none(s: str) -> tuple[int, ...]:
-    return () if s.strip().lower() in ("", "none") else _ints(s)
+    from ..cli.common import positive_ints
+
+    return () if s.strip().lower() in ("", "none") else positive_ints(s)
 
 
 def add_args(p: argparse.ArgumentParser) -> None:
-    from ..cli.common import add_common_args
+    from ..cli.common import add_common_args, positive_ints
 
     add_common_args(p, out_required=False)
     p.set_defaults(preset="paper")
     g = p.add_argument_group("benchmark")
-    g.add_argument("--num-envs", type=_ints, default=_DEFAULT_NUM_ENVS,
+    g.add_argument("--num-envs", type=positive_ints, default=_DEFAULT_NUM_ENVS,
                    help="batch sizes N, comma-separated (default 1,10,768,4096)")
     g.add_argument("--steps", type=int, default=None,
                    help="JAX steps per timed call (default: about 2M env-steps per call, 600..3000 steps)")
@@ -414,10 +405,9 @@ def _write_json(args, params, rows) -> None:
         "rows": rows,
     }
     if args.json:
-        os.makedirs(os.path.dirname(os.path.abspath(args.json)), exist_ok=True)
-        with open(args.json, "w") as f:
-            json.dump(out, f, indent=2)
-        print(f"wrote {args.json}")
+        from ..runs import write_results
+
+        write_results(args.json, out)
 
 
 def _print_row(row: dict, header: bool) -> None:
