@@ -45,8 +45,9 @@ import jax.numpy as jnp
 import optax
 from flax import struct
 
-from ..env import EnvState, available_actions, global_state, reset, sample_scenario, step_state
+from ..env import EnvState, available_actions, global_state, reset, step_state
 from .config import TrainConfig
+from .episodes import EpisodeStats, episode_metrics, reset_env, reset_where
 from .nets import ActorNet, masked_logits
 
 LOSSES = ("mse", "huber")
@@ -244,9 +245,7 @@ class D3QNState:
     opt_state: Any
     buffer: Replay
     env_state: EnvState  # [N]
-    ep_return: jax.Array  # [N]
-    ep_log_miss: jax.Array  # [N]
-    ep_violations: jax.Array  # [N]
+    episodes: EpisodeStats  # [N]
     key: jax.Array
     update: jax.Array  # [] int32 updates done
     grad_steps: jax.Array  # [] int32 gradient steps done
@@ -278,10 +277,8 @@ def make_d3qn(config: TrainConfig, d3qn_config: D3QNConfig | None = None) -> D3Q
     def logits_fn(params, state: EnvState):
         return masked_logits(q_fn(params, state), available_actions(state, env))
 
-    def reset_env(key):
-        k_scn, k_reset = jax.random.split(key)
-        _, state = reset(k_reset, sample_scenario(k_scn, env, config.target_spread))
-        return state
+    def fresh_env(key):
+        return reset_env(key, env, config.target_spread)
 
     def init(key) -> D3QNState:
         k_net, k_env, key = jax.random.split(key, 3)
@@ -290,10 +287,9 @@ def make_d3qn(config: TrainConfig, d3qn_config: D3QNConfig | None = None) -> D3Q
         u = env.num_uavs
         example = Transition(_obs(s0), jnp.zeros(u, jnp.int32), jnp.zeros((), jnp.float32),
                              jnp.zeros((), bool), jnp.zeros((), bool), _obs(s0))
-        env_state = jax.vmap(reset_env)(jax.random.split(k_env, n))
-        zeros = jnp.zeros(n, jnp.float32)
+        env_state = jax.vmap(fresh_env)(jax.random.split(k_env, n))
         return D3QNState(params, params, tx.init(params), replay_init(example, dq.buffer_capacity), env_state,
-                         zeros, zeros, zeros, key, jnp.zeros((), jnp.int32), jnp.zeros((), jnp.int32))
+                         EpisodeStats.zeros(n), key, jnp.zeros((), jnp.int32), jnp.zeros((), jnp.int32))
 
     def loss_fn(params, target_params, batch: Transition):
         s, s2 = _state(batch.obs), _state(batch.next_obs)
@@ -347,29 +343,21 @@ def make_d3qn(config: TrainConfig, d3qn_config: D3QNConfig | None = None) -> D3Q
             nxt, r, term, trunc, info = step_state(k_step, state, a, env)
             tr = Transition(_obs(state), a, r, term, trunc, _obs(nxt))
             done = term | trunc
-            fresh = reset_env(k_reset)
-            nxt = jax.tree.map(lambda f, s: jnp.where(done, f, s), fresh, nxt)
+            nxt = reset_where(done, fresh_env(k_reset), nxt)
             return nxt, tr, info["log_miss"], info["violations"], done
 
         split = lambda k: jax.random.split(k, n)  # noqa: E731
         nxt, tr, log_miss, viol, done = jax.vmap(one)(ds.env_state, split(k_act), split(k_step), split(k_reset))
-        ep_return = ds.ep_return + tr.reward
-        ep_log_miss = ds.ep_log_miss + log_miss
-        ep_viol = ds.ep_violations + viol
-        keep = 1.0 - done.astype(jnp.float32)
-        ds = ds.replace(env_state=nxt, ep_return=ep_return * keep, ep_log_miss=ep_log_miss * keep,
-                        ep_violations=ep_viol * keep, buffer=replay_add(ds.buffer, tr))
+        episodes, totals = ds.episodes.add(tr.reward, log_miss, viol, done)
+        ds = ds.replace(env_state=nxt, episodes=episodes, buffer=replay_add(ds.buffer, tr))
         ds, (loss, q_mean, learned) = learn(ds, k_learn)
-        return ds, (done, ep_return, ep_log_miss, ep_viol, loss, q_mean, learned)
+        return ds, (done, totals, loss, q_mean, learned)
 
     def update(ds: D3QNState):
         key, k_roll = jax.random.split(ds.key)
         eps = dq.epsilon(ds.update)
-        ds, (done, ep_return, ep_log_miss, ep_viol, loss, q_mean, learned) = jax.lax.scan(
+        ds, (done, totals, loss, q_mean, learned) = jax.lax.scan(
             env_step, ds.replace(key=key), jax.random.split(k_roll, t_roll))
-        d = done.astype(jnp.float32)
-        cnt = jnp.maximum(d.sum(), 1.0)
-        mean_done = lambda x: jnp.sum(x * d) / cnt  # noqa: E731
         n_learn = jnp.maximum(learned.sum(), 1.0)
         metrics = dict(
             loss=jnp.sum(loss * learned) / n_learn,
@@ -377,10 +365,7 @@ def make_d3qn(config: TrainConfig, d3qn_config: D3QNConfig | None = None) -> D3Q
             epsilon=jnp.asarray(eps, jnp.float32),
             grad_steps=ds.grad_steps,
             buffer_size=ds.buffer.size,
-            episodes=d.sum(),
-            episode_return=mean_done(ep_return),
-            detection_prob_predicted=mean_done(1.0 - jnp.exp(ep_log_miss)),
-            separation_violations=mean_done(ep_viol),
+            **episode_metrics(done, totals),
         )
         return ds.replace(update=ds.update + 1), metrics
 

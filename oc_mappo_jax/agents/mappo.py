@@ -21,7 +21,8 @@ import jax.numpy as jnp
 import optax
 from flax import struct
 
-from ..env import EnvState, available_actions, global_state, reset, sample_scenario, step_state
+from ..env import EnvState, available_actions, global_state, reset, step_state
+from .episodes import EpisodeStats, episode_metrics, reset_env, reset_where
 from .config import TrainConfig
 from .gae import gae
 from .nets import ActorNet, CriticNet, masked_logits
@@ -34,9 +35,7 @@ class RunnerState:
     actor_opt: Any
     critic_opt: Any
     env_state: EnvState  # [N]
-    ep_return: jax.Array  # [N] running episode return (with penalties)
-    ep_log_miss: jax.Array  # [N] running sum of ln(1 - up): predicted miss probability, log
-    ep_violations: jax.Array  # [N]
+    episodes: EpisodeStats  # [N] running totals of the current episodes
     key: jax.Array
     update: jax.Array  # [] int32 updates done
 
@@ -130,20 +129,17 @@ def make_trainer(config: TrainConfig) -> Trainer:
     actor_tx = _optimizer(config.actor_lr, config)
     critic_tx = _optimizer(config.critic_lr, config)
 
-    def reset_env(key):
-        k_scn, k_reset = jax.random.split(key)
-        _, state = reset(k_reset, sample_scenario(k_scn, env, config.target_spread))
-        return state
+    def fresh_env(key):
+        return reset_env(key, env, config.target_spread)
 
     def init(key) -> RunnerState:
         k_a, k_c, k_env, key = jax.random.split(key, 4)
         _, s0 = reset(k_env, env)
         actor_params = actor.init(k_a, global_state(s0, env), s0.pos, s0.heading)
         critic_params = critic.init(k_c, global_state(s0, env))
-        env_state = jax.vmap(reset_env)(jax.random.split(k_env, n))
-        zeros = jnp.zeros(n, jnp.float32)
+        env_state = jax.vmap(fresh_env)(jax.random.split(k_env, n))
         return RunnerState(actor_params, critic_params, actor_tx.init(actor_params), critic_tx.init(critic_params),
-                           env_state, zeros, zeros, zeros, key, jnp.zeros((), jnp.int32))
+                           env_state, EpisodeStats.zeros(n), key, jnp.zeros((), jnp.int32))
 
     def env_step(rs: RunnerState, key):
         """One step of all N environments, with auto-reset. -> (rs, Transition [N], episode stats)."""
@@ -157,21 +153,15 @@ def make_trainer(config: TrainConfig) -> Trainer:
             nxt, r, term, trunc, info = step_state(k_step, state, a, env)
             v_next = value_fn(rs.critic_params, nxt)
             done = term | trunc
-            fresh = reset_env(k_reset)
-            nxt = jax.tree.map(lambda f, s: jnp.where(done, f, s), fresh, nxt)
+            nxt = reset_where(done, fresh_env(k_reset), nxt)
             tr = Transition(state.tpm, state.pos, state.heading, state.t, a, logp, v, r, term, trunc, v_next)
             return nxt, tr, info["log_miss"], info["violations"], done
 
         split = lambda k: jax.random.split(k, n)  # noqa: E731
         nxt, tr, log_miss, viol, done = jax.vmap(one)(rs.env_state, split(k_act), split(k_step), split(k_reset))
-        ep_return = rs.ep_return + tr.reward
-        ep_log_miss = rs.ep_log_miss + log_miss
-        ep_viol = rs.ep_violations + viol
-        stats = (done, ep_return, ep_log_miss, ep_viol, tr.terminated)
-        keep = 1.0 - done.astype(jnp.float32)
-        rs = rs.replace(env_state=nxt, ep_return=ep_return * keep, ep_log_miss=ep_log_miss * keep,
-                        ep_violations=ep_viol * keep)
-        return rs, (tr, stats)
+        episodes, totals = rs.episodes.add(tr.reward, log_miss, viol, done)
+        rs = rs.replace(env_state=nxt, episodes=episodes)
+        return rs, (tr, (done, totals))
 
     def loss_actor(actor_params, batch, adv):
         lg = jax.vmap(logits_fn, (None, 0))(actor_params, _state_of(batch))  # [B, U, 3]
@@ -236,19 +226,12 @@ def make_trainer(config: TrainConfig) -> Trainer:
     def update(rs: RunnerState):
         rs, data, (traj, stats) = collect(rs)
         rs, aux = learn(rs, data)
-        done, ep_return, ep_log_miss, ep_viol, term = stats
-        d = done.astype(jnp.float32)
-        cnt = jnp.maximum(d.sum(), 1.0)
-        mean_done = lambda x: jnp.sum(x * d) / cnt  # noqa: E731
+        done, totals = stats
         metrics = {k: jnp.mean(v) for k, v in aux.items()}  # reduced inside jit: O(1) memory per update
-        metrics.update(
-            episodes=d.sum(),
-            episode_return=mean_done(ep_return),
-            detection_prob_predicted=mean_done(1.0 - jnp.exp(ep_log_miss)),
-            detection_rate_sampled=mean_done(term.astype(jnp.float32)),
-            separation_violations=mean_done(ep_viol),
-            value_mean=jnp.mean(traj.value),
-        )
+        metrics.update(episode_metrics(done, totals))
+        found = traj.terminated.astype(jnp.float32)
+        metrics.update(detection_rate_sampled=jnp.sum(found) / jnp.maximum(jnp.sum(done), 1),
+                       value_mean=jnp.mean(traj.value))
         return rs, metrics
 
     return Trainer(

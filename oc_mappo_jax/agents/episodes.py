@@ -1,0 +1,54 @@
+"""What every trainer does around the env: reset into a freshly drawn scenario, auto-reset on
+episode end, and keep per-env episode totals that become the per-update metrics."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+from ..env import EnvParams, EnvState, reset, sample_scenario
+
+
+def reset_env(key: jax.Array, env: EnvParams, target_spread: int) -> EnvState:
+    """A reset into a scenario drawn from the training distribution (paper 5.3)."""
+    k_scn, k_reset = jax.random.split(key)
+    _, state = reset(k_reset, sample_scenario(k_scn, env, target_spread))
+    return state
+
+
+def reset_where(done: jax.Array, fresh: EnvState, state: EnvState) -> EnvState:
+    return jax.tree.map(lambda f, s: jnp.where(done, f, s), fresh, state)
+
+
+@struct.dataclass
+class EpisodeStats:
+    """Running totals of the current episode of each env [N]."""
+
+    ret: jax.Array  # return, penalties included
+    log_miss: jax.Array  # sum of ln(1 - up): the episode's predicted miss probability, in log
+    violations: jax.Array
+
+    @classmethod
+    def zeros(cls, n: int) -> "EpisodeStats":
+        z = jnp.zeros(n, jnp.float32)
+        return cls(z, z, z)
+
+    def add(self, reward, log_miss, violations, done):
+        """-> (totals for the next step, zeroed where an episode ended; totals including this step)."""
+        total = EpisodeStats(self.ret + reward, self.log_miss + log_miss, self.violations + violations)
+        keep = 1.0 - done.astype(jnp.float32)
+        return jax.tree.map(lambda x: x * keep, total), total
+
+
+def episode_metrics(done: jax.Array, totals: EpisodeStats) -> dict:
+    """Means over the episodes that ended in a rollout (done, totals: [T, N])."""
+    d = done.astype(jnp.float32)
+    cnt = jnp.maximum(d.sum(), 1.0)
+    mean_done = lambda x: jnp.sum(x * d) / cnt  # noqa: E731
+    return dict(
+        episodes=d.sum(),
+        episode_return=mean_done(totals.ret),
+        detection_prob_predicted=mean_done(1.0 - jnp.exp(totals.log_miss)),
+        separation_violations=mean_done(totals.violations),
+    )
