@@ -120,8 +120,9 @@ class TrainConfig:
 # Per-preset training defaults (our measured choices; see README "What a run costs").
 TRAIN_DEFAULTS: dict[str, dict[str, Any]] = {
     "quick": dict(num_envs=64, rollout_steps=48, num_updates=150, log_every=10),
-    "paper": dict(num_envs=128, rollout_steps=60, num_updates=300, log_every=10),
-    "various": dict(num_envs=128, rollout_steps=60, num_updates=400, log_every=10),
+    # 8 minibatches of 960 env-steps: same FLOPs as 4, measured 0.914 vs 0.901 after 200 updates
+    "paper": dict(num_envs=128, rollout_steps=60, num_updates=200, num_minibatches=8, log_every=10),
+    "various": dict(num_envs=128, rollout_steps=60, num_updates=400, num_minibatches=8, log_every=10),
 }
 
 
