@@ -9,6 +9,7 @@ import dataclasses
 import json
 from typing import Any
 
+from ..config_io import check_fields
 from ..env import EnvParams, get_preset
 
 RATIOS = ("joint", "per_agent")
@@ -104,10 +105,7 @@ class TrainConfig:
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> "TrainConfig":
-        known = {f.name for f in dataclasses.fields(cls)}
-        unknown = sorted(set(d) - known)
-        if unknown:
-            raise ValueError(f"TrainConfig: unknown field(s) {unknown}")
+        check_fields(cls, d)
         d = dict(d)
         if "env" in d and isinstance(d["env"], dict):
             d["env"] = EnvParams.from_dict(d["env"])

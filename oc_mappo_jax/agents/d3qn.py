@@ -45,6 +45,7 @@ import jax.numpy as jnp
 import optax
 from flax import struct
 
+from ..config_io import check_fields
 from ..env import EnvState, available_actions, global_state, reset, step_state
 from .config import TrainConfig
 from .episodes import EpisodeStats, episode_metrics, reset_env, reset_where
@@ -112,10 +113,7 @@ class D3QNConfig:
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> "D3QNConfig":
-        known = {f.name for f in dataclasses.fields(cls)}
-        unknown = sorted(set(d) - known)
-        if unknown:
-            raise ValueError(f"D3QNConfig: unknown field(s) {unknown}")
+        check_fields(cls, d)
         return cls(**d)
 
 

@@ -16,6 +16,8 @@ import jax
 import numpy as np
 from flax import struct
 
+from ..config_io import check_fields
+
 BAYES_MODES = ("exact", "paper")
 BOUNDARIES = ("reflect", "absorb")
 REWARD_MODES = ("oc", "sparse")
@@ -93,10 +95,7 @@ class EnvParams:
 
     @classmethod
     def from_dict(cls, d: dict) -> "EnvParams":
-        known = {f.name for f in dataclasses.fields(cls)}
-        unknown = sorted(set(d) - known)
-        if unknown:
-            raise ValueError(f"EnvParams: unknown field(s) {unknown}; known fields: {sorted(known)}")
+        check_fields(cls, d)
         kw = {}
         for k, v in d.items():
             if k in ("target_start",) and isinstance(v, list):

@@ -41,6 +41,7 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
+from ..config_io import check_fields
 from ..env import NUM_ACTIONS, EnvParams, rollout
 
 CROSSOVERS = ("one_point", "uniform")
@@ -81,10 +82,7 @@ class GAConfig:
 
     @classmethod
     def from_dict(cls, d: dict) -> "GAConfig":
-        known = {f.name for f in dataclasses.fields(cls)}
-        unknown = sorted(set(d) - known)
-        if unknown:
-            raise ValueError(f"GAConfig: unknown field(s) {unknown}; known fields: {sorted(known)}")
+        check_fields(cls, d)
         return cls(**d)
 
 
