@@ -29,7 +29,29 @@ ACTIVATIONS = {"tanh": nn.tanh, "relu": nn.relu}
 
 
 def orthogonal(scale: float = np.sqrt(2)):
-    return nn.initializers.orthogonal(scale)
+    """Orthogonal initialisation that stays safe under `jax.vmap` on XLA:CPU.
+
+    Flax's initializer draws a QR decomposition. Vmapped (seeds, sweep settings), that becomes a
+    batched LAPACK call, and jaxlib's CPU kernel for it (`lapack_sorgqr_ffi` -> `ParallelBatchMap`)
+    splits the batch over the same thread pool that runs XLA's thunks, then blocks waiting: two such
+    calls in flight on a 2-thread pool wait for each other forever (seen with jaxlib 0.10.2 at
+    width >= 64). So a batch of draws is done one after another with `lax.map`, each an unbatched
+    QR: the same numbers as unbatched calls, at a cost paid once per run.
+    """
+    base = nn.initializers.orthogonal(scale)
+
+    def init(key, shape, dtype=jnp.float32):
+        @jax.custom_batching.custom_vmap
+        def draw(k):
+            return base(k, shape, dtype)
+
+        @draw.def_vmap
+        def _draw_batched(axis_size, in_batched, k):
+            return jax.lax.map(draw, k), True
+
+        return draw(key)
+
+    return init
 
 
 def patchify(x: jax.Array, p: int) -> jax.Array:

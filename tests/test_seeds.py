@@ -1,0 +1,97 @@
+"""Vmapped seeds at the default network width: the program returns, and each seed equals its own
+single-seed run. (jaxlib's batched QR, drawn by the orthogonal initializer under vmap, deadlocked
+XLA:CPU's thread pool at width >= 64; the earlier seed test used width 16 and never saw it.)"""
+
+import jax
+import numpy as np
+
+from oc_mappo_jax.agents.config import TrainConfig
+from oc_mappo_jax.agents.d3qn import D3QNConfig, make_d3qn
+from oc_mappo_jax.agents.mappo import make_train, make_trainer, networks
+from oc_mappo_jax.agents.nets import orthogonal
+from oc_mappo_jax.cli.main import main
+from oc_mappo_jax import runs
+
+from test_mappo import TINY_ENV
+from test_experiment import TINY_FLAGS
+
+# the default widths (hidden 128, convs 16/32) on the 8x8 test grid
+WIDE = dict(env=TINY_ENV, preset="tiny", num_envs=4, rollout_steps=8, num_updates=2, num_minibatches=2,
+            conv_patches=(2, 2), log_every=1, eval_envs=2, eval_walks=20)
+
+
+def test_default_width_is_what_is_tested():
+    c = TrainConfig(**WIDE)
+    assert c.hidden == 128 and c.conv_features == (16, 32)
+
+
+def test_orthogonal_init_under_nested_vmap_equals_unbatched():
+    init = orthogonal()
+    shapes = [(40, 8), (32, 8), (32, 128), (128, 128), (128, 128), (128, 3)]  # the shapes that hung
+
+    def draw(key):
+        return [init(k, s) for k, s in zip(jax.random.split(key, len(shapes)), shapes)]
+
+    keys = jax.random.split(jax.random.PRNGKey(0), 6).reshape(2, 3, 2)
+    batched = jax.jit(jax.vmap(jax.vmap(draw)))(keys)
+    for i in range(2):
+        for j in range(3):
+            for a, b in zip(batched, draw(keys[i, j])):
+                np.testing.assert_allclose(np.asarray(a[i, j]), np.asarray(b), rtol=1e-6, atol=1e-6)
+    q = np.asarray(batched[3][0, 0])
+    np.testing.assert_allclose(q.T @ q, 2.0 * np.eye(128), atol=1e-4)  # orthogonal, scale sqrt(2)
+
+
+def test_vmapped_seeds_at_default_width_equal_single_runs():
+    config = TrainConfig(**WIDE)
+    keys = jax.random.split(jax.random.PRNGKey(7), 2)
+    rs_v, m_v = jax.jit(jax.vmap(make_train(config)))(keys)
+    train = jax.jit(make_train(config))
+    for i, k in enumerate(keys):
+        rs_i, m_i = train(k)
+        for a, b in zip(jax.tree.leaves(rs_i.actor_params), jax.tree.leaves(rs_v.actor_params)):
+            np.testing.assert_allclose(np.asarray(a), np.asarray(b[i]), rtol=1e-4, atol=1e-5)
+        for name in ("episode_return", "actor_loss", "critic_loss", "entropy"):
+            np.testing.assert_allclose(np.asarray(m_i[name]), np.asarray(m_v[name][i]), rtol=1e-4, atol=1e-5,
+                                       err_msg=name)
+    assert not np.allclose(np.asarray(m_v["actor_loss"][0]), np.asarray(m_v["actor_loss"][1]))
+
+
+def test_trainer_init_seeds_at_default_width_equal_single_inits():
+    config = TrainConfig(**WIDE)
+    trainer = make_trainer(config)
+    keys = jax.random.split(jax.random.PRNGKey(1), 3)
+    batched = trainer.init_seeds(keys)
+    for i, k in enumerate(keys):
+        single = trainer.init(k)
+        for a, b in zip(jax.tree.leaves(single.critic_params), jax.tree.leaves(batched.critic_params)):
+            np.testing.assert_allclose(np.asarray(a), np.asarray(b[i]), rtol=1e-6, atol=1e-6)
+    actor, _ = networks(config)
+    assert actor.hidden == 128
+
+
+def test_d3qn_seeds_at_default_width():
+    config = TrainConfig(**{**WIDE, "algo": "d3qn"})
+    agent = make_d3qn(config, D3QNConfig(learning_starts=8, buffer_capacity=64, batch_size=8))
+    keys = jax.random.split(jax.random.PRNGKey(2), 2)
+    batched = agent.init_seeds(keys)
+    step = jax.jit(jax.vmap(agent.update))
+    state, metrics = step(batched)
+    single, m1 = jax.jit(agent.update)(agent.init(keys[1]))
+    for a, b in zip(jax.tree.leaves(single.params), jax.tree.leaves(state.params)):
+        np.testing.assert_allclose(np.asarray(a), np.asarray(b[1]), rtol=1e-4, atol=1e-5)
+    np.testing.assert_allclose(np.asarray(m1["loss"]), np.asarray(metrics["loss"][1]), rtol=1e-4, atol=1e-6)
+    assert np.all(np.asarray(metrics["grad_steps"]) > 0) and np.all(np.isfinite(np.asarray(metrics["loss"])))
+
+
+def test_train_cli_two_seeds_at_default_width(tmp_path):
+    flags = [f for f in TINY_FLAGS]
+    i = flags.index("--hidden")
+    del flags[i:i + 2]  # default hidden 128
+    i = flags.index("--conv-features")
+    del flags[i:i + 2]  # default convs 16, 32
+    out = tmp_path / "run"
+    assert main(["train", *flags, "--num-updates", "2", "--num-seeds", "2", "--out", str(out)]) == 0
+    config = TrainConfig.from_dict(runs.read_json(out / "config.json")["train"])
+    assert config.hidden == 128 and config.num_seeds == 2
+    assert len(runs.read_json(out / "summary.json")["per_seed"]) == 2
