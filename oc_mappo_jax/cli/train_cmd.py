@@ -6,7 +6,7 @@ import argparse
 import dataclasses
 
 from ..agents.config import TRAIN_DEFAULTS, TrainConfig, default_config
-from .common import add_common_args, env_from_args, parse_ints
+from .common import HelpFormatter, add_common_args, env_from_args, parse_ints
 
 # TrainConfig fields exposed as flags (env, preset, target_spread come from the scenario group).
 _HIDDEN = {"env", "preset", "target_spread"}
@@ -41,7 +41,7 @@ _HELP = {
 
 def register(sub) -> None:
     p = sub.add_parser("train", help="train a policy (OC-MAPPO by default)", description=__doc__,
-                       formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+                       formatter_class=HelpFormatter)
     add_common_args(p, out_required=False)
     g = p.add_argument_group("training (defaults: paper Table 1; per-preset sizes: "
                              + "; ".join(f"{k}: {v}" for k, v in TRAIN_DEFAULTS.items()) + ")")
@@ -56,7 +56,7 @@ def register(sub) -> None:
             typ = parse_ints
         else:
             typ = type(default)
-        g.add_argument(flag, type=typ, default=None, help=f"{_HELP.get(f.name, f.name)} (default {default})")
+        g.add_argument(flag, type=typ, default=None, help=f"{_HELP.get(f.name, f.name)} (default: {default})")
     g.add_argument("--lr", type=float, default=None, help="alias of --actor-lr")
     p.add_argument("--resume", metavar="DIR", default=None, help="continue the stopped run in DIR")
     p.add_argument("--no-progress", action="store_true", help="no progress line on stderr")

@@ -1,6 +1,8 @@
 """The search model: pure, jittable, vmappable functions over EnvParams / EnvState."""
 
-from .core import EnvState, Trajectory, available_actions, initial_tpm, reset, rollout, step, step_state
+import types as _types
+
+from .core import EnvState, Trajectory, available_actions, check_actions, initial_tpm, reset, rollout, step, step_state
 from .dynamics import (
     HEADING_DELTAS,
     NUM_ACTIONS,
@@ -12,9 +14,16 @@ from .dynamics import (
     separation_violations,
     walk_target,
 )
-from .montecarlo import detect_walks, monte_carlo_detection, predicted_detection, predicted_detection_of_plan
+from .montecarlo import (
+    detect_walks,
+    detection_probability,
+    monte_carlo_detection,
+    predicted_detection,
+    predicted_detection_of_plan,
+)
 from .observe import GLOBAL_CHANNELS, global_state, obs_channels, observe
 from .params import EnvParams, validate
 from .presets import PRESETS, Preset, get_preset, register_preset, sample_scenario
 
-__all__ = [name for name in dir() if not name.startswith("_")]
+# Every public name, submodules aside (docs/api.md documents each; tests/test_docs.py checks it).
+__all__ = [n for n, v in dict(globals()).items() if not n.startswith("_") and not isinstance(v, _types.ModuleType)]

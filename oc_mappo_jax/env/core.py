@@ -7,6 +7,7 @@ their first move.
 
 from __future__ import annotations
 
+import chex
 import jax
 import jax.numpy as jnp
 from flax import struct
@@ -80,12 +81,27 @@ def reset(key: jax.Array, params: EnvParams):
     return observe(state, params), state
 
 
+def check_actions(actions, shape: tuple, where: str) -> jax.Array:
+    """The actions as int32, after chex's shape and dtype checks (made while tracing, so they
+    cost nothing at run time under jit / vmap). A wrong shape or a non-integer dtype raises a
+    one-line ValueError that says what was expected."""
+    a = jnp.asarray(actions)
+    want = "[" + ", ".join("T" if d is None else f"num_uavs={d}" for d in shape) + "]"
+    try:
+        chex.assert_shape(a, shape)
+        chex.assert_type(a, int)
+    except AssertionError as e:
+        raise ValueError(f"{where}: actions must be integers (0 = left, 1 = straight, 2 = right) of shape "
+                         f"{want}; {e}") from None
+    return a.astype(jnp.int32)
+
+
 def step_state(key: jax.Array, state: EnvState, actions: jax.Array, params: EnvParams):
     """One step without building the observation: -> (state, reward, terminated, truncated, info).
 
     The trainer uses this directly and builds observations only where it needs them.
     """
-    actions = jnp.asarray(actions, jnp.int32)
+    actions = check_actions(actions, (params.num_uavs,), "step")
     pos, heading = dyn.move(state.pos, state.heading, actions, params)
     tpm, d_off = dyn.diffuse(state.tpm, params.boundary)
     tpm, off, up = dyn.scan_update(tpm, state.off_mass + d_off, pos, params)
@@ -139,6 +155,7 @@ def rollout(params: EnvParams, actions: jax.Array, key: jax.Array | None = None)
     """
     if params.reward_mode != "oc":
         params = params.replace(reward_mode="oc")
+    actions = check_actions(actions, (None, params.num_uavs), "rollout")
     key = jax.random.PRNGKey(0) if key is None else key
     _, state0 = reset(key, params)
 

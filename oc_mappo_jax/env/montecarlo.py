@@ -16,14 +16,27 @@ from .params import EnvParams
 
 
 def predicted_detection(reward_sum, reward_scale=10.0):
-    """P = 1 - exp(-R / reward_scale) for an undiscounted OC return R without penalties."""
+    """P = 1 - exp(-R / reward_scale) for an undiscounted OC return R.
+
+    Valid only for the OC reward without penalties: separation penalties (or the sparse reward)
+    make R something else. `detection_probability(traj)` is right in every case."""
     return 1.0 - jnp.exp(-jnp.asarray(reward_sum) / reward_scale)
 
 
+def detection_probability(traj) -> jax.Array:
+    """1 - prod_t prod_u (1 - up_u): the predicted probability that the trajectory finds the target.
+
+    `traj` is a Trajectory (or its `up` array [..., T, U]); leading axes are kept, so a batch of
+    trajectories gives one probability each. Penalties do not enter: this reads the per-UAV scan
+    probabilities, not the reward. (up is clipped into [0, 1]: the paper's Bayes mode, an
+    approximation, can put a footprint's scanned mass a rounding error above 1.)"""
+    up = traj.up if hasattr(traj, "up") else jnp.asarray(traj)
+    return 1.0 - jnp.prod(1.0 - jnp.clip(up, 0.0, 1.0), axis=(-2, -1))
+
+
 def predicted_detection_of_plan(params: EnvParams, actions: jax.Array) -> jax.Array:
-    """1 - prod_t prod_u (1 - up_u): the plan's predicted detection probability (no penalties)."""
-    up = rollout(params, actions).up
-    return 1.0 - jnp.exp(jnp.sum(jnp.log1p(-jnp.clip(up, 0.0, 1.0 - dyn.LOG_GUARD))))
+    """The plan's predicted detection probability: `detection_probability(rollout(params, actions))`."""
+    return detection_probability(rollout(params, actions))
 
 
 def detect_walks(key: jax.Array, params: EnvParams, uav_pos: jax.Array, num_walks: int) -> jax.Array:
