@@ -52,9 +52,22 @@ def positive_ints(s: str) -> tuple[int, ...]:
     return parse_ints(s, 1)
 
 
+class HelpFormatter(argparse.RawDescriptionHelpFormatter):
+    """`--help` with one "(default: ...)" per flag: added where the help text does not already
+    give it, and only for a real default (a None default means "the preset's value" or "unset")."""
+
+    def _get_help_string(self, action):
+        text = action.help or ""
+        if "(default" in text or not action.option_strings:
+            return text
+        if action.default is None or action.default is False or action.default is argparse.SUPPRESS:
+            return text
+        return text + " (default: %(default)s)"
+
+
 def add_common_args(p: argparse.ArgumentParser, *, out_required: bool = True) -> None:
     g = p.add_argument_group("scenario (a preset, then overrides of its EnvParams fields)")
-    g.add_argument("--preset", default="quick", choices=sorted(PRESETS), help="named scenario (default: quick)")
+    g.add_argument("--preset", default="quick", choices=sorted(PRESETS), help="named scenario")
     for flag, _field, typ, hlp in ENV_OVERRIDES:
         g.add_argument(flag, type=typ, default=None, help=hlp)
     g.add_argument("--target-start", type=_pair, default=None, help="target's last known cell 'ROW,COL'")
@@ -66,7 +79,7 @@ def add_common_args(p: argparse.ArgumentParser, *, out_required: bool = True) ->
     g.add_argument("--boundary", choices=BOUNDARIES, default=None, help="target motion at the border")
     g.add_argument("--reward-mode", choices=REWARD_MODES, default=None, help="oc objective or sparse detection reward")
     g.add_argument("--tpm-init", choices=TPM_INITS, default=None, help="initial TPM shape")
-    p.add_argument("--seed", type=int, default=0, help="PRNG seed (default 0)")
+    p.add_argument("--seed", type=int, default=0, help="PRNG seed")
     p.add_argument("--out", required=out_required, default=None, help="run directory to create (must be new or empty)")
 
 

@@ -3,18 +3,17 @@ planner (--policy random|lawnmower|greedy) over a batch of scenarios."""
 
 from __future__ import annotations
 
-import argparse
 import time
 
 import jax
 
 from .. import runs
-from .common import add_common_args, env_from_args
+from .common import HelpFormatter, add_common_args, env_from_args
 
 
 def register(sub) -> None:
     p = sub.add_parser("eval", help="evaluate a trained run or a classic planner", description=__doc__,
-                       formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+                       formatter_class=HelpFormatter)
     src = p.add_mutually_exclusive_group(required=True)
     src.add_argument("--run", metavar="TRAIN_DIR", help="training run directory (its last checkpoint)")
     src.add_argument("--policy", choices=("random", "lawnmower", "greedy"), help="classic planner")

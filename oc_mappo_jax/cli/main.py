@@ -7,14 +7,17 @@ import argparse
 import importlib
 import sys
 
-SUBCOMMANDS = ("train", "eval", "ga", "bench")
+from .. import __version__
+
+SUBCOMMANDS = ("train", "eval", "ga", "bench", "render", "plot")
 
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="oc-mappo",
-        description="OC-MAPPO multi-UAV cooperative search in JAX: train, evaluate, plan, benchmark.",
+        description="OC-MAPPO multi-UAV cooperative search in JAX: train, evaluate, plan, benchmark, draw.",
     )
+    parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for name in SUBCOMMANDS:
         try:
