@@ -4,6 +4,15 @@
 Resuming replays nothing: the checkpoint holds the whole RunnerState (RNG included) at a block
 boundary, and the blocks after it are the same compiled computations, so a resumed run ends
 exactly where an uninterrupted one does.
+
+Members: one run trains M = settings x seeds members in one vmapped program. Without `hparams` the
+members are `num_seeds` seeds of the config; with `hparams` (a list of K dicts of HParams fields, as
+a sweep gives) member k * num_seeds + s is setting k with seed s, and every setting sees the same
+seed keys, so a setting trained inside a batch equals that setting trained alone.
+
+Best checkpoint: after every block each member's argmax policy is evaluated; the best evaluated
+policy so far is kept beside the last one (in the same checkpoint), and both are reported, so a run
+that falls late never ends below where it has been.
 """
 
 from __future__ import annotations
@@ -17,7 +26,7 @@ import jax
 import numpy as np
 
 from . import runs
-from .agents.config import TrainConfig
+from .agents.config import HParams, TrainConfig
 from .agents.mappo import make_trainer
 from .checkpoint import Checkpoints
 from .evaluate import actor_policy, evaluate_to_dir, make_evaluator
@@ -45,7 +54,7 @@ class Progress:
 class Algorithm(NamedTuple):
     """What the experiment loop needs of a trainer, whichever algorithm it is."""
 
-    init_seeds: Callable  # keys [K] -> state [K]
+    init_seeds: Callable  # (keys [M], hparams [M] or None) -> state [M]
     update: Callable  # state -> (state, metrics): one update, one seed
     logits_fn: Callable  # (policy params, env state) -> masked logits / Q-values [U, 3]
     policy_params: Callable  # state -> the params logits_fn reads
@@ -63,29 +72,52 @@ def build_algorithm(config: TrainConfig, extra: dict | None = None) -> Algorithm
     extra = extra or {}
     dq = D3QNConfig.from_dict(extra["d3qn"]) if "d3qn" in extra else D3QNConfig()
     agent = make_d3qn(config, dq)
-    return Algorithm(agent.init_seeds, agent.update, agent.logits_fn, lambda s: s.params, False,
+    def init_seeds(keys, hparams=None):
+        if hparams is not None:
+            raise ValueError("hparams: D3QN has no batched settings; sweep MAPPO runs")
+        return agent.init_seeds(keys)
+
+    return Algorithm(init_seeds, agent.update, agent.logits_fn, lambda s: s.params, False,
                      {"d3qn": dq.to_dict()})
 
 
+def members(config: TrainConfig, seed: int, hparams: list[dict] | None):
+    """-> (keys [M], HParams [M] or None, labels): setting-major, every setting on the same seeds."""
+    keys = jax.random.split(jax.random.PRNGKey(seed), config.num_seeds)
+    if not hparams:
+        return keys, None, [{"seed_index": s} for s in range(config.num_seeds)]
+    per = [HParams.from_config(config, **h) for h in hparams]
+    batch = jax.tree.map(lambda *x: np.repeat(np.stack(x), config.num_seeds, axis=0), *per)
+    keys = jax.numpy.tile(keys, (len(hparams), 1))
+    labels = [{"setting": k, "seed_index": s} for k in range(len(hparams)) for s in range(config.num_seeds)]
+    return keys, batch, labels
+
+
+def _initial(algo: Algorithm, keys, hp):
+    """The checkpointed tree: the runner states and, per member, the best evaluated policy so far."""
+    rs = algo.init_seeds(keys, hp)
+    m = keys.shape[0]
+    best = {"params": algo.policy_params(rs), "eval": np.full(m, -np.inf, np.float32),
+            "update": np.zeros(m, np.int32)}
+    return rs, best
+
+
 def load_run(run_dir: str | Path):
-    """A training run directory's config, algorithm, last checkpointed state and its metadata."""
+    """A training run directory's config, algorithm, last checkpointed state (runner states and
+    best policies) and its metadata."""
     run_dir = Path(run_dir)
     if not (run_dir / "config.json").is_file():
         raise ValueError(f"--run {run_dir}: no config.json; not a training run directory")
     saved = runs.read_json(run_dir / "config.json")
     config = TrainConfig.from_dict(saved["train"])
     algo = build_algorithm(config, saved)
-    like = algo.init_seeds(_seed_keys(saved["seed"], config.num_seeds))
+    keys, hp, _ = members(config, saved["seed"], saved.get("hparams"))
     ckpt = Checkpoints(run_dir / "checkpoints")
     try:
-        state, meta = ckpt.restore(like)
+        state, meta = ckpt.restore(_initial(algo, keys, hp))
     finally:
         ckpt.close()
     return config, algo, state, meta
-
-
-def _seed_keys(seed: int, num_seeds: int) -> jax.Array:
-    return jax.random.split(jax.random.PRNGKey(seed), num_seeds)
 
 
 def _take_seed(tree, i: int):
@@ -93,9 +125,11 @@ def _take_seed(tree, i: int):
 
 
 def train_run(config: TrainConfig | None, out: str | Path, seed: int = 0, resume: bool = False,
-              progress: bool = True, stop_after: int | None = None, extra: dict | None = None) -> dict:
+              progress: bool = True, stop_after: int | None = None, extra: dict | None = None,
+              hparams: list[dict] | None = None) -> dict:
     """Train `config` (MAPPO or D3QN, by config.algo) into the run directory `out`, or continue it
     with resume=True. extra: algorithm-specific settings (e.g. {"d3qn": D3QNConfig().to_dict()}).
+    hparams: K settings (dicts of HParams fields) trained together, each on num_seeds seeds.
     stop_after: leave after that many updates, as a crash would (for tests and budgets).
     Returns the summary dict (also in summary.json), or {} when stopped early."""
     out = Path(out)
@@ -106,14 +140,17 @@ def train_run(config: TrainConfig | None, out: str | Path, seed: int = 0, resume
         stored = TrainConfig.from_dict(saved["train"])
         if config is not None and config != stored:
             raise ValueError(f"--resume {out}: the given options differ from the run's config.json")
-        config, seed, extra = stored, saved["seed"], saved
+        config, seed, extra, hparams = stored, saved["seed"], saved, saved.get("hparams")
         if runs.is_complete(out):
             raise ValueError(f"--resume {out}: the run is complete (summary.json exists)")
     else:
         runs.prepare_out_dir(out)
     algo = build_algorithm(config, extra)
+    keys, hp, labels = members(config, seed, hparams)
+    m_count = len(labels)
     if not resume:
-        runs.write_json(out / "config.json", {"train": config.to_dict(), "seed": seed, **algo.extra})
+        runs.write_json(out / "config.json", {"train": config.to_dict(), "seed": seed, **algo.extra,
+                                              **({"hparams": hparams} if hparams else {})})
     evaluator = make_evaluator(config.env, config.eval_envs, config.eval_walks, config.target_spread)
     quick_eval = jax.jit(jax.vmap(
         lambda ap, k: evaluator(actor_policy(algo.logits_fn, ap, True), k, with_mc=False)[0]
@@ -131,14 +168,16 @@ def train_run(config: TrainConfig | None, out: str | Path, seed: int = 0, resume
             compile_s += time.perf_counter() - t
         return blocks[n]
 
-    rs = algo.init_seeds(_seed_keys(seed, config.num_seeds))
+    rs, best = _initial(algo, keys, hp)
     ckpt = Checkpoints(out / "checkpoints")
     log = runs.MetricsLog(out / "metrics.jsonl")
     done, wall_before = 0, 0.0
     if resume:
-        rs, meta = ckpt.restore(rs)
+        (rs, best), meta = ckpt.restore((rs, best))
         done, wall_before = int(meta["update"]), float(meta["wall_s"])
         log.truncate_after(done - 1)
+    keep_best = jax.jit(lambda new, old, better: jax.tree.map(
+        lambda a, b: jax.numpy.where(better.reshape((-1,) + (1,) * (a.ndim - 1)), a, b), new, old))
 
     bar = Progress(config.num_updates, progress)
     t_start = time.perf_counter() - wall_before
@@ -155,8 +194,13 @@ def train_run(config: TrainConfig | None, out: str | Path, seed: int = 0, resume
             rs, m = fn(rs)
             m = jax.device_get(m)
             dt = time.perf_counter() - t0
-            evals = np.asarray(quick_eval(algo.policy_params(rs), jax.random.split(eval_key, config.num_seeds)))
-            steps_per_s = n * config.batch_size * config.num_seeds / dt
+            params_now = algo.policy_params(rs)
+            evals = np.asarray(quick_eval(params_now, jax.random.split(eval_key, m_count)))
+            better = evals > best["eval"]
+            best = {"params": keep_best(params_now, best["params"], better),
+                    "eval": np.where(better, evals, best["eval"]).astype(np.float32),
+                    "update": np.where(better, done + n, best["update"]).astype(np.int32)}
+            steps_per_s = n * config.batch_size * m_count / dt
             for j in range(n):
                 rec = {"update": done + j, "env_steps": (done + j + 1) * config.batch_size,
                        "wall_s": time.perf_counter() - t_start, "env_steps_per_s": steps_per_s}
@@ -165,34 +209,79 @@ def train_run(config: TrainConfig | None, out: str | Path, seed: int = 0, resume
                     rec["eval_detection_prob_predicted"] = evals.tolist()
                 log.write(rec)
             done += n
-            ckpt.save(done, rs, {"update": done, "wall_s": time.perf_counter() - t_start})
-            p_train = float(np.mean(m["detection_prob_predicted"][:, -1]))
-            eps = f", eps {float(np.mean(m['epsilon'][:, -1])):.3f}" if "epsilon" in m else ""
-            bar.show(done, f"P(train{eps}) {p_train:.3f}  P(eval, argmax) {float(evals.mean()):.3f}  "
-                           f"{steps_per_s:,.0f} env-steps/s")
+            ckpt.save(done, (rs, best), {"update": done, "wall_s": time.perf_counter() - t_start})
+            bar.show(done, _progress_text(m, evals, steps_per_s))
+            _warn_if_deterministic(m, done, config.num_updates)
     finally:
         bar.close()
         ckpt.close()
     wall = time.perf_counter() - t_start
-    summary = report(config, algo, rs, out, seed)
-    env_steps = config.num_updates * config.batch_size * config.num_seeds
+    summary = report(config, algo, rs, best, out, seed, labels)
+    env_steps = config.num_updates * config.batch_size * m_count
     summary.update(wall_s=wall, compile_s=compile_s, env_steps=env_steps, env_steps_per_s=env_steps / wall,
-                   updates=config.num_updates, num_seeds=config.num_seeds)
+                   updates=config.num_updates, num_seeds=config.num_seeds, num_members=m_count)
     runs.write_json(out / "summary.json", summary)
     return summary
 
 
-def report(config: TrainConfig, algo: Algorithm, state, out: Path, seed: int) -> dict:
-    """Evaluate every seed's policy (argmax, and sampled where the algorithm has one); plan.json
-    and tracks.png for seed 0. -> summary figures (seed 0 at top level, all under per_seed)."""
+def _progress_text(m: dict, evals: np.ndarray, steps_per_s: float) -> str:
+    """The progress line: what the learner is doing, beside what it scores."""
+    last = lambda k: float(np.mean(m[k][:, -1]))  # noqa: E731  (mean over members, last update)
+    text = f"P(train) {last('detection_prob_predicted'):.3f}  P(eval, argmax) {float(evals.mean()):.3f}"
+    if "epsilon" in m:
+        text += f"  eps {last('epsilon'):.3f}"
+    if "entropy" in m:
+        text += (f"  ent {last('entropy'):.3f}  kl {last('approx_kl'):.1e}  clip {last('clip_frac'):.2f}"
+                 f"  ev {last('explained_variance'):.2f}  V {last('value_mean'):.1f}/{last('return_to_go_mean'):.1f}")
+    return text + f"  {steps_per_s:,.0f} env-steps/s"
+
+
+# below this mean entropy per UAV (nats; uniform over 3 actions is 1.10) the sampled policy is
+# essentially its argmax, and PPO has nothing left to explore with
+DETERMINISTIC_ENTROPY = 0.01
+
+
+def _warn_if_deterministic(m: dict, done: int, total: int) -> None:
+    if "entropy" not in m or done >= total:
+        return
+    ent = np.asarray(m["entropy"])[:, -1]
+    low = np.flatnonzero(ent < DETERMINISTIC_ENTROPY)
+    if low.size:
+        print(f"\nwarning: the policy of member(s) {low.tolist()} has become deterministic (entropy "
+              f"{float(ent.min()):.1e}) at update {done} of {total}: the rest of the budget explores nothing",
+              file=sys.stderr)
+
+
+def report(config: TrainConfig, algo: Algorithm, state, best: dict, out: Path, seed: int,
+           labels: list[dict]) -> dict:
+    """Evaluate every member's last and best policy (argmax, and sampled where the algorithm has
+    one); plan.json and tracks.png for member 0's last policy. -> summary figures: member 0 at top
+    level, every member under per_seed (with its best policy under "best"), and the spread over
+    members under over_seeds."""
+    make = lambda a, det: actor_policy(algo.logits_fn, a, det)  # noqa: E731
+    common = dict(stochastic=algo.sampled_eval, num_scenarios=config.eval_envs, num_walks=config.eval_walks,
+                  key=jax.random.PRNGKey(seed + 2))
     per_seed = []
-    for i in range(config.num_seeds):
-        per_seed.append(evaluate_to_dir(
-            out, config.env, config.target_spread, lambda a, det: actor_policy(algo.logits_fn, a, det),
-            _take_seed(algo.policy_params(state), i), stochastic=algo.sampled_eval,
-            num_scenarios=config.eval_envs, num_walks=config.eval_walks, key=jax.random.PRNGKey(seed + 2),
-            title=f"{config.algo.upper()} ({config.preset}, argmax)", write_files=(i == 0)))
+    for i, label in enumerate(labels):
+        last = evaluate_to_dir(out, config.env, config.target_spread, make, _take_seed(algo.policy_params(state), i),
+                               title=f"{config.algo.upper()} ({config.preset}, argmax)", write_files=(i == 0),
+                               **common)
+        best_fig = evaluate_to_dir(out, config.env, config.target_spread, make, _take_seed(best["params"], i),
+                                   title="", write_files=False, **common)
+        best_fig["update"] = int(best["update"][i])
+        per_seed.append({**label, **last, "best": best_fig})
     summary = dict(per_seed[0])
     summary["per_seed"] = per_seed
+    summary["over_seeds"] = spread_over_members(per_seed)
     summary["policy"] = config.algo
     return summary
+
+
+def spread_over_members(per_seed: list[dict]) -> dict:
+    """Mean, min and max over members of the last and the best policy's figures."""
+    out = {}
+    for name in ("detection_prob_predicted", "detection_prob_monte_carlo"):
+        for which, get in (("last", lambda r: r[name]), ("best", lambda r: r["best"][name])):
+            v = np.asarray([get(r) for r in per_seed], np.float64)
+            out[f"{name}_{which}"] = {"mean": float(v.mean()), "min": float(v.min()), "max": float(v.max())}
+    return out

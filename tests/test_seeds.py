@@ -95,3 +95,26 @@ def test_train_cli_two_seeds_at_default_width(tmp_path):
     config = TrainConfig.from_dict(runs.read_json(out / "config.json")["train"])
     assert config.hidden == 128 and config.num_seeds == 2
     assert len(runs.read_json(out / "summary.json")["per_seed"]) == 2
+
+
+def test_a_setting_inside_a_batch_equals_the_setting_alone():
+    """Sweep settings are traced arguments (HParams in the runner state): K settings x S seeds are
+    one program, and each member equals its setting trained alone with the same seed."""
+    from oc_mappo_jax.agents.config import HParams
+
+    config = TrainConfig(**{**WIDE, "max_grad_norm": 0.5})
+    trainer = make_trainer(config)
+    settings = [dict(actor_lr=1e-3, ent_coef=0.0), dict(clip_eps=0.1, gae_lambda=0.8, max_grad_norm=0.0)]
+    hp = jax.tree.map(lambda *x: jax.numpy.stack(x), *[HParams.from_config(config, **h) for h in settings])
+    key = jax.random.PRNGKey(4)
+    keys = jax.numpy.stack([key, key])
+    run = jax.jit(jax.vmap(lambda r: jax.lax.scan(lambda r, _: trainer.update(r), r, None, length=2)))
+    _, m_batch = run(trainer.init_seeds(keys, hp))
+    for i, h in enumerate(settings):
+        alone = make_trainer(TrainConfig(**{**WIDE, "max_grad_norm": 0.5, **h}))
+        _, m_alone = jax.jit(jax.vmap(lambda r: jax.lax.scan(lambda r, _: alone.update(r), r, None, length=2)))(
+            alone.init_seeds(keys[:1]))
+        for name in ("actor_loss", "critic_loss", "entropy", "approx_kl", "episode_return"):
+            np.testing.assert_allclose(np.asarray(m_alone[name][0]), np.asarray(m_batch[name][i]), rtol=2e-4,
+                                       atol=1e-5, err_msg=f"setting {i} {name}")
+    assert not np.allclose(np.asarray(m_batch["actor_loss"][0]), np.asarray(m_batch["actor_loss"][1]))

@@ -9,6 +9,9 @@ import dataclasses
 import json
 from typing import Any
 
+import jax.numpy as jnp
+from flax import struct
+
 from ..config_io import check_fields
 from ..env import EnvParams, get_preset
 
@@ -41,7 +44,6 @@ class TrainConfig:
     max_grad_norm: float = 0.0  # 0 = no clipping
     anneal_lr: bool = False
     normalize_advantages: bool = True  # paper Algorithm 1: "compute reward-to-go ... and normalize"
-    bootstrap_truncation: bool = True  # bootstrap V at the time limit (Gymnax convention)
     # --- networks (paper Fig. 4; conv sizes are ours: the paper leaves them open)
     hidden: int = 128
     conv_features: tuple[int, ...] = (16, 32)
@@ -113,6 +115,34 @@ class TrainConfig:
             if k in d:
                 d[k] = tuple(d[k])
         return cls(**d)
+
+
+# The continuous settings that are arguments of the compiled trainer rather than constants of it:
+# a batch of them (sweep settings x seeds) trains as one XLA program.
+HPARAM_FIELDS = ("actor_lr", "critic_lr", "ent_coef", "clip_eps", "gae_lambda", "gamma", "vf_coef", "max_grad_norm")
+
+
+@struct.dataclass
+class HParams:
+    """Float32 leaves carried in the runner state, so `jax.vmap` over states maps over settings too."""
+
+    actor_lr: Any
+    critic_lr: Any
+    ent_coef: Any
+    clip_eps: Any
+    gae_lambda: Any
+    gamma: Any
+    vf_coef: Any
+    max_grad_norm: Any  # 0 = no clipping
+
+    @classmethod
+    def from_config(cls, config: "TrainConfig", **overrides) -> "HParams":
+        """The config's values, with `overrides` (field -> value) on top; checked like the config."""
+        unknown = set(overrides) - set(HPARAM_FIELDS)
+        if unknown:
+            raise ValueError(f"unknown hyperparameter(s) {sorted(unknown)}; choose from {list(HPARAM_FIELDS)}")
+        merged = dataclasses.replace(config, **overrides) if overrides else config  # validates the values
+        return cls(**{f: jnp.asarray(getattr(merged, f), jnp.float32) for f in HPARAM_FIELDS})
 
 
 # Per-preset training defaults (our measured choices; see README "What a run costs").

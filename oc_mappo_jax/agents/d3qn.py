@@ -21,9 +21,10 @@ Multi-agent reading (the paper does not say): per-UAV independent Q-learning wit
 sharing. One network (the actor's factored patch-conv torso, UAV ID included, see nets.py) gives
 each UAV u its own Q_u(s, a_u) over its 3 actions; every UAV's target uses the shared team reward:
     a*_u = argmax_{a available} Q_online_u(s', a),
-    y_u  = r + gamma * (1 - terminated) * Q_target_u(s', a*_u),
-and the loss is the mean over UAVs and the batch. Truncation (the time limit) bootstraps, as the
-PPO trainer does (TrainConfig.bootstrap_truncation). Dueling aggregation per UAV:
+    y_u  = r + gamma * (1 - done) * Q_target_u(s', a*_u),   done = terminated or truncated,
+and the loss is the mean over UAVs and the batch. The time limit is a true end, as for the PPO
+trainer (agents/gae.py): the observation carries the time left, so no bootstrap there, and the
+target of a final step is its reward. Dueling aggregation per UAV:
 Q = V + A - mean_a(A), the mean over all 3 actions (availability only enters action choice and the
 argmax). Unavailable actions are never chosen: greedy and exploratory actions and a*_u all go
 through the availability mask.
@@ -296,7 +297,7 @@ def make_d3qn(config: TrainConfig, d3qn_config: D3QNConfig | None = None) -> D3Q
         q2_online = jax.vmap(q_fn, (None, 0))(jax.lax.stop_gradient(params), s2)
         q2_target = jax.vmap(q_fn, (None, 0))(target_params, s2)
         avail2 = jax.vmap(lambda st: available_actions(st, env))(s2)
-        done = batch.terminated if config.bootstrap_truncation else batch.terminated | batch.truncated
+        done = batch.terminated | batch.truncated  # the time limit ends the problem (module docstring)
         y = jax.lax.stop_gradient(double_q_target(batch.reward, done, q2_online, q2_target, avail2, dq.gamma))
         td = q_sa - y
         if dq.loss == "mse":

@@ -1,10 +1,11 @@
 """Generalised advantage estimation on the shared team reward (paper 5.2, [36]).
 
-Episodes end two ways and are treated differently (Gymnax 1.0): `terminated` (target found,
-sparse mode) has no future, so nothing is bootstrapped; `truncated` (time limit) bootstraps the
-value of the pre-reset final state, `next_value`, unless bootstrap_truncation is off. Either way
-the advantage recursion stops at the episode boundary, since the next stored step belongs to a
-fresh episode.
+Both ways an episode ends are true ends here: `terminated` (target found, sparse mode) and
+`truncated` (the time limit). The observation carries the time left, so the horizon is part of the
+problem and the value after the last step is 0 by definition; bootstrapping V there would ask the
+critic about states it never trains on, and its error would feed on itself. The only bootstrap is
+where the rollout is cut mid-episode (`last_value`), a cut the agent cannot observe. The advantage
+recursion stops at every episode boundary, since the next stored step belongs to a fresh episode.
 """
 
 from __future__ import annotations
@@ -13,22 +14,17 @@ import jax
 import jax.numpy as jnp
 
 
-def gae(reward, value, next_value, last_value, terminated, truncated, gamma, lam, bootstrap_truncation=True):
-    """All inputs [T, N] (last_value [N]: V of the state after the last step).
-    -> (advantages [T, N], returns = advantages + value)."""
-    term = terminated.astype(jnp.float32)
-    trunc = truncated.astype(jnp.float32)
-    # value of s_{t+1}: the next stored value, except at a boundary where the env was reset
+def gae(reward, value, last_value, done, gamma, lam):
+    """reward, value, done [T, N]; last_value [N]: V of the state after the last step (used only
+    where that step did not end the episode). -> (advantages [T, N], returns = advantages + value)."""
+    keep = 1.0 - done.astype(jnp.float32)
     following = jnp.concatenate([value[1:], last_value[None]], axis=0)
-    v_next = jnp.where(truncated, next_value, following)
-    keep_value = 1.0 - term if bootstrap_truncation else 1.0 - jnp.maximum(term, trunc)
-    delta = reward + gamma * v_next * keep_value - value
-    carry_on = 1.0 - jnp.maximum(term, trunc)
+    delta = reward + gamma * following * keep - value
 
     def back(acc, x):
-        d, c = x
-        acc = d + gamma * lam * c * acc
+        d, k = x
+        acc = d + gamma * lam * k * acc
         return acc, acc
 
-    _, adv = jax.lax.scan(back, jnp.zeros_like(last_value), (delta, carry_on), reverse=True)
+    _, adv = jax.lax.scan(back, jnp.zeros_like(last_value), (delta, keep), reverse=True)
     return adv, adv + value

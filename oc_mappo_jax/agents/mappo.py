@@ -9,7 +9,10 @@ every environment draws its own scenario at each reset, paper 5.3), GAE on the s
 then `update_epochs` x `num_minibatches` PPO steps with separate actor and critic optimisers. The
 rollout buffer holds env *states* (TPM, positions, headings, time), not observations: the network
 inputs are rebuilt per minibatch, which keeps memory at T x N x H x W floats.
-Seeds: `jax.vmap` over the key (`init_seeds` is that, jitted).
+Seeds and settings: the continuous hyperparameters (HParams: learning rates, ent_coef, clip_eps,
+gamma, gae_lambda, vf_coef, max_grad_norm) live in the RunnerState, not in the compiled program, so
+`jax.vmap` over states trains a batch of (setting, seed) members as one program; `init_seeds(keys,
+hparams)` builds that batch.
 """
 
 from __future__ import annotations
@@ -23,7 +26,7 @@ from flax import struct
 
 from ..env import EnvState, available_actions, global_state, reset, step_state
 from .episodes import EpisodeStats, episode_metrics, reset_env, reset_where
-from .config import TrainConfig
+from .config import HParams, TrainConfig
 from .gae import gae
 from .nets import ActorNet, CriticNet, masked_logits
 
@@ -38,6 +41,7 @@ class RunnerState:
     episodes: EpisodeStats  # [N] running totals of the current episodes
     key: jax.Array
     update: jax.Array  # [] int32 updates done
+    hparams: HParams  # the continuous settings this member trains with
 
 
 class Transition(NamedTuple):
@@ -51,7 +55,6 @@ class Transition(NamedTuple):
     reward: jax.Array
     terminated: jax.Array
     truncated: jax.Array
-    next_value: jax.Array  # V of the pre-reset next state (used where truncated)
 
 
 def clipped_surrogate(logp, logp_old, adv, clip_eps, ratio_mode):
@@ -99,15 +102,15 @@ def make_policy_fns(config: TrainConfig):
     return actor, critic, logits_fn, value_fn
 
 
-def _optimizer(lr, config: TrainConfig):
-    chain = []
-    if config.max_grad_norm > 0:
-        chain.append(optax.clip_by_global_norm(config.max_grad_norm))
-    if config.anneal_lr:
-        total = config.num_updates * config.update_epochs * config.num_minibatches
-        lr = optax.linear_schedule(lr, 0.0, total)
-    chain.append(optax.adam(lr, eps=1e-5))
-    return optax.chain(*chain)
+def _adam_step(tx, grads, opt_state, params, lr, max_norm, frac):
+    """Adam with a traced learning rate (x frac, the annealing factor) and global-norm clipping
+    (max_norm 0 = none): optax.chain(clip_by_global_norm, adam) with the settings as arguments."""
+    norm = optax.tree.norm(grads)
+    scale = jnp.where(max_norm > 0, jnp.minimum(1.0, max_norm / jnp.maximum(norm, 1e-12)), 1.0)
+    grads = jax.tree.map(lambda g: g * scale, grads)
+    upd, opt_state = tx.update(grads, opt_state, params)
+    params = jax.tree.map(lambda p, u: p - lr * frac * u, params, upd)
+    return params, opt_state, norm
 
 
 class Trainer(NamedTuple):
@@ -116,8 +119,8 @@ class Trainer(NamedTuple):
     learn: Any  # (RunnerState, data) -> (RunnerState, aux)
     update: Any  # RunnerState -> (RunnerState, metrics)
     init_seeds: Any  # jitted: keys [K] -> RunnerState[K]
-    loss_actor: Any  # (actor_params, Transition batch, adv) -> (loss, aux)
-    loss_critic: Any  # (critic_params, Transition batch, returns) -> loss
+    loss_actor: Any  # (actor_params, Transition batch, adv, hparams) -> (loss, aux)
+    loss_critic: Any  # (critic_params, Transition batch, returns, hparams) -> loss
     logits_fn: Any
     value_fn: Any
 
@@ -126,20 +129,26 @@ def make_trainer(config: TrainConfig) -> Trainer:
     env = config.env
     n, t_roll = config.num_envs, config.rollout_steps
     actor, critic, logits_fn, value_fn = make_policy_fns(config)
-    actor_tx = _optimizer(config.actor_lr, config)
-    critic_tx = _optimizer(config.critic_lr, config)
+    actor_tx = critic_tx = optax.scale_by_adam(eps=1e-5)  # the learning rates come from the hparams
 
     def fresh_env(key):
         return reset_env(key, env, config.target_spread)
 
-    def init(key) -> RunnerState:
+    def init(key, hparams: HParams | None = None) -> RunnerState:
+        hparams = HParams.from_config(config) if hparams is None else hparams
         k_a, k_c, k_env, key = jax.random.split(key, 4)
         _, s0 = reset(k_env, env)
         actor_params = actor.init(k_a, global_state(s0, env), s0.pos, s0.heading)
         critic_params = critic.init(k_c, global_state(s0, env))
         env_state = jax.vmap(fresh_env)(jax.random.split(k_env, n))
         return RunnerState(actor_params, critic_params, actor_tx.init(actor_params), critic_tx.init(critic_params),
-                           env_state, EpisodeStats.zeros(n), key, jnp.zeros((), jnp.int32))
+                           env_state, EpisodeStats.zeros(n), key, jnp.zeros((), jnp.int32), hparams)
+
+    def init_seeds(keys, hparams: HParams | None = None) -> RunnerState:
+        """A batch of members: keys [K] and, optionally, hparams with leaves [K] (else the config's)."""
+        if hparams is None:
+            return jax.vmap(lambda k: init(k))(keys)
+        return jax.vmap(init)(keys, hparams)
 
     def env_step(rs: RunnerState, key):
         """One step of all N environments, with auto-reset. -> (rs, Transition [N], episode stats)."""
@@ -151,10 +160,9 @@ def make_trainer(config: TrainConfig) -> Trainer:
             logp = jnp.take_along_axis(jax.nn.log_softmax(lg), a[:, None], -1)[:, 0]
             v = value_fn(rs.critic_params, state)
             nxt, r, term, trunc, info = step_state(k_step, state, a, env)
-            v_next = value_fn(rs.critic_params, nxt)
             done = term | trunc
             nxt = reset_where(done, fresh_env(k_reset), nxt)
-            tr = Transition(state.tpm, state.pos, state.heading, state.t, a, logp, v, r, term, trunc, v_next)
+            tr = Transition(state.tpm, state.pos, state.heading, state.t, a, logp, v, r, term, trunc)
             return nxt, tr, info["log_miss"], info["violations"], done
 
         split = lambda k: jax.random.split(k, n)  # noqa: E731
@@ -163,33 +171,34 @@ def make_trainer(config: TrainConfig) -> Trainer:
         rs = rs.replace(env_state=nxt, episodes=episodes)
         return rs, (tr, (done, totals))
 
-    def loss_actor(actor_params, batch, adv):
+    def loss_actor(actor_params, batch, adv, hp: HParams):
         lg = jax.vmap(logits_fn, (None, 0))(actor_params, _state_of(batch))  # [B, U, 3]
         logp_all = jax.nn.log_softmax(lg)
         logp = jnp.take_along_axis(logp_all, batch.actions[..., None], -1)[..., 0]  # [B, U]
         probs = jnp.exp(logp_all)
         entropy = -jnp.sum(jnp.where(probs > 0, probs * logp_all, 0.0), -1)  # [B, U]
-        pg, ratio, log_ratio = clipped_surrogate(logp, batch.logp, adv, config.clip_eps, config.ratio)
+        pg, ratio, log_ratio = clipped_surrogate(logp, batch.logp, adv, hp.clip_eps, config.ratio)
         ent = jnp.mean(entropy)
         aux = {
             "entropy": ent,
             "approx_kl": jnp.mean((ratio - 1) - log_ratio),
-            "clip_frac": jnp.mean((jnp.abs(ratio - 1) > config.clip_eps).astype(jnp.float32)),
+            "clip_frac": jnp.mean((jnp.abs(ratio - 1) > hp.clip_eps).astype(jnp.float32)),
             "actor_loss": pg,
         }
-        return pg - config.ent_coef * ent, aux
+        return pg - hp.ent_coef * ent, aux
 
-    def loss_critic(critic_params, batch, returns):
+    def loss_critic(critic_params, batch, returns, hp: HParams):
         v = jax.vmap(value_fn, (None, 0))(critic_params, _state_of(batch))
-        return config.vf_coef * jnp.mean((v - returns) ** 2)
+        return hp.vf_coef * jnp.mean((v - returns) ** 2)
 
     def collect(rs: RunnerState):
         """Rollout + GAE: -> (rs, (traj, adv, returns) flattened to [T*N, ...], episode stats)."""
         key, k_roll = jax.random.split(rs.key)
         rs, (traj, stats) = jax.lax.scan(env_step, rs.replace(key=key), jax.random.split(k_roll, t_roll))
         last_value = jax.vmap(value_fn, (None, 0))(rs.critic_params, rs.env_state)
-        adv, returns = gae(traj.reward, traj.value, traj.next_value, last_value, traj.terminated, traj.truncated,
-                           config.gamma, config.gae_lambda, config.bootstrap_truncation)
+        hp = rs.hparams
+        adv, returns = gae(traj.reward, traj.value, last_value, traj.terminated | traj.truncated,
+                           hp.gamma, hp.gae_lambda)
         flat = lambda x: x.reshape((t_roll * n,) + x.shape[2:])  # noqa: E731
         return rs, (jax.tree.map(flat, traj), flat(adv), flat(returns)), (traj, stats)
 
@@ -197,6 +206,9 @@ def make_trainer(config: TrainConfig) -> Trainer:
         """update_epochs x num_minibatches PPO steps on the collected data. -> (rs, aux [E, M])."""
         key, k_perm = jax.random.split(rs.key)
         mb = config.batch_size // config.num_minibatches
+        hp = rs.hparams
+        # linear decay to 0 over the run when annealing, one factor for every minibatch of this update
+        frac = 1.0 - rs.update.astype(jnp.float32) / config.num_updates if config.anneal_lr else 1.0
 
         def epoch(carry, k):
             def minibatch(carry, idx):
@@ -204,12 +216,11 @@ def make_trainer(config: TrainConfig) -> Trainer:
                 batch, a, ret = jax.tree.map(lambda x: x[idx], data)
                 if config.normalize_advantages:
                     a = (a - a.mean()) / (a.std() + 1e-8)
-                (_, aux), ga = jax.value_and_grad(loss_actor, has_aux=True)(ap, batch, a)
-                vloss, gc = jax.value_and_grad(loss_critic)(cp, batch, ret)
-                upd, ao = actor_tx.update(ga, ao, ap)
-                ap = optax.apply_updates(ap, upd)
-                upd, co = critic_tx.update(gc, co, cp)
-                cp = optax.apply_updates(cp, upd)
+                (_, aux), ga = jax.value_and_grad(loss_actor, has_aux=True)(ap, batch, a, hp)
+                vloss, gc = jax.value_and_grad(loss_critic)(cp, batch, ret, hp)
+                ap, ao, aux["actor_grad_norm"] = _adam_step(actor_tx, ga, ao, ap, hp.actor_lr, hp.max_grad_norm, frac)
+                cp, co, aux["critic_grad_norm"] = _adam_step(critic_tx, gc, co, cp, hp.critic_lr, hp.max_grad_norm,
+                                                             frac)
                 aux["critic_loss"] = vloss
                 return (ap, cp, ao, co), aux
 
@@ -228,10 +239,19 @@ def make_trainer(config: TrainConfig) -> Trainer:
         rs, aux = learn(rs, data)
         done, totals = stats
         metrics = {k: jnp.mean(v) for k, v in aux.items()}  # reduced inside jit: O(1) memory per update
+        metrics["approx_kl_max"] = jnp.max(aux["approx_kl"])  # one wild minibatch is what breaks a policy
         metrics.update(episode_metrics(done, totals))
         found = traj.terminated.astype(jnp.float32)
+        _, adv, returns = data
+        values = returns - adv
+        # the critic's health: explained variance of the GAE targets, and mean V against the mean
+        # discounted return-to-go actually collected (GAE with lambda 1)
+        _, rtg = gae(traj.reward, traj.value, jnp.zeros_like(traj.value[0]), traj.terminated | traj.truncated,
+                     rs.hparams.gamma, 1.0)
+        explained = 1.0 - jnp.var(returns - values) / jnp.maximum(jnp.var(returns), 1e-12)
         metrics.update(detection_rate_sampled=jnp.sum(found) / jnp.maximum(jnp.sum(done), 1),
-                       value_mean=jnp.mean(traj.value))
+                       value_mean=jnp.mean(traj.value), return_to_go_mean=jnp.mean(rtg),
+                       explained_variance=explained)
         return rs, metrics
 
     return Trainer(
@@ -239,7 +259,7 @@ def make_trainer(config: TrainConfig) -> Trainer:
         collect=collect,
         learn=learn,
         update=update,
-        init_seeds=jax.jit(jax.vmap(init)),
+        init_seeds=jax.jit(init_seeds),
         loss_actor=loss_actor,
         loss_critic=loss_critic,
         logits_fn=logits_fn,

@@ -13,7 +13,7 @@ What is measured, per batch size N (rollout length R; N x R env-steps per update
   of Adam, so every step depends on the one before and nothing is hoisted out of the loop).
 - FLOPs per sample, from XLA's cost_analysis() of small loop-free functions (see `_flops`),
   combined by hand into FLOPs per env-step of training:
-      rollout: actor_fwd + 2 critic_fwd (+ critic_fwd / R: the bootstrap value of the last state)
+      rollout: actor_fwd + critic_fwd (+ critic_fwd / R: the bootstrap value of the last state)
       learn:   update_epochs x (actor_fwd_bwd + critic_fwd_bwd)
   and per agent-step (/ num_uavs). Achieved FLOP/s = training FLOPs of an update / its time.
 - matmul: the best of `--matmul-repeats` jitted f32 `--matmul-size`^2 matmuls (2 n^3 FLOPs),
@@ -158,25 +158,27 @@ def _network_fns(config, trainer):
     def critic_fwd(cp, tr):
         return jax.vmap(value_fn, (None, 0))(cp, _state_of(tr))  # [B]
 
+    from ..agents.config import HParams
+
+    hp = HParams.from_config(config)
+
     def actor_fwd_bwd(ap, tr, adv):  # the trainer's own losses, so the bench times what training runs
-        return jax.value_and_grad(lambda *a: trainer.loss_actor(*a)[0])(ap, tr, adv)
+        return jax.value_and_grad(lambda *a: trainer.loss_actor(*a, hp)[0])(ap, tr, adv)
 
     def critic_fwd_bwd(cp, tr, ret):
-        return jax.value_and_grad(trainer.loss_critic)(cp, tr, ret)
+        return jax.value_and_grad(lambda *a: trainer.loss_critic(*a, hp))(cp, tr, ret)
 
     def sgd(p, g):
         return jax.tree.map(lambda a, b: a - lr * b, p, g)
 
     def network_only(ap, cp, tr, adv, ret, key):
-        # rollout forwards: per step, the actor on N states and the critic on s and s'
+        # rollout forwards: per step, the actor and the critic on N states
         steps = jax.tree.map(lambda x: x.reshape((t_roll, n) + x.shape[1:]), tr)
 
         def roll_step(acc, t):
             s = jax.tree.map(lambda x: x[t], steps)
-            s1 = jax.tree.map(lambda x: x[(t + 1) % t_roll], steps)  # s': distinct inputs, no CSE
             lg = actor_fwd(ap, s)
-            v, v1 = critic_fwd(cp, s), critic_fwd(cp, s1)
-            acc = acc + jnp.sum(jax.nn.logsumexp(lg, -1)) + jnp.sum(v) + jnp.sum(v1)
+            acc = acc + jnp.sum(jax.nn.logsumexp(lg, -1)) + jnp.sum(critic_fwd(cp, s))
             return acc, None
 
         acc, _ = jax.lax.scan(roll_step, jnp.zeros(()), jnp.arange(t_roll))
@@ -239,7 +241,7 @@ def _measure(config, repeats: int, seed: int) -> dict:
         "actor_fwd_bwd": _flops(pieces["actor_fwd_bwd"], rs.actor_params, tr_mb, adv_mb) / mb,
         "critic_fwd_bwd": _flops(pieces["critic_fwd_bwd"], rs.critic_params, tr_mb, ret_mb) / mb,
     }
-    rollout_flops = (per_sample["actor_fwd"] + 2 * per_sample["critic_fwd"]
+    rollout_flops = (per_sample["actor_fwd"] + per_sample["critic_fwd"]
                      + per_sample["critic_fwd"] / config.rollout_steps)
     learn_flops = config.update_epochs * (per_sample["actor_fwd_bwd"] + per_sample["critic_fwd_bwd"])
     per_env_step = rollout_flops + learn_flops

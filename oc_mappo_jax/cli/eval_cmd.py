@@ -33,9 +33,9 @@ def run(args) -> int:
     if args.run:
         from ..experiment import load_run
 
-        config, algo, state, meta = load_run(args.run)
+        config, algo, (state, _best), meta = load_run(args.run)
         params, spread = config.env, config.target_spread
-        args_ = jax.tree.map(lambda x: x[0], algo.policy_params(state))  # seed 0
+        args_ = jax.tree.map(lambda x: x[0], algo.policy_params(state))  # seed 0, last policy
         make, sto = (lambda a, det: actor_policy(algo.logits_fn, a, det)), algo.sampled_eval
         title = f"{config.algo.upper()} from {args.run} (argmax)"
         what = {"run": str(args.run), "update": meta["update"], "algo": config.algo}

@@ -29,7 +29,6 @@ _HELP = {
     "max_grad_norm": "global-norm gradient clipping, 0 = off (paper)",
     "anneal_lr": "linear learning-rate decay to 0",
     "normalize_advantages": "normalise advantages per minibatch",
-    "bootstrap_truncation": "bootstrap V at the time limit",
     "conv_features": "channels of each patch-conv layer, e.g. 16,32",
     "conv_patches": "patch size (= stride) of each conv layer, e.g. 4,2",
     "num_seeds": "independent seeds trained in one vmapped call",
