@@ -80,6 +80,18 @@ def test_auto_reset_to_a_given_state():
     jax.tree.map(lambda x, y: np.testing.assert_array_equal(x, y), state2, nxt)
 
 
+def test_step_is_the_base_class_step():
+    """The adapter's step (one observation per step) returns what MultiAgentEnv.step would."""
+    env = make("quick", world_state_obs=True)
+    _, state = env.reset(jax.random.PRNGKey(0))
+    acts = _random_actions(env, jax.random.PRNGKey(1))
+    last = state.replace(step=env.max_steps - 1, env_state=state.env_state.replace(t=env.max_steps - 1))
+    for s in (state, last):  # a plain step, and one that auto-resets
+        ours = env.step(jax.random.PRNGKey(2), s, acts)
+        base = MultiAgentEnv.step(env, jax.random.PRNGKey(2), s, acts)
+        jax.tree.map(lambda x, y: np.testing.assert_allclose(x, y, atol=1e-6), ours, base)
+
+
 def test_agrees_with_the_native_rollout_under_log_wrapper():
     plan = jnp.asarray(np.random.default_rng(0).integers(0, 3, (QUICK.max_steps, 2)), jnp.int32)
     traj = rollout(QUICK, plan)

@@ -68,8 +68,7 @@ def test_steps_agree_with_the_native_rollout():
     np.testing.assert_allclose(rewards, np.asarray(traj.reward), rtol=1e-5, atol=1e-6)
     np.testing.assert_allclose(ups, np.asarray(traj.up), rtol=1e-5, atol=1e-7)
     np.testing.assert_array_equal(env._state.pos, np.asarray(traj.pos[-1]))
-    native_obs = np.clip(np.asarray(observe(env._state, QUICK)), *ocpz.observation_bounds(QUICK))
-    np.testing.assert_allclose(obs["uav_1"], native_obs[1], atol=1e-6)
+    np.testing.assert_allclose(obs["uav_1"], np.asarray(observe(env._state, QUICK))[1], atol=1e-6)
     assert obs["uav_0"].dtype == np.float32 and isinstance(rew["uav_0"], float)
 
 

@@ -14,6 +14,7 @@ import dataclasses
 from ..env import EnvParams, get_preset
 
 AGENT_PREFIX = "uav_"
+TIME_LEFT_ROUNDING = 1e-6
 
 
 def agent_names(num_uavs: int) -> list[str]:
@@ -39,7 +40,8 @@ def observation_bounds(params: EnvParams, channels: int | None = None):
     """(low, high) float32 [H, W, C] of `observe` (channels=None) or of `global_state`
     (channels=GLOBAL_CHANNELS), channel by channel (see env/observe.py): TPM/max, time left, own
     position and IDs in [0, 1]; UAV occupancy in [0, U]; summed cos/sin of headings in [-U, U];
-    own cos/sin in [-1, 1]."""
+    own cos/sin in [-1, 1]. The time left is 1 - t / T in float32, which at t = T can come out a
+    rounding error below 0, so its lower bound is -TIME_LEFT_ROUNDING rather than 0."""
     import numpy as np
 
     from ..env import GLOBAL_CHANNELS, obs_channels
@@ -47,6 +49,7 @@ def observation_bounds(params: EnvParams, channels: int | None = None):
     u = params.num_uavs
     c = obs_channels(u) if channels is None else channels
     low, high = np.zeros(c, np.float32), np.ones(c, np.float32)
+    low[4] = -TIME_LEFT_ROUNDING
     high[1] = u
     low[2:4], high[2:4] = -u, u
     if c > GLOBAL_CHANNELS:

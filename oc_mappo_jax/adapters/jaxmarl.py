@@ -44,7 +44,7 @@ from ..env import (
     observe,
     reset,
     sample_scenario,
-    step,
+    step_state,
 )
 from . import agent_names, observation_bounds, resolve
 
@@ -101,25 +101,23 @@ class OCSearchJaxMARL(MultiAgentEnv):
                             log_miss=jnp.zeros((), jnp.float32))
         return self.get_obs(state), state
 
+    @partial(jax.jit, static_argnums=(0,))
+    def step(self, key: jax.Array, state: SearchState, actions: dict, reset_state: SearchState | None = None):
+        """MultiAgentEnv.step with the same keys and results, cheaper: the next state is chosen
+        (stepped, or reset when dones["__all__"]) before its observation is built, so each step
+        builds one observation instead of two."""
+        key, key_reset = jax.random.split(key)
+        stepped, rewards, dones, infos = self._transition(key, state, actions)
+        fresh = self.reset(key_reset)[1] if reset_state is None else reset_state
+        state = jax.tree.map(lambda x, y: jax.lax.select(dones["__all__"], x, y), fresh, stepped)
+        return self.get_obs(state), state, rewards, dones, infos
+
     def step_env(self, key: jax.Array, state: SearchState, actions: dict):
-        acts = jnp.stack([jnp.reshape(actions[a], ()) for a in self.agents])
-        _, env_state, reward, term, trunc, info = step(key, state.env_state, acts, self._scenario(state))
-        done = term | trunc
-        log_miss = state.log_miss + jnp.sum(jnp.log1p(-jnp.clip(info["up"], 0.0, 1.0)))
-        state = state.replace(done=done, step=env_state.t, env_state=env_state, log_miss=log_miss)
-        u = self.num_agents
-        rewards = {a: reward for a in self.agents}
-        dones = {a: done for a in self.agents}
-        dones["__all__"] = done
-        infos = {
-            "up": info["up"],
-            "violations": jnp.full((u,), info["violations"]),
-            "detection_prob": jnp.full((u,), 1.0 - jnp.exp(log_miss)),
-        }
+        state, rewards, dones, infos = self._transition(key, state, actions)
         return self.get_obs(state), state, rewards, dones, infos
 
     def get_obs(self, state: SearchState) -> dict:
-        obs = jnp.clip(observe(state.env_state, self._scenario(state)), self._low, self._high)
+        obs = observe(state.env_state, self._scenario(state))
         out = {a: self._shape_array(obs[i]) for i, a in enumerate(self.agents)}
         if self.world_state_obs:
             out["world_state"] = jnp.broadcast_to(self.world_state(state), (self.num_agents,) + self._ws_shape())
@@ -132,10 +130,27 @@ class OCSearchJaxMARL(MultiAgentEnv):
 
     def world_state(self, state: SearchState) -> jax.Array:
         """The global state for a centralised critic: [H, W, GLOBAL_CHANNELS] (flat: [H*W*5])."""
-        ws = jnp.clip(global_state(state.env_state, self._scenario(state)), self._ws_low, self._ws_high)
-        return self._shape_array(ws)
+        return self._shape_array(global_state(state.env_state, self._scenario(state)))
 
     # --- helpers --------------------------------------------------------------------------------
+    def _transition(self, key: jax.Array, state: SearchState, actions: dict):
+        """One native step without the observation: -> (state, rewards, dones, infos)."""
+        acts = jnp.stack([jnp.reshape(actions[a], ()) for a in self.agents])
+        env_state, reward, term, trunc, info = step_state(key, state.env_state, acts, self._scenario(state))
+        done = term | trunc
+        log_miss = state.log_miss + jnp.sum(jnp.log1p(-jnp.clip(info["up"], 0.0, 1.0)))
+        state = state.replace(done=done, step=env_state.t, env_state=env_state, log_miss=log_miss)
+        u = self.num_agents
+        rewards = {a: reward for a in self.agents}
+        dones = {a: done for a in self.agents}
+        dones["__all__"] = done
+        infos = {
+            "up": info["up"],
+            "violations": jnp.full((u,), info["violations"]),
+            "detection_prob": jnp.full((u,), 1.0 - jnp.exp(log_miss)),
+        }
+        return state, rewards, dones, infos
+
     def _scenario(self, state: SearchState) -> EnvParams:
         return self.params.replace(target_start=state.target_start)
 

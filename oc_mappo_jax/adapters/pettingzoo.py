@@ -44,28 +44,22 @@ __all__ = ["OCSearchParallelEnv", "parallel_env", "env"]
 def _compiled(params_json: str, spread: int):
     """Jitted reset and step of one scenario shape, shared by every env built with it."""
     params = EnvParams.from_dict(json.loads(params_json))
-    low, high = observation_bounds(params)
-    # Clipped into the Box: the time-left plane can come out a rounding error below 0 at the
-    # last step (1 - t / T in float32), which a Box check counts as out of bounds.
-    clip = lambda obs: jax.numpy.clip(obs, low, high)  # noqa: E731
 
     @jax.jit
     def reset_fn(key):
         key, k_scn, k_reset = jax.random.split(key, 3)
         scen = sample_scenario(k_scn, params, spread)
         obs, state = reset(k_reset, scen)
-        return key, scen.target_start, clip(obs), state, available_actions(state, scen)
+        return key, scen.target_start, obs, state, available_actions(state, scen)
 
     @jax.jit
     def step_fn(key, target_start, state, actions):
         key, k = jax.random.split(key)
         scen = params.replace(target_start=target_start)
         obs, state, reward, term, trunc, info = step(k, state, actions, scen)
-        return key, clip(obs), state, reward, term, trunc, info["avail"], info["up"], info["violations"]
+        return key, obs, state, reward, term, trunc, info["avail"], info["up"], info["violations"]
 
-    s_low, s_high = observation_bounds(params, GLOBAL_CHANNELS)
-    state_fn = jax.jit(lambda state, target_start: jax.numpy.clip(
-        global_state(state, params.replace(target_start=target_start)), s_low, s_high))
+    state_fn = jax.jit(lambda state, target_start: global_state(state, params.replace(target_start=target_start)))
     return reset_fn, step_fn, state_fn
 
 
