@@ -17,6 +17,7 @@ from ..env import EnvParams, get_preset
 
 RATIOS = ("joint", "per_agent")
 ALGOS = ("mappo", "d3qn")
+CRITIC_INPUTS = ("global", "per_uav")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -42,6 +43,7 @@ class TrainConfig:
     ratio: str = "joint"  # paper Eq. 14; "per_agent" = standard MAPPO
     # --- options beyond the paper (paper setting: off)
     max_grad_norm: float = 0.0  # 0 = no clipping
+    target_kl: float = 0.0  # stop an update's remaining minibatches once approx KL > 1.5 x this; 0 = never
     anneal_lr: bool = False
     normalize_advantages: bool = True  # paper Algorithm 1: "compute reward-to-go ... and normalize"
     # --- networks (paper Fig. 4; conv sizes are ours: the paper leaves them open)
@@ -49,6 +51,9 @@ class TrainConfig:
     conv_features: tuple[int, ...] = (16, 32)
     conv_patches: tuple[int, ...] = (4, 2)
     activation: str = "tanh"
+    # --- network inputs beyond the paper (agents/features.py; paper setting: 0 and "global")
+    ego_radius: int = 0  # actor: egocentric crop of (2r+1)^2 cells in the heading frame; 0 = none
+    critic_input: str = "global"  # "global" (summed UAV planes) or "per_uav" (planes in ID order)
     # --- experiment mode
     num_seeds: int = 1
     log_every: int = 10  # updates per jitted block (metrics, progress, checkpoint between blocks)
@@ -75,7 +80,7 @@ class TrainConfig:
         for f in ("clip_eps", "actor_lr", "critic_lr"):
             if not getattr(self, f) > 0:
                 bad(f, f"must be > 0, got {getattr(self, f)!r}")
-        for f in ("vf_coef", "ent_coef", "max_grad_norm"):
+        for f in ("vf_coef", "ent_coef", "max_grad_norm", "target_kl"):
             if not getattr(self, f) >= 0:
                 bad(f, f"must be >= 0, got {getattr(self, f)!r}")
         if self.target_spread < 0:
@@ -84,6 +89,10 @@ class TrainConfig:
             bad("ratio", f"unknown {self.ratio!r}; choose one of {RATIOS}")
         if self.algo not in ALGOS:
             bad("algo", f"unknown {self.algo!r}; choose one of {ALGOS}")
+        if not isinstance(self.ego_radius, int) or self.ego_radius < 0:
+            bad("ego_radius", f"must be an int >= 0, got {self.ego_radius!r}")
+        if self.critic_input not in CRITIC_INPUTS:
+            bad("critic_input", f"unknown {self.critic_input!r}; choose one of {CRITIC_INPUTS}")
         if self.activation not in ("tanh", "relu"):
             bad("activation", f"unknown {self.activation!r}; choose tanh or relu")
         if len(self.conv_features) != len(self.conv_patches) or not self.conv_features:
@@ -119,7 +128,8 @@ class TrainConfig:
 
 # The continuous settings that are arguments of the compiled trainer rather than constants of it:
 # a batch of them (sweep settings x seeds) trains as one XLA program.
-HPARAM_FIELDS = ("actor_lr", "critic_lr", "ent_coef", "clip_eps", "gae_lambda", "gamma", "vf_coef", "max_grad_norm")
+HPARAM_FIELDS = ("actor_lr", "critic_lr", "ent_coef", "clip_eps", "gae_lambda", "gamma", "vf_coef", "max_grad_norm",
+                 "target_kl")
 
 
 @struct.dataclass
@@ -134,6 +144,7 @@ class HParams:
     gamma: Any
     vf_coef: Any
     max_grad_norm: Any  # 0 = no clipping
+    target_kl: Any  # 0 = no early stop
 
     @classmethod
     def from_config(cls, config: "TrainConfig", **overrides) -> "HParams":

@@ -26,6 +26,7 @@ from flax import struct
 
 from ..env import EnvState, available_actions, global_state, reset, step_state
 from .episodes import EpisodeStats, episode_metrics, reset_env, reset_where
+from .features import critic_state, ego_view
 from .config import HParams, TrainConfig
 from .gae import gae
 from .nets import ActorNet, CriticNet, masked_logits
@@ -86,18 +87,34 @@ def _state_of(tr) -> EnvState:
                     target=jnp.zeros(tr.pos.shape[:-2] + (2,), jnp.int32))
 
 
+def network_inputs(config: TrainConfig):
+    """-> (actor_inputs(state) -> ActorNet's arguments, critic_input(state) -> CriticNet's), one env."""
+    params = config.env
+
+    def actor_inputs(state: EnvState):
+        ego = ego_view(state, params, config.ego_radius) if config.ego_radius > 0 else None
+        return global_state(state, params), state.pos, state.heading, ego
+
+    def critic_input(state: EnvState):
+        return critic_state(state, params) if config.critic_input == "per_uav" else global_state(state, params)
+
+    return actor_inputs, critic_input
+
+
 def make_policy_fns(config: TrainConfig):
     """Pure functions on ONE environment: logits(actor_params, state), value(critic_params, state)."""
     actor, critic = networks(config)
     params = config.env
 
+    actor_inputs, critic_input = network_inputs(config)
+
     def logits_fn(actor_params, state: EnvState):
-        g = global_state(state, params)
-        lg = actor.apply(actor_params, g, state.pos, state.heading)
+        lg = actor.apply(actor_params, *actor_inputs(state))
         return masked_logits(lg, available_actions(state, params))
 
     def value_fn(critic_params, state: EnvState):
-        return critic.apply(critic_params, global_state(state, params))
+        return critic.apply(critic_params, critic_input(state))
+
 
     return actor, critic, logits_fn, value_fn
 
@@ -129,6 +146,7 @@ def make_trainer(config: TrainConfig) -> Trainer:
     env = config.env
     n, t_roll = config.num_envs, config.rollout_steps
     actor, critic, logits_fn, value_fn = make_policy_fns(config)
+    actor_inputs, critic_input = network_inputs(config)
     actor_tx = critic_tx = optax.scale_by_adam(eps=1e-5)  # the learning rates come from the hparams
 
     def fresh_env(key):
@@ -138,8 +156,8 @@ def make_trainer(config: TrainConfig) -> Trainer:
         hparams = HParams.from_config(config) if hparams is None else hparams
         k_a, k_c, k_env, key = jax.random.split(key, 4)
         _, s0 = reset(k_env, env)
-        actor_params = actor.init(k_a, global_state(s0, env), s0.pos, s0.heading)
-        critic_params = critic.init(k_c, global_state(s0, env))
+        actor_params = actor.init(k_a, *actor_inputs(s0))
+        critic_params = critic.init(k_c, critic_input(s0))
         env_state = jax.vmap(fresh_env)(jax.random.split(k_env, n))
         return RunnerState(actor_params, critic_params, actor_tx.init(actor_params), critic_tx.init(critic_params),
                            env_state, EpisodeStats.zeros(n), key, jnp.zeros((), jnp.int32), hparams)
@@ -212,24 +230,30 @@ def make_trainer(config: TrainConfig) -> Trainer:
 
         def epoch(carry, k):
             def minibatch(carry, idx):
-                ap, cp, ao, co = carry
+                ap, cp, ao, co, stopped = carry
                 batch, a, ret = jax.tree.map(lambda x: x[idx], data)
                 if config.normalize_advantages:
                     a = (a - a.mean()) / (a.std() + 1e-8)
                 (_, aux), ga = jax.value_and_grad(loss_actor, has_aux=True)(ap, batch, a, hp)
                 vloss, gc = jax.value_and_grad(loss_critic)(cp, batch, ret, hp)
-                ap, ao, aux["actor_grad_norm"] = _adam_step(actor_tx, ga, ao, ap, hp.actor_lr, hp.max_grad_norm, frac)
+                # KL guard: once the policy has moved too far from the one that collected the data,
+                # the rest of this update's policy steps are skipped (the critic keeps learning)
+                stopped = stopped | ((hp.target_kl > 0) & (aux["approx_kl"] > 1.5 * hp.target_kl))
+                ap2, ao2, aux["actor_grad_norm"] = _adam_step(actor_tx, ga, ao, ap, hp.actor_lr, hp.max_grad_norm,
+                                                              frac)
+                ap, ao = jax.tree.map(lambda new, old: jnp.where(stopped, old, new), (ap2, ao2), (ap, ao))
                 cp, co, aux["critic_grad_norm"] = _adam_step(critic_tx, gc, co, cp, hp.critic_lr, hp.max_grad_norm,
                                                              frac)
                 aux["critic_loss"] = vloss
-                return (ap, cp, ao, co), aux
+                aux["policy_steps"] = 1.0 - stopped.astype(jnp.float32)
+                return (ap, cp, ao, co, stopped), aux
 
             perm = jax.random.permutation(k, config.batch_size).reshape(config.num_minibatches, mb)
             return jax.lax.scan(minibatch, carry, perm)
 
-        carry = (rs.actor_params, rs.critic_params, rs.actor_opt, rs.critic_opt)
+        carry = (rs.actor_params, rs.critic_params, rs.actor_opt, rs.critic_opt, jnp.zeros((), bool))
         carry, aux = jax.lax.scan(epoch, carry, jax.random.split(k_perm, config.update_epochs))
-        ap, cp, ao, co = carry
+        ap, cp, ao, co, _ = carry
         rs = rs.replace(actor_params=ap, critic_params=cp, actor_opt=ao, critic_opt=co, key=key,
                         update=rs.update + 1)
         return rs, aux

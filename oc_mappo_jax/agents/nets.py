@@ -81,11 +81,13 @@ class PatchConvStack(nn.Module):
     activation: str
 
     @nn.compact
-    def __call__(self, x):  # x: [..., h, w, c] after the first layer
+    def __call__(self, x, extra=None):  # x: [..., h, w, c] after the first layer; extra: [..., E]
         for f, p in zip(self.features, self.patches):
             x = pad_to_multiple(x, p)
             x = nn.relu(nn.Dense(f, kernel_init=orthogonal())(patchify(x, p)))
         x = x.reshape(*x.shape[:-3], -1)
+        if extra is not None:  # per-sample features beside the map's (the actor's egocentric view)
+            x = jnp.concatenate([x, extra], -1)
         act = ACTIVATIONS[self.activation]
         for _ in range(3):  # three dense layers of `hidden` (paper 5.3)
             x = act(nn.Dense(self.hidden, kernel_init=orthogonal())(x))
@@ -113,7 +115,10 @@ class ActorNet(nn.Module):
     """Shared policy: (global state [H, W, Cg], pos [U, 2], heading [U]) -> logits [U, 3].
 
     Equal to a patch-conv network applied to each UAV's observation `observe(state)`; see the
-    module docstring for the factoring. Works on one environment; vmap for batches.
+    module docstring for the factoring. With `ego` = (crops [U, s, s, C], scalars [U, S]) from
+    agents/features.py, a dense layer of `ego_features` reads each UAV's egocentric crop, and it
+    and the scalars join the map features before the dense trunk. Works on one environment; vmap
+    for batches.
     """
 
     num_uavs: int
@@ -122,9 +127,10 @@ class ActorNet(nn.Module):
     hidden: int = 128
     activation: str = "tanh"
     num_actions: int = 3
+    ego_features: int = 64
 
     @nn.compact
-    def __call__(self, g, pos, heading):
+    def __call__(self, g, pos, heading, ego=None):
         u, p0, f0 = self.num_uavs, self.patches[0], self.features[0]
         h, w, cg = g.shape
         c_obs = cg + 3 + u  # observe(): global, own (pos, cos, sin), one-hot ID
@@ -149,7 +155,12 @@ class ActorNet(nn.Module):
         where = jax.nn.one_hot(pos[:, 0] // p0, hp)[:, :, None] * jax.nn.one_hot(pos[:, 1] // p0, wp)[:, None, :]
         x = shared[None] + ids + where[..., None] * own[:, None, None, :] + bias
         x = nn.relu(x)
-        x = PatchConvStack(self.features[1:], self.patches[1:], self.hidden, self.activation)(x)
+        extra = None
+        if ego is not None:
+            crops, scalars = ego
+            e = nn.relu(nn.Dense(self.ego_features, kernel_init=orthogonal(), name="ego")(crops.reshape(u, -1)))
+            extra = jnp.concatenate([e, scalars], -1)
+        x = PatchConvStack(self.features[1:], self.patches[1:], self.hidden, self.activation)(x, extra)
         return nn.Dense(self.num_actions, kernel_init=orthogonal(0.01))(x)
 
 

@@ -1,0 +1,83 @@
+"""Network inputs beyond the paper's image channels: what makes the task learnable.
+
+The paper's actor sees the whole map through patch convolutions (4x4 cells per patch on 32x32).
+It chooses a *turn*, so what it needs most is where the probability mass lies relative to itself,
+in its own heading frame, at full resolution nearby; a 4x4 patch blurs exactly that. And the
+paper's global state sums the UAV planes, so the critic cannot tell which UAV is where.
+
+- `ego_view`: per UAV, a (2r+1) x (2r+1) crop of the map centred on the UAV, turned by quarter
+  turns so that its heading points the same way in every crop (odd, diagonal headings point along
+  one diagonal of the crop and are flagged), with channels: belief (scaled like the global state),
+  inside-the-grid, other UAVs. Beside it, scalars: time left, the diagonal flag, the available
+  actions, the UAV's cell as fractions of the grid.
+- `critic_state`: the global state with one position / cos / sin plane triple per UAV in ID order
+  instead of their sums.
+
+Both are pure functions of one environment's state; the trainer vmaps them.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+from ..env import available_actions
+from ..env.observe import _uav_planes
+from ..env.params import EnvParams
+
+EGO_CHANNELS = 3
+EGO_SCALARS = 8  # time left, diagonal flag, 3 available actions, row / H, col / W, bias 1
+
+
+def ego_view(state, params: EnvParams, radius: int) -> tuple[jax.Array, jax.Array]:
+    """-> (crops [U, 2r+1, 2r+1, EGO_CHANNELS], scalars [U, EGO_SCALARS])."""
+    u, side = params.num_uavs, 2 * radius + 1
+    rows = jnp.arange(params.height)[:, None]
+    cols = jnp.arange(params.width)[None, :]
+    at = ((rows[None] == state.pos[:, 0, None, None]) & (cols[None] == state.pos[:, 1, None, None]))
+    at = at.astype(jnp.float32)  # [U, H, W]
+    belief = state.tpm / jnp.maximum(jnp.max(state.tpm), 1e-30)
+    inside = jnp.ones((params.height, params.width), jnp.float32)
+    others = jnp.sum(at, 0)[None] - at  # [U, H, W]: every UAV but u
+    maps = jnp.stack([jnp.broadcast_to(belief, others.shape), jnp.broadcast_to(inside, others.shape), others], -1)
+    maps = jnp.pad(maps, ((0, 0), (radius, radius), (radius, radius), (0, 0)))  # zero = off the grid
+
+    def crop(m, pos):
+        return jax.lax.dynamic_slice(m, (pos[0], pos[1], 0), (side, side, EGO_CHANNELS))
+
+    crops = jax.vmap(crop)(maps, state.pos)  # [U, side, side, C], centred on each UAV
+    crops = rotate_to_heading(crops, state.heading)
+    left = 1.0 - state.t.astype(jnp.float32) / params.max_steps
+    scalars = jnp.concatenate([
+        jnp.full((u, 1), left),
+        (state.heading % 2).astype(jnp.float32)[:, None],
+        available_actions(state, params).astype(jnp.float32),
+        state.pos[:, :1].astype(jnp.float32) / max(params.height - 1, 1),
+        state.pos[:, 1:].astype(jnp.float32) / max(params.width - 1, 1),
+        jnp.ones((u, 1), jnp.float32),
+    ], -1)
+    return crops, scalars
+
+
+def rotate_to_heading(crops: jax.Array, heading: jax.Array) -> jax.Array:
+    """Turn each crop [side, side, C] by heading // 2 quarter turns, offset (d_row, d_col) going to
+    (-d_col, d_row) per turn, so that headings k = 0, 2, 4, 6 all point along +col of the result
+    and k = 1, 3, 5, 7 along (+row, +col). (All four turns are computed and one is picked: a traced
+    number of turns has no rot90.)"""
+    turns = jnp.stack([jnp.rot90(crops, q, axes=(1, 2)) for q in range(4)])  # [4, U, side, side, C]
+    q = heading // 2
+    return turns[q, jnp.arange(crops.shape[0])]
+
+
+def critic_state(state, params: EnvParams) -> jax.Array:
+    """[H, W, 2 + 3U]: belief, time left, then each UAV's position / cos / sin planes in ID order."""
+    planes = _uav_planes(state, params)  # [U, H, W, 3]
+    belief = state.tpm / jnp.maximum(jnp.max(state.tpm), 1e-30)
+    left = jnp.full(belief.shape, 1.0 - state.t.astype(jnp.float32) / params.max_steps)
+    per_uav = jnp.moveaxis(planes, 0, 2).reshape(params.height, params.width, -1)
+    return jnp.concatenate([belief[..., None], left[..., None], per_uav], -1)
+
+
+def critic_channels(num_uavs: int) -> int:
+    return 2 + 3 * num_uavs
+
