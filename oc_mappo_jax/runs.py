@@ -63,16 +63,28 @@ def is_complete(run_dir: str | os.PathLike) -> bool:
     return (Path(run_dir) / "summary.json").is_file()
 
 
+# Further destinations of a run directory's metrics (TensorBoard, W&B): resolved run directory ->
+# sinks with write(record), restart(step) and close(), registered by `tracking.track` while a run
+# trains. Empty unless tracking was asked for.
+SINKS: dict[Path, list] = {}
+
+
 class MetricsLog:
-    """Append-only metrics.jsonl: one JSON object a line, flushed after each write."""
+    """Append-only metrics.jsonl: one JSON object a line, flushed after each write (and passed on
+    to the sinks registered for its directory, see SINKS)."""
 
     def __init__(self, path: str | os.PathLike):
         self.path = Path(path)
+
+    def _sinks(self) -> list:
+        return SINKS.get(self.path.parent.resolve(), []) if SINKS else []
 
     def write(self, record: dict) -> None:
         with open(self.path, "a") as f:
             f.write(json.dumps(record, default=_default) + "\n")
             f.flush()
+        for sink in self._sinks():
+            sink.write(record)
 
     def read(self) -> list[dict]:
         if not self.path.exists():
@@ -88,6 +100,9 @@ class MetricsLog:
             for r in kept:
                 f.write(json.dumps(r, default=_default) + "\n")
         os.replace(tmp, self.path)
+        if kept and self._sinks():
+            for sink in self._sinks():  # what follows is redone: the sinks drop it from here on
+                sink.restart(int(kept[-1].get("env_steps", kept[-1].get(key, 0))) + 1)
 
 
 def write_plan(out_dir: str | os.PathLike, params, actions, detection_prob_predicted: float) -> None:
