@@ -9,7 +9,7 @@ import sys
 
 from .. import __version__
 
-SUBCOMMANDS = ("train", "eval", "ga", "bench", "render", "plot")
+SUBCOMMANDS = ("train", "eval", "ga", "bench", "render", "plot", "sweep")
 
 
 def build_parser() -> argparse.ArgumentParser:

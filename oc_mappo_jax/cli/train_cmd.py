@@ -61,6 +61,9 @@ def register(sub) -> None:
             typ = type(default)
         g.add_argument(flag, type=typ, default=None, help=f"{_HELP.get(f.name, f.name)} (default: {default})")
     g.add_argument("--lr", type=float, default=None, help="alias of --actor-lr")
+    p.add_argument("--config", metavar="FILE", default=None,
+                   help="train the config in FILE, a sweep's best.json or a run's config.json, with its seed "
+                        "(training flags given here override it; scenario flags are refused)")
     p.add_argument("--resume", metavar="DIR", default=None, help="continue the stopped run in DIR")
     p.add_argument("--no-progress", action="store_true", help="no progress line on stderr")
     tracking.add_cli_args(p)
@@ -84,6 +87,8 @@ def config_from_args(args) -> TrainConfig:
 def run(args) -> int:
     from ..experiment import train_run
 
+    if args.config:
+        return run_config_file(args)
     if args.resume:
         if args.out and args.out != args.resume:
             raise ValueError("--resume: give the run directory once (--resume DIR), not a different --out")
@@ -100,4 +105,39 @@ def run(args) -> int:
     print(f"detection probability (argmax policy): predicted {summary['detection_prob_predicted']:.3f}, "
           f"Monte Carlo {summary['detection_prob_monte_carlo']:.3f} +- {summary['stderr']:.3f}; "
           f"{summary['env_steps']:,} env-steps in {summary['wall_s']:.0f} s -> {out}")
+    return 0
+
+
+def run_config_file(args) -> int:
+    """`train --config FILE --out RUN`: rerun a run's config.json or a sweep's best.json as it is
+    (its seed, its algorithm's settings, a sweep batch's "hparams"), training flags on top."""
+    from .. import runs
+    from ..experiment import train_run
+    from .common import ENV_OVERRIDES
+
+    if args.resume:
+        raise ValueError("--config: not with --resume (a stopped run continues from its own config.json)")
+    if not args.out:
+        raise ValueError("--out: required (the run directory to create)")
+    try:
+        saved = runs.read_json(args.config)
+    except (OSError, ValueError) as e:
+        raise ValueError(f"--config {args.config}: cannot read it as JSON ({e})") from None
+    if not isinstance(saved, dict) or not isinstance(saved.get("train"), dict):
+        raise ValueError(f"--config {args.config}: not a run's config.json or a sweep's best.json (no 'train' object)")
+    scenario = [f for _flag, f, _t, _h in ENV_OVERRIDES] + ["target_start", "target_spread", "uav_starts",
+                                                            "uav_headings", "bayes", "boundary", "reward_mode"]
+    given = ["--" + f.replace("_", "-") for f in scenario if getattr(args, f, None) is not None]
+    if given:
+        raise ValueError(f"--config: the scenario is the file's; {', '.join(given)} cannot change it")
+    over = {f.name: getattr(args, f.name) for f in dataclasses.fields(TrainConfig)
+            if f.name not in _HIDDEN and getattr(args, f.name, None) is not None}
+    if args.lr is not None:
+        over["actor_lr"] = args.lr
+    config = dataclasses.replace(TrainConfig.from_dict(saved["train"]), **over)
+    summary = train_run(config, args.out, seed=int(saved.get("seed", 0)), extra=saved,
+                        hparams=saved.get("hparams"), progress=not args.no_progress)
+    print(f"detection probability (argmax policy): predicted {summary['detection_prob_predicted']:.3f}, "
+          f"Monte Carlo {summary['detection_prob_monte_carlo']:.3f} +- {summary['stderr']:.3f}; "
+          f"config {args.config} -> {args.out}")
     return 0

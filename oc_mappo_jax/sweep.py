@@ -1,0 +1,799 @@
+"""Hyperparameter sweeps: Optuna searches, the vmapped trainer trains a batch of its trials at once.
+
+Rounds. Each round asks Optuna (ask/tell interface) for up to K trials, groups them by their static
+settings (TrainConfig fields that shape the compiled program: num_envs, rollout_steps, network
+sizes, ...; one compile per distinct combination), trains each group as ONE vmapped run with
+`experiment.train_run(config, hparams=[...])` into `DIR/rounds/<n>/` (n = the group's first trial
+number), and tells every trial its result. The continuous settings (`agents.config.HPARAM_FIELDS`:
+learning rates, ent_coef, clip_eps, ...) are traced leaves of the runner state, so K of them x S
+seeds train as one XLA program, and a trial trained inside a batch equals the same setting
+trained alone (every setting sees the same S seed keys).
+
+Objective (maximised): the mean over the trial's S seeds of the final argmax policy's predicted
+detection probability on the run's evaluation scenarios, i.e. the mean of
+`summary.json["per_seed"][member]["detection_prob_predicted"]` over the trial's members. The
+best-checkpoint figure (the best evaluated policy's, `per_seed[...]["best"]`) and the Monte Carlo
+figures are recorded in the trial's metrics beside it, not optimised.
+
+Failure. A trial whose training diverges (a NaN or inf in any of its members' metrics or summary
+figures) is told FAIL and the sweep goes on; so is a trial whose static settings make an invalid
+TrainConfig (its error is recorded).
+
+Resume. The study lives in Optuna storage (default: DIR/study.db, SQLite). A killed sweep run
+again with `resume=True` first finishes its own trials still RUNNING in the study: a batch killed
+mid-training continues from its run directory's last checkpoint (`train_run(resume=True)`,
+bit-exact), a batch killed before its first checkpoint is trained again from the start. Finished
+trials are never redone, and the trial numbers stay the same.
+
+Many processes. `--trials N` is the total for the study. Any number of processes (machines) with
+the same sweep settings and one storage (`postgresql://...`, `mysql://...`, an SQLite file, or
+`journal:PATH`, Optuna's JournalStorage on a shared file) work on one study: each asks, trains and
+tells its own trials until the study holds N; trial numbers come from the storage, so none is given
+twice. Should two processes race past N, the extra trial is told PRUNED untrained (user attribute
+`over_budget`) and left out of every file.
+
+Files (rewritten from the study after every batch, so each DIR shows the whole study):
+`trials.jsonl` (one line per finished trial), `best.json` (the best trial's training config in the
+format of a run's config.json: `oc-mappo train --config DIR/best.json` reruns it alone),
+`results.md` / `results.csv`, `objective_vs_params.png`, `learning_curves.png`, and `sweep.json`
+(the sweep's own settings, for --resume).
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import io
+import json
+import math
+import os
+import re
+import secrets
+import shutil
+import sys
+import time
+import uuid
+import warnings
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from . import runs
+from .agents.config import HPARAM_FIELDS, TrainConfig
+from .experiment import train_run
+
+# The default search space: the continuous PPO settings (each is traced, so a batch of them is one
+# compile). Ranges around the paper's Table 1 values (actor lr 3e-4, critic lr 1e-3, ent 0.005,
+# clip 0.2, lambda 0.95, gamma 0.99, vf 0.05, no clipping), log-uniform where the scale is unknown.
+DEFAULT_SPACE: dict[str, Any] = {
+    "actor_lr": {"type": "float", "low": 3e-5, "high": 3e-3, "log": True},
+    "critic_lr": {"type": "float", "low": 1e-4, "high": 1e-2, "log": True},
+    "ent_coef": {"type": "float", "low": 1e-4, "high": 5e-2, "log": True},
+    "clip_eps": {"type": "float", "low": 0.05, "high": 0.4},
+    "gae_lambda": {"type": "float", "low": 0.8, "high": 1.0},
+    "gamma": {"type": "float", "low": 0.95, "high": 1.0},
+    "vf_coef": {"type": "float", "low": 0.01, "high": 1.0, "log": True},
+    "max_grad_norm": {"type": "float", "low": 0.1, "high": 10.0, "log": True},
+}
+
+# Fields a space may not set: the scenario and algorithm come from the command, the budget from
+# --num-updates and --seeds.
+NOT_IN_SPACE = ("env", "preset", "target_spread", "algo", "num_updates", "num_seeds")
+SAMPLERS = ("tpe", "random", "grid")
+DEFAULT_STUDY = "oc-mappo"
+_SPEC_KEYS = {"float": {"type", "low", "high", "log", "step"}, "int": {"type", "low", "high", "log", "step"},
+              "categorical": {"type", "choices"}}
+
+
+def _optuna():
+    import optuna
+
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    warnings.filterwarnings("ignore", category=optuna.exceptions.ExperimentalWarning)
+    return optuna
+
+
+# ----------------------------------------------------------------------------------------- space
+
+
+@dataclasses.dataclass(frozen=True)
+class Space:
+    """A checked search space: Optuna distributions of the searched fields, and fixed values."""
+
+    searched: dict  # field -> optuna distribution
+    fixed: dict  # field -> value (lists already tuples), applied to every trial
+    raw: dict  # as given (JSON-able), kept in sweep.json and the study
+
+
+def read_space(path: str | os.PathLike) -> dict:
+    """A space file (JSON, or YAML by its .yaml/.yml suffix) -> its dict; one-line ValueError."""
+    path = Path(path)
+    where = f"--space {path}"
+    try:
+        text = path.read_text()
+    except OSError as e:
+        raise ValueError(f"{where}: cannot read it ({e.strerror or e})") from None
+    if path.suffix.lower() in (".yaml", ".yml"):
+        import yaml
+
+        class Loader(yaml.SafeLoader):
+            pass
+
+        # YAML 1.1 reads 1e-4 (no dot) as a string; a space file means the number
+        Loader.add_implicit_resolver("tag:yaml.org,2002:float", re.compile(r"^[-+]?(\d+(\.\d*)?|\.\d+)[eE][-+]?\d+$"),
+                                     list("-+.0123456789"))
+        try:
+            raw = yaml.load(text, Loader=Loader)  # noqa: S506  (a SafeLoader)
+        except yaml.YAMLError as e:
+            mark = getattr(e, "problem_mark", None)
+            at = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
+            raise ValueError(f"{where}: not valid YAML{at}: {getattr(e, 'problem', None) or e}") from None
+    else:
+        try:
+            raw = json.loads(text)
+        except json.JSONDecodeError as e:
+            raise ValueError(f"{where}: not valid JSON at line {e.lineno}, column {e.colno}: {e.msg}") from None
+    if not isinstance(raw, dict):
+        raise ValueError(f"{where}: must be a mapping of TrainConfig field -> spec or value, "
+                         f"got {type(raw).__name__}")
+    return raw
+
+
+def _field_types() -> dict[str, type]:
+    return {f.name: type(f.default) if f.default is not dataclasses.MISSING else object
+            for f in dataclasses.fields(TrainConfig)}
+
+
+def _as_field_value(name: str, value):
+    return tuple(value) if isinstance(value, list) else value
+
+
+def _check_value(base: TrainConfig, name: str, value, where: str) -> None:
+    try:
+        dataclasses.replace(base, **{name: _as_field_value(name, value)})
+    except (ValueError, TypeError) as e:
+        raise ValueError(f"{where}: {value!r} is not a valid {name} ({e})") from None
+
+
+def parse_space(raw: dict, base: TrainConfig, where: str = "--space") -> Space:
+    """Check a space dict against TrainConfig and `base`; -> Space. Each entry is one of
+    {"type": "float", "low": a, "high": b, "log": bool, "step": s} (a continuous HPARAM field),
+    {"type": "int", "low": a, "high": b, "step": s, "log": bool} (an int field),
+    {"type": "categorical", "choices": [...]} (any field; scalars only), or a plain value (fixed).
+    Raises a one-line ValueError naming the entry."""
+    optuna = _optuna()
+    dist = optuna.distributions
+    types = _field_types()
+    if not isinstance(raw, dict):
+        raise ValueError(f"{where}: must be a mapping of TrainConfig field -> spec or value")
+    searched, fixed = {}, {}
+    for name, spec in raw.items():
+        at = f"{where}: {name}"
+        if name not in types or name in NOT_IN_SPACE:
+            allowed = sorted(n for n in types if n not in NOT_IN_SPACE)
+            why = "is set by the command, not the space" if name in NOT_IN_SPACE else "is not a TrainConfig field"
+            raise ValueError(f"{at} {why}; a space may hold {', '.join(allowed)}")
+        if not isinstance(spec, dict):
+            _check_value(base, name, spec, at)
+            fixed[name] = _as_field_value(name, spec)
+            continue
+        kind = spec.get("type")
+        if kind not in _SPEC_KEYS:
+            raise ValueError(f"{at}: 'type' must be one of {sorted(_SPEC_KEYS)}, got {kind!r}")
+        extra = set(spec) - _SPEC_KEYS[kind]
+        if extra:
+            raise ValueError(f"{at}: unknown key(s) {sorted(extra)} for type {kind}; allowed: "
+                             f"{sorted(_SPEC_KEYS[kind])}")
+        if kind == "categorical":
+            choices = spec.get("choices")
+            if not isinstance(choices, list) or not choices:
+                raise ValueError(f"{at}: 'choices' must be a non-empty list")
+            for c in choices:
+                if not (c is None or isinstance(c, (bool, int, float, str))):
+                    raise ValueError(f"{at}: choices must be numbers, strings or booleans, got {c!r} "
+                                     "(set a list-valued field as a fixed value instead)")
+                _check_value(base, name, c, at)
+            searched[name] = dist.CategoricalDistribution(choices)
+            continue
+        if kind == "float" and name not in HPARAM_FIELDS:
+            raise ValueError(f"{at}: type float is for the batched settings {list(HPARAM_FIELDS)}; "
+                             "use categorical for other fields")
+        if kind == "int" and types[name] is not int:
+            raise ValueError(f"{at}: type int needs an int field, and {name} is {types[name].__name__}")
+        num = float if kind == "float" else int
+        low, high = spec.get("low"), spec.get("high")
+        for key, v in (("low", low), ("high", high)):
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or (num is int and not isinstance(v, int)):
+                raise ValueError(f"{at}: '{key}' must be {'an int' if num is int else 'a number'}, got {v!r}")
+        if not low <= high:
+            raise ValueError(f"{at}: needs low <= high, got low {low} and high {high}")
+        log, step = spec.get("log", False), spec.get("step")
+        if not isinstance(log, bool):
+            raise ValueError(f"{at}: 'log' must be true or false, got {log!r}")
+        if log and low <= 0:
+            raise ValueError(f"{at}: a log range needs low > 0, got {low}")
+        if step is not None and (log or isinstance(step, bool) or not isinstance(step, (int, float)) or step <= 0):
+            raise ValueError(f"{at}: 'step' must be a positive number and cannot go with log, got {step!r}")
+        for v in (low, high):
+            _check_value(base, name, v, at)
+        if kind == "float":
+            searched[name] = dist.FloatDistribution(float(low), float(high), log=log,
+                                                    step=None if step is None else float(step))
+        else:
+            searched[name] = dist.IntDistribution(low, high, log=log, step=1 if step is None else int(step))
+    if not searched:
+        raise ValueError(f"{where}: no searched parameter (every entry is a fixed value)")
+    with_fixed = dataclasses.replace(base, **fixed) if fixed else base
+    for name, d in searched.items():  # fixed values and ranges together must still make a config
+        if isinstance(d, dist.CategoricalDistribution):
+            for c in d.choices:
+                _check_value(with_fixed, name, c, f"{where}: {name} with the space's fixed values")
+    return Space(searched, fixed, raw)
+
+
+# --------------------------------------------------------------------------------------- storage
+
+
+def _hide_password(url: str) -> str:
+    try:
+        from sqlalchemy.engine import make_url
+
+        return make_url(url).render_as_string(hide_password=True)
+    except Exception:  # noqa: BLE001  (not an SQLAlchemy URL: show it as given)
+        return url
+
+
+def open_storage(url: str | None, out: Path):
+    """The study's storage: None -> SQLite file DIR/study.db; "journal:PATH" -> Optuna's
+    JournalStorage on that file (for a shared file system); "sqlite:///...", "postgresql://...",
+    "mysql://..." -> RDBStorage. Anything that cannot be opened is a one-line ValueError."""
+    optuna = _optuna()
+    if url is None:
+        url = f"sqlite:///{(Path(out) / 'study.db').absolute()}"
+    shown = _hide_password(url)
+    where = f"--storage {shown}"
+    if url.startswith("journal:"):
+        path = Path(url[len("journal:"):])
+        if not str(path) or str(path) == ".":
+            raise ValueError(f"{where}: journal needs a file, e.g. journal:/shared/sweep.log")
+        if not path.absolute().parent.is_dir():
+            raise ValueError(f"{where}: directory {path.absolute().parent} does not exist")
+        try:
+            from optuna.storages.journal import JournalFileBackend
+
+            return optuna.storages.JournalStorage(JournalFileBackend(str(path)))
+        except Exception as e:  # noqa: BLE001
+            raise ValueError(f"{where}: cannot open the journal ({_one_line(e)})") from None
+    scheme = url.split(":", 1)[0].split("+", 1)[0].lower()
+    if "://" not in url or scheme not in ("sqlite", "postgresql", "mysql", "oracle", "mssql"):
+        raise ValueError(f"{where}: expected sqlite:///FILE, postgresql://USER@HOST/DB, mysql://USER@HOST/DB "
+                         "or journal:FILE")
+    engine = {"connect_args": {"timeout": 60}} if scheme == "sqlite" else {"pool_pre_ping": True}
+    for attempt in range(5):
+        try:
+            return optuna.storages.RDBStorage(url, engine_kwargs=engine)
+        except Exception as e:  # noqa: BLE001  (SQLAlchemy, driver and Optuna errors alike)
+            msg = _one_line(e)
+            if attempt < 4 and ("already exists" in msg or "locked" in msg):  # another process creating it
+                time.sleep(0.5 + attempt)
+                continue
+            if isinstance(e, ModuleNotFoundError):
+                msg = f"the database driver is not installed ({msg})"
+            raise ValueError(f"{where}: cannot open it: {msg}") from None
+    raise AssertionError("unreachable")
+
+
+def _one_line(e: BaseException) -> str:
+    text = str(e).strip().splitlines()
+    return f"{type(e).__name__}: {text[0] if text else ''}".strip()
+
+
+# ----------------------------------------------------------------------------------------- sweep
+
+
+def _clean(x):
+    """JSON-safe: NaN/inf -> None, numpy -> Python."""
+    if isinstance(x, dict):
+        return {k: _clean(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_clean(v) for v in x]
+    if isinstance(x, (np.generic,)):
+        x = x.item()
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    return x
+
+
+def _finite(values) -> bool:
+    a = np.asarray([v for v in values if isinstance(v, (int, float)) and not isinstance(v, bool)], np.float64)
+    return bool(np.all(np.isfinite(a)))
+
+
+def _mean(values) -> float:
+    return float(np.mean(np.asarray(values, np.float64)))
+
+
+@dataclasses.dataclass
+class _Sweep:
+    out: Path
+    base: TrainConfig  # the command's config, before the space's fixed values
+    config: TrainConfig  # base with the fixed values
+    seed: int
+    space: Space
+    study: Any
+    sweep_id: str
+    trials: int
+    batch: int
+    progress: bool
+    stop_after: int | None
+    started: float = dataclasses.field(default_factory=time.perf_counter)
+    trained_here: int = 0
+    batches_here: int = 0
+
+
+def sweep_spec(base: TrainConfig, seed: int, space_raw: dict, study_name: str, sampler: str) -> dict:
+    """What makes two sweeps the same study (compared on --resume and when joining a study)."""
+    return {"base": {"train": base.to_dict(), "seed": seed}, "space": space_raw, "study_name": study_name,
+            "sampler": sampler}
+
+
+def run_sweep(base: TrainConfig, out: str | os.PathLike, *, trials: int, batch: int, seed: int = 0,
+              space: dict | None = None, storage: str | None = None, study_name: str = DEFAULT_STUDY,
+              sampler: str = "tpe", resume: bool = False, progress: bool = True,
+              stop_after: int | None = None) -> dict:
+    """Run (or with resume=True continue, or with a shared `storage` join) a sweep into `out`.
+
+    base: the training config every trial starts from (its num_updates and num_seeds are each
+    trial's budget); space: a space dict (see parse_space; default DEFAULT_SPACE); trials: the
+    study's total; batch: trials asked per round and trained together. stop_after: leave, as a
+    crash would, after that many batches trained by this call, in the middle (update 1) of the
+    next one (for tests). -> {"best": best trial's entry or None, "done": finished trials,
+    "stopped": bool}."""
+    optuna = _optuna()
+    out = Path(out)
+    for name, v in (("--trials", trials), ("--batch", batch)):
+        if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+            raise ValueError(f"{name}: must be a positive int, got {v!r}")
+    if sampler not in SAMPLERS:
+        raise ValueError(f"--sampler: unknown {sampler!r}; choose one of {SAMPLERS}")
+    if base.algo != "mappo":
+        raise ValueError("--algo: sweeps train MAPPO (D3QN has no batched settings)")
+    space_raw = DEFAULT_SPACE if space is None else space
+    sp = parse_space(space_raw, base)
+    if sampler == "grid":
+        bad = [n for n, d in sp.searched.items() if not isinstance(d, optuna.distributions.CategoricalDistribution)]
+        if bad:
+            raise ValueError(f"--sampler grid: every searched parameter must be categorical; {bad} are ranges")
+    config = dataclasses.replace(base, **sp.fixed) if sp.fixed else base
+    spec = sweep_spec(base, seed, space_raw, study_name, sampler)
+    meta_path = out / "sweep.json"
+    if resume:
+        if not meta_path.is_file():
+            raise ValueError(f"--resume {out}: no sweep.json there; not a sweep directory")
+        saved = runs.read_json(meta_path)
+        diff = _spec_diff(saved["spec"], spec)
+        if diff:
+            raise ValueError(f"--resume {out}: the given options differ from its sweep.json in {', '.join(diff)}")
+        if storage is None and saved.get("storage") is not None:
+            raise ValueError(f"--resume {out}: the sweep used --storage {saved['storage']}; give it again")
+        sweep_id = saved["sweep_id"]
+        store = open_storage(storage, out)
+    else:
+        if meta_path.exists():
+            raise ValueError(f"--out {out}: holds a sweep already; add --resume to continue it")
+        store = open_storage(storage, out) if storage is not None else None  # fail before making DIR
+        runs.prepare_out_dir(out)
+        store = store or open_storage(None, out)
+        sweep_id = uuid.uuid4().hex
+        runs.write_json(meta_path, {"sweep_id": sweep_id, "spec": spec,
+                                    "storage": None if storage is None else _hide_password(storage)})
+    try:
+        study = optuna.create_study(storage=store, study_name=study_name, direction="maximize")
+        created = True
+    except optuna.exceptions.DuplicatedStudyError:
+        study, created = optuna.load_study(storage=store, study_name=study_name), False
+    if study.direction != optuna.study.StudyDirection.MAXIMIZE:
+        raise ValueError(f"--study-name {study_name}: that study exists in the storage and is not a sweep's")
+    stored_spec = study.user_attrs.get("sweep")
+    if stored_spec is None:
+        study.set_user_attr("sweep", spec)
+    elif _spec_diff(stored_spec, spec):
+        raise ValueError(f"--study-name {study_name}: the study in that storage was made with other sweep "
+                         f"settings ({', '.join(_spec_diff(stored_spec, spec))} differ)")
+    # the creator samples reproducibly from --seed; a process joining or resuming draws its own
+    # seed, so that two processes never propose the same points
+    sampler_seed = seed if created and not resume else secrets.randbits(31)
+    study.sampler = _make_sampler(optuna, sampler, sp, sampler_seed, batch, trials)
+    sw = _Sweep(out, base, config, seed, sp, study, sweep_id, trials, batch, progress, stop_after)
+    stopped = _finish_pending(sw)
+    while not stopped:
+        asked = _ask(sw, optuna)
+        if not asked:
+            break
+        for group in _groups(asked):
+            stopped = _train_batch(sw, group, resumed=False)
+            if stopped:
+                break
+        if not stopped:
+            write_outputs(study, out, plots=False)
+    if not stopped:
+        write_outputs(study, out, plots=True)
+    done = _finished(study)
+    best = _best(done)
+    return {"best": best, "done": len(done), "stopped": stopped}
+
+
+def _spec_diff(a: dict, b: dict) -> list[str]:
+    """Names of what differs between two sweep specs (train fields one by one)."""
+    a, b = json.loads(json.dumps(a)), json.loads(json.dumps(b))  # the same JSON types on both sides
+    out = []
+    ta, tb = a.get("base", {}).get("train", {}), b.get("base", {}).get("train", {})
+    out += [k for k in sorted(set(ta) | set(tb)) if ta.get(k) != tb.get(k)]
+    if a.get("base", {}).get("seed") != b.get("base", {}).get("seed"):
+        out.append("seed")
+    out += [k for k in ("space", "study_name", "sampler") if a.get(k) != b.get(k)]
+    return out
+
+
+def _make_sampler(optuna, name: str, sp: Space, seed: int, batch: int, trials: int):
+    if name == "random":
+        return optuna.samplers.RandomSampler(seed=seed)
+    if name == "grid":
+        class Grid(optuna.samplers.GridSampler):
+            def after_trial(self, study, trial, state, values):  # no study.stop(): the sweep counts its trials
+                pass
+
+        return Grid({n: list(d.choices) for n, d in sp.searched.items()}, seed=seed)
+    # TPE: random for the first trials, then model-based; constant_liar keeps the K trials of one
+    # batch (asked before any of them is told) apart
+    startup = min(10, max(batch, trials // 2))
+    return optuna.samplers.TPESampler(seed=seed, n_startup_trials=startup, constant_liar=True)
+
+
+def _ask(sw: _Sweep, optuna) -> list:
+    """Up to K new trials, within the study's total; each labelled with this sweep's id at once."""
+    asked = []
+    while len(asked) < sw.batch:
+        if len(sw.study.get_trials(deepcopy=False)) - _over_budget(sw.study) >= sw.trials:
+            break
+        trial = sw.study.ask(dict(sw.space.searched))
+        if trial.number >= sw.trials + _over_budget(sw.study):  # another process took the last slot
+            trial.set_user_attr("over_budget", True)
+            sw.study.tell(trial, state=optuna.trial.TrialState.PRUNED)
+            break
+        trial.set_user_attr("sweep_id", sw.sweep_id)
+        asked.append(trial)
+    return asked
+
+
+def _over_budget(study) -> int:
+    return sum(1 for t in study.get_trials(deepcopy=False) if t.user_attrs.get("over_budget"))
+
+
+def _static_key(params: dict) -> tuple:
+    return tuple(sorted((k, v) for k, v in params.items() if k not in HPARAM_FIELDS))
+
+
+def _groups(trials: list) -> list[list]:
+    """Trials grouped by their static settings (one compile each), in trial-number order."""
+    groups: dict[tuple, list] = {}
+    for t in sorted(trials, key=lambda t: t.number):
+        groups.setdefault(_static_key(t.params), []).append(t)
+    return list(groups.values())
+
+
+def _finish_pending(sw: _Sweep) -> bool:
+    """Train and tell this sweep's trials left RUNNING by a killed process. -> stopped."""
+    optuna = _optuna()
+    mine = [optuna.trial.Trial(sw.study, t._trial_id)
+            for t in sw.study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.RUNNING,))
+            if t.user_attrs.get("sweep_id") == sw.sweep_id]
+    batches: dict[str, list] = {}
+    loose = []
+    for t in mine:
+        name = t.user_attrs.get("batch")
+        (batches.setdefault(name, []) if name is not None else loose).append(t)
+    for name in sorted(batches, key=lambda n: int(n)):
+        group = sorted(batches[name], key=lambda t: t.user_attrs.get("batch_index", 0))
+        if _train_batch(sw, group, resumed=True):
+            return True
+    for group in _groups(loose):  # asked but killed before their batch was set up
+        if _train_batch(sw, group, resumed=False):
+            return True
+    return False
+
+
+def _has_checkpoint(run_dir: Path) -> bool:
+    from .checkpoint import Checkpoints
+
+    if not (run_dir / "checkpoints").is_dir():
+        return False
+    ckpt = Checkpoints(run_dir / "checkpoints")
+    try:
+        return ckpt.latest_step() is not None
+    finally:
+        ckpt.close()
+
+
+def _train_batch(sw: _Sweep, group: list, resumed: bool) -> bool:
+    """Train one group of trials (same static settings) as one vmapped run and tell each trial.
+    -> True if stopped early (stop_after), False when every trial of the group was told."""
+    optuna = _optuna()
+    numbers = [t.number for t in group]
+    name = str(numbers[0])
+    run_dir = sw.out / "rounds" / name
+    static = {k: v for k, v in group[0].params.items() if k not in HPARAM_FIELDS}
+    hparams = [{k: float(v) for k, v in t.params.items() if k in HPARAM_FIELDS} for t in group]
+    for k, t in enumerate(group):
+        _set_attr(sw.study, t, "batch", name)
+        _set_attr(sw.study, t, "batch_index", k)
+    try:
+        config = dataclasses.replace(sw.config, **static)
+    except ValueError as e:  # e.g. num_minibatches that does not divide this num_envs x rollout_steps
+        for t in group:
+            _set_attr(sw.study, t, "metrics", {"error": str(e), "batch": name})
+            sw.study.tell(t.number, state=optuna.trial.TrialState.FAIL)
+        _show(sw, f"trials {numbers}: invalid static settings {static}: {e}")
+        return False
+    (sw.out / "rounds").mkdir(exist_ok=True)
+    runs.write_json(sw.out / "rounds" / f"{name}.json", {"trials": numbers, "static": static, "hparams": hparams,
+                                                          "sweep_id": sw.sweep_id})
+    stop = None
+    if sw.stop_after is not None and sw.batches_here >= sw.stop_after:
+        stop = 1
+    _show(sw, f"batch {name}: trials {numbers[0]}..{numbers[-1]} ({len(group)} settings x {config.num_seeds} "
+              f"seed(s), {config.num_updates} updates{', static ' + str(static) if static else ''})"
+              f"{' resumed' if resumed else ''} -> {run_dir}")
+    t0 = time.perf_counter()
+    if runs.is_complete(run_dir):
+        summary = runs.read_json(run_dir / "summary.json")
+    elif resumed and _has_checkpoint(run_dir):
+        summary = train_run(None, run_dir, resume=True, progress=sw.progress, stop_after=stop)
+    else:
+        if run_dir.exists():  # killed before its first checkpoint: nothing to continue from
+            shutil.rmtree(run_dir)
+        summary = train_run(config, run_dir, seed=sw.seed, hparams=hparams, progress=sw.progress,
+                            stop_after=stop)
+    if not summary:
+        return True
+    elapsed = time.perf_counter() - t0
+    records = runs.MetricsLog(run_dir / "metrics.jsonl").read()
+    seeds_n = config.num_seeds
+    for k, t in enumerate(group):
+        entry = _trial_result(summary, records, k, seeds_n, sw.seed)
+        trial_config = {"train": dataclasses.replace(config, **hparams[k]).to_dict(), "seed": sw.seed}
+        rel = os.path.relpath(run_dir, sw.out)
+        entry["metrics"].update(batch=name, batch_trials=len(group), member_first=k * seeds_n,
+                                run_dir=rel, batch_elapsed_s=elapsed, compile_s=summary.get("compile_s"))
+        for key, value in (("seeds", entry["seeds"]), ("metrics", entry["metrics"]), ("curve", entry["curve"]),
+                           ("wall_s", summary.get("wall_s")), ("config", trial_config)):
+            _set_attr(sw.study, t, key, _clean(value))
+        if entry["ok"]:
+            sw.study.tell(t.number, entry["value"])
+        else:
+            sw.study.tell(t.number, state=optuna.trial.TrialState.FAIL)
+    sw.trained_here += len(group)
+    sw.batches_here += 1
+    _show_progress(sw)
+    return False
+
+
+def _set_attr(study, trial, key: str, value) -> None:
+    trial.set_user_attr(key, value)
+
+
+def _trial_result(summary: dict, records: list[dict], k: int, seeds_n: int, seed: int) -> dict:
+    """Trial k of a batch: its objective, per-seed figures, metrics, learning curve and health."""
+    lo, hi = k * seeds_n, (k + 1) * seeds_n
+    per = summary["per_seed"][lo:hi]
+    if [p.get("setting", 0) for p in per] != [k] * seeds_n:
+        raise AssertionError(f"summary per_seed order: members {lo}..{hi - 1} are not setting {k}")
+    figures = []
+    for p in per:
+        figures += [p["detection_prob_predicted"], p["detection_prob_monte_carlo"],
+                    p["best"]["detection_prob_predicted"], p["best"]["detection_prob_monte_carlo"]]
+    ok = _finite(figures)
+    bad_metric = None
+    for r in records:
+        for key, v in r.items():
+            if isinstance(v, list) and not _finite(v[lo:hi]):
+                bad_metric = bad_metric or f"{key} at update {r.get('update')}"
+    ok = ok and bad_metric is None
+    seeds = [{"seed": seed, "seed_index": p.get("seed_index", s),
+              "detection_prob_predicted": p["detection_prob_predicted"],
+              "detection_prob_monte_carlo": p["detection_prob_monte_carlo"], "stderr": p.get("stderr"),
+              "best_detection_prob_predicted": p["best"]["detection_prob_predicted"],
+              "best_detection_prob_monte_carlo": p["best"]["detection_prob_monte_carlo"],
+              "best_update": p["best"].get("update")} for s, p in enumerate(per)]
+    value = _mean([s["detection_prob_predicted"] for s in seeds])
+    metrics = {
+        "detection_prob_predicted": value,
+        "detection_prob_monte_carlo": _mean([s["detection_prob_monte_carlo"] for s in seeds]),
+        "best_detection_prob_predicted": _mean([s["best_detection_prob_predicted"] for s in seeds]),
+        "best_detection_prob_monte_carlo": _mean([s["best_detection_prob_monte_carlo"] for s in seeds]),
+        "separation_violations": _mean([p.get("separation_violations", float("nan")) for p in per]),
+        "diverged": not ok,
+    }
+    if bad_metric:
+        metrics["first_non_finite"] = bad_metric
+    last = records[-1] if records else {}
+    for key in ("entropy", "approx_kl", "explained_variance", "episode_return"):
+        if isinstance(last.get(key), list):
+            metrics[f"final_{key}"] = _mean(last[key][lo:hi])
+    curve = {"update": [], "train": [], "eval_update": [], "eval": []}
+    for r in records:
+        if isinstance(r.get("detection_prob_predicted"), list):
+            curve["update"].append(r["update"] + 1)
+            curve["train"].append(_mean(r["detection_prob_predicted"][lo:hi]))
+        if isinstance(r.get("eval_detection_prob_predicted"), list):
+            curve["eval_update"].append(r["update"] + 1)
+            curve["eval"].append(_mean(r["eval_detection_prob_predicted"][lo:hi]))
+    return {"ok": ok and math.isfinite(value), "value": value, "seeds": seeds, "metrics": metrics, "curve": curve}
+
+
+# ------------------------------------------------------------------------------------- progress
+
+
+def _show(sw: _Sweep, text: str) -> None:
+    if sw.progress:
+        print(f"sweep: {text}", file=sys.stderr, flush=True)
+
+
+def _fmt_s(s: float) -> str:
+    s = int(round(s))
+    return f"{s // 3600}h{s % 3600 // 60:02d}m" if s >= 3600 else f"{s // 60}m{s % 60:02d}s"
+
+
+def _show_progress(sw: _Sweep) -> None:
+    done = _finished(sw.study)
+    failed = sum(1 for t in done if t["state"] == "FAIL")
+    best = _best(done)
+    elapsed = time.perf_counter() - sw.started
+    left = max(0, sw.trials - len(done))
+    eta = _fmt_s(left * elapsed / sw.trained_here) if sw.trained_here else "?"
+    best_s = f"best {best['value']:.4f} (trial {best['number']})" if best else "best -"
+    _show(sw, f"{len(done)}/{sw.trials} trials done ({failed} failed), {best_s}, {_fmt_s(elapsed)} here, "
+              f"ETA {eta} (this process alone)")
+
+
+# --------------------------------------------------------------------------------------- outputs
+
+
+def _finished(study) -> list[dict]:
+    """The study's finished trials as trials.jsonl entries, by number."""
+    optuna = _optuna()
+    states = (optuna.trial.TrialState.COMPLETE, optuna.trial.TrialState.FAIL)
+    out = []
+    for t in study.get_trials(deepcopy=False, states=states):
+        a = t.user_attrs
+        if a.get("over_budget"):
+            continue
+        out.append({"number": t.number, "params": dict(t.params),
+                    "value": t.value if t.state == optuna.trial.TrialState.COMPLETE else None,
+                    "seeds": a.get("seeds", []), "metrics": a.get("metrics", {}), "wall_s": a.get("wall_s"),
+                    "state": t.state.name, "_curve": a.get("curve"), "_config": a.get("config"),
+                    "_log": [k for k, d in t.distributions.items() if getattr(d, "log", False)]})
+    return sorted(out, key=lambda e: e["number"])
+
+
+def _best(done: list[dict]) -> dict | None:
+    ok = [e for e in done if e["state"] == "COMPLETE" and e["value"] is not None]
+    return max(ok, key=lambda e: (e["value"], -e["number"])) if ok else None
+
+
+def _public(entry: dict) -> dict:
+    return _clean({k: v for k, v in entry.items() if not k.startswith("_")})
+
+
+def write_outputs(study, out: str | os.PathLike, plots: bool = True) -> None:
+    """trials.jsonl, best.json, results.md, results.csv (and with plots=True the two PNGs) in
+    `out`, from what the study holds now."""
+    out = Path(out)
+    done = _finished(study)
+    lines = "".join(json.dumps(_public(e), allow_nan=False) + "\n" for e in done)
+    _write_text(out / "trials.jsonl", lines)
+    best = _best(done)
+    if best is not None and best["_config"]:
+        runs.write_json(out / "best.json", {**best["_config"], "sweep": {
+            "trial": best["number"], "value": best["value"], "params": best["params"],
+            "study": study.study_name,
+            "objective": "mean over seeds of the last argmax policy's detection_prob_predicted"}})
+    names = sorted({k for e in done for k in e["params"]})
+    ranked = sorted(done, key=lambda e: (e["value"] is None, -(e["value"] or 0.0), e["number"]))
+    cols = ["rank", "trial", "state", "objective", "best_checkpoint", "monte_carlo", *names, "wall_s"]
+    rows = []
+    for i, e in enumerate(ranked):
+        m = e["metrics"]
+        rows.append([i + 1, e["number"], e["state"], e["value"], m.get("best_detection_prob_predicted"),
+                     m.get("detection_prob_monte_carlo"), *[e["params"].get(n) for n in names], e["wall_s"]])
+    buf = io.StringIO()
+    w = csv.writer(buf)
+    w.writerow(cols)
+    w.writerows([["" if v is None else v for v in r] for r in rows])
+    _write_text(out / "results.csv", buf.getvalue())
+    md = [f"# Sweep {study.study_name}: {len(done)} finished trials", "",
+          "objective: mean over seeds of the final argmax policy's predicted detection probability on the "
+          "evaluation scenarios (best_checkpoint: the same for the best evaluated policy; monte_carlo: "
+          "simulated target walks against the last policy)", "",
+          "| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
+    md += ["| " + " | ".join(_cell(v) for v in r) + " |" for r in rows]
+    _write_text(out / "results.md", "\n".join(md) + "\n")
+    if plots and done:
+        plot_objective(done, out / "objective_vs_params.png")
+        plot_curves(ranked, out / "learning_curves.png")
+
+
+def _cell(v) -> str:
+    if v is None:
+        return "-"
+    if isinstance(v, float):
+        return f"{v:.4g}"
+    return str(v)
+
+
+def _write_text(path: Path, text: str) -> None:
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(text)
+    os.replace(tmp, path)
+
+
+def plot_objective(done: list[dict], path: Path) -> None:
+    """One panel per parameter: the objective of each finished trial against its value (failed
+    trials as red crosses at the bottom)."""
+    from .plotting import _pyplot
+
+    plt = _pyplot()
+    names = sorted({k for e in done for k in e["params"]})
+    log_names = {k for e in done for k in e.get("_log", ())}
+    ok = [e for e in done if e["value"] is not None]
+    low = min((e["value"] for e in ok), default=0.0)
+    cols = min(4, max(1, len(names)))
+    rows = math.ceil(len(names) / cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(3.6 * cols, 3.0 * rows), squeeze=False, constrained_layout=True)
+    for ax, name in zip(axes.flat, names):
+        vals = [e["params"].get(name) for e in done]
+        numeric = all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in vals if v is not None)
+        if numeric:
+            pos = {id(e): e["params"].get(name) for e in done}
+        else:
+            cats = sorted({str(v) for v in vals}, key=str)
+            pos = {id(e): cats.index(str(e["params"].get(name))) for e in done}
+            ax.set_xticks(range(len(cats)), cats, rotation=30, fontsize=7)
+        xs = [pos[id(e)] for e in ok]
+        ax.scatter(xs, [e["value"] for e in ok], s=18, c="tab:blue")
+        bad = [pos[id(e)] for e in done if e["value"] is None]
+        if bad:
+            ax.scatter(bad, [low] * len(bad), marker="x", c="tab:red", s=24, label="failed")
+            ax.legend(fontsize=7)
+        every = [v for v in pos.values() if v is not None]
+        if numeric and every and min(every) > 0 and (name in log_names or max(every) / min(every) > 20):
+            ax.set_xscale("log")
+        ax.set_xlabel(name)
+        ax.set_ylabel("objective")
+    for ax in list(axes.flat)[len(names):]:
+        ax.axis("off")
+    fig.suptitle(f"objective (argmax predicted P, mean over seeds) of {len(ok)} trials"
+                 + (f", {len(done) - len(ok)} failed" if len(done) > len(ok) else ""))
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def plot_curves(ranked: list[dict], path: Path, top: int = 5) -> None:
+    """Learning curves of the best `top` trials: the evaluated argmax P (solid) and the training
+    rollouts' P (dotted), mean over each trial's seeds, against updates."""
+    from .plotting import _pyplot
+
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(7, 4.2), constrained_layout=True)
+    for e in [e for e in ranked if e["value"] is not None and e["_curve"]][:top]:
+        c = e["_curve"]
+        line, = ax.plot(c["eval_update"], c["eval"], "-o", ms=3, label=f"trial {e['number']}: {e['value']:.3f}")
+        ax.plot(c["update"], c["train"], ":", color=line.get_color())
+    ax.set_xlabel("update")
+    ax.set_ylabel("detection probability")
+    ax.set_title(f"best {top} trials: evaluated argmax P (solid), training P (dotted)")
+    if ax.lines:
+        ax.legend(fontsize=8)
+    fig.savefig(path, dpi=100)
+    plt.close(fig)

@@ -1,0 +1,253 @@
+"""`oc-mappo sweep`: Optuna rounds over vmapped batches, on an 8x8 grid and 2 updates per trial.
+
+What is checked: the files a sweep writes; a sweep killed mid-round and resumed redoes no finished
+trial and continues the killed batch from its checkpoint; a diverging trial (lr 1e30 makes the
+losses NaN) is FAIL and the sweep goes on; the best trial rerun alone with `train --config`
+reproduces its recorded objective; two processes on one SQLite study lose and repeat no trial;
+bad space files and storage URLs are one-line errors (exit 2)."""
+
+import json
+import math
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from oc_mappo_jax import runs, sweep
+from oc_mappo_jax.agents.config import TrainConfig
+from oc_mappo_jax.cli.main import build_parser, main
+from oc_mappo_jax.cli.sweep_cmd import base_config
+
+# the scenario of tests/test_mappo.py's tiny_config, as flags
+SCENARIO = ["--height", "8", "--width", "8", "--num-uavs", "2", "--uav-starts", "0,0;0,2", "--uav-headings", "1,1",
+            "--target-start", "5,5", "--max-steps", "8"]
+# the trainer sizes of tests/test_experiment.py's TINY_FLAGS, as fixed values of the space
+TINY = {"num_envs": 4, "rollout_steps": 8, "num_minibatches": 2, "conv_features": [8, 8], "conv_patches": [2, 2],
+        "hidden": 16, "eval_envs": 2, "eval_walks": 20, "log_every": 1}
+ABSURD_LR = 1e30
+
+
+def _write(path: Path, obj) -> Path:
+    path.write_text(json.dumps(obj) if not isinstance(obj, str) else obj)
+    return path
+
+
+def _flags(out, space_file, *extra):
+    return ["sweep", *SCENARIO, "--num-updates", "2", "--space", str(space_file), "--out", str(out),
+            "--no-progress", *extra]
+
+
+def _study(out: Path, storage: str | None = None):
+    import optuna
+
+    return optuna.load_study(study_name=sweep.DEFAULT_STUDY, storage=storage or f"sqlite:///{out / 'study.db'}")
+
+
+def _trials_jsonl(out: Path) -> list[dict]:
+    return [json.loads(line) for line in (out / "trials.jsonl").read_text().splitlines()]
+
+
+def test_killed_sweep_resumes_fails_diverged_trials_and_its_best_reruns(tmp_path, monkeypatch, capsys):
+    out = tmp_path / "sweep"
+    space = {**TINY, "actor_lr": {"type": "categorical", "choices": [1e-3, ABSURD_LR]},
+             "ent_coef": {"type": "categorical", "choices": [0.0, 0.01]}}
+    space_file = _write(tmp_path / "space.json", space)
+    argv = _flags(out, space_file, "--trials", "4", "--batch", "2", "--sampler", "grid")
+
+    # 1. a sweep killed in the middle of its second batch (after that batch's first update)
+    args = build_parser().parse_args(argv)
+    first = sweep.run_sweep(base_config(args), out, trials=4, batch=2, space=space, sampler="grid",
+                            progress=False, stop_after=1)
+    assert first["stopped"]
+    study = _study(out)
+    states = {t.number: t.state.name for t in study.get_trials()}
+    assert sorted(states) == [0, 1, 2, 3]
+    assert sorted(states.values())[-2:] == ["RUNNING", "RUNNING"] and states[2] == states[3] == "RUNNING"
+    assert runs.is_complete(out / "rounds" / "0") and not runs.is_complete(out / "rounds" / "2")
+    finished_summary = (out / "rounds" / "0" / "summary.json").stat().st_mtime_ns
+
+    # 2. resumed from the command line: only the killed batch trains, from its checkpoint
+    calls = []
+    real = sweep.train_run
+
+    def recording(config, run_dir, *a, **kw):
+        calls.append((Path(run_dir).name, kw.get("resume", False)))
+        return real(config, run_dir, *a, **kw)
+
+    monkeypatch.setattr(sweep, "train_run", recording)
+    assert main([*argv, "--resume"]) == 0
+    assert calls == [("2", True)], calls
+    assert (out / "rounds" / "0" / "summary.json").stat().st_mtime_ns == finished_summary  # not redone
+    assert [r["update"] for r in runs.MetricsLog(out / "rounds" / "2" / "metrics.jsonl").read()] == [0, 1]
+    study = _study(out)
+    assert sorted(t.number for t in study.get_trials()) == [0, 1, 2, 3]  # no trial asked again
+    assert all(t.state.name in ("COMPLETE", "FAIL") for t in study.get_trials())
+
+    # 3. the files
+    trials = _trials_jsonl(out)
+    assert [t["number"] for t in trials] == [0, 1, 2, 3]
+    for t in trials:
+        assert {"number", "params", "value", "seeds", "metrics", "wall_s", "state"} <= set(t)
+        assert len(t["seeds"]) == 1 and t["seeds"][0]["seed"] == 0
+    for name in ("results.md", "results.csv", "sweep.json"):
+        assert (out / name).is_file(), name
+    for name in ("objective_vs_params.png", "learning_curves.png"):
+        assert (out / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", name
+    assert len((out / "results.csv").read_text().strip().splitlines()) == 1 + 4
+
+    # 4. divergence: the absurd learning rate really makes the losses NaN; those trials FAIL, the rest complete
+    failed = [t for t in trials if t["state"] == "FAIL"]
+    done = [t for t in trials if t["state"] == "COMPLETE"]
+    assert {t["params"]["actor_lr"] for t in failed} == {ABSURD_LR} and len(failed) == 2
+    assert {t["params"]["actor_lr"] for t in done} == {1e-3} and len(done) == 2
+    for t in failed:
+        assert t["value"] is None and t["metrics"]["diverged"] and "first_non_finite" in t["metrics"]
+        rec = runs.MetricsLog(out / t["metrics"]["run_dir"] / "metrics.jsonl").read()
+        member = t["metrics"]["member_first"]
+        assert not np.isfinite(rec[-1]["actor_loss"][member])
+    for t in done:
+        assert math.isfinite(t["value"]) and not t["metrics"]["diverged"]
+        assert t["value"] == pytest.approx(np.mean([s["detection_prob_predicted"] for s in t["seeds"]]))
+        assert 0.0 <= t["metrics"]["best_detection_prob_predicted"] <= 1.0
+    assert max(t["number"] for t in done) > min(t["number"] for t in failed), "a trial must finish after a failure"
+
+    # 5. best.json is the best trial's config; train --config reruns it alone and gets its figure
+    best = runs.read_json(out / "best.json")
+    top = max(done, key=lambda t: (t["value"], -t["number"]))
+    assert best["sweep"]["trial"] == top["number"] and best["sweep"]["value"] == pytest.approx(top["value"])
+    config = TrainConfig.from_dict(best["train"])
+    assert config.actor_lr == top["params"]["actor_lr"] and config.ent_coef == top["params"]["ent_coef"]
+    assert config.hidden == 16 and config.num_updates == 2 and config.env.height == 8
+    rerun = tmp_path / "rerun"
+    assert main(["train", "--config", str(out / "best.json"), "--out", str(rerun), "--no-progress"]) == 0
+    alone = runs.read_json(rerun / "summary.json")
+    assert "hparams" not in runs.read_json(rerun / "config.json")  # one setting, trained alone
+    assert np.mean([p["detection_prob_predicted"] for p in alone["per_seed"]]) == pytest.approx(top["value"], abs=1e-5)
+
+
+def test_two_processes_share_one_sqlite_study(tmp_path):
+    """Two `oc-mappo sweep` processes on one study: every trial number 0..N-1 is trained exactly
+    once, by one of them."""
+    space_file = _write(tmp_path / "space.json",
+                        {**TINY, "actor_lr": {"type": "float", "low": 1e-4, "high": 1e-2, "log": True}})
+    storage = f"sqlite:///{tmp_path / 'shared.db'}"
+    env = {**os.environ, "OC_MAPPO_COMPILE_CACHE": os.environ.get(
+        "OC_MAPPO_TEST_CACHE", str(Path(__file__).parent.parent / ".xla-cache-tests"))}
+    procs = [subprocess.Popen([sys.executable, "-m", "oc_mappo_jax.cli.main",
+                               *_flags(tmp_path / name, space_file, "--trials", "4", "--batch", "2",
+                                       "--sampler", "random", "--storage", storage)],
+                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+             for name in ("a", "b")]
+    results = [p.communicate(timeout=280) for p in procs]
+    for p, (o, e) in zip(procs, results):
+        assert p.returncode == 0, e[-2000:]
+    trained = {}
+    for name in ("a", "b"):
+        for f in sorted((tmp_path / name / "rounds").glob("*.json")):
+            for n in runs.read_json(f)["trials"]:
+                assert n not in trained, f"trial {n} trained by {trained.get(n)} and {name}"
+                trained[n] = name
+    assert sorted(trained) == [0, 1, 2, 3]
+    assert set(trained.values()) == {"a", "b"}, "both processes must have trained trials"
+    study = _study(tmp_path, storage)
+    in_budget = [t for t in study.get_trials() if not t.user_attrs.get("over_budget")]
+    assert sorted(t.number for t in in_budget) == [0, 1, 2, 3]
+    assert all(t.state.name == "COMPLETE" for t in in_budget)
+    assert all(t.number >= 4 and t.state.name == "PRUNED" for t in study.get_trials() if t.user_attrs.get("over_budget"))
+    # the process that finished last wrote the whole study
+    last = max(("a", "b"), key=lambda n: (tmp_path / n / "trials.jsonl").stat().st_mtime_ns)
+    assert [t["number"] for t in _trials_jsonl(tmp_path / last)] == [0, 1, 2, 3]
+
+
+BAD_SPACES = [
+    ("{not json", "not valid JSON at line 1"),
+    ("[1, 2]", "must be a mapping"),
+    ({"no_such_field": 1}, "no_such_field is not a TrainConfig field"),
+    ({"num_updates": 3}, "set by the command"),
+    ({"actor_lr": {"type": "float", "low": 1e-2, "high": 1e-4}}, "low <= high"),
+    ({"actor_lr": {"type": "float", "low": 0.0, "high": 1e-2, "log": True}}, "log range needs low > 0"),
+    ({"actor_lr": {"type": "uniform", "low": 0.0, "high": 1.0}}, "'type' must be one of"),
+    ({"actor_lr": {"type": "float", "low": 1e-4, "hi": 1.0}}, "unknown key(s) ['hi']"),
+    ({"hidden": {"type": "float", "low": 8, "high": 64}}, "type float is for the batched settings"),
+    ({"gamma": {"type": "categorical", "choices": [0.9, 1.5]}}, "1.5 is not a valid gamma"),
+    ({"num_envs": {"type": "categorical", "choices": []}}, "'choices' must be a non-empty list"),
+    ({"num_minibatches": 7, "actor_lr": {"type": "float", "low": 1e-4, "high": 1e-3}}, "not a valid num_minibatches"),
+    ({"hidden": 16}, "no searched parameter"),
+]
+
+
+@pytest.mark.parametrize("content, message", BAD_SPACES)
+def test_bad_space_files_are_one_line_errors(tmp_path, capsys, content, message):
+    space_file = _write(tmp_path / "space.json", content)
+    out = tmp_path / "out"
+    assert main(_flags(out, space_file)) == 2
+    err = capsys.readouterr().err
+    assert message in err and err.count("\n") == 1 and err.startswith("oc-mappo sweep: error: --space"), err
+    assert not out.exists()  # nothing made
+
+
+def test_bad_yaml_and_missing_space_files(tmp_path, capsys):
+    bad = _write(tmp_path / "space.yaml", "actor_lr: {type: float, low: 1e-4\n")
+    assert main(_flags(tmp_path / "o", bad)) == 2
+    assert "not valid YAML at line" in capsys.readouterr().err
+    assert main(_flags(tmp_path / "o", tmp_path / "missing.json")) == 2
+    assert "cannot read it" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("url, message", [
+    ("nosuchdb://x", "expected sqlite:///FILE"),
+    ("just-a-path.db", "expected sqlite:///FILE"),
+    ("sqlite:////no/such/dir/study.db", "cannot open it"),
+    ("journal:/no/such/dir/study.log", "does not exist"),
+    ("postgresql://user:secret@127.0.0.1:1/db", "cannot open it"),
+])
+def test_bad_storage_urls_are_one_line_errors(tmp_path, capsys, url, message):
+    space_file = _write(tmp_path / "space.json", {**TINY, "ent_coef": {"type": "float", "low": 0.0, "high": 0.1}})
+    out = tmp_path / "out"
+    assert main(_flags(out, space_file, "--storage", url)) == 2
+    err = capsys.readouterr().err
+    assert message in err and err.count("\n") == 1, err
+    assert "secret" not in err  # the password is not echoed
+    assert not out.exists()
+
+
+def test_resume_needs_a_sweep_directory_and_the_same_options(tmp_path, capsys):
+    space_file = _write(tmp_path / "space.json", {**TINY, "ent_coef": {"type": "float", "low": 0.0, "high": 0.1}})
+    assert main(_flags(tmp_path / "nothing", space_file, "--resume")) == 2
+    assert "no sweep.json" in capsys.readouterr().err
+    out = tmp_path / "s"
+    out.mkdir()
+    runs.write_json(out / "sweep.json", {"sweep_id": "x", "storage": None, "spec": sweep.sweep_spec(
+        base_config(build_parser().parse_args(_flags(out, space_file))), 0, json.loads(space_file.read_text()),
+        sweep.DEFAULT_STUDY, "tpe")})
+    assert main([*_flags(out, space_file, "--resume"), "--max-steps", "9"]) == 2
+    err = capsys.readouterr().err
+    assert "differ from its sweep.json in env" in err and err.count("\n") == 1, err
+    assert main(_flags(out, space_file)) == 2  # a sweep is there: no silent second sweep on top
+    assert "--resume" in capsys.readouterr().err
+
+
+def test_yaml_space_and_journal_storage(tmp_path):
+    """A YAML space reads 1e-4 as a number; JournalStorage on a file is one study for two openers."""
+    import optuna
+
+    path = _write(tmp_path / "space.yml", "actor_lr: {type: float, low: 1e-4, high: 3e-3, log: true}\n"
+                                          "update_epochs: {type: int, low: 2, high: 6}\nhidden: 32\n")
+    raw = sweep.read_space(path)
+    sp = sweep.parse_space(raw, TrainConfig())
+    assert sp.searched["actor_lr"].low == 1e-4 and sp.searched["actor_lr"].log
+    assert isinstance(sp.searched["update_epochs"], optuna.distributions.IntDistribution)
+    assert sp.fixed == {"hidden": 32}
+
+    url = f"journal:{tmp_path / 'study.log'}"
+    one = optuna.create_study(storage=sweep.open_storage(url, tmp_path), study_name="s", direction="maximize")
+    two = optuna.load_study(storage=sweep.open_storage(url, tmp_path), study_name="s")
+    t = two.ask({"x": optuna.distributions.FloatDistribution(0, 1)})
+    two.tell(t, 0.5)
+    u = one.ask({"x": optuna.distributions.FloatDistribution(0, 1)})
+    assert (t.number, u.number) == (0, 1)
+    assert [tr.number for tr in optuna.load_study(storage=sweep.open_storage(url, tmp_path),
+                                                   study_name="s").get_trials()] == [0, 1]
