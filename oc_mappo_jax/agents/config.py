@@ -42,8 +42,9 @@ class TrainConfig:
     critic_lr: float = 1e-3
     ratio: str = "joint"  # paper Eq. 14; "per_agent" = standard MAPPO
     # --- options beyond the paper (paper setting: off)
-    max_grad_norm: float = 0.0  # 0 = no clipping
-    target_kl: float = 0.0  # stop an update's remaining minibatches once approx KL > 1.5 x this; 0 = never
+    # Defaults beyond the paper, each measured (README "Learning"); PAPER_SETTINGS undoes them all.
+    max_grad_norm: float = 0.5  # global-norm clipping; 0 = none (paper)
+    target_kl: float = 0.02  # stop an update's remaining policy steps once approx KL > 1.5 x this; 0 = never (paper)
     anneal_lr: bool = False
     normalize_advantages: bool = True  # paper Algorithm 1: "compute reward-to-go ... and normalize"
     # --- networks (paper Fig. 4; conv sizes are ours: the paper leaves them open)
@@ -52,8 +53,8 @@ class TrainConfig:
     conv_patches: tuple[int, ...] = (4, 2)
     activation: str = "tanh"
     # --- network inputs beyond the paper (agents/features.py; paper setting: 0 and "global")
-    ego_radius: int = 0  # actor: egocentric crop of (2r+1)^2 cells in the heading frame; 0 = none
-    critic_input: str = "global"  # "global" (summed UAV planes) or "per_uav" (planes in ID order)
+    ego_radius: int = 5  # actor: egocentric crop of (2r+1)^2 cells in the heading frame; 0 = none (paper)
+    critic_input: str = "per_uav"  # "per_uav" (UAV planes in ID order) or "global" (summed, paper)
     # --- experiment mode
     num_seeds: int = 1
     log_every: int = 10  # updates per jitted block (metrics, progress, checkpoint between blocks)
@@ -126,6 +127,10 @@ class TrainConfig:
         return cls(**d)
 
 
+# The paper's own setting of every default above that goes beyond it (`oc-mappo train --paper-settings`).
+PAPER_SETTINGS: dict[str, Any] = dict(max_grad_norm=0.0, target_kl=0.0, ego_radius=0, critic_input="global")
+
+
 # The continuous settings that are arguments of the compiled trainer rather than constants of it:
 # a batch of them (sweep settings x seeds) trains as one XLA program.
 HPARAM_FIELDS = ("actor_lr", "critic_lr", "ent_coef", "clip_eps", "gae_lambda", "gamma", "vf_coef", "max_grad_norm",
@@ -158,7 +163,8 @@ class HParams:
 
 # Per-preset training defaults (our measured choices; see README "What a run costs").
 TRAIN_DEFAULTS: dict[str, dict[str, Any]] = {
-    "quick": dict(num_envs=64, rollout_steps=48, num_updates=150, log_every=10),
+    # converged by update ~40 with the egocentric actor (measured 0.891-0.896 over 3 seeds at 150)
+    "quick": dict(num_envs=64, rollout_steps=48, num_updates=60, log_every=10),
     # 8 minibatches of 960 env-steps: same FLOPs as 4, measured 0.914 vs 0.901 after 200 updates
     "paper": dict(num_envs=128, rollout_steps=60, num_updates=200, num_minibatches=8, log_every=10),
     "various": dict(num_envs=128, rollout_steps=60, num_updates=400, num_minibatches=8, log_every=10),

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 
-from ..agents.config import TRAIN_DEFAULTS, TrainConfig, default_config
+from ..agents.config import PAPER_SETTINGS, TRAIN_DEFAULTS, TrainConfig, default_config
 from .. import tracking
 from .common import HelpFormatter, add_common_args, env_from_args, parse_ints
 
@@ -61,6 +61,9 @@ def register(sub) -> None:
             typ = type(default)
         g.add_argument(flag, type=typ, default=None, help=f"{_HELP.get(f.name, f.name)} (default: {default})")
     g.add_argument("--lr", type=float, default=None, help="alias of --actor-lr")
+    g.add_argument("--paper-settings", action="store_true",
+                   help="the paper's own setting of every default that goes beyond it: "
+                   + ", ".join(f"{k}={v}" for k, v in PAPER_SETTINGS.items()))
     p.add_argument("--config", metavar="FILE", default=None,
                    help="train the config in FILE, a sweep's best.json or a run's config.json, with its seed "
                         "(training flags given here override it; scenario flags are refused)")
@@ -81,6 +84,8 @@ def config_from_args(args) -> TrainConfig:
             over[f.name] = v
     if args.lr is not None:
         over["actor_lr"] = args.lr
+    if getattr(args, "paper_settings", False):  # the paper's setting under every flag given explicitly
+        over = {**PAPER_SETTINGS, **over}
     return default_config(args.preset, env=env, target_spread=spread, **over)
 
 
