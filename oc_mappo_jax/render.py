@@ -1,6 +1,7 @@
 """Animations of one episode (matplotlib draws, pillow writes the GIF): `oc-mappo render PATH`.
 
-Each frame shows, at step t, the TPM (the no-detection posterior) as a heatmap, every UAV's track
+Each frame shows, at step t, the TPM (the no-detection posterior) as a heatmap (its colour scale
+runs from 0 to that step's maximum, so the shape of the belief stays visible), every UAV's track
 so far with its footprint, the pairs that break the separation at that step (a red line between
 them), and beside it the cumulative predicted detection probability 1 - prod_{s<=t} prod_u (1 - up)
 up to t, over the whole episode's curve in grey.
@@ -70,9 +71,8 @@ class EpisodeFigure:
                                       constrained_layout=True)
         self.fig = fig
         ext = (-0.5, params.width - 0.5, -0.5, params.height - 0.5)
-        self.im = ax.imshow(self.tpm[0], origin="lower", cmap="viridis", interpolation="nearest", extent=ext,
-                            vmin=0.0, vmax=float(self.tpm.max()))
-        fig.colorbar(self.im, ax=ax, shrink=0.85, label="TPM (target not found yet)")
+        self.im = ax.imshow(self.tpm[0], origin="lower", cmap="viridis", interpolation="nearest", extent=ext)
+        fig.colorbar(self.im, ax=ax, shrink=0.85, label="TPM (scale: this step's max)")
         self.tracks, self.marks, self.feet = [], [], []
         for u in range(u_n):
             c = colours[u % len(colours)]
@@ -106,6 +106,7 @@ class EpisodeFigure:
     def draw(self, t: int) -> None:
         r = self.params.sensor_radius
         self.im.set_data(self.tpm[t])
+        self.im.set_clim(0.0, max(float(self.tpm[t].max()), 1e-12))
         for u in range(self.pos.shape[1]):
             rows, cols = self.pos[: t + 1, u, 0], self.pos[: t + 1, u, 1]
             self.tracks[u].set_data(cols, rows)

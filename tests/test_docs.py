@@ -1,0 +1,151 @@
+"""The docs and the code agree: every Python block of README.md and docs/ runs and prints sensible
+figures, docs/api.md names every public name of oc_mappo_jax.env and every oc-mappo subcommand
+(and nothing that does not exist), the adapters' names are in docs/adapters.md, and every link
+resolves inside the repository."""
+
+import argparse
+import re
+from pathlib import Path
+
+import pytest
+
+import oc_mappo_jax.env as env_pkg
+from oc_mappo_jax.cli.main import build_parser
+from oc_mappo_jax.env import PRESETS
+
+ROOT = Path(__file__).resolve().parent.parent
+PAGES = [ROOT / "README.md"] + sorted((ROOT / "docs").rglob("*.md"))
+BLOCK = re.compile(r"^```python\n(.*?)^```", re.S | re.M)
+
+
+def python_blocks(page: Path) -> list[tuple[int, str]]:
+    text = page.read_text()
+    return [(text[: m.start()].count("\n") + 1, m.group(1)) for m in BLOCK.finditer(text)]
+
+
+def run_page(page: Path, tmp_path, monkeypatch) -> dict:
+    """Exec the page's Python blocks in order in one namespace (as a reader would paste them), in
+    an empty working directory; a preset the page registers is removed again."""
+    monkeypatch.chdir(tmp_path)
+    presets = dict(PRESETS)
+    ns = {"__name__": "__doc_example__"}
+    try:
+        for line, code in python_blocks(page):
+            exec(compile("\n" * line + code, str(page), "exec"), ns)
+    finally:
+        PRESETS.clear()
+        PRESETS.update(presets)
+    return ns
+
+
+# figures the examples print after these words are probabilities
+PROBABILITY = re.compile(r"(?:P =|predicted|simulated|Monte Carlo|says|gives)\s+(-?\d+\.\d+)")
+PAGES_WITH_CODE = [p for p in PAGES[1:] if python_blocks(p)]  # the README's block: its own test below
+
+
+@pytest.mark.parametrize("page", PAGES_WITH_CODE, ids=[str(p.relative_to(ROOT)) for p in PAGES_WITH_CODE])
+def test_python_examples_run_and_print_sensible_figures(page, tmp_path, monkeypatch, capsys):
+    run_page(page, tmp_path, monkeypatch)
+    out = capsys.readouterr().out
+    assert out.strip(), f"{page.name}: the examples print nothing"
+    for value in PROBABILITY.findall(out):
+        assert 0.0 <= float(value) <= 1.0, f"{page.name} prints a probability of {value}:\n{out}"
+
+
+def test_the_readme_example_prints_the_detection_probability(tmp_path, monkeypatch, capsys):
+    ns = run_page(ROOT / "README.md", tmp_path, monkeypatch)
+    out = capsys.readouterr().out
+    for value in PROBABILITY.findall(out):
+        assert 0.0 <= float(value) <= 1.0, out
+    p = float(ns["detection_probability"](ns["traj"]))
+    assert 0.0 < p < 1.0
+    assert abs(p - float(ns["p_mc"])) < 4 * float(ns["stderr"]) + 1e-3  # exact Bayes: prediction = simulation
+    assert f"P = {p:.3f}" in out
+
+
+def _api_page() -> str:
+    return (ROOT / "docs" / "api.md").read_text()
+
+
+def _env_section(text: str) -> str:
+    return text[text.index("## `oc_mappo_jax.env`"): text.index("## The command line")]
+
+
+def test_api_page_names_every_public_env_name():
+    section = _env_section(_api_page())
+    missing = [n for n in env_pkg.__all__ if not re.search(rf"`{re.escape(n)}[`(]", section)]
+    assert not missing, f"docs/api.md does not document oc_mappo_jax.env.{missing}"
+
+
+def test_api_page_documents_nothing_that_is_gone():
+    section = _env_section(_api_page())
+    listed = re.findall(r"^- `(\w+)", section, re.M)
+    assert len(listed) > 25
+    gone = [n for n in listed if n not in env_pkg.__all__]
+    assert not gone, f"docs/api.md documents {gone}, which oc_mappo_jax.env does not export"
+
+
+def _subcommands() -> dict[str, argparse.ArgumentParser]:
+    parser = build_parser()
+    (sub,) = [a for a in parser._actions if isinstance(a, argparse._SubParsersAction)]
+    return dict(sub.choices)
+
+
+def test_api_page_documents_every_subcommand_and_no_other():
+    text = _api_page()
+    commands = _subcommands()
+    missing = [c for c in commands if f"`oc-mappo {c}" not in text]
+    assert not missing, f"docs/api.md does not document oc-mappo {missing}"
+    for page in PAGES:
+        for name in re.findall(r"`oc-mappo ([a-z]+)", page.read_text()):
+            assert name in commands, f"{page.relative_to(ROOT)} names `oc-mappo {name}`, which does not exist"
+
+
+def test_api_page_documents_every_render_and_plot_flag():
+    text = _api_page()
+    for cmd in ("render", "plot"):
+        for action in _subcommands()[cmd]._actions:
+            for flag in action.option_strings:
+                if flag.startswith("--") and flag != "--help":
+                    assert f"`{flag}" in text or f" {flag}" in text, f"docs/api.md: oc-mappo {cmd} {flag}"
+
+
+def test_adapters_page_names_the_adapters_api():
+    from oc_mappo_jax.adapters import jaxmarl, pettingzoo
+
+    text = (ROOT / "docs" / "adapters.md").read_text()
+    for mod in (pettingzoo, jaxmarl):
+        for name in mod.__all__:
+            assert f"`{name}" in text, f"docs/adapters.md does not mention {mod.__name__}.{name}"
+
+
+def _slug(heading: str) -> str:
+    """GitHub's anchor of a heading."""
+    h = heading.strip().lower()
+    h = re.sub(r"[^\w\- ]", "", h)
+    return h.replace(" ", "-")
+
+
+LINK = re.compile(r"\[[^\]]*\]\(([^)\s]+)\)")
+
+
+@pytest.mark.parametrize("page", PAGES, ids=[str(p.relative_to(ROOT)) for p in PAGES])
+def test_links_resolve_inside_the_repository(page):
+    for target in LINK.findall(page.read_text()):
+        if re.match(r"[a-z]+://", target):
+            continue  # an external web page
+        path, _, anchor = target.partition("#")
+        dest = (page.parent / path).resolve() if path else page
+        assert dest.is_relative_to(ROOT), f"{page.name} links outside the repository: {target}"
+        assert dest.exists(), f"{page.name}: broken link {target}"
+        if anchor and dest.suffix == ".md":
+            slugs = {_slug(h) for h in re.findall(r"^#+ (.*)$", dest.read_text(), re.M)}
+            assert anchor in slugs, f"{page.name}: no heading #{anchor} in {dest.name}"
+
+
+def test_readme_points_to_the_docs_and_nothing_outside():
+    text = (ROOT / "README.md").read_text()
+    assert "(docs/model.md)" in text and "(docs/api.md)" in text
+    assert "shared folder" not in text and "DESIGN.md" not in text and "API.md" not in text
+    for img in re.findall(r"!\[[^\]]*\]\(([^)]+)\)", text):
+        assert (ROOT / img).is_file() and (ROOT / img).stat().st_size < 1_000_000, img
