@@ -1,19 +1,77 @@
-"""Evaluation of any policy `policy(key, state, params) -> actions [U]` over a batch of scenarios.
+"""Evaluation of any policy `policy(key, state, params) -> actions [U]` (or of fixed plans) over a
+list of scenarios, as one vmapped, compiled batch.
 
-Figures (per scenario, then averaged): predicted detection probability 1 - prod(1 - up), Monte
-Carlo detection probability against the executed plan (simulated target walks), the predicted
-mean time to detection given detection, and separation violations per episode.
+The scenario list
+-----------------
+Every method (trained runs, the classic planners, the GA) is judged on the same list:
+- `--scenarios FILE`: a JSON list of EnvParams overrides, each applied to the evaluation's base
+  scenario (the preset or the run's env, with the command-line overrides);
+- otherwise `default_scenarios(base, target_spread)`: for a spread s > 0, every target start in the
+  +-s square around the base start (169 at +-6), clipped to the grid and deduplicated, the nominal
+  start first, then row-major; for s = 0, the base scenario alone.
+Only pytree-leaf fields (env/params.py SCENARIO_FIELDS: target start, time since lost, UAV starts
+and headings, p_detect, penalties, ...) may differ between scenarios, since the batch is one
+program; the static fields (grid, UAVs, horizon, modes) are the evaluation's, set by flags.
+
+Episodes and walks (`num_episodes`, TrainConfig.eval_envs; `num_walks`, TrainConfig.eval_walks)
+----------------------------------------------------------------------------------------------
+`num_episodes` is the evaluation's episode budget, at least one per scenario: each of the S
+scenarios is played R = ceil(num_episodes / S) times. A stochastic policy (a sampled actor, the
+random planner) really plays R episodes of each scenario, each scored by `num_walks` simulated
+target walks. A deterministic policy (argmax actor, greedy, lawnmower; in OC mode its plan does not
+depend on the key) would play the same plan R times, so it plays it once and scores it with
+R x num_walks walks: the same figures, at 1/R of the cost. So on a fixed scenario (spread 0, S = 1)
+eval_envs = 64 still means 64 sampled episodes and 64 x eval_walks walks for the argmax plan, and on
+`various` (S = 169) every start is played once.
+
+Figures
+-------
+Per played episode e (n = S x episodes in all): the predicted detection probability
+p_e = 1 - prod(1 - up) of its plan (`detection_probability(rollout(...))`, exact), the Monte Carlo
+estimate m_e from W walks with walk variance v_e = m_e (1 - m_e) / W, the predicted mean time to
+detection given detection, and separation violations. The summary holds their means over episodes
+(equal to the mean over scenarios: every scenario has the same number of episodes) and:
+- `stderr_walks` = sqrt(sum_e v_e) / n: the walk noise of the mean, for exactly these scenarios;
+- `stderr` = `mean_stderr`: the scenarios (and, over seeds, the members) counted as random draws
+  too, i.e. the standard error of the mean as an estimate of the expected P over the scenario
+  distribution. Derivation (one member): m_e = p_e + eps_e with Var(eps_e | p_e) = v_e, so
+  Var(mean) = (sigma^2_scen + mean v) / n, where sigma^2_scen is the variance of the true p_e over
+  scenarios. The sample variance s^2 of the m_e has expectation sigma^2_scen + mean v, so
+  sigma^2_scen ~ s^2 - mean v and stderr^2 = max(s^2 - mean v, 0) / n + mean v / n = max(s^2, mean v) / n;
+  with n = 1 there is no spread to see and it is the walk stderr. For the enumerated +-spread grid
+  this is conservative (the grid is the whole training distribution when nothing is clipped);
+  `stderr_walks` is the figure for "these 169 starts".
+- `detection_prob_predicted_stderr`: the same for the predicted P (no walk noise: sqrt(s^2 / n)).
+Several members (seeds): see `mean_stderr` (a crossed seeds x scenarios design).
+
+Compiled once: the evaluation is one module-level `jax.jit` whose static arguments are the policy
+maker, the episode and walk counts; the scenario batch and the network params are arguments, so
+jit's own cache keys it by the scenario statics and count. Evaluating every member's last and
+best policy (experiment.report) compiles one program per policy kind.
 """
 
 from __future__ import annotations
+
+import dataclasses
+import functools
+import json
+import math
+from pathlib import Path
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .env import EnvParams, detect_walks, sample_scenario
+from .env import EnvParams, detect_walks, detection_probability, rollout
 from .env.dynamics import LOG_GUARD
+from .env.params import SCENARIO_FIELDS
 from .planners.classic import run_policy
+
+# EnvParams fields that are compile-time constants: one value per evaluation, not per scenario.
+STATIC_FIELDS = tuple(f.name for f in dataclasses.fields(EnvParams) if f.name not in SCENARIO_FIELDS)
+# Fields that set the trained networks' input shapes (grid and the one-hot UAV ID planes).
+NETWORK_FIELDS = ("height", "width", "num_uavs")
+_INT_FIELDS = ("target_start", "time_since_lost", "uav_starts", "uav_headings")
 
 
 def actor_policy(logits_fn, actor_params, deterministic: bool):
@@ -26,87 +84,325 @@ def actor_policy(logits_fn, actor_params, deterministic: bool):
     return policy
 
 
-def eval_scenarios(key: jax.Array, params: EnvParams, target_spread: int, num: int) -> EnvParams:
-    """num scenarios: the nominal one first, then draws from the training distribution."""
-    batch = jax.vmap(lambda k: sample_scenario(k, params, target_spread))(jax.random.split(key, num))
-    nominal = jnp.asarray(params.target_start, jnp.int32)
-    ts = batch.target_start.at[0].set(nominal)
-    return jax.tree.map(lambda x: jnp.broadcast_to(jnp.asarray(x), (num,) + jnp.shape(x)), params).replace(
-        target_start=ts
-    )
+@functools.lru_cache(maxsize=64)
+def actor_maker(logits_fn):
+    """`make(actor_params, argmax) -> policy` for one logits_fn, the same object on every call, so
+    the compiled evaluator is found again for every member, checkpoint and call."""
+    return lambda a, argmax: actor_policy(logits_fn, a, argmax)
 
 
+# --------------------------------------------------------------------------- scenario lists
+def spread_starts(params: EnvParams, target_spread: int) -> list[tuple[int, int]]:
+    """Every target start within +-target_spread cells (per axis) of params.target_start, clipped to
+    the grid and deduplicated: the nominal start first, then row-major."""
+    r0, c0 = (int(x) for x in np.asarray(params.target_start).reshape(2))
+    s = int(target_spread)
+    cells = {(min(max(r0 + dr, 0), params.height - 1), min(max(c0 + dc, 0), params.width - 1))
+             for dr in range(-s, s + 1) for dc in range(-s, s + 1)}
+    cells.discard((r0, c0))
+    return [(r0, c0)] + sorted(cells)
+
+
+def default_scenarios(params: EnvParams, target_spread: int) -> list[EnvParams]:
+    """The evaluation set when none is given: every start of the +-spread square, or the base alone."""
+    if target_spread <= 0:
+        return [params]
+    return [params.replace(target_start=rc) for rc in spread_starts(params, target_spread)]
+
+
+def _flag(field: str) -> str:
+    return "--" + field.replace("_", "-")
+
+
+def apply_overrides(base: EnvParams, entry, where: str) -> EnvParams:
+    """One scenario: `base` with the EnvParams overrides `entry` (a dict, e.g. from JSON). Static
+    fields may only repeat the base's value. Raises a one-line ValueError starting with `where`."""
+    if not isinstance(entry, dict):
+        raise ValueError(f"{where}: must be a JSON object of EnvParams fields, got {type(entry).__name__}")
+    known = {f.name for f in dataclasses.fields(EnvParams)}
+    unknown = sorted(set(entry) - known)
+    if unknown:
+        raise ValueError(f"{where}: unknown EnvParams field(s) {unknown}; known: {sorted(known)}")
+    now = base.to_dict()
+    for k in STATIC_FIELDS:
+        if k in entry and entry[k] != now[k]:
+            raise ValueError(f"{where}: EnvParams.{k} is one value for the whole evaluation (it sets compiled "
+                             f"shapes or modes), not a per-scenario field; set it with {_flag(k)}")
+    try:
+        return EnvParams.from_dict({**now, **entry})
+    except (ValueError, TypeError) as e:
+        raise ValueError(f"{where}: {e}") from None
+
+
+def load_scenarios(path, base: EnvParams) -> list[EnvParams]:
+    """`--scenarios FILE`: a non-empty JSON list of EnvParams overrides of `base`."""
+    where = f"--scenarios {path}"
+    try:
+        text = Path(path).read_text()
+    except OSError as e:
+        raise ValueError(f"{where}: cannot read it ({e.strerror or e})") from None
+    try:
+        entries = json.loads(text)
+    except json.JSONDecodeError as e:
+        raise ValueError(f"{where}: not valid JSON ({e})") from None
+    if not isinstance(entries, list) or not entries:
+        raise ValueError(f"{where}: must be a non-empty JSON list of EnvParams overrides, e.g. "
+                         '[{"target_start": [14, 25]}, {"time_since_lost": 3}]')
+    return [apply_overrides(base, e, f"{where}, entry {i}") for i, e in enumerate(entries)]
+
+
+def check_network_fields(trained: EnvParams, params: EnvParams) -> None:
+    """A trained run is evaluated only where its networks' input shapes stay the same."""
+    for k in NETWORK_FIELDS:
+        if getattr(params, k) != getattr(trained, k):
+            raise ValueError(f"{_flag(k)} (EnvParams.{k}): the run's networks were trained on {trained.height}x"
+                             f"{trained.width} grids with {trained.num_uavs} UAVs; an evaluation of --run cannot "
+                             f"change {k} ({getattr(trained, k)} -> {getattr(params, k)})")
+
+
+def scenario_set(base: EnvParams, target_spread: int, scenarios_file=None,
+                 spread_given: bool = False) -> tuple[list[EnvParams], dict]:
+    """-> (scenarios, a JSON description of where they came from)."""
+    if scenarios_file is not None:
+        if spread_given:
+            raise ValueError("--scenarios / --target-spread: give one of them (the file is the whole list)")
+        scen = load_scenarios(scenarios_file, base)
+        return scen, {"source": f"--scenarios {scenarios_file}", "num_scenarios": len(scen)}
+    scen = default_scenarios(base, target_spread)
+    src = (f"every target start within +-{target_spread} of {list(np.asarray(base.target_start).tolist())}"
+           if target_spread > 0 else "the base scenario")
+    return scen, {"source": src, "target_spread": target_spread, "num_scenarios": len(scen)}
+
+
+def stack(scenarios: list[EnvParams]) -> EnvParams:
+    """One EnvParams whose scenario leaves carry a leading axis [S] (the statics must agree)."""
+    first = scenarios[0]
+    for s in scenarios[1:]:
+        for k in STATIC_FIELDS:
+            if getattr(s, k) != getattr(first, k):
+                raise ValueError(f"EnvParams.{k}: differs between scenarios of one evaluation")
+    leaves = {f: np.stack([np.asarray(getattr(s, f), np.int32 if f in _INT_FIELDS else np.float32)
+                           for s in scenarios]) for f in SCENARIO_FIELDS}
+    return first.replace(**leaves)
+
+
+# --------------------------------------------------------------------------- traced core
 def episode_figures(up: jax.Array) -> dict:
-    """From up [T, U] of one episode: predicted P and the mean time to detection given detection."""
+    """From up [T, U] of one episode: predicted P (detection_probability) and the mean time to
+    detection given detection."""
     miss_t = jnp.exp(jnp.cumsum(jnp.sum(jnp.log1p(-jnp.clip(up, 0, 1 - LOG_GUARD)), -1)))  # S_1..S_T
     prev = jnp.concatenate([jnp.ones(1), miss_t[:-1]])
-    p = 1.0 - miss_t[-1]
+    p = detection_probability(up)
     t = jnp.arange(1, up.shape[0] + 1, dtype=jnp.float32)
-    ttd = jnp.sum(t * (prev - miss_t)) / jnp.maximum(p, 1e-12)
+    ttd = jnp.sum(t * (prev - miss_t)) / jnp.maximum(1.0 - miss_t[-1], 1e-12)
     return {"p": p, "ttd": ttd}
 
 
-def make_evaluator(params: EnvParams, num_scenarios: int, num_walks: int, target_spread: int):
-    """-> evaluate(policy, key) -> dict of figures (jitted per policy)."""
+def _score(ep: EnvParams, actions: jax.Array, key: jax.Array, walks: int, with_mc: bool) -> dict:
+    """Plans actions [n, T, U] on scenarios ep [n] -> per-episode figures and the first trajectory."""
+    traj = jax.vmap(rollout)(ep, actions)
+    fig = jax.vmap(episode_figures)(traj.up)
+    out = {"actions": actions, "p": fig["p"], "ttd": fig["ttd"], "violations": jnp.sum(traj.violations, -1),
+           "traj0": jax.tree.map(lambda x: x[0], traj)}
+    if with_mc:
+        n = actions.shape[0]
+        found = jax.vmap(lambda p, k, pos: detect_walks(k, p, pos, walks))(ep, jax.random.split(key, n), traj.pos)
+        out["mc"] = jnp.mean(found.astype(jnp.float32), -1)
+    return out
+
+
+def _episodes(policy, scen: EnvParams, key: jax.Array, episodes: int, walks: int, with_mc: bool) -> dict:
+    """Play `episodes` episodes of each scenario of scen [S] (scenario-major) and score them."""
+    ep = jax.tree.map(lambda x: jnp.repeat(x, episodes, axis=0), scen) if episodes > 1 else scen
+    n = ep.target_start.shape[0]
+    k_play, k_mc = jax.random.split(key)
+    actions = jax.vmap(lambda p, k: run_policy(policy, p, k)[0])(ep, jax.random.split(k_play, n))
+    return _score(ep, actions, k_mc, walks, with_mc)
+
+
+@functools.partial(jax.jit, static_argnames=("make_policy", "argmax", "episodes", "walks", "with_mc"))
+def _evaluate(policy_args, scen, key, *, make_policy, argmax, episodes, walks, with_mc):
+    return _episodes(make_policy(policy_args, argmax), scen, key, episodes, walks, with_mc)
+
+
+_score_plans = jax.jit(_score, static_argnames=("walks", "with_mc"))
+
+
+# --------------------------------------------------------------------------- host side
+def mean_stderr(x, v=None) -> float:
+    """Standard error of the grand mean of x [K, n] (K members x n episodes, the same episodes for
+    every member), members and scenarios both counted as random draws, plus walk noise v [K, n].
+
+    Crossed random effects x_ks = mu + a_k + b_s + c_ks (c: interaction and walk noise):
+    Var(mean) = s_a^2/K + s_b^2/n + s_c^2/(K n). With A = variance of the member means, B = variance
+    of the episode means and R = the residual mean square, E[A] = s_a^2 + s_c^2/n,
+    E[B] = s_b^2 + s_c^2/K, E[R] = s_c^2, so A/K + B/n - R/(K n) is unbiased. A term whose factor has
+    one level is 0; the result is never below the walk noise alone, sqrt(sum v) / (K n). With K = 1
+    this is the one-member stderr of the module docstring."""
+    x = np.asarray(x, np.float64)
+    k, n = x.shape
+    a = x.mean(1).var(ddof=1) if k > 1 else 0.0
+    b = x.mean(0).var(ddof=1) if n > 1 else 0.0
+    if k > 1 and n > 1:
+        resid = x - x.mean(1, keepdims=True) - x.mean(0, keepdims=True) + x.mean()
+        r = np.sum(resid**2) / ((k - 1) * (n - 1))
+    else:
+        r = 0.0
+    var = a / k + b / n - r / (k * n)
+    walk = float(np.sum(v)) / (k * n) ** 2 if v is not None else 0.0
+    return float(math.sqrt(max(var, walk, 0.0)))
+
+
+@dataclasses.dataclass
+class Evaluation:
+    """Per played episode (scenario-major: episode e plays scenarios[e // episodes])."""
+
+    scenarios: list[EnvParams]
+    episodes: int  # per scenario
+    walks: int  # Monte Carlo walks per episode
+    actions: np.ndarray  # [n, T, U]
+    predicted: np.ndarray  # [n]
+    ttd: np.ndarray  # [n]
+    violations: np.ndarray  # [n]
+    monte_carlo: np.ndarray | None  # [n]
+    traj0: object  # the first episode's Trajectory
+
+    @classmethod
+    def from_device(cls, scenarios, episodes, walks, out: dict) -> "Evaluation":
+        host = {k: np.asarray(v) for k, v in out.items() if k != "traj0"}
+        return cls(scenarios, episodes, walks, host["actions"], host["p"].astype(np.float64), host["ttd"],
+                   host["violations"], host["mc"].astype(np.float64) if "mc" in host else None, out["traj0"])
+
+    def walk_var(self) -> np.ndarray:
+        m = self.monte_carlo
+        return m * (1.0 - m) / self.walks
+
+    def figures(self) -> dict:
+        """Summary figures (module docstring), and the per-episode values under "per_episode"
+        (strip them with `public` before writing; members' spreads need them)."""
+        n = len(self.predicted)
+        out = {
+            "detection_prob_predicted": float(self.predicted.mean()),
+            "detection_prob_predicted_stderr": mean_stderr(self.predicted[None]),
+            "mean_time_to_detection": float(self.ttd.mean()),
+            "separation_violations": float(self.violations.mean()),
+        }
+        per = {"predicted": self.predicted.tolist()}
+        if self.monte_carlo is not None:
+            v = self.walk_var()
+            out["detection_prob_monte_carlo"] = float(self.monte_carlo.mean())
+            out["stderr"] = mean_stderr(self.monte_carlo[None], v[None])
+            out["stderr_walks"] = float(math.sqrt(v.sum()) / n)
+            per["monte_carlo"], per["walk_var"] = self.monte_carlo.tolist(), v.tolist()
+        out.update(num_scenarios=len(self.scenarios), episodes_per_scenario=self.episodes,
+                   walks_per_episode=self.walks, per_episode=per)
+        return out
+
+    def plan_lines(self) -> list[dict]:
+        """plans.jsonl: per scenario, in order, its (first) episode's plan and figures."""
+        lines = []
+        for s, scen in enumerate(self.scenarios):
+            e = s * self.episodes
+            line = {"scenario": scen.to_dict(), "actions": self.actions[e].astype(int).tolist(),
+                    "detection_prob_predicted": float(self.predicted[e])}
+            if self.monte_carlo is not None:
+                line["detection_prob_monte_carlo"] = float(self.monte_carlo[e])
+            lines.append(line)
+        return lines
+
+
+def counts(num_scenarios: int, num_episodes: int, num_walks: int, deterministic: bool) -> tuple[int, int]:
+    """-> (episodes per scenario, walks per episode); see the module docstring."""
+    if num_episodes < 1 or num_walks < 1:
+        raise ValueError(f"episodes / walks per evaluation: must be >= 1, got {num_episodes} / {num_walks}")
+    reps = -(-num_episodes // num_scenarios)
+    return (1, reps * num_walks) if deterministic else (reps, num_walks)
+
+
+def evaluate_policy(scenarios: list[EnvParams], make_policy, policy_args=None, *, argmax: bool = True,
+                    deterministic: bool | None = None, num_episodes: int, num_walks: int, key: jax.Array,
+                    with_mc: bool = True) -> Evaluation:
+    """Play `make_policy(policy_args, argmax)` on every scenario (one compiled, vmapped batch).
+    deterministic (default: argmax): whether the policy's plan is a function of the scenario alone."""
+    deterministic = argmax if deterministic is None else deterministic
+    episodes, walks = counts(len(scenarios), num_episodes, num_walks, deterministic)
+    out = _evaluate(policy_args, stack(scenarios), key, make_policy=make_policy, argmax=argmax,
+                    episodes=episodes, walks=walks, with_mc=with_mc)
+    return Evaluation.from_device(scenarios, episodes, walks, out)
+
+
+def score_plans(scenarios: list[EnvParams], actions, key: jax.Array, num_walks: int) -> Evaluation:
+    """Evaluate fixed plans actions [S, T, U], one per scenario (e.g. the GA's), like a policy's."""
+    out = _score_plans(stack(scenarios), jnp.asarray(actions, jnp.int32), key, walks=num_walks, with_mc=True)
+    return Evaluation.from_device(scenarios, 1, num_walks, out)
+
+
+def make_quick_eval(logits_fn, scenarios: list[EnvParams]):
+    """-> jitted (actor params [M], keys [M]) -> predicted P [M] of each member's argmax policy,
+    averaged over `scenarios` (one episode each, no Monte Carlo): the figure the training loop keeps
+    the best policy by; it equals the final report's detection_prob_predicted."""
+    scen = stack(scenarios)
+    make = actor_maker(logits_fn)
+    return jax.jit(jax.vmap(lambda ap, k: jnp.mean(_episodes(make(ap, True), scen, k, 1, 1, False)["p"])))
+
+
+def make_evaluator(params: EnvParams, num_episodes: int, num_walks: int, target_spread: int):
+    """-> evaluate(policy, key, with_mc=True) -> (figures, actions, trajectory, scenario) of the first
+    episode, traceable (for use inside the caller's jit), over the default scenario set; every
+    scenario is played ceil(num_episodes / S) times, as for a stochastic policy."""
+    scenarios = default_scenarios(params, target_spread)
+    scen = stack(scenarios)
+    episodes, walks = counts(len(scenarios), num_episodes, num_walks, False)
 
     def evaluate(policy, key, with_mc: bool = True):
-        k_scn, k_play, k_mc = jax.random.split(key, 3)
-        scen = eval_scenarios(k_scn, params, target_spread, num_scenarios)
-        keys = jax.random.split(k_play, num_scenarios)
-        actions, traj = jax.vmap(lambda p, k: run_policy(policy, p, k))(scen, keys)
-        fig = jax.vmap(episode_figures)(traj.up)
-        out = {
-            "detection_prob_predicted": jnp.mean(fig["p"]),
-            "mean_time_to_detection": jnp.mean(fig["ttd"]),
-            "separation_violations": jnp.mean(jnp.sum(traj.violations, -1)),
-            "per_scenario_predicted": fig["p"],
-        }
+        ep = _episodes(policy, scen, key, episodes, walks, with_mc)
+        out = {"detection_prob_predicted": jnp.mean(ep["p"]), "mean_time_to_detection": jnp.mean(ep["ttd"]),
+               "separation_violations": jnp.mean(ep["violations"]), "per_episode_predicted": ep["p"]}
         if with_mc:
-            found = jax.vmap(lambda p, k, pos: detect_walks(k, p, pos, num_walks))(
-                scen, jax.random.split(k_mc, num_scenarios), traj.pos
-            )
-            p_s = jnp.mean(found.astype(jnp.float32), -1)
-            out["detection_prob_monte_carlo"] = jnp.mean(p_s)
-            out["stderr"] = jnp.sqrt(jnp.sum(p_s * (1 - p_s) / num_walks)) / num_scenarios
-            out["per_scenario_monte_carlo"] = p_s
-        return out, actions[0], jax.tree.map(lambda x: x[0], traj), jax.tree.map(lambda x: x[0], scen)
+            out["detection_prob_monte_carlo"] = jnp.mean(ep["mc"])
+            out["per_episode_monte_carlo"] = ep["mc"]
+        return out, ep["actions"][0], ep["traj0"], jax.tree.map(lambda x: x[0], scen)
 
     return evaluate
 
 
-def to_host(figures: dict) -> dict:
-    """Scalars to floats, per-scenario arrays to lists."""
-    out = {}
-    for k, v in figures.items():
-        a = np.asarray(v)
-        out[k] = float(a) if a.ndim == 0 else a.tolist()
-    return out
+def public(summary: dict) -> dict:
+    """The summary without the per-episode values (at any depth), as summary.json holds it."""
+    if isinstance(summary, list):
+        return [public(v) for v in summary]
+    if not isinstance(summary, dict):
+        return summary
+    return {k: public(v) for k, v in summary.items() if k != "per_episode"}
 
 
-def evaluate_to_dir(out, params: EnvParams, target_spread: int, make_policy, policy_args=None, *,
-                    stochastic: bool = False, num_scenarios: int, num_walks: int, key: jax.Array, title: str,
-                    write_files: bool = True) -> dict:
-    """Evaluate `make_policy(policy_args, deterministic=True)` (and, with stochastic=True, its
-    sampling twin) and write plan.json and tracks.png for the first (nominal) scenario into `out`.
-    policy_args (e.g. network params) are jit arguments, not baked-in constants, so one compile
-    serves every seed. -> summary figures (deterministic at top level, sampled under "stochastic")."""
-    from pathlib import Path
-
+def write_evaluation(out, ev: Evaluation, title: str) -> None:
+    """plans.jsonl (every scenario), plan.json (its first line) and tracks.png (the first episode)."""
     from . import runs
     from .plotting import plot_tracks
 
-    evaluator = make_evaluator(params, num_scenarios, num_walks, target_spread)
-    run = jax.jit(lambda a, k, det: evaluator(make_policy(a, det), k), static_argnums=2)
-    det, actions, traj, scen = run(policy_args, key, True)
-    det = to_host(det)
-    summary = {k: v for k, v in det.items() if not k.startswith("per_scenario")}
-    summary["num_scenarios"], summary["num_walks"] = num_scenarios, num_walks
+    lines = ev.plan_lines()
+    runs.write_plans(out, lines)
+    p0 = lines[0]["detection_prob_predicted"]
+    plot_tracks(Path(out) / "tracks.png", ev.scenarios[0], ev.traj0, f"{title}, predicted P = {p0:.3f}")
+
+
+def evaluate_to_dir(out, scenarios: list[EnvParams], make_policy, policy_args=None, *, deterministic: bool = True,
+                    stochastic: bool = False, num_episodes: int, num_walks: int, key: jax.Array, title: str,
+                    write_files: bool = True) -> dict:
+    """Evaluate `make_policy(policy_args, True)` (and, with stochastic=True, its sampling twin
+    `make_policy(policy_args, False)`) on `scenarios`; with write_files, plans.jsonl, plan.json and
+    tracks.png into `out`. deterministic: whether the first policy's plan depends on the scenario
+    alone (False for the random planner). policy_args (e.g. network params) are jit arguments, so
+    one compile serves every seed and checkpoint.
+    -> summary figures (the first policy at top level, the sampled one under "stochastic"), with
+    per-episode values under "per_episode" (see `public`)."""
+    ev = evaluate_policy(scenarios, make_policy, policy_args, argmax=True, deterministic=deterministic,
+                         num_episodes=num_episodes, num_walks=num_walks, key=key)
+    summary = ev.figures()
     if stochastic:
-        sto = to_host(run(policy_args, key, False)[0])
-        summary["stochastic"] = {k: v for k, v in sto.items() if not k.startswith("per_scenario")}
+        sto = evaluate_policy(scenarios, make_policy, policy_args, argmax=False, deterministic=False,
+                              num_episodes=num_episodes, num_walks=num_walks, key=key)
+        summary["stochastic"] = sto.figures()
     if write_files:
-        p0 = float(det["per_scenario_predicted"][0])
-        host = jax.tree.map(lambda x: np.asarray(x).tolist() if np.ndim(x) else np.asarray(x).item(), scen)
-        runs.write_plan(out, host, np.asarray(actions), p0)
-        plot_tracks(Path(out) / "tracks.png", host, traj, f"{title}, predicted P = {p0:.3f}")
+        write_evaluation(out, ev, title)
     return summary

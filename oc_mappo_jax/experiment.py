@@ -29,7 +29,7 @@ from . import runs
 from .agents.config import HParams, TrainConfig
 from .agents.mappo import make_trainer
 from .checkpoint import Checkpoints
-from .evaluate import actor_policy, evaluate_to_dir, make_evaluator
+from .evaluate import actor_maker, default_scenarios, evaluate_to_dir, make_quick_eval, mean_stderr, public
 
 
 class Progress:
@@ -104,20 +104,20 @@ def _initial(algo: Algorithm, keys, hp):
 
 def load_run(run_dir: str | Path):
     """A training run directory's config, algorithm, last checkpointed state (runner states and
-    best policies) and its metadata."""
+    best policies) and its metadata (the checkpoint's, plus the run's "seed" and member "labels")."""
     run_dir = Path(run_dir)
     if not (run_dir / "config.json").is_file():
         raise ValueError(f"--run {run_dir}: no config.json; not a training run directory")
     saved = runs.read_json(run_dir / "config.json")
     config = TrainConfig.from_dict(saved["train"])
     algo = build_algorithm(config, saved)
-    keys, hp, _ = members(config, saved["seed"], saved.get("hparams"))
+    keys, hp, labels = members(config, saved["seed"], saved.get("hparams"))
     ckpt = Checkpoints(run_dir / "checkpoints")
     try:
         state, meta = ckpt.restore(_initial(algo, keys, hp))
     finally:
         ckpt.close()
-    return config, algo, state, meta
+    return config, algo, state, {**meta, "seed": saved["seed"], "labels": labels}
 
 
 def _take_seed(tree, i: int):
@@ -151,10 +151,8 @@ def train_run(config: TrainConfig | None, out: str | Path, seed: int = 0, resume
     if not resume:
         runs.write_json(out / "config.json", {"train": config.to_dict(), "seed": seed, **algo.extra,
                                               **({"hparams": hparams} if hparams else {})})
-    evaluator = make_evaluator(config.env, config.eval_envs, config.eval_walks, config.target_spread)
-    quick_eval = jax.jit(jax.vmap(
-        lambda ap, k: evaluator(actor_policy(algo.logits_fn, ap, True), k, with_mc=False)[0]
-        ["detection_prob_predicted"]))
+    # the best policy is kept by its argmax P on the final report's scenarios (default_scenarios)
+    quick_eval = make_quick_eval(algo.logits_fn, default_scenarios(config.env, config.target_spread))
     blocks: dict[int, object] = {}
     compile_s = 0.0
 
@@ -253,35 +251,51 @@ def _warn_if_deterministic(m: dict, done: int, total: int) -> None:
 
 
 def report(config: TrainConfig, algo: Algorithm, state, best: dict, out: Path, seed: int,
-           labels: list[dict]) -> dict:
+           labels: list[dict], *, scenarios=None, num_episodes: int | None = None, num_walks: int | None = None,
+           key=None, headline: tuple[int, str] = (0, "last")) -> dict:
     """Evaluate every member's last and best policy (argmax, and sampled where the algorithm has
-    one); plan.json and tracks.png for member 0's last policy. -> summary figures: member 0 at top
-    level, every member under per_seed (with its best policy under "best"), and the spread over
-    members under over_seeds."""
-    make = lambda a, det: actor_policy(algo.logits_fn, a, det)  # noqa: E731
-    common = dict(stochastic=algo.sampled_eval, num_scenarios=config.eval_envs, num_walks=config.eval_walks,
-                  key=jax.random.PRNGKey(seed + 2))
+    one) on `scenarios` (default: evaluate.default_scenarios of the run's env and spread, the set the
+    training loop kept its best policy by) with num_episodes / num_walks (default: the config's
+    eval_envs / eval_walks) and the key PRNGKey(seed + 2) unless given. The headline policy
+    (member, "last" | "best") writes plans.jsonl, plan.json and tracks.png and is the top level.
+    -> summary figures: the headline at top level, every member under per_seed (its best policy
+    under "best"), and the spread over members under over_seeds."""
+    scenarios = default_scenarios(config.env, config.target_spread) if scenarios is None else scenarios
+    make = actor_maker(algo.logits_fn)
+    common = dict(stochastic=algo.sampled_eval, num_episodes=num_episodes or config.eval_envs,
+                  num_walks=num_walks or config.eval_walks,
+                  key=jax.random.PRNGKey(seed + 2) if key is None else key)
+    head_i, head_which = headline
+    title = f"{config.algo.upper()} ({config.preset}, argmax"
     per_seed = []
     for i, label in enumerate(labels):
-        last = evaluate_to_dir(out, config.env, config.target_spread, make, _take_seed(algo.policy_params(state), i),
-                               title=f"{config.algo.upper()} ({config.preset}, argmax)", write_files=(i == 0),
-                               **common)
-        best_fig = evaluate_to_dir(out, config.env, config.target_spread, make, _take_seed(best["params"], i),
-                                   title="", write_files=False, **common)
+        last = evaluate_to_dir(out, scenarios, make, _take_seed(algo.policy_params(state), i), title=title + ")",
+                               write_files=(i, "last") == (head_i, head_which), **common)
+        best_fig = evaluate_to_dir(out, scenarios, make, _take_seed(best["params"], i),
+                                   title=title + f", best: update {int(best['update'][i])})",
+                                   write_files=(i, "best") == (head_i, head_which), **common)
         best_fig["update"] = int(best["update"][i])
         per_seed.append({**label, **last, "best": best_fig})
-    summary = dict(per_seed[0])
+    head = per_seed[head_i] if head_which == "last" else {**labels[head_i], **per_seed[head_i]["best"]}
+    summary = {**head, "checkpoint": head_which}
     summary["per_seed"] = per_seed
     summary["over_seeds"] = spread_over_members(per_seed)
     summary["policy"] = config.algo
-    return summary
+    return public(summary)
 
 
 def spread_over_members(per_seed: list[dict]) -> dict:
-    """Mean, min and max over members of the last and the best policy's figures."""
-    out = {}
-    for name in ("detection_prob_predicted", "detection_prob_monte_carlo"):
-        for which, get in (("last", lambda r: r[name]), ("best", lambda r: r["best"][name])):
-            v = np.asarray([get(r) for r in per_seed], np.float64)
-            out[f"{name}_{which}"] = {"mean": float(v.mean()), "min": float(v.min()), "max": float(v.max())}
+    """Over members, for the last and the best policy: mean, min, max of the predicted and Monte
+    Carlo P, and "stderr", the standard error of that mean with members and scenarios both counted
+    as random draws, and walk noise (evaluate.mean_stderr on the members x episodes table)."""
+    out = {"num_members": len(per_seed)}
+    for name, key in (("detection_prob_predicted", "predicted"), ("detection_prob_monte_carlo", "monte_carlo")):
+        for which, get in (("last", lambda r: r), ("best", lambda r: r["best"])):
+            v = np.asarray([get(r)[name] for r in per_seed], np.float64)
+            fig = {"mean": float(v.mean()), "min": float(v.min()), "max": float(v.max())}
+            per = [get(r).get("per_episode", {}) for r in per_seed]
+            if all(key in p for p in per):
+                walk = np.asarray([p["walk_var"] for p in per]) if key == "monte_carlo" else None
+                fig["stderr"] = mean_stderr(np.asarray([p[key] for p in per]), walk)
+            out[f"{name}_{which}"] = fig
     return out

@@ -19,16 +19,25 @@ from .env import EnvParams
 from .plotting import _pyplot
 
 
-def load_plan(path: str | os.PathLike) -> tuple[EnvParams, np.ndarray, dict, Path]:
-    """A plan.json, or the plan.json of a run or eval directory. -> (params, actions [T, U], the
-    whole JSON object, the plan file's path). Raises ValueError for anything else."""
+def load_plan(path: str | os.PathLike, index: int | None = None) -> tuple[EnvParams, np.ndarray, dict, Path]:
+    """A plan.json, or the plan.json of a run or eval directory; with `index`, line `index` of a
+    plans.jsonl (one plan per evaluated scenario, in order) or of a directory's plans.jsonl.
+    -> (params, actions [T, U], the whole JSON object, the plan file's path). Raises ValueError
+    for anything else."""
     path = Path(path)
-    file = path / "plan.json" if path.is_dir() else path
+    name = "plan.json" if index is None else "plans.jsonl"
+    file = path / name if path.is_dir() else path
     if not file.is_file():
-        what = "directory has no plan.json (a train, eval or ga run writes one)" if path.is_dir() else "no such file"
+        what = (f"directory has no {name} (a train, eval or ga run writes one)" if path.is_dir() else "no such file")
         raise ValueError(f"{path}: {what}")
     try:
-        plan = json.loads(file.read_text())
+        if index is None:
+            plan = json.loads(file.read_text())
+        else:
+            lines = [ln for ln in file.read_text().splitlines() if ln.strip()]
+            if not 0 <= index < len(lines):
+                raise ValueError(f"--index: {file} holds plans 0..{len(lines) - 1}, got {index}")
+            plan = json.loads(lines[index])
         params = EnvParams.from_dict(plan["scenario"])
         actions = np.asarray(plan["actions"], np.int32)
     except (json.JSONDecodeError, KeyError, TypeError) as e:

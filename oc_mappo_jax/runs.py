@@ -115,3 +115,23 @@ def write_plan(out_dir: str | os.PathLike, params, actions, detection_prob_predi
             "detection_prob_predicted": float(detection_prob_predicted),
         },
     )
+
+
+def write_plans(out_dir: str | os.PathLike, lines: list[dict]) -> None:
+    """plans.jsonl (one plan object a line, one per evaluated scenario, in order; written atomically)
+    and plan.json, its first line."""
+    path = Path(out_dir) / "plans.jsonl"
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".plans.jsonl.", suffix=".tmp")
+    with os.fdopen(fd, "w") as f:
+        for line in lines:
+            f.write(json.dumps(line, default=_default) + "\n")
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+    write_json(Path(out_dir) / "plan.json", lines[0])
+
+
+def read_plans(path: str | os.PathLike) -> list[dict]:
+    """The plan objects of a plans.jsonl, in order."""
+    with open(path) as f:
+        return [json.loads(line) for line in f if line.strip()]

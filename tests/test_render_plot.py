@@ -48,6 +48,19 @@ def test_render_one_step_as_png(plan_dir):
     assert main(["render", str(plan_dir), "--out", str(plan_dir / "x.mp4")]) == 2
 
 
+def test_render_a_line_of_plans_jsonl(plan_dir, capsys):
+    other = {"scenario": TINY.replace(target_start=(2, 6)).to_dict(), "actions": PLAN[::-1].tolist(),
+             "detection_prob_predicted": 0.1}
+    first = json.loads((plan_dir / "plan.json").read_text())
+    (plan_dir / "plans.jsonl").write_text(json.dumps(first) + "\n" + json.dumps(other) + "\n")
+    params, actions, _, _ = load_plan(plan_dir, 1)
+    assert tuple(params.target_start) == (2, 6)
+    np.testing.assert_array_equal(actions, PLAN[::-1])
+    assert main(["render", str(plan_dir), "--index", "1", "--out", str(plan_dir / "one.png")]) == 0
+    assert main(["render", str(plan_dir), "--index", "2"]) == 2
+    assert "holds plans 0..1, got 2" in capsys.readouterr().err
+
+
 def test_render_refuses_what_is_not_a_plan(tmp_path, capsys):
     assert main(["render", str(tmp_path)]) == 2
     assert "has no plan.json" in capsys.readouterr().err

@@ -83,10 +83,8 @@ def add_common_args(p: argparse.ArgumentParser, *, out_required: bool = True) ->
     p.add_argument("--out", required=out_required, default=None, help="run directory to create (must be new or empty)")
 
 
-def env_from_args(args: argparse.Namespace) -> tuple[EnvParams, int]:
-    """The preset's EnvParams with the given overrides applied, and the target spread.
-    Raises ValueError naming the field (and so the flag) that is wrong."""
-    preset = get_preset(args.preset)
+def env_overrides(args: argparse.Namespace) -> dict:
+    """The EnvParams fields given on the command line (field -> value), nothing else."""
     over = {}
     for _flag, field, _t, _h in ENV_OVERRIDES:
         v = getattr(args, field, None)
@@ -96,6 +94,14 @@ def env_from_args(args: argparse.Namespace) -> tuple[EnvParams, int]:
         v = getattr(args, field, None)
         if v is not None:
             over[field] = v
+    return over
+
+
+def env_from_args(args: argparse.Namespace) -> tuple[EnvParams, int]:
+    """The preset's EnvParams with the given overrides applied, and the target spread.
+    Raises ValueError naming the field (and so the flag) that is wrong."""
+    preset = get_preset(args.preset)
+    over = env_overrides(args)
     base = preset.env
     if "num_uavs" in over and over["num_uavs"] != base.num_uavs:
         if "uav_starts" not in over or "uav_headings" not in over:

@@ -1,63 +1,139 @@
-"""`oc-mappo eval`: evaluate the last checkpoint of a training run (--run DIR) or a classic
-planner (--policy random|lawnmower|greedy) over a batch of scenarios."""
+"""`oc-mappo eval`: evaluate a training run (--run DIR: every member's last and best checkpoint) or a
+classic planner (--policy random|lawnmower|greedy) on a list of scenarios.
+
+The list: `--scenarios FILE` (a JSON list of EnvParams overrides, e.g.
+[{"target_start": [14, 25]}, {"target_start": [20, 20], "time_since_lost": 3}]), else every target
+start within +-target_spread of the nominal one (169 on `various`), else the scenario alone. The
+scenario flags (--target-start, --time-since-lost, --p-detect, ...) change the base that the list
+starts from; with --run the base is the run's own scenario (--preset is not read), and height,
+width and num_uavs cannot change (the trained networks' input shapes). Writes config.json,
+plans.jsonl (one plan per scenario, in order, each re-scorable with `rollout`), plan.json (its first
+line), tracks.png and summary.json.
+"""
 
 from __future__ import annotations
 
+import dataclasses
 import time
 
 import jax
 
 from .. import runs
-from .common import HelpFormatter, add_common_args, env_from_args
+from .common import HelpFormatter, add_common_args, env_from_args, env_overrides
 
 
 def register(sub) -> None:
     p = sub.add_parser("eval", help="evaluate a trained run or a classic planner", description=__doc__,
                        formatter_class=HelpFormatter)
     src = p.add_mutually_exclusive_group(required=True)
-    src.add_argument("--run", metavar="TRAIN_DIR", help="training run directory (its last checkpoint)")
+    src.add_argument("--run", metavar="TRAIN_DIR", help="training run directory (every member's last and best checkpoint)")
     src.add_argument("--policy", choices=("random", "lawnmower", "greedy"), help="classic planner")
     add_common_args(p)
-    p.add_argument("--num-scenarios", type=int, default=64, help="scenarios evaluated")
-    p.add_argument("--num-walks", type=int, default=1000, help="Monte Carlo target walks per scenario")
+    p.set_defaults(seed=None)  # --run: the run's own seed, so the training summary's figures come back
+    p.add_argument("--scenarios", metavar="FILE", default=None,
+                   help="JSON list of EnvParams overrides, one scenario each (default: the +-target-spread "
+                        "square of starts, or the scenario alone)")
+    p.add_argument("--num-episodes", "--num-scenarios", dest="num_episodes", type=int, default=None,
+                   help="episodes per evaluation, at least one per scenario: each scenario is played "
+                        "ceil(N / scenarios) times, a deterministic policy once with that many times the walks "
+                        "(default: the run's eval_envs, or 64)")
+    p.add_argument("--num-walks", type=int, default=None,
+                   help="Monte Carlo target walks per episode (default: the run's eval_walks, or 1000)")
     p.add_argument("--lookahead", type=int, default=3, help="greedy planner: steps looked ahead")
+    p.add_argument("--member", type=int, default=0,
+                   help="--run: the member (seed) whose plans are written and summarised at the top level; "
+                        "every member is evaluated")
+    p.add_argument("--checkpoint", choices=("last", "best"), default="last",
+                   help="--run: which of the member's policies that is (both are evaluated)")
     p.set_defaults(func=run)
 
 
-def run(args) -> int:
-    from ..evaluate import actor_policy, evaluate_to_dir
+def _check_counts(args) -> None:
+    for flag, v in (("--num-episodes", args.num_episodes), ("--num-walks", args.num_walks)):
+        if v is not None and v < 1:
+            raise ValueError(f"{flag}: must be >= 1, got {v}")
 
-    if args.num_scenarios < 1 or args.num_walks < 1:
-        raise ValueError("--num-scenarios / --num-walks: must be >= 1")
-    t0 = time.perf_counter()
-    if args.run:
-        from ..experiment import load_run
 
-        config, algo, (state, _best), meta = load_run(args.run)
-        params, spread = config.env, config.target_spread
-        args_ = jax.tree.map(lambda x: x[0], algo.policy_params(state))  # seed 0, last policy
-        make, sto = (lambda a, det: actor_policy(algo.logits_fn, a, det)), algo.sampled_eval
-        title = f"{config.algo.upper()} from {args.run} (argmax)"
-        what = {"run": str(args.run), "update": meta["update"], "algo": config.algo}
-    else:
-        from ..planners.classic import get_policy
+def _scenarios(args, base, spread):
+    from ..evaluate import scenario_set
 
-        params, spread = env_from_args(args)
-        kw = {"k": args.lookahead} if args.policy == "greedy" else {}
-        policy = get_policy(args.policy, params, **kw)
-        make, args_, sto = (lambda a, det: policy), None, False
-        title, what = f"{args.policy} planner", {"policy": args.policy}
+    return scenario_set(base, spread, args.scenarios, spread_given=args.target_spread is not None)
+
+
+def _episode_steps(fig: dict, max_steps: int) -> int:
+    steps = fig["num_scenarios"] * fig["episodes_per_scenario"] * max_steps
+    return steps + (_episode_steps(fig["stochastic"], max_steps) if "stochastic" in fig else 0)
+
+
+def _eval_run(args):
+    from ..evaluate import check_network_fields
+    from ..experiment import load_run, report
+
+    config, algo, (state, best), meta = load_run(args.run)
+    params = dataclasses.replace(config.env, **env_overrides(args))
+    check_network_fields(config.env, params)
+    spread = config.target_spread if args.target_spread is None else args.target_spread
+    if spread < 0:
+        raise ValueError(f"--target-spread: must be >= 0, got {spread}")
+    scenarios, source = _scenarios(args, params, spread)
+    labels = meta["labels"]
+    if not 0 <= args.member < len(labels):
+        raise ValueError(f"--member: the run has members 0..{len(labels) - 1}, got {args.member}")
+    episodes = args.num_episodes or config.eval_envs
+    walks = args.num_walks or config.eval_walks
+    seed = meta["seed"] + 2 if args.seed is None else args.seed  # train's report uses seed + 2
+    what = {"run": str(args.run), "update": meta["update"], "algo": config.algo, "member": args.member,
+            "checkpoint": args.checkpoint}
+    out = _write_config(args, what, params, spread, source, episodes, walks, seed)
+    summary = report(config, algo, state, best, out, meta["seed"], labels, scenarios=scenarios,
+                     num_episodes=episodes, num_walks=walks, key=jax.random.PRNGKey(seed),
+                     headline=(args.member, args.checkpoint))
+    steps = sum(_episode_steps(r, params.max_steps) + _episode_steps(r["best"], params.max_steps)
+                for r in summary["per_seed"])
+    title = f"{config.algo.upper()} from {args.run} (member {args.member}, {args.checkpoint}, argmax)"
+    return out, summary, what, steps, title
+
+
+def _eval_policy(args):
+    from ..evaluate import evaluate_to_dir, public
+    from ..planners.classic import get_policy
+
+    params, spread = env_from_args(args)
+    scenarios, source = _scenarios(args, params, spread)
+    kw = {"k": args.lookahead} if args.policy == "greedy" else {}
+    policy = get_policy(args.policy, params, **kw)
+    episodes, walks = args.num_episodes or 64, args.num_walks or 1000
+    seed = 0 if args.seed is None else args.seed
+    what = {"policy": args.policy}
+    out = _write_config(args, what, params, spread, source, episodes, walks, seed)
+    title = f"{args.policy} planner"
+    summary = evaluate_to_dir(out, scenarios, lambda a, det: policy, None, deterministic=args.policy != "random",
+                              num_episodes=episodes, num_walks=walks, key=jax.random.PRNGKey(seed), title=title)
+    return out, public(summary), what, _episode_steps(summary, params.max_steps), title
+
+
+def _write_config(args, what, params, spread, source, episodes, walks, seed):
     out = runs.prepare_out_dir(args.out)
     runs.write_json(out / "config.json", {"eval": what, "env": params.to_dict(), "target_spread": spread,
-                                          "num_scenarios": args.num_scenarios, "num_walks": args.num_walks,
-                                          "seed": args.seed})
-    summary = evaluate_to_dir(out, params, spread, make, args_, stochastic=sto, num_scenarios=args.num_scenarios,
-                              num_walks=args.num_walks, key=jax.random.PRNGKey(args.seed), title=title)
+                                          "scenarios": source, "num_episodes": episodes, "num_walks": walks,
+                                          "seed": seed})
+    return out
+
+
+def run(args) -> int:
+    _check_counts(args)
+    t0 = time.perf_counter()
+    out, summary, what, env_steps, title = (_eval_run if args.run else _eval_policy)(args)
     wall = time.perf_counter() - t0
-    env_steps = args.num_scenarios * params.max_steps * (2 if sto else 1)
     summary.update(what, wall_s=wall, env_steps=env_steps, env_steps_per_s=env_steps / wall)
     runs.write_json(out / "summary.json", summary)
     print(f"{title}: predicted {summary['detection_prob_predicted']:.3f}, Monte Carlo "
-          f"{summary['detection_prob_monte_carlo']:.3f} +- {summary['stderr']:.3f}, "
-          f"separation violations {summary['separation_violations']:.2f} -> {out}")
+          f"{summary['detection_prob_monte_carlo']:.3f} +- {summary['stderr']:.3f} over {summary['num_scenarios']} "
+          f"scenario(s), separation violations {summary['separation_violations']:.2f}, {wall:.1f} s -> {out}")
+    if "over_seeds" in summary and summary["over_seeds"]["num_members"] > 1:
+        o = summary["over_seeds"]
+        for which in ("last", "best"):
+            f = o[f"detection_prob_monte_carlo_{which}"]
+            print(f"  {o['num_members']} members, {which}: Monte Carlo mean {f['mean']:.3f} (min {f['min']:.3f}, "
+                  f"max {f['max']:.3f}) +- {f['stderr']:.3f}")
     return 0

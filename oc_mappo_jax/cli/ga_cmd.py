@@ -1,6 +1,12 @@
-"""`oc-mappo ga`: plan one scenario offline with the genetic algorithm (paper Sec. 6.4, Table 3)
-and write a run directory: config.json, metrics.jsonl (best/mean fitness per generation),
-plan.json, tracks.png and, last, summary.json."""
+"""`oc-mappo ga`: plan each scenario offline with the genetic algorithm (paper Sec. 6.4, Table 3)
+and write a run directory: config.json, metrics.jsonl (best/mean fitness per generation: the mean
+over scenarios, and per scenario when there are several), plans.jsonl (one plan per scenario, in
+order), plan.json (its first line), tracks.png and, last, summary.json.
+
+The scenarios are those `oc-mappo eval` judges every method on: `--scenarios FILE` (a JSON list of
+EnvParams overrides), else every target start within +-target_spread of the nominal one (169 on
+`various`: 169 GA runs, vmapped into one program), else the scenario alone. Each scenario gets its
+own search with its own key."""
 
 from __future__ import annotations
 
@@ -9,17 +15,20 @@ import time
 import jax
 import numpy as np
 
-from ..env import monte_carlo_detection, predicted_detection_of_plan, rollout
+from ..evaluate import public, scenario_set, score_plans, stack, write_evaluation
 from ..planners.ga import GAConfig, ga_env_steps, make_ga
-from ..runs import MetricsLog, prepare_out_dir, write_json, write_plan
+from ..runs import MetricsLog, prepare_out_dir, write_json
 from .common import add_common_args, env_from_args
 
 _DEFAULT = GAConfig()
 
 
 def register(sub) -> None:
-    p = sub.add_parser("ga", help="offline genetic-algorithm plan for one scenario", description=__doc__)
+    p = sub.add_parser("ga", help="offline genetic-algorithm plan for each scenario", description=__doc__)
     add_common_args(p)
+    p.add_argument("--scenarios", metavar="FILE", default=None,
+                   help="JSON list of EnvParams overrides, one scenario each (default: the +-target-spread "
+                        "square of starts, or the scenario alone)")
     g = p.add_argument_group("genetic algorithm (defaults: the paper's Table 3)")
     g.add_argument("--iterations", type=int, default=_DEFAULT.iterations, help="generations (300)")
     g.add_argument("--population", type=int, default=_DEFAULT.population, help="population size (100)")
@@ -30,12 +39,12 @@ def register(sub) -> None:
     g.add_argument("--crossover", choices=("one_point", "uniform"), default=_DEFAULT.crossover,
                    help="crossover of two parents' flattened plans (one_point)")
     g.add_argument("--num-walks", type=int, default=10000,
-                   help="Monte Carlo target walks against the best plan (10000)")
+                   help="Monte Carlo target walks against each scenario's best plan (10000)")
     p.set_defaults(func=run)
 
 
 def run(args) -> int:
-    params, _spread = env_from_args(args)
+    params, spread = env_from_args(args)
     if params.reward_mode != "oc":
         raise ValueError("--reward-mode: the GA optimises the OC objective; use --reward-mode oc")
     if args.num_walks < 1:
@@ -53,6 +62,8 @@ def run(args) -> int:
         field, _, msg = str(e).partition(": ")
         name = field.removeprefix("GAConfig.")
         raise ValueError(f"--{name.replace('_', '-')} ({field}): {msg}") from None
+    scenarios, source = scenario_set(params, spread, args.scenarios, spread_given=args.target_spread is not None)
+    n_scen = len(scenarios)
     out = prepare_out_dir(args.out)
     write_json(out / "config.json", {
         "command": "ga",
@@ -60,61 +71,58 @@ def run(args) -> int:
         "seed": args.seed,
         "num_walks": args.num_walks,
         "env": params.to_dict(),
+        "target_spread": spread,
+        "scenarios": source,
         "ga": config.to_dict(),
     })
 
     key = jax.random.PRNGKey(args.seed)
     k_ga, k_mc = jax.random.split(key)
+    batch, keys = stack(scenarios), jax.random.split(k_ga, n_scen)
+    # one search per scenario, vmapped: the GA closes over its scenario's (traced) leaves
+    search = jax.jit(jax.vmap(lambda p, k: make_ga(p, config)(k)))
     t0 = time.perf_counter()
-    compiled = make_ga(params, config).lower(k_ga).compile()
+    compiled = search.lower(batch, keys).compile()
     compile_s = time.perf_counter() - t0
     t0 = time.perf_counter()
-    result = jax.block_until_ready(compiled(k_ga))
+    result = jax.block_until_ready(compiled(batch, keys))
     wall_s = time.perf_counter() - t0
 
     log = MetricsLog(out / "metrics.jsonl")
-    best_h, mean_h = np.asarray(result.history), np.asarray(result.mean_history)
+    best_h, mean_h = np.asarray(result.history), np.asarray(result.mean_history)  # [S, iterations]
     for i in range(config.iterations):
-        log.write({"generation": i + 1, "best_fitness": float(best_h[i]), "mean_fitness": float(mean_h[i]),
-                   "env_steps": (config.population + (i + 1) * (config.population - config.elites))
-                   * params.max_steps})
+        rec = {"generation": i + 1, "best_fitness": float(best_h[:, i].mean()),
+               "mean_fitness": float(mean_h[:, i].mean()),
+               "env_steps": (config.population + (i + 1) * (config.population - config.elites))
+               * params.max_steps * n_scen}
+        if n_scen > 1:
+            rec["best_fitness_per_scenario"] = best_h[:, i].tolist()
+        log.write(rec)
 
-    best = np.asarray(result.best_actions)
+    ev = score_plans(scenarios, result.best_actions, k_mc, args.num_walks)
+    fitness = np.asarray(result.best_fitness, np.float64)
+    title = f"GA plan ({args.preset}): J = {fitness[0]:.2f}"
+    write_evaluation(out, ev, title)
 
-    @jax.jit  # one compile instead of op-by-op dispatch of three rollouts
-    def score(actions, key):
-        p_mc, stderr = monte_carlo_detection(params, actions, key, args.num_walks)
-        return rollout(params, actions), predicted_detection_of_plan(params, actions), p_mc, stderr
-
-    traj, p_pred, p_mc, stderr = score(result.best_actions, k_mc)
-    p_pred = float(p_pred)
-    write_plan(out, params, best, p_pred)
-
-    from ..plotting import plot_tracks
-
-    plot_tracks(out / "tracks.png", params, traj,
-                f"GA plan ({args.preset}): J = {float(result.best_fitness):.2f}, P_pred = {p_pred:.3f}")
-
-    env_steps = ga_env_steps(params, config)
+    env_steps = ga_env_steps(params, config) * n_scen
     summary = {
-        "best_fitness": float(result.best_fitness),
-        "initial_best_fitness": float(result.initial_best),
-        "detection_prob_predicted": p_pred,
-        "detection_prob_monte_carlo": float(p_mc),
-        "stderr": float(stderr),
+        "best_fitness": float(fitness.mean()),
+        "initial_best_fitness": float(np.mean(np.asarray(result.initial_best))),
+        **public(ev.figures()),
         "num_walks": args.num_walks,
-        "separation_violations": int(np.asarray(traj.violations).sum()),
         "wall_s": wall_s,
         "compile_s": compile_s,
         "env_steps": env_steps,
         "env_steps_per_s": env_steps / wall_s if wall_s > 0 else None,
         "device": str(jax.devices()[0]),
     }
+    if n_scen > 1:
+        summary["best_fitness_per_scenario"] = fitness.tolist()
     write_json(out / "summary.json", summary)
     print(
-        f"ga: best J = {summary['best_fitness']:.3f}, P_pred = {p_pred:.4f}, "
-        f"P_mc = {summary['detection_prob_monte_carlo']:.4f} +- {summary['stderr']:.4f}, "
-        f"violations = {summary['separation_violations']}, wall {wall_s:.2f} s (+ compile {compile_s:.2f} s), "
+        f"ga: best J = {summary['best_fitness']:.3f}, P_pred = {summary['detection_prob_predicted']:.4f}, "
+        f"P_mc = {summary['detection_prob_monte_carlo']:.4f} +- {summary['stderr']:.4f} over {n_scen} scenario(s), "
+        f"violations = {summary['separation_violations']:.2f}, wall {wall_s:.2f} s (+ compile {compile_s:.2f} s), "
         f"{summary['env_steps_per_s']:.3g} env steps/s -> {out}"
     )
     return 0

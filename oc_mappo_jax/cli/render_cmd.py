@@ -1,6 +1,7 @@
 """`oc-mappo render PATH`: the episode of a plan as a GIF (or one step of it as a PNG).
 
-PATH is a plan.json or a run / eval / ga directory holding one (its first evaluated scenario).
+PATH is a plan.json or a run / eval / ga directory holding one (its first evaluated scenario);
+with --index N, plan N of PATH's plans.jsonl (or of a plans.jsonl file).
 Each frame: the TPM as a heatmap, the UAVs' tracks and footprints, the pairs breaking the
 separation, and the cumulative predicted detection probability beside it."""
 
@@ -17,6 +18,8 @@ def register(sub) -> None:
     p.add_argument("path", metavar="PATH", help="a plan.json, or a run/eval/ga directory with one")
     p.add_argument("--out", default=None,
                    help="file to write, .gif (the episode) or .png (one step) (default: PATH's folder/episode.gif)")
+    p.add_argument("--index", type=int, default=None,
+                   help="draw plan N of PATH's plans.jsonl (one per evaluated scenario) instead of plan.json")
     p.add_argument("--frame", type=int, default=None, help="for a .png: the step to draw (default: the last)")
     p.add_argument("--fps", type=float, default=4.0, help="GIF frames per second")
     p.add_argument("--dpi", type=int, default=80, help="pixels per inch of the 9 x 4.2 inch frame")
@@ -32,8 +35,9 @@ def run(args) -> int:
         raise ValueError(f"--fps: must be > 0, got {args.fps}")
     if args.dpi < 20:
         raise ValueError(f"--dpi: must be >= 20, got {args.dpi}")
-    params, actions, plan, file = load_plan(args.path)
-    out = Path(args.out) if args.out else file.parent / "episode.gif"
+    params, actions, plan, file = load_plan(args.path, args.index)
+    default = "episode.gif" if args.index is None else f"episode_{args.index}.gif"
+    out = Path(args.out) if args.out else file.parent / default
     if out.exists() and not args.force:
         raise ValueError(f"--out {out}: exists; give another path or --force")
     if args.frame is not None and out.suffix.lower() != ".png":

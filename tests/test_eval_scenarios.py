@@ -1,0 +1,171 @@
+"""Evaluation that cannot flatter: scenario lists (overrides, --scenarios, the +-spread square),
+plans.jsonl re-scored by rollout, the same list for every method, train summary == eval --run,
+stderr over members and scenarios."""
+
+import json
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from oc_mappo_jax import runs
+from oc_mappo_jax.cli.main import main
+from oc_mappo_jax.env import EnvParams, detection_probability, rollout
+from oc_mappo_jax.evaluate import default_scenarios, mean_stderr, spread_starts
+
+from test_experiment import TINY_FLAGS
+
+# the tiny scenario alone (no training flags): 8x8, 2 UAVs, 8 steps
+ENV_FLAGS = TINY_FLAGS[:TINY_FLAGS.index("--num-envs")]
+TWO = [{"target_start": [2, 6]}, {"target_start": [6, 3], "time_since_lost": 3}]
+
+
+def _rescore(lines):
+    """Every plans.jsonl line re-scored with rollout: its P comes back."""
+    for line in lines:
+        params = EnvParams.from_dict(line["scenario"])
+        p = float(detection_probability(rollout(params, jnp.asarray(line["actions"], jnp.int32))))
+        assert p == pytest.approx(line["detection_prob_predicted"], abs=1e-5)
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory):
+    """One tiny two-seed run trained on the +-1 square (9 starts)."""
+    out = tmp_path_factory.mktemp("train") / "run"
+    assert main(["train", *TINY_FLAGS, "--target-spread", "1", "--num-updates", "2", "--num-seeds", "2",
+                 "--out", str(out)]) == 0
+    return out
+
+
+@pytest.fixture()
+def two_file(tmp_path):
+    path = tmp_path / "two.json"
+    path.write_text(json.dumps(TWO))
+    return path
+
+
+def test_spread_square_is_every_start_once():
+    p = EnvParams()  # target (20, 20) on 32 x 32
+    starts = spread_starts(p, 6)
+    assert len(starts) == 169 and starts[0] == (20, 20)
+    assert set(starts) == {(r, c) for r in range(14, 27) for c in range(14, 27)}
+    scen = default_scenarios(p, 6)
+    assert [tuple(s.target_start) for s in scen] == starts and scen[5].time_since_lost == p.time_since_lost
+    corner = spread_starts(p.replace(target_start=(2, 30)), 6)  # clipped to the grid, no duplicates
+    assert len(corner) == len(set(corner)) == 9 * 8 and corner[0] == (2, 30)
+    assert set(corner) == {(r, c) for r in range(0, 9) for c in range(24, 32)}
+    assert default_scenarios(p, 0) == [p]
+
+
+def test_stderr_counts_scenarios_and_members():
+    rng = np.random.default_rng(0)
+    x = rng.uniform(0.2, 0.9, (1, 50))
+    v = np.full((1, 50), 1e-4)
+    assert mean_stderr(x, v) == pytest.approx(np.sqrt(x.var(ddof=1) / 50))  # scenario spread dominates
+    assert mean_stderr(np.full((1, 50), 0.5), v) == pytest.approx(np.sqrt(v.sum()) / 50)  # walk noise only
+    assert mean_stderr(np.full((1, 1), 0.5), np.full((1, 1), 4e-4)) == pytest.approx(0.02)
+    # crossed members x scenarios: the estimate matches the real spread of the grand mean
+    k, n, reps = 4, 30, 3000
+    a = rng.normal(0, 0.05, (reps, k, 1))
+    b = rng.normal(0, 0.10, (reps, 1, n))  # the same scenarios for every member, drawn anew per replicate
+    x = 0.5 + a + b + rng.normal(0, 0.03, (reps, k, n))
+    est = np.mean([mean_stderr(t) ** 2 for t in x])
+    assert est == pytest.approx(x.mean((1, 2)).var(), rel=0.1)
+
+
+def test_bad_scenarios_are_one_line_errors(tmp_path, capsys, trained):
+    cases = [("missing.json", None, "cannot read"), ("bad.json", "[{", "not valid JSON"),
+             ("dict.json", '{"target_start": [1, 1]}', "non-empty JSON list"),
+             ("unknown.json", '[{"target_start": [1, 1], "colour": 3}]', "colour"),
+             ("off.json", '[{"target_start": [1, 1]}, {"target_start": [9, 1]}]', "entry 1: EnvParams.target_start"),
+             ("static.json", '[{"max_steps": 5}]', "EnvParams.max_steps")]
+    for name, text, msg in cases:
+        path = tmp_path / name
+        if text is not None:
+            path.write_text(text)
+        assert main(["eval", "--policy", "random", *ENV_FLAGS, "--scenarios", str(path),
+                     "--out", str(tmp_path / "x")]) == 2
+        err = capsys.readouterr().err
+        assert msg in err and err.count("\n") == 1, err
+    # a trained network's input shapes cannot change; what keeps them can
+    assert main(["eval", "--run", str(trained), "--height", "10", "--out", str(tmp_path / "x")]) == 2
+    err = capsys.readouterr().err
+    assert "EnvParams.height" in err and err.count("\n") == 1
+    assert main(["eval", "--run", str(trained), "--num-uavs", "3", "--uav-starts", "0,0;0,3;0,6",
+                 "--uav-headings", "1,1,1", "--out", str(tmp_path / "x")]) == 2
+    assert "num_uavs" in capsys.readouterr().err
+    assert not (tmp_path / "x").exists()  # nothing half-written
+
+
+def test_train_summary_and_eval_run_agree(tmp_path, trained):
+    summary = runs.read_json(trained / "summary.json")
+    assert summary["num_scenarios"] == 9 and summary["episodes_per_scenario"] == 1  # the +-1 square, once each
+    train_lines = runs.read_plans(trained / "plans.jsonl")
+    assert [tuple(x["scenario"]["target_start"]) for x in train_lines] == spread_starts(
+        EnvParams.from_dict(train_lines[0]["scenario"]), 1)
+    _rescore(train_lines)
+    # the training loop kept its best policy by the same figure the report gives it
+    rec = runs.MetricsLog(trained / "metrics.jsonl").read()
+    evals = np.asarray([r["eval_detection_prob_predicted"] for r in rec])
+    for i, m in enumerate(summary["per_seed"]):
+        assert m["best"]["detection_prob_predicted"] == pytest.approx(evals[:, i].max(), abs=1e-5)
+        assert m["detection_prob_predicted"] == pytest.approx(evals[-1, i], abs=1e-5)
+    over = summary["over_seeds"]
+    p = [m["detection_prob_monte_carlo"] for m in summary["per_seed"]]
+    f = over["detection_prob_monte_carlo_last"]
+    assert (f["mean"], f["min"], f["max"]) == pytest.approx((np.mean(p), min(p), max(p)))
+    assert f["stderr"] > 0 and "per_episode" not in summary["per_seed"][0]
+
+    ev = tmp_path / "eval"
+    assert main(["eval", "--run", str(trained), "--out", str(ev)]) == 0
+    again = runs.read_json(ev / "summary.json")
+    assert runs.read_plans(ev / "plans.jsonl") == train_lines
+    for key in ("detection_prob_predicted", "detection_prob_monte_carlo", "stderr", "separation_violations",
+                "num_scenarios"):
+        assert again[key] == summary[key], key
+        for a, b in zip(again["per_seed"], summary["per_seed"]):
+            assert a[key] == b[key] and a["best"][key] == b["best"][key] and a["stochastic"] == b["stochastic"]
+    assert again["over_seeds"] == over
+
+    # another member's best checkpoint, with a longer time since lost (outside the training set)
+    ev2 = tmp_path / "eval2"
+    assert main(["eval", "--run", str(trained), "--member", "1", "--checkpoint", "best", "--time-since-lost", "4",
+                 "--out", str(ev2)]) == 0
+    s2 = runs.read_json(ev2 / "summary.json")
+    lines = runs.read_plans(ev2 / "plans.jsonl")
+    assert {x["scenario"]["time_since_lost"] for x in lines} == {4} and len(lines) == 9
+    _rescore(lines)
+    assert s2["checkpoint"] == "best" and s2["seed_index"] == 1
+    assert s2["detection_prob_predicted"] == s2["per_seed"][1]["best"]["detection_prob_predicted"]
+
+
+def test_every_method_scores_the_same_list(tmp_path, two_file):
+    """--scenarios (two entries) on top of a global override, for the GA and the classic planners."""
+    scen = {}
+    for name, argv in (("ga", ["ga", "--iterations", "3", "--population", "8", "--parents", "4", "--elites", "2"]),
+                       ("lawnmower", ["eval", "--policy", "lawnmower"]), ("random", ["eval", "--policy", "random"])):
+        out = tmp_path / name
+        assert main([*argv, *ENV_FLAGS, "--p-detect", "0.8", "--scenarios", str(two_file), "--num-walks", "30",
+                     "--out", str(out)]) == 0
+        lines = runs.read_plans(out / "plans.jsonl")
+        assert [x["scenario"]["target_start"] for x in lines] == [[2, 6], [6, 3]]  # input order
+        assert [x["scenario"]["time_since_lost"] for x in lines] == [2, 3]  # the base's (quick: 2), then the entry's
+        assert all(x["scenario"]["p_detect"] == 0.8 and x["scenario"]["height"] == 8 for x in lines)
+        assert np.asarray(lines[0]["actions"]).shape == (8, 2)
+        assert runs.read_json(out / "plan.json") == lines[0]
+        _rescore(lines)
+        scen[name] = [x["scenario"] for x in lines]
+        s = runs.read_json(out / "summary.json")
+        assert s["num_scenarios"] == 2
+        if name != "random":  # one plan per scenario (random: 32 episodes each, the first one in the line)
+            assert s["detection_prob_predicted"] == pytest.approx(np.mean([x["detection_prob_predicted"] for x in lines]))
+        assert s["stderr"] >= s["stderr_walks"] > 0
+    assert scen["ga"] == scen["lawnmower"] == scen["random"]
+    ga = runs.read_json(tmp_path / "ga" / "summary.json")
+    assert len(ga["best_fitness_per_scenario"]) == 2
+    assert len(json.loads((tmp_path / "ga" / "metrics.jsonl").read_text().splitlines()[0])
+               ["best_fitness_per_scenario"]) == 2
+    # a deterministic plan is played once with the walks of the whole budget; a stochastic policy
+    # plays the 64-episode budget for real
+    assert runs.read_json(tmp_path / "lawnmower" / "summary.json")["episodes_per_scenario"] == 1
+    assert runs.read_json(tmp_path / "random" / "summary.json")["episodes_per_scenario"] == 32
