@@ -17,6 +17,7 @@ that falls late never ends below where it has been.
 
 from __future__ import annotations
 
+import dataclasses
 import sys
 import time
 from pathlib import Path
@@ -120,6 +121,54 @@ def load_run(run_dir: str | Path):
     return config, algo, state, {**meta, "seed": saved["seed"], "labels": labels}
 
 
+# Options a resumed run may change: they shape no array of the checkpoint and are read fresh by the
+# loop. Everything else is fixed by the checkpoint (shapes, or HParams traced into its state).
+RESUME_SAFE = ("num_updates", "log_every", "eval_envs", "eval_walks")
+
+
+def resume_settings(out: Path, given) -> tuple[dict, TrainConfig, list[str]]:
+    """For `train --resume out` with `given` options (None, a full TrainConfig, or a dict of
+    TrainConfig fields with "env" as a dict of EnvParams overrides): -> (config.json's content,
+    the config to continue with, the changes applied). Safe changes (RESUME_SAFE) are applied and
+    written to config.json; any other change is a one-line ValueError naming the fields."""
+    if not (out / "config.json").is_file():
+        raise ValueError(f"--resume {out}: no config.json there; not a training run directory")
+    saved = runs.read_json(out / "config.json")
+    stored = TrainConfig.from_dict(saved["train"])
+    if given is None:
+        given = stored
+    elif isinstance(given, dict):
+        given = dict(given)
+        env_over = given.pop("env", None) or {}
+        given = dataclasses.replace(stored, **given, **({"env": dataclasses.replace(stored.env, **env_over)}
+                                                         if env_over else {}))
+    old, new = stored.to_dict(), given.to_dict()
+    diff = {k: (old[k], new[k]) for k in old if old[k] != new[k] and k != "env"}
+    diff.update({f"env.{k}": (old["env"][k], new["env"][k]) for k in old["env"] if old["env"][k] != new["env"][k]})
+    unsafe = [k for k in diff if k not in RESUME_SAFE]
+    if unsafe:
+        raise ValueError(f"--resume {out}: these options differ from the run's config.json and cannot change on "
+                         "resume: " + ", ".join(f"{k} ({diff[k][0]} -> {diff[k][1]})" for k in unsafe)
+                         + f"; only {', '.join(RESUME_SAFE)} can")
+    ckpt = Checkpoints(out / "checkpoints")
+    try:
+        done = ckpt.latest_step() or 0
+    finally:
+        ckpt.close()
+    if given.num_updates < done:
+        raise ValueError(f"--resume {out}: --num-updates {given.num_updates} is below the {done} updates already done")
+    if runs.is_complete(out) and given.num_updates <= done:
+        raise ValueError(f"--resume {out}: the run is complete (summary.json exists); give a larger --num-updates "
+                         "to train on")
+    applied = [f"{k} {a} -> {b}" for k, (a, b) in diff.items()]
+    if applied:
+        saved["train"] = given.to_dict()
+        saved.setdefault("resumed", []).append({"at_update": done, "changed": applied})
+        runs.write_json(out / "config.json", saved)
+        (out / "summary.json").unlink(missing_ok=True)  # training again: the directory is unfinished
+    return saved, given, applied
+
+
 def _take_seed(tree, i: int):
     return jax.tree.map(lambda x: x[i], tree)
 
@@ -133,16 +182,11 @@ def train_run(config: TrainConfig | None, out: str | Path, seed: int = 0, resume
     stop_after: leave after that many updates, as a crash would (for tests and budgets).
     Returns the summary dict (also in summary.json), or {} when stopped early."""
     out = Path(out)
-    if resume:
-        if not (out / "config.json").is_file():
-            raise ValueError(f"--resume {out}: no config.json there; not a training run directory")
-        saved = runs.read_json(out / "config.json")
-        stored = TrainConfig.from_dict(saved["train"])
-        if config is not None and config != stored:
-            raise ValueError(f"--resume {out}: the given options differ from the run's config.json")
-        config, seed, extra, hparams = stored, saved["seed"], saved, saved.get("hparams")
-        if runs.is_complete(out):
-            raise ValueError(f"--resume {out}: the run is complete (summary.json exists)")
+    if resume:  # config: None, a TrainConfig or a dict of changed options (see resume_settings)
+        saved, config, applied = resume_settings(out, config)
+        seed, extra, hparams = saved["seed"], saved, saved.get("hparams")
+        if applied:
+            print(f"resume {out}: applied {'; '.join(applied)}", file=sys.stderr)
     else:
         runs.prepare_out_dir(out)
     algo = build_algorithm(config, extra)

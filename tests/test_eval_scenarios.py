@@ -1,8 +1,9 @@
 """Evaluation that cannot flatter: scenario lists (overrides, --scenarios, the +-spread square),
 plans.jsonl re-scored by rollout, the same list for every method, train summary == eval --run,
-stderr over members and scenarios."""
+stderr over members and scenarios, and resume with changed options."""
 
 import json
+import shutil
 
 import jax.numpy as jnp
 import numpy as np
@@ -169,3 +170,21 @@ def test_every_method_scores_the_same_list(tmp_path, two_file):
     # plays the 64-episode budget for real
     assert runs.read_json(tmp_path / "lawnmower" / "summary.json")["episodes_per_scenario"] == 1
     assert runs.read_json(tmp_path / "random" / "summary.json")["episodes_per_scenario"] == 32
+
+
+def test_resume_applies_safe_options_and_names_the_rest(tmp_path, capsys, trained):
+    run = tmp_path / "run"
+    shutil.copytree(trained, run)
+    assert main(["train", "--resume", str(run), "--no-progress"]) == 2  # complete, nothing more to do
+    assert "complete" in capsys.readouterr().err
+    assert main(["train", "--resume", str(run), "--hidden", "32", "--ent-coef", "0.1", "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert "hidden (16 -> 32)" in err and "ent_coef" in err and err.count("\n") == 1
+    assert main(["train", "--resume", str(run), "--height", "9", "--no-progress"]) == 2
+    assert "env.height" in capsys.readouterr().err
+    assert main(["train", "--resume", str(run), "--num-updates", "3", "--no-progress"]) == 0
+    assert "applied num_updates 2 -> 3" in capsys.readouterr().err
+    assert [r["update"] for r in runs.MetricsLog(run / "metrics.jsonl").read()] == [0, 1, 2]
+    saved = runs.read_json(run / "config.json")
+    assert saved["train"]["num_updates"] == 3 and saved["resumed"][0]["at_update"] == 2
+    assert runs.read_json(run / "summary.json")["updates"] == 3

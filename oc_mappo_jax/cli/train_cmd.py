@@ -89,6 +89,24 @@ def config_from_args(args) -> TrainConfig:
     return default_config(args.preset, env=env, target_spread=spread, **over)
 
 
+def resume_options(args) -> dict:
+    """The options given beside --resume (TrainConfig fields, "env": EnvParams overrides): the run
+    applies the safe ones and names the others (experiment.resume_settings). --preset and --seed
+    are the run's own."""
+    from .common import env_overrides
+
+    over = {f.name: getattr(args, f.name) for f in dataclasses.fields(TrainConfig)
+            if f.name not in _HIDDEN and getattr(args, f.name, None) is not None}
+    if args.lr is not None:
+        over["actor_lr"] = args.lr
+    if getattr(args, "paper_settings", False):
+        over = {**PAPER_SETTINGS, **over}
+    if args.target_spread is not None:
+        over["target_spread"] = args.target_spread
+    env = env_overrides(args)
+    return {**over, **({"env": env} if env else {})}
+
+
 def run(args) -> int:
     from ..experiment import train_run
 
@@ -98,7 +116,7 @@ def run(args) -> int:
         if args.out and args.out != args.resume:
             raise ValueError("--resume: give the run directory once (--resume DIR), not a different --out")
         with tracking.track(args.resume, tracking.options_from_args(args)):
-            summary = train_run(None, args.resume, resume=True, progress=not args.no_progress)
+            summary = train_run(resume_options(args), args.resume, resume=True, progress=not args.no_progress)
         out = args.resume
     else:
         if not args.out:
