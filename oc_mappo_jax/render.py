@@ -154,7 +154,9 @@ def render_episode(params: EnvParams, actions, out: str | os.PathLike, *, title:
 
     from .env import rollout
 
-    traj = rollout(params, jnp.asarray(actions, jnp.int32))
+    import jax
+
+    traj = jax.jit(rollout)(params, jnp.asarray(actions, jnp.int32))
     fig = EpisodeFigure(params, traj, title, dpi=dpi)
     out = Path(out)
     try:

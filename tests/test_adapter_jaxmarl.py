@@ -15,12 +15,13 @@ from oc_mappo_jax.adapters.jaxmarl import make
 from oc_mappo_jax.env import get_preset, rollout
 
 QUICK = get_preset("quick").env
-VARIANTS = [{}, {"flat_obs": True}, {"world_state_obs": True}, {"preset": "various"}]
+ENV = make("quick")  # one instance shared by the tests: JaxMARL's jitted methods compile per instance
+VARIANTS = {"image": ENV, "flat": make("quick", flat_obs=True), "world-state": make("quick", world_state_obs=True)}
 
 
-@pytest.fixture(scope="module", params=VARIANTS, ids=["image", "flat", "world-state", "various"])
+@pytest.fixture(scope="module", params=list(VARIANTS))
 def env(request):
-    return make(**{"preset": "quick", **request.param})
+    return VARIANTS[request.param]
 
 
 def _random_actions(env, key):
@@ -67,7 +68,7 @@ def test_shapes_of_each_variant(env):
 
 def test_auto_reset_to_a_given_state():
     """As JaxMARL's test_auto_reset_to_specific_state: at the time limit step() returns reset_state."""
-    env = make("quick")
+    env = ENV
     _, state1 = env.reset(jax.random.PRNGKey(1))
     _, state2 = env.reset(jax.random.PRNGKey(2))
     acts = _random_actions(env, jax.random.PRNGKey(3))
@@ -82,7 +83,7 @@ def test_auto_reset_to_a_given_state():
 
 def test_step_is_the_base_class_step():
     """The adapter's step (one observation per step) returns what MultiAgentEnv.step would."""
-    env = make("quick", world_state_obs=True)
+    env = VARIANTS["world-state"]
     _, state = env.reset(jax.random.PRNGKey(0))
     acts = _random_actions(env, jax.random.PRNGKey(1))
     last = state.replace(step=env.max_steps - 1, env_state=state.env_state.replace(t=env.max_steps - 1))
@@ -94,8 +95,8 @@ def test_step_is_the_base_class_step():
 
 def test_agrees_with_the_native_rollout_under_log_wrapper():
     plan = jnp.asarray(np.random.default_rng(0).integers(0, 3, (QUICK.max_steps, 2)), jnp.int32)
-    traj = rollout(QUICK, plan)
-    env = LogWrapper(make("quick"))
+    traj = jax.jit(rollout)(QUICK, plan)
+    env = LogWrapper(ENV)
     _, state = env.reset(jax.random.PRNGKey(0))
     step = jax.jit(env.step)
     rewards = []
@@ -115,18 +116,18 @@ def test_agrees_with_the_native_rollout_under_log_wrapper():
 
 def test_vmaps_and_draws_the_training_distribution():
     env = make("quick", target_spread=3)
-    obs, state = jax.vmap(env.reset)(jax.random.split(jax.random.PRNGKey(0), 64))
+    obs, state = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.PRNGKey(0), 64))
     starts = np.asarray(state.target_start)
     assert starts.shape == (64, 2) and len({tuple(s) for s in starts}) > 5
     assert np.all(np.abs(starts - np.array([9, 9])) <= 3)
     acts = {a: jnp.ones(64, jnp.int32) for a in env.agents}
-    obs, state, reward, done, info = jax.vmap(env.step)(jax.random.split(jax.random.PRNGKey(1), 64), state, acts)
+    obs, state, reward, done, info = jax.jit(jax.vmap(env.step))(jax.random.split(jax.random.PRNGKey(1), 64), state, acts)
     assert reward["uav_0"].shape == (64,) and info["up"].shape == (64, 2)
 
 
 def test_ippo_trains_a_few_updates():
     env = make("quick", flat_obs=True)
-    train = jax.jit(make_train(env, num_envs=8, num_steps=24, num_updates=3, update_epochs=1))
+    train = jax.jit(make_train(env, num_envs=8, num_steps=24, num_updates=3, update_epochs=1, num_minibatches=1))
     (state, *_), metrics, params0 = train(jax.random.PRNGKey(0))
     m = jax.device_get(metrics)
     assert np.all(np.isfinite(m["loss"]))

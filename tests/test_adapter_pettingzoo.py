@@ -2,6 +2,7 @@
 
 import warnings
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pettingzoo.test as pzt
@@ -52,7 +53,7 @@ def test_stock_aec_seed_render_max_cycles_and_state_tests():
 
 def test_steps_agree_with_the_native_rollout():
     plan = np.random.default_rng(1).integers(0, 3, (QUICK.max_steps, QUICK.num_uavs)).astype(np.int32)
-    traj = rollout(QUICK, jnp.asarray(plan))
+    traj = jax.jit(rollout)(QUICK, jnp.asarray(plan))
     env = ocpz.parallel_env("quick")
     obs, infos = env.reset(seed=3)
     rewards, ups = [], []
@@ -68,7 +69,7 @@ def test_steps_agree_with_the_native_rollout():
     np.testing.assert_allclose(rewards, np.asarray(traj.reward), rtol=1e-5, atol=1e-6)
     np.testing.assert_allclose(ups, np.asarray(traj.up), rtol=1e-5, atol=1e-7)
     np.testing.assert_array_equal(env._state.pos, np.asarray(traj.pos[-1]))
-    np.testing.assert_allclose(obs["uav_1"], np.asarray(observe(env._state, QUICK))[1], atol=1e-6)
+    np.testing.assert_allclose(obs["uav_1"], np.asarray(jax.jit(observe)(env._state, QUICK))[1], atol=1e-6)
     assert obs["uav_0"].dtype == np.float32 and isinstance(rew["uav_0"], float)
 
 

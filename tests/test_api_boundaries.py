@@ -5,17 +5,12 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from oc_mappo_jax.env import (
-    EnvParams,
-    detection_probability,
-    get_preset,
-    predicted_detection,
-    reset,
-    rollout,
-    step,
-)
+from oc_mappo_jax import env
+from oc_mappo_jax.env import EnvParams, detection_probability, get_preset, predicted_detection
 
 QUICK = get_preset("quick").env
+# jitted (the checks run while tracing, so they raise through jit); eager calls would compile op by op
+reset, step, rollout = jax.jit(env.reset), jax.jit(env.step), jax.jit(env.rollout)
 
 
 def test_detection_probability_is_one_minus_the_product_of_misses():
@@ -55,8 +50,8 @@ def test_step_rejects_wrong_actions_with_one_line():
     assert "\n" not in str(e.value) and "has shape (3,)" in str(e.value)
     with pytest.raises(ValueError, match="has type float32"):
         step(key, state, jnp.ones(2), QUICK)
-    with pytest.raises(ValueError, match="step: actions"):  # the check also runs while tracing
-        jax.jit(lambda s, a: step(key, s, a, QUICK))(state, jnp.ones((2, 2), jnp.int32))
+    with pytest.raises(ValueError, match="step: actions"):  # and eagerly
+        env.step(key, state, jnp.ones((2, 2), jnp.int32), QUICK)
     out = step(key, state, [1, 1], QUICK)  # a list of ints is fine
     assert out[1].pos.shape == (2, 2)
 

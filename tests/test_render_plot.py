@@ -2,6 +2,7 @@
 
 import json
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -10,11 +11,13 @@ from PIL import Image
 from oc_mappo_jax import runs
 from oc_mappo_jax.cli.main import main
 from oc_mappo_jax.curves import read_curve
-from oc_mappo_jax.env import EnvParams, detection_probability, rollout
+from oc_mappo_jax.env import EnvParams, detection_probability
+from oc_mappo_jax.env import rollout as _rollout
 from oc_mappo_jax.render import breaches, cumulative_detection, load_plan
 
 TINY = EnvParams(height=8, width=8, num_uavs=2, max_steps=6, target_start=(5, 5), uav_starts=((0, 0), (0, 2)),
                  uav_headings=(1, 1))
+rollout = jax.jit(_rollout)
 PLAN = np.array([[1, 1], [1, 0], [1, 1], [2, 1], [1, 1], [0, 2]], np.int32)
 
 
@@ -25,19 +28,19 @@ def plan_dir(tmp_path):
 
 
 def test_render_writes_one_frame_per_step(plan_dir, capsys):
-    assert main(["render", str(plan_dir)]) == 0
+    assert main(["render", str(plan_dir), "--dpi", "40"]) == 0
     gif = Image.open(plan_dir / "episode.gif")
     assert gif.n_frames == TINY.max_steps + 1
     frames = []
     for i in range(gif.n_frames):
         gif.seek(i)
         frames.append(np.asarray(gif.convert("RGB"), np.int16))
-    assert frames[0].shape == (336, 720, 3)  # 9 x 4.2 inches at 80 dpi
+    assert frames[0].shape == (168, 360, 3)  # 9 x 4.2 inches at 40 dpi
     assert all(np.abs(a - b).sum() > 0 for a, b in zip(frames, frames[1:]))  # every step changes the picture
     p = float(detection_probability(rollout(TINY, jnp.asarray(PLAN))))
     assert f"predicted P = {p:.3f}" in capsys.readouterr().out
     assert main(["render", str(plan_dir)]) == 2  # no overwriting without --force
-    assert main(["render", str(plan_dir), "--force", "--fps", "10"]) == 0
+    assert main(["render", str(plan_dir), "--force", "--fps", "10", "--dpi", "30"]) == 0
 
 
 def test_render_one_step_as_png(plan_dir):
