@@ -37,8 +37,10 @@ _HELP = {
     "conv_patches": "patch size (= stride) of each conv layer, e.g. 4,2",
     "num_seeds": "independent seeds trained in one vmapped call",
     "log_every": "updates per jitted block (metrics, progress, checkpoint between blocks)",
-    "eval_envs": "scenarios per evaluation",
-    "eval_walks": "Monte Carlo target walks per evaluated scenario",
+    "eval_envs": "episodes per final evaluation, at least one per scenario (the +-target-spread square of "
+                 "starts, or the scenario alone): a deterministic policy plays each scenario once with "
+                 "ceil(N / scenarios) times the walks",
+    "eval_walks": "Monte Carlo target walks per evaluated episode",
 }
 
 
