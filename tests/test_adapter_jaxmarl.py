@@ -143,3 +143,14 @@ def test_bad_overrides():
         make("quick", flat=True)
     with pytest.raises(ValueError, match="target_spread"):
         make("quick", target_spread=-1)
+
+
+def test_step_cost_bench_runs(capsys):
+    """`python -m oc_mappo_jax.bench.adapters` (tiny sizes): every figure is measured and printed."""
+    from oc_mappo_jax.bench import adapters as bench
+
+    r = bench.measure("quick", steps=3, num_envs=4, rollout=2)
+    assert all(v > 0 for v in r["one_env_us_per_step"].values())
+    assert r["batch"]["native_env_steps_per_s"] > 0 and r["batch"]["jaxmarl_env_steps_per_s"] > 0
+    assert r["pettingzoo_over_native"] == pytest.approx(r["one_env_us_per_step"]["pettingzoo"]
+                                                        / r["one_env_us_per_step"]["native_step"])

@@ -61,3 +61,21 @@ def test_rollout_rejects_wrong_plans():
         rollout(QUICK, jnp.ones((5, 3), jnp.int32))
     with pytest.raises(ValueError, match="rollout: actions"):
         rollout(QUICK, jnp.ones(5, jnp.int32))
+
+
+def test_adapters_depend_on_the_env_alone():
+    """The layout: adapters/ sits on top of env/ and imports nothing else of the package."""
+    import ast
+    from pathlib import Path
+
+    import oc_mappo_jax.adapters as adapters
+
+    for path in Path(adapters.__file__).parent.glob("*.py"):
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.ImportFrom) and node.level:
+                target = "." * node.level + (node.module or "")
+                assert target in (".", "..env") or target.startswith("..env."), f"{path.name} imports {target}"
+            if isinstance(node, (ast.Import, ast.ImportFrom)) and not getattr(node, "level", 0):
+                names = [a.name for a in node.names] if isinstance(node, ast.Import) else [node.module]
+                assert not any(n.startswith("oc_mappo_jax") and not n.startswith("oc_mappo_jax.env")
+                               for n in names), f"{path.name} imports {names}"
