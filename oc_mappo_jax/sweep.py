@@ -37,6 +37,12 @@ Files (rewritten from the study after every batch, so each DIR shows the whole s
 format of a run's config.json: `oc-mappo train --config DIR/best.json` reruns it alone),
 `results.md` / `results.csv`, `objective_vs_params.png`, `learning_curves.png`, and `sweep.json`
 (the sweep's own settings, for --resume).
+
+Reproducing a trial. Alone, a trial is the same computation as inside its batch up to float
+rounding (XLA sums in another order for another batch size). Over a few updates that is within
+float tolerance (tests/test_sweep.py); over many, training amplifies it (sampled actions flip) and
+the rerun is another draw of the same setting, as another seed would be. `oc-mappo train --config
+DIR/rounds/<n>/config.json` reruns the whole batch bit for bit (best.json names it: batch_run).
 """
 
 from __future__ import annotations
@@ -388,11 +394,21 @@ def run_sweep(base: TrainConfig, out: str | os.PathLike, *, trials: int, batch: 
         sweep_id = uuid.uuid4().hex
         runs.write_json(meta_path, {"sweep_id": sweep_id, "spec": spec,
                                     "storage": None if storage is None else _hide_password(storage)})
-    try:
-        study = optuna.create_study(storage=store, study_name=study_name, direction="maximize")
-        created = True
-    except optuna.exceptions.DuplicatedStudyError:
-        study, created = optuna.load_study(storage=store, study_name=study_name), False
+    # the creator samples reproducibly from --seed; a process joining or resuming the study draws its
+    # own seed, so that two processes do not propose the same points
+    fresh = _make_sampler(optuna, sampler, sp, secrets.randbits(31), batch, trials)
+    if resume:
+        try:
+            study = optuna.load_study(storage=store, study_name=study_name, sampler=fresh)
+        except KeyError:
+            raise ValueError(f"--resume {out}: no study {study_name!r} in that storage; give the sweep's "
+                             "--storage and --study-name") from None
+    else:
+        try:
+            study = optuna.create_study(storage=store, study_name=study_name, direction="maximize",
+                                        sampler=_make_sampler(optuna, sampler, sp, seed, batch, trials))
+        except optuna.exceptions.DuplicatedStudyError:
+            study = optuna.load_study(storage=store, study_name=study_name, sampler=fresh)
     if study.direction != optuna.study.StudyDirection.MAXIMIZE:
         raise ValueError(f"--study-name {study_name}: that study exists in the storage and is not a sweep's")
     stored_spec = study.user_attrs.get("sweep")
@@ -401,10 +417,6 @@ def run_sweep(base: TrainConfig, out: str | os.PathLike, *, trials: int, batch: 
     elif _spec_diff(stored_spec, spec):
         raise ValueError(f"--study-name {study_name}: the study in that storage was made with other sweep "
                          f"settings ({', '.join(_spec_diff(stored_spec, spec))} differ)")
-    # the creator samples reproducibly from --seed; a process joining or resuming draws its own
-    # seed, so that two processes never propose the same points
-    sampler_seed = seed if created and not resume else secrets.randbits(31)
-    study.sampler = _make_sampler(optuna, sampler, sp, sampler_seed, batch, trials)
     sw = _Sweep(out, base, config, seed, sp, study, sweep_id, trials, batch, progress, stop_after)
     stopped = _finish_pending(sw)
     while not stopped:
@@ -412,7 +424,7 @@ def run_sweep(base: TrainConfig, out: str | os.PathLike, *, trials: int, batch: 
         if not asked:
             break
         for group in _groups(asked):
-            stopped = _train_batch(sw, group, resumed=False)
+            stopped = _train_batch(sw, list(enumerate(group)), resumed=False)
             if stopped:
                 break
         if not stopped:
@@ -494,12 +506,12 @@ def _finish_pending(sw: _Sweep) -> bool:
     for t in mine:
         name = t.user_attrs.get("batch")
         (batches.setdefault(name, []) if name is not None else loose).append(t)
-    for name in sorted(batches, key=lambda n: int(n)):
-        group = sorted(batches[name], key=lambda t: t.user_attrs.get("batch_index", 0))
-        if _train_batch(sw, group, resumed=True):
+    for name in sorted(batches, key=int):  # members by their place in the batch (some may be told already)
+        if _train_batch(sw, sorted(((t.user_attrs["batch_index"], t) for t in batches[name]), key=lambda m: m[0]),
+                        resumed=True, name=name):
             return True
     for group in _groups(loose):  # asked but killed before their batch was set up
-        if _train_batch(sw, group, resumed=False):
+        if _train_batch(sw, list(enumerate(group)), resumed=False):
             return True
     return False
 
@@ -516,29 +528,33 @@ def _has_checkpoint(run_dir: Path) -> bool:
         ckpt.close()
 
 
-def _train_batch(sw: _Sweep, group: list, resumed: bool) -> bool:
-    """Train one group of trials (same static settings) as one vmapped run and tell each trial.
-    -> True if stopped early (stop_after), False when every trial of the group was told."""
+def _train_batch(sw: _Sweep, members: list, resumed: bool, name: str | None = None) -> bool:
+    """Train one batch of trials (same static settings; members = [(index in the batch, trial)])
+    as one vmapped run, or continue it (resumed), and tell each trial.
+    -> True if stopped early (stop_after), False when every trial of the batch was told."""
     optuna = _optuna()
+    group = [t for _, t in members]
     numbers = [t.number for t in group]
-    name = str(numbers[0])
+    name = name or str(numbers[0])
     run_dir = sw.out / "rounds" / name
     static = {k: v for k, v in group[0].params.items() if k not in HPARAM_FIELDS}
     hparams = [{k: float(v) for k, v in t.params.items() if k in HPARAM_FIELDS} for t in group]
-    for k, t in enumerate(group):
-        _set_attr(sw.study, t, "batch", name)
-        _set_attr(sw.study, t, "batch_index", k)
+    if not resumed:
+        for k, t in members:
+            t.set_user_attr("batch", name)
+            t.set_user_attr("batch_index", k)
     try:
         config = dataclasses.replace(sw.config, **static)
     except ValueError as e:  # e.g. num_minibatches that does not divide this num_envs x rollout_steps
         for t in group:
-            _set_attr(sw.study, t, "metrics", {"error": str(e), "batch": name})
+            t.set_user_attr("metrics", {"error": str(e), "batch": name})
             sw.study.tell(t.number, state=optuna.trial.TrialState.FAIL)
         _show(sw, f"trials {numbers}: invalid static settings {static}: {e}")
         return False
     (sw.out / "rounds").mkdir(exist_ok=True)
-    runs.write_json(sw.out / "rounds" / f"{name}.json", {"trials": numbers, "static": static, "hparams": hparams,
-                                                          "sweep_id": sw.sweep_id})
+    if not resumed:  # which trials this batch trains: members k * seeds .. (k + 1) * seeds - 1
+        runs.write_json(sw.out / "rounds" / f"{name}.json", {"trials": numbers, "static": static,
+                                                              "hparams": hparams, "sweep_id": sw.sweep_id})
     stop = None
     if sw.stop_after is not None and sw.batches_here >= sw.stop_after:
         stop = 1
@@ -551,6 +567,8 @@ def _train_batch(sw: _Sweep, group: list, resumed: bool) -> bool:
     elif resumed and _has_checkpoint(run_dir):
         summary = train_run(None, run_dir, resume=True, progress=sw.progress, stop_after=stop)
     else:
+        if [k for k, _ in members] != list(range(len(members))):
+            raise RuntimeError(f"batch {run_dir}: some of its trials are told but its run is lost")
         if run_dir.exists():  # killed before its first checkpoint: nothing to continue from
             shutil.rmtree(run_dir)
         summary = train_run(config, run_dir, seed=sw.seed, hparams=hparams, progress=sw.progress,
@@ -560,15 +578,15 @@ def _train_batch(sw: _Sweep, group: list, resumed: bool) -> bool:
     elapsed = time.perf_counter() - t0
     records = runs.MetricsLog(run_dir / "metrics.jsonl").read()
     seeds_n = config.num_seeds
-    for k, t in enumerate(group):
+    for (k, t), hp in zip(members, hparams):
         entry = _trial_result(summary, records, k, seeds_n, sw.seed)
-        trial_config = {"train": dataclasses.replace(config, **hparams[k]).to_dict(), "seed": sw.seed}
+        trial_config = {"train": dataclasses.replace(config, **hp).to_dict(), "seed": sw.seed}
         rel = os.path.relpath(run_dir, sw.out)
-        entry["metrics"].update(batch=name, batch_trials=len(group), member_first=k * seeds_n,
+        entry["metrics"].update(batch=name, batch_trials=len(summary["per_seed"]) // seeds_n, member_first=k * seeds_n,
                                 run_dir=rel, batch_elapsed_s=elapsed, compile_s=summary.get("compile_s"))
         for key, value in (("seeds", entry["seeds"]), ("metrics", entry["metrics"]), ("curve", entry["curve"]),
                            ("wall_s", summary.get("wall_s")), ("config", trial_config)):
-            _set_attr(sw.study, t, key, _clean(value))
+            t.set_user_attr(key, _clean(value))
         if entry["ok"]:
             sw.study.tell(t.number, entry["value"])
         else:
@@ -577,10 +595,6 @@ def _train_batch(sw: _Sweep, group: list, resumed: bool) -> bool:
     sw.batches_here += 1
     _show_progress(sw)
     return False
-
-
-def _set_attr(study, trial, key: str, value) -> None:
-    trial.set_user_attr(key, value)
 
 
 def _trial_result(summary: dict, records: list[dict], k: int, seeds_n: int, seed: int) -> dict:
@@ -695,10 +709,13 @@ def write_outputs(study, out: str | os.PathLike, plots: bool = True) -> None:
     _write_text(out / "trials.jsonl", lines)
     best = _best(done)
     if best is not None and best["_config"]:
+        # rerun alone, the trial is the same computation up to float rounding, which training
+        # amplifies over many updates; its batch's config.json (batch_run) reruns it bit for bit
         runs.write_json(out / "best.json", {**best["_config"], "sweep": {
             "trial": best["number"], "value": best["value"], "params": best["params"],
             "study": study.study_name,
-            "objective": "mean over seeds of the last argmax policy's detection_prob_predicted"}})
+            "objective": "mean over seeds of the last argmax policy's detection_prob_predicted",
+            "batch_run": best["metrics"].get("run_dir"), "member_first": best["metrics"].get("member_first")}})
     names = sorted({k for e in done for k in e["params"]})
     ranked = sorted(done, key=lambda e: (e["value"] is None, -(e["value"] or 0.0), e["number"]))
     cols = ["rank", "trial", "state", "objective", "best_checkpoint", "monte_carlo", *names, "wall_s"]
@@ -769,6 +786,7 @@ def plot_objective(done: list[dict], path: Path) -> None:
         every = [v for v in pos.values() if v is not None]
         if numeric and every and min(every) > 0 and (name in log_names or max(every) / min(every) > 20):
             ax.set_xscale("log")
+            ax.xaxis.set_minor_formatter(plt.NullFormatter())  # minor labels overlap on short log ranges
         ax.set_xlabel(name)
         ax.set_ylabel("objective")
     for ax in list(axes.flat)[len(names):]:

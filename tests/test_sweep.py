@@ -50,6 +50,7 @@ def _trials_jsonl(out: Path) -> list[dict]:
     return [json.loads(line) for line in (out / "trials.jsonl").read_text().splitlines()]
 
 
+@pytest.mark.slow
 def test_killed_sweep_resumes_fails_diverged_trials_and_its_best_reruns(tmp_path, monkeypatch, capsys):
     out = tmp_path / "sweep"
     space = {**TINY, "actor_lr": {"type": "categorical", "choices": [1e-3, ABSURD_LR]},
@@ -114,13 +115,15 @@ def test_killed_sweep_resumes_fails_diverged_trials_and_its_best_reruns(tmp_path
         assert 0.0 <= t["metrics"]["best_detection_prob_predicted"] <= 1.0
     assert max(t["number"] for t in done) > min(t["number"] for t in failed), "a trial must finish after a failure"
 
-    # 5. best.json is the best trial's config; train --config reruns it alone and gets its figure
+    # 5. best.json is the best trial's config; train --config reruns it alone and gets its figure (on
+    # this budget float rounding stays within tolerance; over many updates training amplifies it)
     best = runs.read_json(out / "best.json")
     top = max(done, key=lambda t: (t["value"], -t["number"]))
     assert best["sweep"]["trial"] == top["number"] and best["sweep"]["value"] == pytest.approx(top["value"])
     config = TrainConfig.from_dict(best["train"])
     assert config.actor_lr == top["params"]["actor_lr"] and config.ent_coef == top["params"]["ent_coef"]
     assert config.hidden == 16 and config.num_updates == 2 and config.env.height == 8
+    assert best["sweep"]["batch_run"] == top["metrics"]["run_dir"]  # the batch that reruns it bit for bit
     rerun = tmp_path / "rerun"
     assert main(["train", "--config", str(out / "best.json"), "--out", str(rerun), "--no-progress"]) == 0
     alone = runs.read_json(rerun / "summary.json")
@@ -128,6 +131,7 @@ def test_killed_sweep_resumes_fails_diverged_trials_and_its_best_reruns(tmp_path
     assert np.mean([p["detection_prob_predicted"] for p in alone["per_seed"]]) == pytest.approx(top["value"], abs=1e-5)
 
 
+@pytest.mark.slow
 def test_two_processes_share_one_sqlite_study(tmp_path):
     """Two `oc-mappo sweep` processes on one study: every trial number 0..N-1 is trained exactly
     once, by one of them."""
