@@ -79,8 +79,29 @@ def test_killed_sweep_resumes_fails_diverged_trials_and_its_best_reruns(tmp_path
         return real(config, run_dir, *a, **kw)
 
     monkeypatch.setattr(sweep, "train_run", recording)
-    assert main([*argv, "--resume"]) == 0
+    # ... and killed again between the two tells of that batch
+    import optuna
+
+    real_tell = optuna.study.Study.tell
+
+    def tell_then_die(self, trial, *a, **kw):
+        if (trial if isinstance(trial, int) else trial.number) == 3:
+            raise KeyboardInterrupt("killed between two tells")
+        return real_tell(self, trial, *a, **kw)
+
+    monkeypatch.setattr(optuna.study.Study, "tell", tell_then_die)
+    with pytest.raises(KeyboardInterrupt):
+        main([*argv, "--resume"])
+    monkeypatch.setattr(optuna.study.Study, "tell", real_tell)
+    assert {t.number: t.state.name for t in _study(out).get_trials()}[3] == "RUNNING"
+    assert main([*argv, "--resume"]) == 0  # tells trial 3 from the finished batch, trains nothing
     assert calls == [("2", True)], calls
+    summary = runs.read_json(out / "rounds" / "2" / "summary.json")
+    t3 = _study(out).get_trials()[3]
+    healthy = t3.params["actor_lr"] != ABSURD_LR
+    assert t3.value == (summary["per_seed"][1]["detection_prob_predicted"] if healthy else None)
+    last = runs.MetricsLog(out / "rounds" / "2" / "metrics.jsonl").read()[-1]["entropy"]
+    assert last[0] != last[1] and t3.user_attrs["metrics"]["final_entropy"] == pytest.approx(last[1])  # member 1
     assert (out / "rounds" / "0" / "summary.json").stat().st_mtime_ns == finished_summary  # not redone
     assert [r["update"] for r in runs.MetricsLog(out / "rounds" / "2" / "metrics.jsonl").read()] == [0, 1]
     study = _study(out)
