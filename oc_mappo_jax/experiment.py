@@ -224,6 +224,7 @@ def train_run(config: TrainConfig | None, out: str | Path, seed: int = 0, resume
     bar = Progress(config.num_updates, progress)
     t_start = time.perf_counter() - wall_before
     eval_key = jax.random.PRNGKey(seed + 1)
+    warned: set = set()
     try:
         while done < config.num_updates:
             n = min(config.log_every, config.num_updates - done)
@@ -253,7 +254,7 @@ def train_run(config: TrainConfig | None, out: str | Path, seed: int = 0, resume
             done += n
             ckpt.save(done, (rs, best), {"update": done, "wall_s": time.perf_counter() - t_start})
             bar.show(done, _progress_text(m, evals, steps_per_s))
-            _warn_if_deterministic(m, done, config.num_updates)
+            _warn_if_deterministic(m, done, config.num_updates, warned)
     finally:
         bar.close()
         ckpt.close()
@@ -283,14 +284,16 @@ def _progress_text(m: dict, evals: np.ndarray, steps_per_s: float) -> str:
 DETERMINISTIC_ENTROPY = 0.01
 
 
-def _warn_if_deterministic(m: dict, done: int, total: int) -> None:
+def _warn_if_deterministic(m: dict, done: int, total: int, warned: set) -> None:
+    """Once per member: its policy stopped exploring with budget left."""
     if "entropy" not in m or done >= total:
         return
     ent = np.asarray(m["entropy"])[:, -1]
-    low = np.flatnonzero(ent < DETERMINISTIC_ENTROPY)
-    if low.size:
-        print(f"\nwarning: the policy of member(s) {low.tolist()} has become deterministic (entropy "
-              f"{float(ent.min()):.1e}) at update {done} of {total}: the rest of the budget explores nothing",
+    low = [i for i in np.flatnonzero(ent < DETERMINISTIC_ENTROPY).tolist() if i not in warned]
+    if low:
+        warned.update(low)
+        print(f"\nwarning: the policy of member(s) {low} has become deterministic (entropy "
+              f"{float(ent[low].min()):.1e}) at update {done} of {total}: the rest of the budget explores nothing",
               file=sys.stderr)
 
 
