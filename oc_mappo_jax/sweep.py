@@ -50,6 +50,7 @@ from __future__ import annotations
 import csv
 import dataclasses
 import io
+import itertools
 import json
 import math
 import os
@@ -155,13 +156,6 @@ def _as_field_value(name: str, value):
     return tuple(value) if isinstance(value, list) else value
 
 
-def _check_value(base: TrainConfig, name: str, value, where: str) -> None:
-    try:
-        dataclasses.replace(base, **{name: _as_field_value(name, value)})
-    except (ValueError, TypeError) as e:
-        raise ValueError(f"{where}: {value!r} is not a valid {name} ({e})") from None
-
-
 def parse_space(raw: dict, base: TrainConfig, where: str = "--space") -> Space:
     """Check a space dict against TrainConfig and `base`; -> Space. Each entry is one of
     {"type": "float", "low": a, "high": b, "log": bool, "step": s} (a continuous HPARAM field),
@@ -181,7 +175,6 @@ def parse_space(raw: dict, base: TrainConfig, where: str = "--space") -> Space:
             why = "is set by the command, not the space" if name in NOT_IN_SPACE else "is not a TrainConfig field"
             raise ValueError(f"{at} {why}; a space may hold {', '.join(allowed)}")
         if not isinstance(spec, dict):
-            _check_value(base, name, spec, at)
             fixed[name] = _as_field_value(name, spec)
             continue
         kind = spec.get("type")
@@ -199,7 +192,6 @@ def parse_space(raw: dict, base: TrainConfig, where: str = "--space") -> Space:
                 if not (c is None or isinstance(c, (bool, int, float, str))):
                     raise ValueError(f"{at}: choices must be numbers, strings or booleans, got {c!r} "
                                      "(set a list-valued field as a fixed value instead)")
-                _check_value(base, name, c, at)
             searched[name] = dist.CategoricalDistribution(choices)
             continue
         if kind == "float" and name not in HPARAM_FIELDS:
@@ -221,8 +213,6 @@ def parse_space(raw: dict, base: TrainConfig, where: str = "--space") -> Space:
             raise ValueError(f"{at}: a log range needs low > 0, got {low}")
         if step is not None and (log or isinstance(step, bool) or not isinstance(step, (int, float)) or step <= 0):
             raise ValueError(f"{at}: 'step' must be a positive number and cannot go with log, got {step!r}")
-        for v in (low, high):
-            _check_value(base, name, v, at)
         if kind == "float":
             searched[name] = dist.FloatDistribution(float(low), float(high), log=log,
                                                     step=None if step is None else float(step))
@@ -230,11 +220,29 @@ def parse_space(raw: dict, base: TrainConfig, where: str = "--space") -> Space:
             searched[name] = dist.IntDistribution(low, high, log=log, step=1 if step is None else int(step))
     if not searched:
         raise ValueError(f"{where}: no searched parameter (every entry is a fixed value)")
-    with_fixed = dataclasses.replace(base, **fixed) if fixed else base
-    for name, d in searched.items():  # fixed values and ranges together must still make a config
-        if isinstance(d, dist.CategoricalDistribution):
-            for c in d.choices:
-                _check_value(with_fixed, name, c, f"{where}: {name} with the space's fixed values")
+    try:
+        with_fixed = dataclasses.replace(base, **fixed)
+    except (ValueError, TypeError) as e:
+        raise ValueError(f"{where}: the fixed values {sorted(fixed)} make no valid config: {e}") from None
+    # a value must make a valid config with the fixed values and some choice of the other static
+    # categorical parameters (num_minibatches must divide num_envs x rollout_steps, ...)
+    statics = {n: d.choices for n, d in searched.items()
+               if n not in HPARAM_FIELDS and isinstance(d, dist.CategoricalDistribution)}
+    for name, d in searched.items():
+        values = d.choices if isinstance(d, dist.CategoricalDistribution) else (d.low, d.high)
+        others = {n: c for n, c in statics.items() if n != name}
+        combos = list(itertools.islice(itertools.product(*others.values()), 4096)) or [()]
+        for v in values:
+            errors = []
+            for combo in combos:
+                try:
+                    dataclasses.replace(with_fixed, **dict(zip(others, combo)), **{name: _as_field_value(name, v)})
+                    break
+                except (ValueError, TypeError) as e:
+                    errors.append(e)
+            else:
+                context = " with the space's other values" if fixed or others else ""
+                raise ValueError(f"{where}: {name}: {v!r} is not a valid {name}{context} ({errors[0]})")
     return Space(searched, fixed, raw)
 
 

@@ -187,6 +187,46 @@ def test_two_processes_share_one_sqlite_study(tmp_path):
     assert [t["number"] for t in _trials_jsonl(tmp_path / last)] == [0, 1, 2, 3]
 
 
+@pytest.mark.slow
+def test_static_settings_make_one_batch_each(tmp_path, monkeypatch):
+    """Trials asked together but with other static settings train as separate runs (one compile
+    each); a static combination that makes no valid config is FAIL without training."""
+    space = {**TINY, "eval_walks": {"type": "categorical", "choices": [20, 30]},
+             "ent_coef": {"type": "categorical", "choices": [0.0, 0.01]}}
+    calls = []
+    real = sweep.train_run
+
+    def recording(config, run_dir, *a, **kw):
+        calls.append((Path(run_dir).name, config.eval_walks, len(kw["hparams"])))
+        return real(config, run_dir, *a, **kw)
+
+    monkeypatch.setattr(sweep, "train_run", recording)
+    base = base_config(build_parser().parse_args(_flags(tmp_path / "x", tmp_path / "space.json")))
+    out = tmp_path / "grouped"
+    sweep.run_sweep(base, out, trials=4, batch=4, space=space, sampler="grid", progress=False)
+    assert sorted(c[1:] for c in calls) == [(20, 2), (30, 2)]  # 4 trials asked at once, 2 runs of 2
+    for t in _trials_jsonl(out):
+        assert t["state"] == "COMPLETE"
+        assert runs.read_json(out / t["metrics"]["run_dir"] / "config.json")["train"]["eval_walks"] == \
+            t["params"]["eval_walks"]
+
+    # num_minibatches 3 is valid with rollout_steps 6 only: (3, 8) passes the space check and fails
+    import optuna
+
+    grid = {"num_minibatches": [2, 3], "rollout_steps": [8, 6]}
+    dists = {k: optuna.distributions.CategoricalDistribution(v) for k, v in grid.items()}
+    seed = next(s for s in range(50) if optuna.create_study(sampler=optuna.samplers.GridSampler(grid, seed=s))
+                .ask(dists).params == {"num_minibatches": 3, "rollout_steps": 8})
+    space = {**{k: v for k, v in TINY.items() if k not in grid}, **{k: {"type": "categorical", "choices": v}
+                                                                      for k, v in grid.items()}}
+    calls.clear()
+    result = sweep.run_sweep(base, tmp_path / "invalid", trials=1, batch=1, seed=seed, space=space, sampler="grid",
+                             progress=False)
+    assert calls == [] and result["best"] is None
+    (entry,) = _trials_jsonl(tmp_path / "invalid")
+    assert entry["state"] == "FAIL" and "num_minibatches: must divide" in entry["metrics"]["error"]
+
+
 BAD_SPACES = [
     ("{not json", "not valid JSON at line 1"),
     ("[1, 2]", "must be a mapping"),
@@ -199,7 +239,8 @@ BAD_SPACES = [
     ({"hidden": {"type": "float", "low": 8, "high": 64}}, "type float is for the batched settings"),
     ({"gamma": {"type": "categorical", "choices": [0.9, 1.5]}}, "1.5 is not a valid gamma"),
     ({"num_envs": {"type": "categorical", "choices": []}}, "'choices' must be a non-empty list"),
-    ({"num_minibatches": 7, "actor_lr": {"type": "float", "low": 1e-4, "high": 1e-3}}, "not a valid num_minibatches"),
+    ({"num_minibatches": 7, "actor_lr": {"type": "float", "low": 1e-4, "high": 1e-3}}, "num_minibatches: must divide"),
+    ({"gamma": "high", "actor_lr": {"type": "float", "low": 1e-4, "high": 1e-3}}, "make no valid config"),
     ({"hidden": 16}, "no searched parameter"),
 ]
 
