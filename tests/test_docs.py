@@ -149,3 +149,35 @@ def test_readme_points_to_the_docs_and_nothing_outside():
     assert "shared folder" not in text and "DESIGN.md" not in text and "API.md" not in text
     for img in re.findall(r"!\[[^\]]*\]\(([^)]+)\)", text):
         assert (ROOT / img).is_file() and (ROOT / img).stat().st_size < 1_000_000, img
+
+
+SHELL_BLOCK = re.compile(r"^```bash\n(.*?)^```", re.S | re.M)
+
+
+def test_shell_examples_are_valid_commands():
+    """Every `oc-mappo ...` line of a bash block parses, and its scenario and training settings
+    validate (nothing is run): a renamed flag or an invalid combination fails here."""
+    import shlex
+
+    from oc_mappo_jax.cli import train_cmd
+    from oc_mappo_jax.cli.common import env_from_args
+
+    parser = build_parser()
+    checked = 0
+    for page in PAGES:
+        for block in SHELL_BLOCK.findall(page.read_text()):
+            for line in block.splitlines():
+                cmd = re.split(r"\s#", line)[0].strip()
+                if not cmd.startswith("oc-mappo ") or "..." in cmd:
+                    continue
+                argv = shlex.split(cmd)[1:]
+                try:
+                    args = parser.parse_args(argv)
+                except SystemExit:
+                    pytest.fail(f"{page.relative_to(ROOT)}: `{cmd}` does not parse")
+                if args.command == "train" and not args.resume and not getattr(args, "config", None):
+                    train_cmd.config_from_args(args)  # raises ValueError naming a bad setting
+                elif hasattr(args, "preset") and args.command in ("eval", "ga", "sweep"):
+                    env_from_args(args)
+                checked += 1
+    assert checked > 20
