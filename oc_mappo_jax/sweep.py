@@ -6,8 +6,8 @@ sizes, ...; one compile per distinct combination), trains each group as ONE vmap
 `experiment.train_run(config, hparams=[...])` into `DIR/rounds/<n>/` (n = the group's first trial
 number), and tells every trial its result. The continuous settings (`agents.config.HPARAM_FIELDS`:
 learning rates, ent_coef, clip_eps, ...) are traced leaves of the runner state, so K of them x S
-seeds train as one XLA program, and a trial trained inside a batch equals the same setting
-trained alone (every setting sees the same S seed keys).
+seeds train as one XLA program; every setting sees the same S seed keys, so a trial trained inside
+a batch is the same computation as the setting trained alone (up to float rounding, see below).
 
 Objective (maximised): the mean over the trial's S seeds of the final argmax policy's predicted
 detection probability on the run's evaluation scenarios, i.e. the mean of
@@ -68,7 +68,14 @@ import numpy as np
 
 from . import runs
 from .agents.config import HPARAM_FIELDS, TrainConfig
-from .experiment import train_run
+
+
+def train_run(*args, **kwargs):
+    """experiment.train_run, imported on first use (so that `oc-mappo --help` stays light)."""
+    from .experiment import train_run as run
+
+    return run(*args, **kwargs)
+
 
 # The default search space: the continuous PPO settings (each is traced, so a batch of them is one
 # compile). Ranges around the paper's Table 1 values (actor lr 3e-4, critic lr 1e-3, ent 0.005,
