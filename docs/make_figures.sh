@@ -4,7 +4,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 work=${1:-$(mktemp -d)}
-oc-mappo train --preset quick --num-seeds 3 --no-progress --out "$work/quick"
+oc-mappo train --preset quick --num-seeds 5 --no-progress --out "$work/quick"
 oc-mappo eval --policy greedy --preset quick --num-episodes 1 --out "$work/greedy"
 greedy=$(python -c "import json, sys; print(round(json.load(open(sys.argv[1]))['detection_prob_predicted'], 3))" \
   "$work/greedy/summary.json")

@@ -165,8 +165,9 @@ class HParams:
 TRAIN_DEFAULTS: dict[str, dict[str, Any]] = {
     # converged by update ~40 with the egocentric actor (measured 0.891-0.896 over 3 seeds at 150)
     "quick": dict(num_envs=64, rollout_steps=48, num_updates=60, log_every=10),
-    # 8 minibatches of 960 env-steps: same FLOPs as 4, measured 0.914 vs 0.901 after 200 updates
-    "paper": dict(num_envs=128, rollout_steps=60, num_updates=200, num_minibatches=8, log_every=10),
+    # 8 minibatches of 960 env-steps (same FLOPs as 4, better with the paper's network); with the
+    # egocentric actor 70 updates give 0.920-0.936 over 3 seeds against greedy's 0.920
+    "paper": dict(num_envs=128, rollout_steps=60, num_updates=70, num_minibatches=8, log_every=10),
     "various": dict(num_envs=128, rollout_steps=60, num_updates=400, num_minibatches=8, log_every=10),
 }
 
