@@ -10,7 +10,7 @@ then `update_epochs` x `num_minibatches` PPO steps with separate actor and criti
 rollout buffer holds env *states* (TPM, positions, headings, time), not observations: the network
 inputs are rebuilt per minibatch, which keeps memory at T x N x H x W floats.
 Seeds and settings: the continuous hyperparameters (HParams: learning rates, ent_coef, clip_eps,
-gamma, gae_lambda, vf_coef, max_grad_norm) live in the RunnerState, not in the compiled program, so
+gamma, gae_lambda, vf_coef, max_grad_norm, target_kl) live in the RunnerState, not in the compiled program, so
 `jax.vmap` over states trains a batch of (setting, seed) members as one program; `init_seeds(keys,
 hparams)` builds that batch.
 """
@@ -105,7 +105,6 @@ def make_policy_fns(config: TrainConfig):
     """Pure functions on ONE environment: logits(actor_params, state), value(critic_params, state)."""
     actor, critic = networks(config)
     params = config.env
-
     actor_inputs, critic_input = network_inputs(config)
 
     def logits_fn(actor_params, state: EnvState):
@@ -114,7 +113,6 @@ def make_policy_fns(config: TrainConfig):
 
     def value_fn(critic_params, state: EnvState):
         return critic.apply(critic_params, critic_input(state))
-
 
     return actor, critic, logits_fn, value_fn
 
@@ -135,7 +133,7 @@ class Trainer(NamedTuple):
     collect: Any  # RunnerState -> (RunnerState, data, (traj, stats))
     learn: Any  # (RunnerState, data) -> (RunnerState, aux)
     update: Any  # RunnerState -> (RunnerState, metrics)
-    init_seeds: Any  # jitted: keys [K] -> RunnerState[K]
+    init_seeds: Any  # jitted: (keys [K], hparams [K] or None) -> RunnerState[K]
     loss_actor: Any  # (actor_params, Transition batch, adv, hparams) -> (loss, aux)
     loss_critic: Any  # (critic_params, Transition batch, returns, hparams) -> loss
     logits_fn: Any
