@@ -168,7 +168,8 @@ TRAIN_DEFAULTS: dict[str, dict[str, Any]] = {
     # 8 minibatches of 960 env-steps (same FLOPs as 4, better with the paper's network); with the
     # egocentric actor 70 updates give 0.920-0.936 over 3 seeds against greedy's 0.920
     "paper": dict(num_envs=128, rollout_steps=60, num_updates=70, num_minibatches=8, log_every=10),
-    "various": dict(num_envs=128, rollout_steps=60, num_updates=400, num_minibatches=8, log_every=10),
+    # 90 updates: 0.932-0.937 over the 169 starts (3 seeds) against greedy's 0.931
+    "various": dict(num_envs=128, rollout_steps=60, num_updates=90, num_minibatches=8, log_every=10),
 }
 
 
