@@ -32,10 +32,7 @@ EGO_SCALARS = 8  # time left, diagonal flag, 3 available actions, row / H, col /
 def ego_view(state, params: EnvParams, radius: int) -> tuple[jax.Array, jax.Array]:
     """-> (crops [U, 2r+1, 2r+1, EGO_CHANNELS], scalars [U, EGO_SCALARS])."""
     u, side = params.num_uavs, 2 * radius + 1
-    rows = jnp.arange(params.height)[:, None]
-    cols = jnp.arange(params.width)[None, :]
-    at = ((rows[None] == state.pos[:, 0, None, None]) & (cols[None] == state.pos[:, 1, None, None]))
-    at = at.astype(jnp.float32)  # [U, H, W]
+    at = _uav_planes(state, params)[..., 0]  # [U, H, W] one-hot positions
     belief = state.tpm / jnp.maximum(jnp.max(state.tpm), 1e-30)
     inside = jnp.ones((params.height, params.width), jnp.float32)
     others = jnp.sum(at, 0)[None] - at  # [U, H, W]: every UAV but u

@@ -162,9 +162,7 @@ def make_trainer(config: TrainConfig) -> Trainer:
 
     def init_seeds(keys, hparams: HParams | None = None) -> RunnerState:
         """A batch of members: keys [K] and, optionally, hparams with leaves [K] (else the config's)."""
-        if hparams is None:
-            return jax.vmap(lambda k: init(k))(keys)
-        return jax.vmap(init)(keys, hparams)
+        return jax.vmap(init)(keys) if hparams is None else jax.vmap(init)(keys, hparams)
 
     def env_step(rs: RunnerState, key):
         """One step of all N environments, with auto-reset. -> (rs, Transition [N], episode stats)."""
