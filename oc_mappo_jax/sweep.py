@@ -47,6 +47,7 @@ DIR/rounds/<n>/config.json` reruns the whole batch bit for bit (best.json names 
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import dataclasses
 import io
@@ -293,16 +294,43 @@ def open_storage(url: str | None, out: Path):
     engine = {"connect_args": {"timeout": 60}} if scheme == "sqlite" else {"pool_pre_ping": True}
     for attempt in range(5):
         try:
-            return optuna.storages.RDBStorage(url, engine_kwargs=engine)
+            with _creation_lock(url if scheme == "sqlite" else None):
+                return optuna.storages.RDBStorage(url, engine_kwargs=engine)
         except Exception as e:  # noqa: BLE001  (SQLAlchemy, driver and Optuna errors alike)
             msg = _one_line(e)
-            if attempt < 4 and ("already exists" in msg or "locked" in msg):  # another process creating it
+            # another process creating the schema at the same moment: its tables or its
+            # alembic_version row appear under us; once it has finished, opening succeeds
+            racing = ("already exists", "locked", "UNIQUE constraint", "IntegrityError", "Duplicate")
+            if attempt < 4 and any(r in msg for r in racing):
                 time.sleep(0.5 + attempt)
                 continue
             if isinstance(e, ModuleNotFoundError):
                 msg = f"the database driver is not installed ({msg})"
             raise ValueError(f"{where}: cannot open it: {msg}") from None
     raise AssertionError("unreachable")
+
+
+@contextlib.contextmanager
+def _creation_lock(sqlite_url: str | None):
+    """Serialises schema creation between processes on one machine. Optuna creates the tables
+    and stamps alembic_version without a transaction spanning both, so two processes opening
+    a fresh SQLite file at once can collide; an exclusive lock on FILE.lock beside it makes the
+    second wait until the first has finished. Other databases are left to their own locking."""
+    path = sqlite_url.split(":///", 1)[1] if sqlite_url and ":///" in sqlite_url else ""
+    if not path or path == ":memory:" or not Path(path).absolute().parent.is_dir():
+        yield
+        return
+    try:
+        import fcntl
+    except ImportError:  # not POSIX: fall back on the retry loop alone
+        yield
+        return
+    with open(f"{path}.lock", "a") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(lock, fcntl.LOCK_UN)
 
 
 def _one_line(e: BaseException) -> str:
