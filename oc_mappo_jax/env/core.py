@@ -1,8 +1,8 @@
 """reset / step / rollout: the search model as pure functions (Gymnax 1.0 conventions).
 
 Order inside one step (DESIGN.md, paper Algorithm 1): move every UAV, diffuse the TPM with M, then
-scan-update it with B for each UAV in index order. Reset does not scan: the UAVs first look after
-their first move.
+scan-update it with B for each UAV in index order (`dyn.diffuse_and_scan`: both in one pass over the
+map). Reset does not scan: the UAVs first look after their first move.
 """
 
 from __future__ import annotations
@@ -103,8 +103,7 @@ def step_state(key: jax.Array, state: EnvState, actions: jax.Array, params: EnvP
     """
     actions = check_actions(actions, (params.num_uavs,), "step")
     pos, heading = dyn.move(state.pos, state.heading, actions, params)
-    tpm, d_off = dyn.diffuse(state.tpm, params.boundary)
-    tpm, off, up = dyn.scan_update(tpm, state.off_mass + d_off, pos, params)
+    tpm, off, up = dyn.diffuse_and_scan(state.tpm, state.off_mass, pos, params)
     violations = dyn.separation_violations(pos, params.min_separation)
     penalty = jnp.asarray(params.separation_penalty, jnp.float32) * violations
     log_miss = dyn.team_log_miss(up)

@@ -44,8 +44,11 @@ def _box3(x: jax.Array) -> jax.Array:
     lax.conv, lax.reduce_window and the separable sums inside one fusion were slower).
     """
     h, w = x.shape
-    p = jnp.pad(x, 1)
-    return sum(p[i : i + h, j : j + w] for i in range(3) for j in range(3))
+    return _box3_of_padded(jnp.pad(x, 1), h, w)
+
+
+def _box3_of_padded(p: jax.Array, h: int, w: int) -> jax.Array:
+    return sum(p[..., i : i + h, j : j + w] for i in range(3) for j in range(3))
 
 
 def diffuse(tpm: jax.Array, boundary: str) -> tuple[jax.Array, jax.Array]:
@@ -148,25 +151,32 @@ def _footprint_rows_cols(pos: jax.Array, params: EnvParams):
     return rows, cols
 
 
-def _footprint_blocks(x: jax.Array, pos: jax.Array, params: EnvParams):
-    """The F x F block of x (F = footprint side) around each UAV, its corner clamped into the grid
-    so that it holds all of D_u on the grid: blocks [U, F, F]. With it, own [U, F, F] (cell (i, j)
-    of block u lies in D_u) and cover [V, U, F, F] (it lies in D_v). The per-UAV sums of the scan
-    update only need these few cells: a gather of F*F cells per UAV instead of a pass over the map."""
+def _footprint_blocks(gather, pos: jax.Array, params: EnvParams):
+    """The F x F block of the map (F = footprint side) around each UAV, its corner clamped into the
+    grid so that it holds all of D_u on the grid: blocks [U, F, F] = gather(rows [U, F, 1], cols
+    [U, 1, F]). With it, own [U, F, F] (cell (i, j) of block u lies in D_u) and cover [V, U, F, F]
+    (it lies in D_v). The per-UAV sums of the scan update only need these few cells: a gather of
+    F*F cells per UAV instead of a pass over the map."""
     r, f = params.sensor_radius, params.footprint
     corner = jnp.clip(pos - r, 0, jnp.array([params.height - f, params.width - f], jnp.int32))  # [U, 2]
     rows = corner[:, 0:1] + jnp.arange(f)  # [U, F] grid rows of block u
     cols = corner[:, 1:2] + jnp.arange(f)
-    # One flat gather with indices known to be in range: XLA:CPU computes a gather's index
-    # arithmetic (and clamping) per element, so the simplest form is the cheapest.
-    flat = rows[:, :, None] * params.width + cols[:, None, :]  # [U, F, F]
-    blocks = x.reshape(-1).at[flat].get(mode="promise_in_bounds")
+    blocks = gather(corner, f)
 
     in_r = jnp.abs(rows - pos[:, None, 0:1]) <= r  # [V, U, F]
     in_c = jnp.abs(cols - pos[:, None, 1:2]) <= r
     cover = in_r[..., :, None] & in_c[..., None, :]  # [V, U, F, F]
     own = (jnp.abs(rows - pos[:, 0:1]) <= r)[:, :, None] & (jnp.abs(cols - pos[:, 1:2]) <= r)[:, None, :]
     return blocks, own, cover
+
+
+def _gather_block(x: jax.Array, corner: jax.Array, side: int) -> jax.Array:
+    """x's side x side blocks [U, side, side] with corners [U, 2]: one flat gather with indices known
+    to be in range (XLA:CPU computes a gather's index arithmetic and clamping per element, so the
+    simplest form is the cheapest)."""
+    a = jnp.arange(side)
+    flat = (corner[:, 0, None, None] + a[:, None]) * x.shape[1] + corner[:, 1, None, None] + a[None, :]
+    return x.reshape(-1).at[flat].get(mode="promise_in_bounds")
 
 
 def _sum_cells(x: jax.Array) -> jax.Array:
@@ -179,16 +189,47 @@ def scan_update(tpm: jax.Array, off_mass: jax.Array, pos: jax.Array, params: Env
 
     Returns (tpm', off_mass', up [U]). `off_mass` is the probability that the target has walked
     off the grid (absorb borders; 0 under reflect); exact mode keeps it in the normalisation.
-
-    Full-map work is one or two elementwise passes with the footprints rebuilt from row and column
-    indicators inside them; the per-UAV sums (up_u) come from each UAV's footprint block alone.
     """
+    gather = lambda corner, f: _gather_block(tpm, corner, f)  # noqa: E731
+    return _scan(tpm, gather, jnp.sum(tpm) + off_mass, off_mass, pos, params)
+
+
+def diffuse_and_scan(tpm: jax.Array, off_mass: jax.Array, pos: jax.Array, params: EnvParams):
+    """`scan_update(*diffuse(tpm), ...)` with the diffused map never written: -> (tpm', off', up).
+
+    Why: the env is bound by memory traffic, and each full-map pass XLA materialises costs a read
+    and a write of the map. Here the diffused map is an expression (9 slices of the padded source)
+    that XLA fuses into the one pass writing the posterior; the footprint blocks read their cells
+    from the padded source (9 taps each), and the mass comes from the input map, since M moves
+    mass and never creates or destroys it (absorb: what leaves the grid goes to off_mass)."""
+    h, w = tpm.shape
+    if params.boundary == "reflect":
+        src, scale, off = tpm * jnp.asarray(1.0 / neighbour_count(h, w)), 1.0, off_mass
+    elif params.boundary == "absorb":
+        leave = (9.0 - jnp.asarray(neighbour_count(h, w))) / 9.0  # share of each cell leaving
+        src, scale, off = tpm, 1.0 / 9.0, off_mass + jnp.sum(tpm * leave)
+    else:
+        raise ValueError(f"EnvParams.boundary: unknown mode {params.boundary!r}")
+    padded = jnp.pad(src, 1)
+    full = _box3_of_padded(padded, h, w) * scale
+
+    def gather(corner, f):  # block of the diffused map = scale x 3x3 sums of an (F+2)^2 block of `padded`
+        return _box3_of_padded(_gather_block(padded, corner, f + 2), f, f) * scale
+
+    return _scan(full, gather, jnp.sum(tpm) + off_mass, off, pos, params)
+
+
+def _scan(tpm: jax.Array, gather, mass: jax.Array, off_mass: jax.Array, pos: jax.Array, params: EnvParams):
+    """The scan update of map `tpm` [H, W] (read through `gather` for the footprint blocks), whose
+    mass with the off-grid part is `mass`. Full-map work is one elementwise pass with the
+    footprints rebuilt from row and column indicators inside it; the per-UAV sums (up_u) come from
+    each UAV's footprint block alone."""
     p = jnp.asarray(params.p_detect, tpm.dtype)
     q = 1.0 - p
     one = jnp.ones((), tpm.dtype)
     rows, cols = _footprint_rows_cols(pos, params)
     inside = [rows[u][:, None] & cols[u][None, :] for u in range(params.num_uavs)]  # fused, not stored
-    blocks, own, cover = _footprint_blocks(tpm, pos, params)
+    blocks, own, cover = _footprint_blocks(gather, pos, params)
     if params.bayes == "exact":
         # Joint-likelihood form: TPM' = TPM * L / z with L = prod_u (1 - p 1[c in D_u]) and z the
         # actual sum of TPM * L (+ off-grid mass): normalise by the measured mass, never by 1 - up
@@ -196,23 +237,29 @@ def scan_update(tpm: jax.Array, off_mass: jax.Array, pos: jax.Array, params: Env
         like = jnp.where(inside[0], q, one)
         for m in inside[1:]:
             like = like * jnp.where(m, q, one)
-        z = jnp.sum(tpm * like) + off_mass  # mass left after every UAV's scan
-        # UAV u removes p * (its footprint's mass as UAVs 0..u-1 left it); the mass before UAV u is
-        # z plus what u and the later UAVs removed: sums of positive terms, so no cancellation.
+        # UAV u removes p * (its footprint's mass as UAVs 0..u-1 left it), from its block alone.
         n_uav = params.num_uavs
         seen_before = jnp.ones_like(blocks)
         for v in range(n_uav - 1):  # prod over v < u of (1 - p 1[cell in D_v]), all blocks at once
             later = (np.arange(n_uav) > v)[:, None, None]  # blocks u > v
             seen_before = seen_before * jnp.where(cover[v] & later, q, one)
         removed = p * _sum_cells(jnp.where(own, blocks * seen_before, 0.0))  # [U]
+        # z, the mass left after every UAV's scan, is the map's measured mass less what the UAVs
+        # removed (sum_u removed_u = sum(TPM * (1 - L)) exactly): no pass over TPM * L, so the
+        # posterior below is the only full-map write. It is the measured mass, never 1 - up (which
+        # would amplify rounding in the total mass at every step); z >= (1 - p) mass, so its
+        # relative rounding error is at most ~eps / (1 - p).
+        z = mass - _sum_small(removed)
+        # The mass before UAV u is z plus what u and the later UAVs removed.
         before = [z + removed[n_uav - 1]]
         for u in reversed(range(n_uav - 1)):
             before.append(before[-1] + removed[u])
         before = jnp.stack(before[::-1])
-        # With p = 1 a footprint can cover all the mass (z = 0: detection is certain); the
-        # no-detection posterior is then undefined, so keep the unscanned map rather than 0 / 0.
+        # With p = 1 a footprint can cover all the mass (z = 0 up to rounding: detection is
+        # certain); the no-detection posterior is then undefined, so keep the unscanned map rather
+        # than 0 / 0. "Up to rounding": z below 1e-6 of the mass is what is left of cancellation.
         up = jnp.where(before > 0, removed / jnp.where(before > 0, before, 1.0), 1.0)
-        ok = z > 0
+        ok = z > 1e-6 * mass
         safe = jnp.where(ok, z, 1.0)
         new = jnp.where(ok, tpm * like / safe, tpm)
         return new, jnp.where(ok, off_mass / safe, off_mass), up
@@ -252,16 +299,27 @@ def walk_target(key: jax.Array, target: jax.Array, params: EnvParams) -> jax.Arr
     in-grid row choice and an in-grid column choice, so rows and columns are drawn independently.
     absorb: uniform over all 9; leaving the grid is final.
     """
+    if params.boundary == "reflect":
+        return walk_target_uniform(jax.random.uniform(key, (2,)), target, params)
+    return _walk_absorb(target, jax.random.randint(key, (2,), -1, 2), params)
+
+
+def walk_target_uniform(u: jax.Array, target: jax.Array, params: EnvParams) -> jax.Array:
+    """`walk_target` driven by two uniforms u [..., 2] in [0, 1) instead of a key, for targets
+    [..., 2]: the caller draws the numbers of many walks in one call (on CPU every threefry call
+    is a loop of its own)."""
     lim = _limits(params)
     if params.boundary == "reflect":
         lo = jnp.maximum(target - 1, 0)
         hi = jnp.minimum(target + 1, lim)
-        u = jax.random.uniform(key, (2,))
         step = jnp.floor(u * (hi - lo + 1)).astype(jnp.int32)
         return jnp.minimum(lo + step, hi)
-    d = jax.random.randint(key, (2,), -1, 2)
+    return _walk_absorb(target, jnp.minimum(jnp.floor(u * 3.0).astype(jnp.int32), 2) - 1, params)
+
+
+def _walk_absorb(target: jax.Array, d: jax.Array, params: EnvParams) -> jax.Array:
     new = target + d
-    gone = jnp.any((new < 0) | (new > lim)) | jnp.any(target < 0)
+    gone = jnp.any((new < 0) | (new > _limits(params)), -1, keepdims=True) | jnp.any(target < 0, -1, keepdims=True)
     return jnp.where(gone, OFF_GRID, new)
 
 
@@ -270,3 +328,15 @@ def target_miss_prob(target: jax.Array, pos: jax.Array, params: EnvParams) -> ja
     inside = jnp.all(jnp.abs(pos - target[None, :]) <= params.sensor_radius, axis=-1)
     inside = inside & jnp.all(target >= 0)
     return jnp.prod(jnp.where(inside, 1.0 - params.p_detect, 1.0))
+
+
+def targets_miss_prob(targets: jax.Array, pos: jax.Array, params: EnvParams) -> jax.Array:
+    """`target_miss_prob` of many targets [W, 2] at once: [W]. The UAV loop is written out and the
+    Chebyshev test done on rows and columns apart, so XLA runs it as one elementwise pass."""
+    r = params.sensor_radius
+    on = targets[:, 0] >= 0
+    miss = jnp.ones(targets.shape[:1], jnp.float32)
+    for u in range(pos.shape[0]):
+        inside = on & (jnp.abs(targets[:, 0] - pos[u, 0]) <= r) & (jnp.abs(targets[:, 1] - pos[u, 1]) <= r)
+        miss = miss * jnp.where(inside, 1.0 - params.p_detect, 1.0)
+    return miss

@@ -41,18 +41,26 @@ def predicted_detection_of_plan(params: EnvParams, actions: jax.Array) -> jax.Ar
 
 def detect_walks(key: jax.Array, params: EnvParams, uav_pos: jax.Array, num_walks: int) -> jax.Array:
     """bool [num_walks]: whether each simulated target is detected by UAV tracks uav_pos [T+1, U, 2]
-    (index 0 = start, not scanned)."""
+    (index 0 = start, not scanned).
+
+    Cost: the walks are vectorised arrays, not vmapped scalars, and the random numbers come in one
+    draw per step for all walks (3 uniforms each: the walk's row and column, the detection), since
+    each threefry call on CPU is a loop of its own. The start cell is the inverse CDF of the
+    initial TPM at one uniform per walk (a categorical draw would take H x W + 1 per walk)."""
     k_start, k_walk = jax.random.split(key)
     tpm, off = initial_tpm(params)
-    starts = jax.vmap(lambda k: sample_target(k, tpm, off))(jax.random.split(k_start, num_walks))
+    h, w = tpm.shape
+    cdf = jnp.cumsum(jnp.concatenate([tpm.ravel(), off[None]]))
+    i = jnp.searchsorted(cdf, jax.random.uniform(k_start, (num_walks,)) * cdf[-1], side="right")
+    i = jnp.minimum(i, h * w)  # u * total < total, so only rounding reaches past the end
+    starts = jnp.where((i == h * w)[:, None], dyn.OFF_GRID, jnp.stack([i // w, i % w], -1).astype(jnp.int32))
 
     def body(carry, xs):
         target, found = carry
         pos, k = xs
-        kw, kd = jax.random.split(k)
-        target = jax.vmap(lambda k, x: dyn.walk_target(k, x, params))(jax.random.split(kw, num_walks), target)
-        miss = jax.vmap(lambda x: dyn.target_miss_prob(x, pos, params))(target)
-        found = found | (jax.random.uniform(kd, (num_walks,)) >= miss)
+        u = jax.random.uniform(k, (num_walks, 3))
+        target = dyn.walk_target_uniform(u[:, :2], target, params)
+        found = found | (u[:, 2] >= dyn.targets_miss_prob(target, pos, params))
         return (target, found), None
 
     t = uav_pos.shape[0] - 1
