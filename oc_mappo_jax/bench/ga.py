@@ -1,14 +1,18 @@
 """`oc-mappo bench ga`: the JAX genetic algorithm against PyGAD on the same budget, in one run.
 
-Same budget and operators (the paper's Table 3, PyGAD's names): population 100, 300 generations,
-20 parents (steady-state selection "sss"), 10 elites (keep_elitism), single-point crossover,
-per-gene mutation probability 0.1 over gene_space [0, 1, 2] (PyGAD's mutation_probability; the
-JAX GA draws one of the two other actions, as PyGAD 3.x does). Same fitness: the OC objective
-sum(rollout(params, plan).reward), one jitted function per call shape.
+Same budget (the paper's Table 3): population 100, 300 generations, 20 parents, 10 elites,
+per-gene mutation probability 0.1. Same fitness: the OC objective sum(rollout(params, plan).reward),
+one jitted function per call shape. PyGAD runs its default operators (steady-state selection "sss",
+single-point crossover, mutation over gene_space [0, 1, 2], keep_elitism); so does the `jax_pygad`
+row (`planners.ga.pygad_operators`: one algorithm in two implementations), while the `jax` row runs
+our default operators (planners/ga.py: repair of clipped moves, straight-biased genes, random
+pairing, two-point crossover), on the same budget.
 
 Rows, each over `--seeds` seeds (median reported, per-seed values in the JSON):
-- jax:         `make_ga`, the whole run as one XLA program (vmap over the population, lax.scan over
-               generations). Compile time (lower + compile, once) is reported apart from wall time.
+- jax:         `make_ga` with the default operators, the whole run as one XLA program (vmap over
+               the population, lax.scan over generations). Compile time (lower + compile, once) is
+               reported apart from wall time.
+- jax_pygad:   `make_ga` with PyGAD's default operators.
 - pygad:       PyGAD as usually run: the fitness function is called once per solution, and calls
                the jitted single-plan rollout.
 - pygad_batch: PyGAD with fitness_batch_size = population: one call per batch of solutions, which
@@ -27,7 +31,7 @@ import time
 
 from ..runs import write_results
 
-MODES = ("jax", "pygad", "pygad_batch")
+MODES = ("jax", "jax_pygad", "pygad", "pygad_batch")
 
 
 def _modes(s: str) -> tuple[str, ...]:
@@ -177,7 +181,7 @@ def run(args: argparse.Namespace) -> int:
 
     from ..cli.common import env_from_args
     from ..env import predicted_detection_of_plan, rollout
-    from ..planners.ga import GAConfig
+    from ..planners.ga import GAConfig, pygad_operators
 
     params, _ = env_from_args(args)
     if args.seeds < 1:
@@ -196,8 +200,9 @@ def run(args: argparse.Namespace) -> int:
         compiled = None
         compile_s = None
         for s in seeds:
-            if mode == "jax":
-                compiled, r = _measure_jax(params, config, s, compiled)
+            if mode.startswith("jax"):
+                ops = config if mode == "jax" else pygad_operators(config)
+                compiled, r = _measure_jax(params, ops, s, compiled)
                 compile_s = r["compile_s"] if compile_s is None else compile_s
             else:
                 if fns is None:
@@ -218,7 +223,7 @@ def run(args: argparse.Namespace) -> int:
             "mode": mode,
             "wall_s": med("wall_s"),
             "compile_s": compile_s,
-            "fitness_s": med("fitness_s") if mode != "jax" else None,
+            "fitness_s": med("fitness_s") if mode.startswith("pygad") else None,
             "best_fitness": med("best_fitness"),
             "detection_prob_predicted": med("detection_prob_predicted"),
             "env_steps": med("env_steps"),
@@ -245,6 +250,7 @@ def run(args: argparse.Namespace) -> int:
         "preset": args.preset,
         "env": params.to_dict(),
         "ga": config.to_dict(),
+        "ga_pygad_operators": pygad_operators(config).to_dict(),
         "seeds": seeds,
         "device": str(jax.devices()[0]),
         "jax_version": jax.__version__,

@@ -16,7 +16,7 @@ import jax
 import numpy as np
 
 from ..evaluate import public, scenario_set, score_plans, stack, write_evaluation
-from ..planners.ga import GAConfig, ga_env_steps, make_ga
+from ..planners.ga import CROSSOVERS, MUTATIONS, PAIRINGS, SELECTIONS, GAConfig, ga_env_steps, make_ga, pygad_operators
 from ..runs import MetricsLog, prepare_out_dir, write_json
 from .common import add_common_args, env_from_args
 
@@ -29,15 +29,30 @@ def register(sub) -> None:
     p.add_argument("--scenarios", metavar="FILE", default=None,
                    help="JSON list of EnvParams overrides, one scenario each (default: the +-target-spread "
                         "square of starts, or the scenario alone)")
-    g = p.add_argument_group("genetic algorithm (defaults: the paper's Table 3)")
+    g = p.add_argument_group("genetic algorithm (sizes: the paper's Table 3; operators: planners/ga.py)")
     g.add_argument("--iterations", type=int, default=_DEFAULT.iterations, help="generations (300)")
     g.add_argument("--population", type=int, default=_DEFAULT.population, help="population size (100)")
-    g.add_argument("--parents", type=int, default=_DEFAULT.parents, help="mating pool: the fittest N (20)")
+    g.add_argument("--parents", type=int, default=_DEFAULT.parents, help="mating pool size (20)")
     g.add_argument("--elites", type=int, default=_DEFAULT.elites, help="carried over unchanged (10)")
     g.add_argument("--mutation-rate", type=float, default=_DEFAULT.mutation_rate,
-                   help="per-gene probability of switching to another action (0.1)")
-    g.add_argument("--crossover", choices=("one_point", "uniform"), default=_DEFAULT.crossover,
-                   help="crossover of two parents' flattened plans (one_point)")
+                   help="per-gene mutation probability (0.1)")
+    g.add_argument("--crossover", choices=CROSSOVERS, default=_DEFAULT.crossover,
+                   help=f"crossover of two parents' flattened plans ({_DEFAULT.crossover})")
+    g.add_argument("--selection", choices=SELECTIONS, default=_DEFAULT.selection,
+                   help=f"how the mating pool is chosen ({_DEFAULT.selection})")
+    g.add_argument("--tournament-size", type=int, default=_DEFAULT.tournament_size,
+                   help=f"solutions per tournament, with --selection tournament ({_DEFAULT.tournament_size})")
+    g.add_argument("--pairing", choices=PAIRINGS, default=_DEFAULT.pairing,
+                   help=f"how offspring pick their two parents in the pool ({_DEFAULT.pairing})")
+    g.add_argument("--mutation", choices=MUTATIONS, default=_DEFAULT.mutation,
+                   help=f"other: switch to another action; resample: redraw from the initial distribution "
+                        f"({_DEFAULT.mutation})")
+    g.add_argument("--init-straight", type=float, default=_DEFAULT.init_straight,
+                   help=f"probability of straight in random genes; 1/3 = uniform ({_DEFAULT.init_straight})")
+    g.add_argument("--no-repair", dest="repair", action="store_false",
+                   help="score moves off the grid as clipped instead of repairing them")
+    g.add_argument("--pygad-operators", action="store_true",
+                   help="PyGAD's default operators on the same sizes (overrides the operator flags)")
     g.add_argument("--num-walks", type=int, default=10000,
                    help="Monte Carlo target walks against each scenario's best plan (10000)")
     p.set_defaults(func=run)
@@ -57,7 +72,15 @@ def run(args) -> int:
             elites=args.elites,
             mutation_rate=args.mutation_rate,
             crossover=args.crossover,
+            selection=args.selection,
+            tournament_size=args.tournament_size,
+            pairing=args.pairing,
+            mutation=args.mutation,
+            init_straight=args.init_straight,
+            repair=args.repair,
         )
+        if args.pygad_operators:
+            config = pygad_operators(config)
     except ValueError as e:  # "GAConfig.mutation_rate: ..." -> "--mutation-rate (GAConfig.mutation_rate): ..."
         field, _, msg = str(e).partition(": ")
         name = field.removeprefix("GAConfig.")
