@@ -94,6 +94,14 @@ def members(config: TrainConfig, seed: int, hparams: list[dict] | None):
     return keys, batch, labels
 
 
+def over_members(how: str, fn: Callable) -> Callable:
+    """fn on one member's state -> fn on the states of all members (leading axis): "map" runs them
+    one after another (each member's numbers as if it ran alone), "vmap" as one batch."""
+    if how == "vmap":
+        return jax.vmap(fn)
+    return lambda states: jax.lax.map(fn, states)
+
+
 def _initial(algo: Algorithm, keys, hp):
     """The checkpointed tree: the runner states and, per member, the best evaluated policy so far."""
     rs = algo.init_seeds(keys, hp)
@@ -205,7 +213,8 @@ def train_run(config: TrainConfig | None, out: str | Path, seed: int = 0, resume
         nonlocal compile_s
         if n not in blocks:
             t = time.perf_counter()
-            fn = jax.jit(jax.vmap(lambda r: jax.lax.scan(lambda r, _: algo.update(r), r, None, length=n)))
+            fn = jax.jit(over_members(config.member_batching,
+                                      lambda r: jax.lax.scan(lambda r, _: algo.update(r), r, None, length=n)))
             blocks[n] = fn.lower(rs).compile()
             compile_s += time.perf_counter() - t
         return blocks[n]

@@ -4,6 +4,7 @@ XLA:CPU's thread pool at width >= 64; the earlier seed test used width 16 and ne
 
 import jax
 import numpy as np
+import pytest
 
 from oc_mappo_jax.agents.config import TrainConfig
 from oc_mappo_jax.agents.d3qn import D3QNConfig, make_d3qn
@@ -97,10 +98,13 @@ def test_train_cli_two_seeds_at_default_width(tmp_path):
     assert len(runs.read_json(out / "summary.json")["per_seed"]) == 2
 
 
-def test_a_setting_inside_a_batch_equals_the_setting_alone():
+@pytest.mark.parametrize("how", ["map", "vmap"])
+def test_a_setting_inside_a_batch_equals_the_setting_alone(how):
     """Sweep settings are traced arguments (HParams in the runner state): K settings x S seeds are
-    one program, and each member equals its setting trained alone with the same seed."""
+    one program, and each member equals its setting trained alone with the same seed: bit for bit
+    when members are mapped (the default), within float rounding when they are vmapped."""
     from oc_mappo_jax.agents.config import HParams
+    from oc_mappo_jax.experiment import over_members
 
     config = TrainConfig(**{**WIDE, "max_grad_norm": 0.5})
     trainer = make_trainer(config)
@@ -108,13 +112,16 @@ def test_a_setting_inside_a_batch_equals_the_setting_alone():
     hp = jax.tree.map(lambda *x: jax.numpy.stack(x), *[HParams.from_config(config, **h) for h in settings])
     key = jax.random.PRNGKey(4)
     keys = jax.numpy.stack([key, key])
-    run = jax.jit(jax.vmap(lambda r: jax.lax.scan(lambda r, _: trainer.update(r), r, None, length=2)))
+    run = jax.jit(over_members(how, lambda r: jax.lax.scan(lambda r, _: trainer.update(r), r, None, length=2)))
     _, m_batch = run(trainer.init_seeds(keys, hp))
     for i, h in enumerate(settings):
         alone = make_trainer(TrainConfig(**{**WIDE, "max_grad_norm": 0.5, **h}))
-        _, m_alone = jax.jit(jax.vmap(lambda r: jax.lax.scan(lambda r, _: alone.update(r), r, None, length=2)))(
-            alone.init_seeds(keys[:1]))
+        _, m_alone = jax.jit(over_members(how, lambda r: jax.lax.scan(lambda r, _: alone.update(r), r, None,
+                                                                      length=2)))(alone.init_seeds(keys[:1]))
         for name in ("actor_loss", "critic_loss", "entropy", "approx_kl", "episode_return"):
-            np.testing.assert_allclose(np.asarray(m_alone[name][0]), np.asarray(m_batch[name][i]), rtol=2e-4,
-                                       atol=1e-5, err_msg=f"setting {i} {name}")
+            got, want = np.asarray(m_batch[name][i]), np.asarray(m_alone[name][0])
+            if how == "map":
+                np.testing.assert_array_equal(got, want, err_msg=f"setting {i} {name}")
+            else:
+                np.testing.assert_allclose(got, want, rtol=2e-4, atol=1e-5, err_msg=f"setting {i} {name}")
     assert not np.allclose(np.asarray(m_batch["actor_loss"][0]), np.asarray(m_batch["actor_loss"][1]))

@@ -136,8 +136,8 @@ def test_killed_sweep_resumes_fails_diverged_trials_and_its_best_reruns(tmp_path
         assert 0.0 <= t["metrics"]["best_detection_prob_predicted"] <= 1.0
     assert max(t["number"] for t in done) > min(t["number"] for t in failed), "a trial must finish after a failure"
 
-    # 5. best.json is the best trial's config; train --config reruns it alone and gets its figure (on
-    # this budget float rounding stays within tolerance; over many updates training amplifies it)
+    # 5. best.json is the best trial's config; train --config reruns it alone and gets its figure,
+    # bit for bit: members are mapped, so a member's numbers do not depend on its batch
     best = runs.read_json(out / "best.json")
     top = max(done, key=lambda t: (t["value"], -t["number"]))
     assert best["sweep"]["trial"] == top["number"] and best["sweep"]["value"] == pytest.approx(top["value"])
@@ -149,7 +149,7 @@ def test_killed_sweep_resumes_fails_diverged_trials_and_its_best_reruns(tmp_path
     assert main(["train", "--config", str(out / "best.json"), "--out", str(rerun), "--no-progress"]) == 0
     alone = runs.read_json(rerun / "summary.json")
     assert "hparams" not in runs.read_json(rerun / "config.json")  # one setting, trained alone
-    assert np.mean([p["detection_prob_predicted"] for p in alone["per_seed"]]) == pytest.approx(top["value"], abs=1e-5)
+    assert np.mean([p["detection_prob_predicted"] for p in alone["per_seed"]]) == top["value"]
 
 
 @pytest.mark.slow

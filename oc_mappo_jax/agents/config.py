@@ -7,6 +7,8 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
+import numbers
 from typing import Any
 
 import jax.numpy as jnp
@@ -18,6 +20,7 @@ from ..env import EnvParams, get_preset
 RATIOS = ("joint", "per_agent")
 ALGOS = ("mappo", "d3qn")
 CRITIC_INPUTS = ("global", "per_uav")
+MEMBER_BATCHING = ("map", "vmap")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -57,6 +60,12 @@ class TrainConfig:
     critic_input: str = "per_uav"  # "per_uav" (UAV planes in ID order) or "global" (summed, paper)
     # --- experiment mode
     num_seeds: int = 1
+    # how the members (settings x seeds) of one run share its program: "map" trains them one after
+    # another inside it, so a member's numbers do not depend on which others share the run (a sweep's
+    # setting rerun alone is bit-identical) and, on CPU, costs the same as "vmap"; "vmap" batches them,
+    # for an accelerator that one member leaves idle (a member then differs from its solo run by float
+    # rounding, which training can amplify)
+    member_batching: str = "map"
     log_every: int = 10  # updates per jitted block (metrics, progress, checkpoint between blocks)
     eval_envs: int = 64
     eval_walks: int = 200
@@ -72,6 +81,23 @@ class TrainConfig:
             v = getattr(self, f)
             if not isinstance(v, int) or isinstance(v, bool) or v < 1:
                 bad(f, f"must be a positive int, got {v!r}")
+        for f in ("gamma", "gae_lambda", "clip_eps", "actor_lr", "critic_lr", "vf_coef", "ent_coef", "max_grad_norm",
+                  "target_kl"):
+            v = getattr(self, f)
+            if isinstance(v, bool) or not isinstance(v, numbers.Real) or not math.isfinite(v):
+                bad(f, f"must be a finite number, got {v!r}")
+        for f in ("anneal_lr", "normalize_advantages"):
+            if not isinstance(getattr(self, f), bool):
+                bad(f, f"must be true or false, got {getattr(self, f)!r}")
+        for f in ("preset", "algo", "ratio", "critic_input", "activation"):
+            if not isinstance(getattr(self, f), str):
+                bad(f, f"must be a string, got {getattr(self, f)!r}")
+        if not isinstance(self.target_spread, int) or isinstance(self.target_spread, bool):
+            bad("target_spread", f"must be an int, got {self.target_spread!r}")
+        for f in ("conv_features", "conv_patches"):
+            v = getattr(self, f)
+            if not isinstance(v, tuple) or not all(isinstance(x, int) and not isinstance(x, bool) for x in v):
+                bad(f, f"must be a list of ints, got {v!r}")
         if (self.num_envs * self.rollout_steps) % self.num_minibatches:
             bad("num_minibatches", f"must divide num_envs * rollout_steps = {self.num_envs * self.rollout_steps}")
         for f in ("gamma", "gae_lambda"):
@@ -94,6 +120,8 @@ class TrainConfig:
             bad("ego_radius", f"must be an int >= 0, got {self.ego_radius!r}")
         if self.critic_input not in CRITIC_INPUTS:
             bad("critic_input", f"unknown {self.critic_input!r}; choose one of {CRITIC_INPUTS}")
+        if self.member_batching not in MEMBER_BATCHING:
+            bad("member_batching", f"unknown {self.member_batching!r}; choose one of {MEMBER_BATCHING}")
         if self.activation not in ("tanh", "relu"):
             bad("activation", f"unknown {self.activation!r}; choose tanh or relu")
         if len(self.conv_features) != len(self.conv_patches) or not self.conv_features:
@@ -117,12 +145,17 @@ class TrainConfig:
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> "TrainConfig":
+        if not isinstance(d, dict):
+            raise ValueError(f"TrainConfig: expected an object of fields, got {type(d).__name__}")
         check_fields(cls, d)
         d = dict(d)
         if "env" in d and isinstance(d["env"], dict):
-            d["env"] = EnvParams.from_dict(d["env"])
+            try:
+                d["env"] = EnvParams.from_dict(d["env"])
+            except (TypeError, AttributeError) as e:
+                raise ValueError(f"EnvParams: {e}") from None
         for k in ("conv_features", "conv_patches"):
-            if k in d:
+            if isinstance(d.get(k), list):
                 d[k] = tuple(d[k])
         return cls(**d)
 
