@@ -381,24 +381,40 @@ class _Sweep:
     batches_here: int = 0
 
 
-def sweep_spec(base: TrainConfig, seed: int, space_raw: dict, study_name: str, sampler: str) -> dict:
+def sweep_spec(base: TrainConfig, seed: int, space_raw: dict, study_name: str, sampler: str,
+               enqueue_base: bool = False) -> dict:
     """What makes two sweeps the same study (compared on --resume and when joining a study)."""
-    return {"base": {"train": base.to_dict(), "seed": seed}, "space": space_raw, "study_name": study_name,
+    spec = {"base": {"train": base.to_dict(), "seed": seed}, "space": space_raw, "study_name": study_name,
             "sampler": sampler}
+    return {**spec, "enqueue_base": True} if enqueue_base else spec
+
+
+def _base_point(config: TrainConfig, sp: Space) -> dict:
+    """config's value of every searched parameter, each checked to lie in its range."""
+    point = {}
+    for name, d in sp.searched.items():
+        v = getattr(config, name)
+        v = list(v) if isinstance(v, tuple) else v
+        inside = v in d.choices if hasattr(d, "choices") else d.low <= v <= d.high
+        if not inside:
+            raise ValueError(f"--enqueue-base: the base {name} = {v!r} lies outside the searched range")
+        point[name] = v
+    return point
 
 
 def run_sweep(base: TrainConfig, out: str | os.PathLike, *, trials: int, batch: int, seed: int = 0,
               space: dict | None = None, storage: str | None = None, study_name: str = DEFAULT_STUDY,
               sampler: str = "tpe", resume: bool = False, progress: bool = True,
-              stop_after: int | None = None) -> dict:
+              stop_after: int | None = None, enqueue_base: bool = False) -> dict:
     """Run (or with resume=True continue, or with a shared `storage` join) a sweep into `out`.
 
     base: the training config every trial starts from (its num_updates and num_seeds are each
     trial's budget); space: a space dict (see parse_space; default DEFAULT_SPACE); trials: the
     study's total; batch: trials asked per round and trained together. stop_after: leave, as a
     crash would, after that many batches trained by this call, in the middle (update 1) of the
-    next one (for tests). -> {"best": best trial's entry or None, "done": finished trials,
-    "stopped": bool}."""
+    next one (for tests). enqueue_base: the study's first trial is `base`'s own value of every
+    searched parameter (the defaults, when base is a preset's), so its best is judged against them.
+    -> {"best": best trial's entry or None, "done": finished trials, "stopped": bool}."""
     optuna = _optuna()
     out = Path(out)
     for name, v in (("--trials", trials), ("--batch", batch)):
@@ -415,7 +431,9 @@ def run_sweep(base: TrainConfig, out: str | os.PathLike, *, trials: int, batch: 
         if bad:
             raise ValueError(f"--sampler grid: every searched parameter must be categorical; {bad} are ranges")
     config = dataclasses.replace(base, **sp.fixed) if sp.fixed else base
-    spec = sweep_spec(base, seed, space_raw, study_name, sampler)
+    if enqueue_base:
+        _base_point(config, sp)  # an out-of-range base fails before anything is written
+    spec = sweep_spec(base, seed, space_raw, study_name, sampler, enqueue_base)
     meta_path = out / "sweep.json"
     if resume:
         if not meta_path.is_file():
@@ -452,6 +470,8 @@ def run_sweep(base: TrainConfig, out: str | os.PathLike, *, trials: int, batch: 
                                         sampler=_make_sampler(optuna, sampler, sp, seed, batch, trials))
         except optuna.exceptions.DuplicatedStudyError:
             study = optuna.load_study(storage=store, study_name=study_name, sampler=fresh)
+        if enqueue_base and not study.get_trials(deepcopy=False):
+            study.enqueue_trial(_base_point(config, sp), skip_if_exists=True)
     if study.direction != optuna.study.StudyDirection.MAXIMIZE:
         raise ValueError(f"--study-name {study_name}: that study exists in the storage and is not a sweep's")
     stored_spec = study.user_attrs.get("sweep")

@@ -227,6 +227,22 @@ def test_static_settings_make_one_batch_each(tmp_path, monkeypatch):
     assert entry["state"] == "FAIL" and "num_minibatches: must divide" in entry["metrics"]["error"]
 
 
+def test_enqueue_base_makes_the_defaults_the_first_trial(tmp_path, capsys):
+    space = {**TINY, "actor_lr": {"type": "float", "low": 1e-5, "high": 1e-2, "log": True},
+             "ent_coef": {"type": "float", "low": 1e-4, "high": 0.1, "log": True}}
+    space_file = _write(tmp_path / "space.json", space)
+    out = tmp_path / "s"
+    assert main([*_flags(out, space_file, "--trials", "2", "--batch", "2", "--seeds", "1"), "--enqueue-base"]) == 0
+    first, second = sorted(_trials_jsonl(out), key=lambda t: t["number"])
+    assert first["params"] == {"actor_lr": TrainConfig().actor_lr, "ent_coef": TrainConfig().ent_coef}
+    assert second["params"] != first["params"]  # the sampler's own proposal
+    narrow = _write(tmp_path / "narrow.json", {**TINY, "actor_lr": {"type": "float", "low": 1e-2, "high": 1e-1}})
+    assert main([*_flags(tmp_path / "n", narrow), "--enqueue-base"]) == 2
+    err = capsys.readouterr().err
+    assert "--enqueue-base: the base actor_lr = 0.0003 lies outside" in err and err.count("\n") == 1, err
+    assert not (tmp_path / "n").exists()
+
+
 BAD_SPACES = [
     ("{not json", "not valid JSON at line 1"),
     ("[1, 2]", "must be a mapping"),

@@ -46,6 +46,8 @@ def register(sub) -> None:
     g.add_argument("--study-name", default=DEFAULT_STUDY, help="study name inside the storage")
     g.add_argument("--sampler", choices=SAMPLERS, default="tpe",
                    help="tpe (constant liar), random, or grid (every searched parameter categorical)")
+    g.add_argument("--enqueue-base", action="store_true",
+                   help="make the first trial the preset's own settings (the defaults), to judge the best against")
     g.add_argument("--resume", action="store_true",
                    help="continue the sweep in --out (same options; --trials and --batch may change)")
     g.add_argument("--no-progress", action="store_true", help="no progress lines on stderr")
@@ -71,7 +73,7 @@ def run(args) -> int:
     space = read_space(args.space) if args.space else None
     result = run_sweep(base_config(args), args.out, trials=args.trials, batch=args.batch, seed=args.seed,
                        space=space, storage=args.storage, study_name=args.study_name, sampler=args.sampler,
-                       resume=args.resume, progress=not args.no_progress)
+                       resume=args.resume, progress=not args.no_progress, enqueue_base=args.enqueue_base)
     best = result["best"]
     if best is None:
         print(f"{result['done']} trials finished, none completed -> {args.out}")
