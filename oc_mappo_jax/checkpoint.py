@@ -3,7 +3,13 @@ states, RNG, update counter) plus the config and metadata as JSON.
 
 Saves are asynchronous (training continues while the previous block is written); `close()` waits
 for them, so nothing is lost on a normal exit, and Orbax writes each step to a temporary directory
-renamed on completion, so a crash mid-save leaves the previous checkpoint intact.
+renamed on completion, so a crash mid-save leaves the previous checkpoint intact: only committed
+steps are listed, and a step that cannot be read back whole (corrupt, truncated, another config's)
+is a one-line ValueError naming it, never a partly restored state.
+
+With several processes (jax.distributed) every process calls save and restore on the same
+directory (a file system they share); Orbax writes each process's shards and process 0 the
+metadata and the commit.
 """
 
 from __future__ import annotations
@@ -17,6 +23,7 @@ import orbax.checkpoint as ocp
 class Checkpoints:
     def __init__(self, directory: str | Path, max_to_keep: int = 2):
         self.directory = Path(directory).absolute()
+        self.closed = False
         self.manager = ocp.CheckpointManager(
             self.directory,
             options=ocp.CheckpointManagerOptions(max_to_keep=max_to_keep, enable_async_checkpointing=True),
@@ -43,9 +50,24 @@ class Checkpoints:
                 args=ocp.args.Composite(state=ocp.args.StandardRestore(abstract), meta=ocp.args.JsonRestore()),
             )
         except (ValueError, KeyError, TypeError) as e:
-            raise ValueError(f"checkpoint {self.directory} (step {step}) does not match the config: {e}") from None
-        return out["state"], out["meta"]
+            raise ValueError(f"checkpoint {self.directory} (step {step}) does not match the config: "
+                             f"{_first_line(e)}") from None
+        except Exception as e:  # noqa: BLE001  (Orbax, TensorStore and file errors of a damaged step)
+            raise ValueError(f"checkpoint {self.directory} (step {step}) cannot be read back (corrupt or "
+                             f"truncated?): {type(e).__name__}: {_first_line(e)}") from None
+        meta = out["meta"]
+        if not isinstance(meta, dict) or meta.get("update") != step:
+            raise ValueError(f"checkpoint {self.directory} (step {step}): its metadata {meta!r} is not this step's")
+        return out["state"], meta
 
     def close(self) -> None:
+        if self.closed:
+            return
+        self.closed = True
         self.manager.wait_until_finished()
         self.manager.close()
+
+
+def _first_line(e: BaseException) -> str:
+    text = str(e).strip().splitlines()
+    return text[0][:300] if text else type(e).__name__

@@ -13,22 +13,41 @@ seed keys, so a setting trained inside a batch equals that setting trained alone
 Best checkpoint: after every block each member's argmax policy is evaluated; the best evaluated
 policy so far is kept beside the last one (in the same checkpoint), and both are reported, so a run
 that falls late never ends below where it has been.
+
+Crash safety: a block's metrics are appended before its checkpoint is saved, and a resume cuts
+metrics.jsonl back to the last checkpoint (a torn last line included), so a kill at any moment
+leaves a run that `--resume` completes with every update logged once. SIGINT / SIGTERM stop at the
+next block boundary, after its checkpoint (`Interrupted`, exit status 128 + signal).
+
+Numerical safety: each update's metrics and state are checked for NaN / inf inside the jitted block
+(a flag per quantity, returned with the metrics); a non-finite update stops the run before its
+block is checkpointed (`NonFiniteError`), or, in a batch of sweep settings, is reported once per
+member and left to the sweep to fail.
+
+Devices and hosts: the state is placed on a mesh of `devices` devices (agents/sharding.py), the
+environment batch split over them; with several processes (jax.distributed) only process 0 writes
+the run directory, and every process saves its part of the Orbax checkpoint.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import os
+import signal
 import sys
+import threading
 import time
 from pathlib import Path
 from typing import Callable, NamedTuple
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 
 from . import runs
+from .agents import sharding
 from .agents.config import HParams, TrainConfig
-from .agents.mappo import make_trainer
+from .agents.mappo import PER_ENV_FIELDS, make_trainer
 from .checkpoint import Checkpoints
 from .evaluate import actor_maker, default_scenarios, evaluate_to_dir, make_quick_eval, mean_stderr, public
 
@@ -61,13 +80,15 @@ class Algorithm(NamedTuple):
     policy_params: Callable  # state -> the params logits_fn reads
     sampled_eval: bool  # also evaluate the sampled (softmax) policy
     extra: dict  # algorithm-specific config, stored in config.json
+    per_env: tuple = ()  # state fields with an environment axis (split over devices); () = one device only
 
 
 def build_algorithm(config: TrainConfig, extra: dict | None = None) -> Algorithm:
     """MAPPO or D3QN for `config.algo`; `extra` is config.json's algorithm-specific part."""
     if config.algo == "mappo":
         tr = make_trainer(config)
-        return Algorithm(tr.init_seeds, tr.update, tr.logits_fn, lambda s: s.actor_params, True, {})
+        return Algorithm(tr.init_seeds, tr.update, tr.logits_fn, lambda s: s.actor_params, True, {},
+                         PER_ENV_FIELDS)
     from .agents.d3qn import D3QNConfig, make_d3qn
 
     extra = extra or {}
@@ -102,13 +123,23 @@ def over_members(how: str, fn: Callable) -> Callable:
     return lambda states: jax.lax.map(fn, states)
 
 
-def _initial(algo: Algorithm, keys, hp):
-    """The checkpointed tree: the runner states and, per member, the best evaluated policy so far."""
-    rs = algo.init_seeds(keys, hp)
+def _initial(algo: Algorithm, keys, hp, mesh=None):
+    """The checkpointed tree: the runner states and, per member, the best evaluated policy so far.
+    With a mesh, the runner states and policies are created in place on it (split per
+    sharding.state_shardings) -> ((rs, best), their shardings)."""
     m = keys.shape[0]
-    best = {"params": algo.policy_params(rs), "eval": np.full(m, -np.inf, np.float32),
-            "update": np.zeros(m, np.int32)}
-    return rs, best
+    host = {"eval": np.full(m, -np.inf, np.float32), "update": np.zeros(m, np.int32)}
+    if mesh is None:
+        rs = algo.init_seeds(keys, hp)
+        return rs, {"params": algo.policy_params(rs), **host}
+
+    def make(keys, hp):
+        rs = algo.init_seeds(keys, hp)
+        return rs, algo.policy_params(rs)
+
+    shard = sharding.state_shardings(mesh, jax.eval_shape(make, keys, hp), algo.per_env)
+    rs, params = jax.jit(make, out_shardings=shard)(keys, hp)
+    return (rs, {"params": params, **host}), shard[0]
 
 
 def load_run(run_dir: str | Path):
@@ -129,12 +160,83 @@ def load_run(run_dir: str | Path):
     return config, algo, state, {**meta, "seed": saved["seed"], "labels": labels}
 
 
+class Interrupted(SystemExit):
+    """SIGINT or SIGTERM stopped train_run at a block boundary, after saving its checkpoint. A
+    SystemExit (status 128 + the signal): the process ends without a traceback, through any caller."""
+
+
+class NonFiniteError(ValueError):
+    """An update produced NaN or inf; the run stopped with the checkpoint before it kept."""
+
+
+class _StopRequests:
+    """While active (main thread only): SIGINT / SIGTERM ask for a stop at the next block boundary;
+    a second one ends the process at once (unsaved, as a kill would: the last checkpoint stays)."""
+
+    SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+    def __init__(self):
+        self.signum, self._old = None, {}
+
+    def __enter__(self):
+        if threading.current_thread() is threading.main_thread():
+            self._old = {s: signal.signal(s, self._handle) for s in self.SIGNALS}
+        return self
+
+    def __exit__(self, *exc):
+        for s, h in self._old.items():
+            signal.signal(s, h)
+
+    def _handle(self, signum, _frame):
+        name = signal.Signals(signum).name
+        if self.signum is not None:
+            print(f"\n{name} again: stopping now; the run continues from its last checkpoint with --resume",
+                  file=sys.stderr, flush=True)
+            os._exit(128 + signum)
+        self.signum = signum
+        print(f"\n{name}: stopping after this block, once its checkpoint is saved ({name} again: stop now)",
+              file=sys.stderr, flush=True)
+
+    def pending(self) -> int | None:
+        """The signal asked for, agreed over all processes (any process's request stops them all)."""
+        if jax.process_count() == 1:
+            return self.signum
+        from jax.experimental import multihost_utils
+
+        got = multihost_utils.process_allgather(np.int32(self.signum or 0))
+        return int(np.max(got)) or None
+
+
+def finite_flags(state, metrics: dict) -> dict:
+    """Traceable: for each float metric and each top-level field of the state, whether all its
+    values are finite (state fields as "state.<field>")."""
+    flags = {k: jnp.all(jnp.isfinite(v)) for k, v in metrics.items() if jnp.issubdtype(v.dtype, jnp.inexact)}
+    groups: dict[str, list] = {}
+    for path, leaf in jax.tree_util.tree_flatten_with_path(state)[0]:
+        if jnp.issubdtype(leaf.dtype, jnp.inexact):
+            name = getattr(path[0], "name", getattr(path[0], "key", str(path[0])))
+            groups.setdefault(f"state.{name}", []).append(jnp.all(jnp.isfinite(leaf)))
+    flags.update({k: jnp.all(jnp.stack(v)) for k, v in groups.items()})
+    return flags
+
+
+def first_nonfinite(flags: dict) -> tuple[int, list[int], list[str]] | None:
+    """Host side, flags {name: bool [M, n]} of one block: None if all finite, else (the first
+    update j of the block with a non-finite quantity, the members affected, the quantities)."""
+    bad = ~np.stack([np.asarray(v) for v in flags.values()])  # [Q, M, n]
+    if not bad.any():
+        return None
+    j = int(np.flatnonzero(bad.any(axis=(0, 1)))[0])
+    names = [k for k, b in zip(flags, bad) if b[:, j].any()]
+    return j, np.flatnonzero(bad[:, :, j].any(axis=0)).tolist(), names
+
+
 # Options a resumed run may change: they shape no array of the checkpoint and are read fresh by the
 # loop. Everything else is fixed by the checkpoint (shapes, or HParams traced into its state).
 RESUME_SAFE = ("num_updates", "log_every", "eval_envs", "eval_walks")
 
 
-def resume_settings(out: Path, given) -> tuple[dict, TrainConfig, list[str]]:
+def resume_settings(out: Path, given, write: bool = True) -> tuple[dict, TrainConfig, list[str]]:
     """For `train --resume out` with `given` options (None, a full TrainConfig, or a dict of
     TrainConfig fields with "env" as a dict of EnvParams overrides): -> (config.json's content,
     the config to continue with, the changes applied). Safe changes (RESUME_SAFE) are applied and
@@ -169,7 +271,7 @@ def resume_settings(out: Path, given) -> tuple[dict, TrainConfig, list[str]]:
         raise ValueError(f"--resume {out}: the run is complete (summary.json exists); give a larger --num-updates "
                          "to train on")
     applied = [f"{k} {a} -> {b}" for k, (a, b) in diff.items()]
-    if applied:
+    if applied and write:
         saved["train"] = given.to_dict()
         saved.setdefault("resumed", []).append({"at_update": done, "changed": applied})
         runs.write_json(out / "config.json", saved)
@@ -183,97 +285,179 @@ def _take_seed(tree, i: int):
 
 def train_run(config: TrainConfig | None, out: str | Path, seed: int = 0, resume: bool = False,
               progress: bool = True, stop_after: int | None = None, extra: dict | None = None,
-              hparams: list[dict] | None = None) -> dict:
+              hparams: list[dict] | None = None, devices: int | str | None = None,
+              on_nonfinite: str | None = None) -> dict:
     """Train `config` (MAPPO or D3QN, by config.algo) into the run directory `out`, or continue it
     with resume=True. extra: algorithm-specific settings (e.g. {"d3qn": D3QNConfig().to_dict()}).
     hparams: K settings (dicts of HParams fields) trained together, each on num_seeds seeds.
     stop_after: leave after that many updates, as a crash would (for tests and budgets).
-    Returns the summary dict (also in summary.json), or {} when stopped early."""
+    devices: devices to split the environment batch over (sharding.resolve_devices: default 1, or
+    every device with several processes; "all").
+    on_nonfinite: "stop" (raise NonFiniteError, the last good checkpoint kept) or "warn" (once per
+    member; the default for a batch of hparams, whose sweep fails the diverged settings itself).
+    Returns the summary dict (also in summary.json), or {} when stopped early (and on processes
+    other than 0). SIGINT / SIGTERM: saves at the block's end and raises Interrupted."""
     out = Path(out)
+    primary = jax.process_index() == 0
     if resume:  # config: None, a TrainConfig or a dict of changed options (see resume_settings)
-        saved, config, applied = resume_settings(out, config)
+        saved, config, applied = resume_settings(out, config, write=primary)
         seed, extra, hparams = saved["seed"], saved, saved.get("hparams")
-        if applied:
+        if applied and primary:
             print(f"resume {out}: applied {'; '.join(applied)}", file=sys.stderr)
-    else:
+    elif primary:
         runs.prepare_out_dir(out)
+    on_nonfinite = on_nonfinite or ("warn" if hparams else "stop")
+    if on_nonfinite not in ("stop", "warn"):
+        raise ValueError(f"on_nonfinite: {on_nonfinite!r}; choose stop or warn")
     algo = build_algorithm(config, extra)
+    n_dev = sharding.resolve_devices(devices, config.num_envs, algo.per_env)
     keys, hp, labels = members(config, seed, hparams)
+    keys = np.asarray(keys)  # host values: every process passes the same ones into the global program
     m_count = len(labels)
-    if not resume:
+    if not resume and primary:
         runs.write_json(out / "config.json", {"train": config.to_dict(), "seed": seed, **algo.extra,
                                               **({"hparams": hparams} if hparams else {})})
+    _sync("config written")
     # the best policy is kept by its argmax P on the final report's scenarios (default_scenarios)
     quick_eval = make_quick_eval(algo.logits_fn, default_scenarios(config.env, config.target_spread))
+    mesh = sharding.make_mesh(n_dev)
+    (rs, best), state_sh = _initial(algo, keys, hp, mesh)
     blocks: dict[int, object] = {}
     compile_s = 0.0
 
+    def checked_update(r):
+        r, m = algo.update(r)
+        return r, (m, finite_flags(r, m))
+
     def block(n: int, rs):
-        """The compiled block of n updates (compiled ahead of time, so compile time is apart)."""
+        """The compiled block of n updates (compiled ahead of time, so compile time is apart):
+        -> (state, (metrics, finite flags)), both [M, n] per leaf."""
         nonlocal compile_s
         if n not in blocks:
             t = time.perf_counter()
             fn = jax.jit(over_members(config.member_batching,
-                                      lambda r: jax.lax.scan(lambda r, _: algo.update(r), r, None, length=n)))
+                                      lambda r: jax.lax.scan(lambda r, _: checked_update(r), r, None, length=n)),
+                         in_shardings=(state_sh,), out_shardings=(state_sh, sharding.replicated(mesh)))
             blocks[n] = fn.lower(rs).compile()
             compile_s += time.perf_counter() - t
         return blocks[n]
 
-    rs, best = _initial(algo, keys, hp)
     ckpt = Checkpoints(out / "checkpoints")
-    log = runs.MetricsLog(out / "metrics.jsonl")
+    log = runs.MetricsLog(out / "metrics.jsonl") if primary else None
     done, wall_before = 0, 0.0
-    if resume:
+    if resume and ckpt.latest_step() is not None:  # else: killed before its first checkpoint, start over
         (rs, best), meta = ckpt.restore((rs, best))
+        best = {**best, "eval": np.asarray(best["eval"]), "update": np.asarray(best["update"])}
         done, wall_before = int(meta["update"]), float(meta["wall_s"])
+    if resume and log:
         log.truncate_after(done - 1)
     keep_best = jax.jit(lambda new, old, better: jax.tree.map(
         lambda a, b: jax.numpy.where(better.reshape((-1,) + (1,) * (a.ndim - 1)), a, b), new, old))
 
-    bar = Progress(config.num_updates, progress)
+    bar = Progress(config.num_updates, progress and primary)
     t_start = time.perf_counter() - wall_before
-    eval_key = jax.random.PRNGKey(seed + 1)
+    eval_keys = np.asarray(jax.random.split(jax.random.PRNGKey(seed + 1), m_count))
     warned: set = set()
+    diverged: set = set()
+    stops = _StopRequests()
     try:
-        while done < config.num_updates:
-            n = min(config.log_every, config.num_updates - done)
-            if stop_after is not None:
-                n = min(n, stop_after - done)
-                if n <= 0:
-                    return {}
-            fn = block(n, rs)
-            t0 = time.perf_counter()
-            rs, m = fn(rs)
-            m = jax.device_get(m)
-            dt = time.perf_counter() - t0
-            params_now = algo.policy_params(rs)
-            evals = np.asarray(quick_eval(params_now, jax.random.split(eval_key, m_count)))
-            better = evals > best["eval"]
-            best = {"params": keep_best(params_now, best["params"], better),
-                    "eval": np.where(better, evals, best["eval"]).astype(np.float32),
-                    "update": np.where(better, done + n, best["update"]).astype(np.int32)}
-            steps_per_s = n * config.batch_size * m_count / dt
-            for j in range(n):
-                rec = {"update": done + j, "env_steps": (done + j + 1) * config.batch_size,
-                       "wall_s": time.perf_counter() - t_start, "env_steps_per_s": steps_per_s}
-                rec.update({k: np.asarray(v)[:, j].tolist() for k, v in m.items()})
-                if j == n - 1:
-                    rec["eval_detection_prob_predicted"] = evals.tolist()
-                log.write(rec)
-            done += n
-            ckpt.save(done, (rs, best), {"update": done, "wall_s": time.perf_counter() - t_start})
-            bar.show(done, _progress_text(m, evals, steps_per_s))
-            _warn_if_deterministic(m, done, config.num_updates, warned)
+        with stops:
+            while done < config.num_updates:
+                n = min(config.log_every, config.num_updates - done)
+                if stop_after is not None:
+                    n = min(n, stop_after - done)
+                    if n <= 0:
+                        return {}
+                fn = block(n, rs)
+                t0 = time.perf_counter()
+                rs_next, (m, flags) = fn(rs)
+                m, flags = sharding.to_host((m, flags))
+                dt = time.perf_counter() - t0
+                bad = first_nonfinite(flags)
+                if bad is not None and on_nonfinite == "stop":
+                    j, who, names = bad
+                    if log:
+                        for rec in _records(m, done, j + 1, config.batch_size, t_start, 0.0):
+                            log.write(rec)
+                    ckpt.close()
+                    raise NonFiniteError(
+                        f"update {done + j}: non-finite {', '.join(names)} (member(s) {who}); stopped, the last "
+                        f"good checkpoint (update {done}) is kept in {out / 'checkpoints'}")
+                rs = rs_next
+                params_now = algo.policy_params(rs)
+                evals = sharding.to_host(quick_eval(params_now, eval_keys))
+                better = evals > best["eval"]
+                best = {"params": keep_best(params_now, best["params"], better),
+                        "eval": np.where(better, evals, best["eval"]).astype(np.float32),
+                        "update": np.where(better, done + n, best["update"]).astype(np.int32)}
+                steps_per_s = n * config.batch_size * m_count / dt
+                if log:
+                    recs = _records(m, done, n, config.batch_size, t_start, steps_per_s)
+                    recs[-1]["eval_detection_prob_predicted"] = evals.tolist()
+                    for rec in recs:
+                        log.write(rec)
+                done += n
+                ckpt.save(done, (rs, best), {"update": done, "wall_s": time.perf_counter() - t_start})
+                bar.show(done, _progress_text(m, evals, steps_per_s))
+                if primary:
+                    _warn_if_deterministic(m, done, config.num_updates, warned)
+                    if bad is not None:
+                        _warn_nonfinite(bad, done - n, diverged)
+                signum = stops.pending()
+                if signum:
+                    ckpt.close()
+                    bar.close()
+                    if primary:
+                        print(f"{signal.Signals(signum).name}: stopped at update {done} of {config.num_updates}, "
+                              f"saved in {out / 'checkpoints'}; continue with: oc-mappo train --resume {out}",
+                              file=sys.stderr, flush=True)
+                    raise Interrupted(128 + signum)
+            ckpt.close()
+            wall = time.perf_counter() - t_start
+            if jax.process_count() > 1:  # every process takes part in the gather; process 0 reports
+                from jax.experimental import multihost_utils
+
+                rs, best = multihost_utils.process_allgather((rs, best), tiled=True)
+            if not primary:
+                return {}
+            summary = report(config, algo, rs, best, out, seed, labels)
     finally:
         bar.close()
         ckpt.close()
-    wall = time.perf_counter() - t_start
-    summary = report(config, algo, rs, best, out, seed, labels)
     env_steps = config.num_updates * config.batch_size * m_count
     summary.update(wall_s=wall, compile_s=compile_s, env_steps=env_steps, env_steps_per_s=env_steps / wall,
-                   updates=config.num_updates, num_seeds=config.num_seeds, num_members=m_count)
+                   updates=config.num_updates, num_seeds=config.num_seeds, num_members=m_count, devices=n_dev)
     runs.write_json(out / "summary.json", summary)
     return summary
+
+
+def _sync(name: str) -> None:
+    """With several processes: wait here until every process has come (process 0 wrote first)."""
+    if jax.process_count() > 1:
+        from jax.experimental import multihost_utils
+
+        multihost_utils.sync_global_devices(name)
+
+
+def _records(m: dict, done: int, n: int, batch_size: int, t_start: float, steps_per_s: float) -> list[dict]:
+    """metrics.jsonl lines for the first n updates of a block (m: metric -> [M, >= n])."""
+    recs = []
+    for j in range(n):
+        rec = {"update": done + j, "env_steps": (done + j + 1) * batch_size,
+               "wall_s": time.perf_counter() - t_start, "env_steps_per_s": steps_per_s}
+        rec.update({k: np.asarray(v)[:, j].tolist() for k, v in m.items()})
+        recs.append(rec)
+    return recs
+
+
+def _warn_nonfinite(bad: tuple, done: int, warned: set) -> None:
+    """Once per member: a non-finite update in a run that goes on (a sweep batch)."""
+    j, who, names = bad
+    new = [i for i in who if i not in warned]
+    if new:
+        warned.update(new)
+        print(f"\nwarning: member(s) {new} went non-finite at update {done + j} ({', '.join(names)}); "
+              "the others train on", file=sys.stderr)
 
 
 def _progress_text(m: dict, evals: np.ndarray, steps_per_s: float) -> str:

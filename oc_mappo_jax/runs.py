@@ -55,7 +55,18 @@ def prepare_out_dir(out: str | os.PathLike, *, flag: str = "--out") -> Path:
         raise ValueError(f"{flag} {out}: exists and is not a directory")
     if out.exists() and any(out.iterdir()):
         raise ValueError(f"{flag} {out}: directory exists and is not empty; choose a new one")
-    out.mkdir(parents=True, exist_ok=True)
+    for parent in out.absolute().parents:  # the nearest existing folder above must be a folder
+        if parent.exists():
+            if not parent.is_dir():
+                raise ValueError(f"{flag} {out}: {parent} is a file, not a directory")
+            break
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        probe = out / ".write-test"
+        probe.write_text("")
+        probe.unlink()
+    except OSError as e:
+        raise ValueError(f"{flag} {out}: cannot write there ({e.strerror or e})") from None
     return out
 
 
@@ -70,8 +81,10 @@ SINKS: dict[Path, list] = {}
 
 
 class MetricsLog:
-    """Append-only metrics.jsonl: one JSON object a line, flushed after each write (and passed on
-    to the sinks registered for its directory, see SINKS)."""
+    """Append-only metrics.jsonl: one JSON object a line, written whole and flushed after each
+    write (and passed on to the sinks registered for its directory, see SINKS). A process killed
+    mid-write can leave a torn last line: `read` skips it (and says so with `torn`), and
+    `truncate_after`, which a resume calls, rewrites the file without it."""
 
     def __init__(self, path: str | os.PathLike):
         self.path = Path(path)
@@ -87,10 +100,30 @@ class MetricsLog:
             sink.write(record)
 
     def read(self) -> list[dict]:
+        """The records, in order; a torn (unparsable) last line is left out. Any other bad line is a
+        ValueError naming the file and line."""
+        return self._read()[0]
+
+    def torn(self) -> bool:
+        """Whether the file ends in a torn line (a write cut short)."""
+        return self._read()[1]
+
+    def _read(self) -> tuple[list[dict], bool]:
         if not self.path.exists():
-            return []
-        with open(self.path) as f:
-            return [json.loads(line) for line in f if line.strip()]
+            return [], False
+        with open(self.path, "rb") as f:
+            lines = f.read().split(b"\n")
+        records, torn = [], False
+        for i, line in enumerate(lines):
+            if not line.strip():
+                continue
+            try:
+                records.append(json.loads(line))
+            except (ValueError, UnicodeDecodeError) as e:
+                if any(rest.strip() for rest in lines[i + 1:]):
+                    raise ValueError(f"{self.path}: line {i + 1} is not a JSON record ({e})") from None
+                torn = True
+        return records, torn
 
     def truncate_after(self, update: int, key: str = "update") -> None:
         """Drop records logged after `update` (a resumed run re-logs what it redoes)."""

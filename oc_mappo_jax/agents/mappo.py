@@ -45,6 +45,10 @@ class RunnerState:
     hparams: HParams  # the continuous settings this member trains with
 
 
+# The RunnerState fields with an environment axis (N): a data-parallel run splits them over devices.
+PER_ENV_FIELDS = ("env_state", "episodes")
+
+
 class Transition(NamedTuple):
     tpm: jax.Array
     pos: jax.Array

@@ -1,4 +1,6 @@
-"""Arguments every subcommand shares: --preset, --seed, --out and EnvParams overrides."""
+"""Arguments every subcommand shares: --preset, --seed, --out and EnvParams overrides; and the
+device and host flags of the commands that train (--devices, --coordinator, --num-processes,
+--process-id)."""
 
 from __future__ import annotations
 
@@ -111,3 +113,55 @@ def env_from_args(args: argparse.Namespace) -> tuple[EnvParams, int]:
     if spread < 0:
         raise ValueError(f"--target-spread: must be >= 0, got {spread}")
     return params, spread
+
+
+def _devices(s: str) -> int | str:
+    if s == "all":
+        return s
+    try:
+        n = int(s)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a device count or 'all', got {s!r}") from None
+    if n < 1:
+        raise argparse.ArgumentTypeError(f"expected a device count >= 1, got {s!r}")
+    return n
+
+
+def add_parallel_args(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group("devices and hosts (README \"Long runs\")")
+    g.add_argument("--devices", type=_devices, default=None,
+                   help="devices to split the environment batch over, or 'all' (default: 1; with "
+                        "--num-processes, every device of every process); num_envs must be a multiple")
+    g.add_argument("--coordinator", metavar="HOST:PORT", default=None,
+                   help="jax.distributed coordinator (process 0's address), or 'auto' to let JAX read the "
+                        "cluster's environment (SLURM, Open MPI, ...)")
+    g.add_argument("--num-processes", type=int, default=None, help="processes in the distributed run")
+    g.add_argument("--process-id", type=int, default=None, help="this process's index, 0..num-processes-1")
+
+
+def init_distributed(args: argparse.Namespace) -> None:
+    """jax.distributed.initialize from --coordinator / --num-processes / --process-id (before any
+    computation); nothing without --coordinator. Bad combinations are one-line ValueErrors."""
+    coord, n, i = args.coordinator, args.num_processes, args.process_id
+    if coord is None:
+        if n is not None or i is not None:
+            raise ValueError("--num-processes/--process-id: give --coordinator HOST:PORT (or auto) too")
+        return
+    import jax
+
+    if coord == "auto":
+        kw = {}
+    else:
+        if n is None or i is None:
+            raise ValueError("--coordinator: give --num-processes and --process-id with it")
+        host, _, port = coord.rpartition(":")
+        if not host or not port.isdigit():
+            raise ValueError(f"--coordinator {coord}: expected HOST:PORT")
+        if n < 1 or not 0 <= i < n:
+            raise ValueError(f"--process-id {i}: must lie in 0..{n - 1} (--num-processes {n})")
+        kw = dict(coordinator_address=coord, num_processes=n, process_id=i)
+    try:
+        jax.distributed.initialize(**kw)
+    except (RuntimeError, ValueError) as e:
+        raise ValueError(f"--coordinator {coord}: jax.distributed.initialize failed: "
+                         f"{str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__}") from None

@@ -7,7 +7,7 @@ import dataclasses
 
 from ..agents.config import PAPER_SETTINGS, TRAIN_DEFAULTS, TrainConfig, default_config
 from .. import tracking
-from .common import HelpFormatter, add_common_args, env_from_args, parse_ints
+from .common import HelpFormatter, add_common_args, add_parallel_args, env_from_args, init_distributed, parse_ints
 
 # TrainConfig fields exposed as flags (env, preset, target_spread come from the scenario group).
 _HIDDEN = {"env", "preset", "target_spread"}
@@ -71,6 +71,7 @@ def register(sub) -> None:
                         "(training flags given here override it; scenario flags are refused)")
     p.add_argument("--resume", metavar="DIR", default=None, help="continue the stopped run in DIR")
     p.add_argument("--no-progress", action="store_true", help="no progress line on stderr")
+    add_parallel_args(p)
     tracking.add_cli_args(p)
     p.set_defaults(func=run)
 
@@ -110,23 +111,38 @@ def resume_options(args) -> dict:
 
 
 def run(args) -> int:
+    """SIGINT / SIGTERM end it after a saved block (experiment.Interrupted, status 128 + signal);
+    an OSError (a full disk, a folder it may not write) is a one-line error like bad input."""
+    try:
+        return _run(args)
+    except OSError as e:
+        where = f" {e.filename}" if getattr(e, "filename", None) else ""
+        raise ValueError(f"cannot write{where}: {e.strerror or e}; the run directory is left unfinished "
+                         "(no summary.json): free the space and continue it with --resume") from None
+
+
+def _run(args) -> int:
     from ..experiment import train_run
 
     if args.config:
         return run_config_file(args)
+    if args.resume and args.out and args.out != args.resume:
+        raise ValueError("--resume: give the run directory once (--resume DIR), not a different --out")
+    if not args.resume and not args.out:
+        raise ValueError("--out: required (the run directory to create)")
+    config = None if args.resume else config_from_args(args)  # bad flags fail before any JAX set-up
+    init_distributed(args)
+    par = dict(progress=not args.no_progress, devices=args.devices)
     if args.resume:
-        if args.out and args.out != args.resume:
-            raise ValueError("--resume: give the run directory once (--resume DIR), not a different --out")
         with tracking.track(args.resume, tracking.options_from_args(args)):
-            summary = train_run(resume_options(args), args.resume, resume=True, progress=not args.no_progress)
+            summary = train_run(resume_options(args), args.resume, resume=True, **par)
         out = args.resume
     else:
-        if not args.out:
-            raise ValueError("--out: required (the run directory to create)")
-        config = config_from_args(args)
         with tracking.track(args.out, tracking.options_from_args(args)):
-            summary = train_run(config, args.out, seed=args.seed, progress=not args.no_progress)
+            summary = train_run(config, args.out, seed=args.seed, **par)
         out = args.out
+    if not summary:  # a process other than 0 of a distributed run: process 0 reports
+        return 0
     print(f"detection probability (argmax policy): predicted {summary['detection_prob_predicted']:.3f}, "
           f"Monte Carlo {summary['detection_prob_monte_carlo']:.3f} +- {summary['stderr']:.3f}; "
           f"{summary['env_steps']:,} env-steps in {summary['wall_s']:.0f} s -> {out}")
@@ -159,9 +175,15 @@ def run_config_file(args) -> int:
             if f.name not in _HIDDEN and getattr(args, f.name, None) is not None}
     if args.lr is not None:
         over["actor_lr"] = args.lr
-    config = dataclasses.replace(TrainConfig.from_dict(saved["train"]), **over)
+    try:
+        config = dataclasses.replace(TrainConfig.from_dict(saved["train"]), **over)
+    except TypeError as e:
+        raise ValueError(f"--config {args.config}: {e}") from None
+    init_distributed(args)
     summary = train_run(config, args.out, seed=int(saved.get("seed", 0)), extra=saved,
-                        hparams=saved.get("hparams"), progress=not args.no_progress)
+                        hparams=saved.get("hparams"), progress=not args.no_progress, devices=args.devices)
+    if not summary:
+        return 0
     print(f"detection probability (argmax policy): predicted {summary['detection_prob_predicted']:.3f}, "
           f"Monte Carlo {summary['detection_prob_monte_carlo']:.3f} +- {summary['stderr']:.3f}; "
           f"config {args.config} -> {args.out}")
