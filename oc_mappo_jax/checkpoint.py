@@ -14,6 +14,8 @@ metadata and the commit.
 
 from __future__ import annotations
 
+import gc
+import logging
 from pathlib import Path
 
 import jax
@@ -44,17 +46,21 @@ class Checkpoints:
         if step is None:
             raise ValueError(f"checkpoint {self.directory}: no checkpoint found to resume from")
         abstract = jax.tree.map(ocp.utils.to_shape_dtype_struct, state_like)
+        error = None
         try:
             out = self.manager.restore(
                 step,
                 args=ocp.args.Composite(state=ocp.args.StandardRestore(abstract), meta=ocp.args.JsonRestore()),
             )
         except (ValueError, KeyError, TypeError) as e:
-            raise ValueError(f"checkpoint {self.directory} (step {step}) does not match the config: "
-                             f"{_first_line(e)}") from None
+            error = f"does not match the config: {_first_line(e)}"
+            if "DATA_LOSS" in str(e) or "checksum" in str(e):
+                error = f"cannot be read back (corrupt or truncated): {_first_line(e)}"
         except Exception as e:  # noqa: BLE001  (Orbax, TensorStore and file errors of a damaged step)
-            raise ValueError(f"checkpoint {self.directory} (step {step}) cannot be read back (corrupt or "
-                             f"truncated?): {type(e).__name__}: {_first_line(e)}") from None
+            error = f"cannot be read back (corrupt or truncated?): {type(e).__name__}: {_first_line(e)}"
+        if error is not None:
+            _drop_failed_reads()
+            raise ValueError(f"checkpoint {self.directory} (step {step}) {error}")
         meta = out["meta"]
         if not isinstance(meta, dict) or meta.get("update") != step:
             raise ValueError(f"checkpoint {self.directory} (step {step}): its metadata {meta!r} is not this step's")
@@ -71,3 +77,14 @@ class Checkpoints:
 def _first_line(e: BaseException) -> str:
     text = str(e).strip().splitlines()
     return text[0][:300] if text else type(e).__name__
+
+
+def _drop_failed_reads() -> None:
+    """Collect the failed read's pending asyncio tasks now, without asyncio's "Task exception was
+    never retrieved" report of each (pages of TensorStore errors behind the one-line error)."""
+    log = logging.getLogger("asyncio")
+    before, log.disabled = log.disabled, True
+    try:
+        gc.collect()
+    finally:
+        log.disabled = before
