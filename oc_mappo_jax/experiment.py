@@ -304,13 +304,13 @@ def train_run(config: TrainConfig | None, out: str | Path, seed: int = 0, resume
         seed, extra, hparams = saved["seed"], saved, saved.get("hparams")
         if applied and primary:
             print(f"resume {out}: applied {'; '.join(applied)}", file=sys.stderr)
-    elif primary:
-        runs.prepare_out_dir(out)
     on_nonfinite = on_nonfinite or ("warn" if hparams else "stop")
     if on_nonfinite not in ("stop", "warn"):
         raise ValueError(f"on_nonfinite: {on_nonfinite!r}; choose stop or warn")
     algo = build_algorithm(config, extra)
     n_dev = sharding.resolve_devices(devices, config.num_envs, algo.per_env)
+    if not resume and primary:  # every check passed: only now is there a directory
+        runs.prepare_out_dir(out)
     keys, hp, labels = members(config, seed, hparams)
     keys = np.asarray(keys)  # host values: every process passes the same ones into the global program
     m_count = len(labels)
