@@ -1,37 +1,57 @@
-"""`oc-mappo bench env` end to end on a tiny configuration: the JSON has every figure, positive.
-No timing is asserted (only that the rates are there and > 0)."""
+"""`oc-mappo bench env` and `bench mc` end to end on tiny sizes: the figures are there, positive, and
+consistent with each other. No timing is asserted."""
 
 import json
 import math
 
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from oc_mappo_jax.bench.env import make_runner, random_policy
 from oc_mappo_jax.cli.main import main
+from oc_mappo_jax.env import get_preset
 
 
 def test_bench_env_tiny(tmp_path, capsys):
-    out = tmp_path / "bench_env.json"
-    rc = main(["bench", "env", "--preset", "quick", "--num-envs", "2,4", "--obs-num-envs", "2", "--steps", "30",
-               "--repeats", "1", "--numpy-budget-s", "0.01", "--compile-cache", "--json", str(out)])
+    out = tmp_path / "env.json"
+    rc = main(["bench", "env", "--preset", "quick", "--num-envs", "4", "--steps", "10", "--repeats", "1",
+               "--numpy-budget-s", "0.01", "--compile-cache", "--json", str(out)])
     assert rc == 0
-    assert "JAX st/s" in capsys.readouterr().out
-    res = json.loads(out.read_text())
-    assert res["bench"] == "env" and res["preset"] == "quick"
-    rows = {(r["num_envs"], r["measured"]): r for r in res["rows"]}
-    assert set(rows) == {(2, "step_state"), (2, "step+obs"), (4, "step_state")}
-    for row in rows.values():
-        for k in ("steps_per_s", "cpu_steps_per_s", "compile_s"):
-            assert math.isfinite(row["jax"][k]) and row["jax"][k] > 0, k
-    for n in (2, 4):
-        row = rows[(n, "step_state")]
-        for k in ("numpy_loop", "numpy_batch"):
-            assert row[k]["steps_per_s"] > 0, k
-        assert row["jax_over_loop"] > 0 and row["jax_over_batch"] > 0
+    assert "NumPy batched env" in capsys.readouterr().out
+    env = json.loads(out.read_text())["env"]
+    for k in ("steps_per_s_4", "bytes_per_step", "stream_bytes_per_s", "bound_fraction", "numpy_batch_steps_per_s"):
+        assert math.isfinite(env[k]) and env[k] > 0, k
+    h = w = get_preset("quick").env.height
+    assert env["floor_bytes_per_step"] == 8 * h * w
+    # the XLA count covers at least one read and one write of the map
+    assert env["bytes_per_step"] >= env["floor_bytes_per_step"]
+    assert math.isclose(env["bound_fraction"] * env["floor_bytes_per_step"],
+                        env["floor_fraction"] * env["bytes_per_step"], rel_tol=1e-9)
 
 
-def test_bench_env_chunked_matches_unchunked_work(tmp_path):
-    """Cache blocking runs the same env-steps in another order: same step count, finite rates."""
-    out = tmp_path / "b.json"
-    rc = main(["bench", "env", "--preset", "quick", "--num-envs", "8", "--obs-num-envs", "none", "--steps", "12",
-               "--repeats", "1", "--no-numpy", "--chunk", "4", "--compile-cache", "--json", str(out)])
+def test_random_policy_picks_only_available_actions():
+    avail = jnp.array([[True, False, True], [False, True, False], [True, True, True]])
+    a = jax.jit(jax.vmap(lambda u: random_policy(jnp.full((3,), u), avail)))(jnp.linspace(0.0, 0.999, 7))
+    assert bool(jnp.all(avail[jnp.arange(3)[None], a]))
+    assert set(np.unique(np.asarray(a[:, 0]))) == {0, 2}  # both available actions of UAV 0 get drawn
+
+
+def test_runner_steps_every_env_and_resets():
+    params = get_preset("quick").env
+    init, _, loop = make_runner(params, params.max_steps + 3)
+    carry, _s0 = init(jax.random.PRNGKey(0), 3)
+    out = jax.jit(loop)(carry, _s0)
+    # past max_steps every env has reset once: its clock is 3 steps into the second episode
+    assert [int(t) for t in out["state"].t] == [3, 3, 3]
+    assert bool(jnp.all(out["ret"] > 0))
+
+
+def test_bench_mc_tiny(tmp_path):
+    out = tmp_path / "mc.json"
+    rc = main(["bench", "mc", "--preset", "quick", "--plans", "3", "--walks", "50", "--repeats", "1",
+               "--numpy-plans", "1", "--compile-cache", "--json", str(out)])
     assert rc == 0
-    (row,) = json.loads(out.read_text())["rows"]
-    assert row["jax"]["steps"] == 12 and row["jax"]["steps_per_s"] > 0
+    mc = json.loads(out.read_text())["mc"]
+    assert mc["fig7_budget_s"] > 0 and mc["numpy_budget_s_scaled"] > 0 and mc["plans"] == 3
+    assert 0.0 <= mc["max_abs_diff_vs_numpy_first_plans"] <= 1.0

@@ -1,45 +1,75 @@
-"""`oc-mappo bench train` end to end on a tiny configuration: the JSON has every figure, positive.
-No timing is asserted (only that the times are there and > 0)."""
+"""`oc-mappo bench train` and `bench hostloop` end to end on tiny sizes: they time the trainer's own
+functions, the FLOP bookkeeping adds up, and the host-loop trainer learns with the same maths.
+No timing is asserted."""
 
+import dataclasses
 import json
 import math
 
-from oc_mappo_jax.bench.train import _pick_minibatches, _time_to
+import jax
+import numpy as np
+
+from oc_mappo_jax.agents.config import default_config
+from oc_mappo_jax.bench.hostloop import make_host_trainer
 from oc_mappo_jax.cli.main import main
+from oc_mappo_jax.reference import NumpyBatchEnv
 
 
 def test_bench_train_tiny(tmp_path, capsys):
-    out = tmp_path / "bench_train.json"
+    out = tmp_path / "train.json"
     rc = main(["bench", "train", "--preset", "quick", "--num-envs", "4", "--rollout-steps", "8",
-               "--updates", "1", "--matmul-size", "128", "--matmul-repeats", "2", "--compile-cache",
+               "--num-minibatches", "2", "--repeats", "1", "--matmul-size", "64", "--compile-cache",
                "--json", str(out)])
     assert rc == 0
-    assert "env-st/s" in capsys.readouterr().out
-    res = json.loads(out.read_text())
-    assert res["bench"] == "train" and res["preset"] == "quick"
-    assert res["matmul"]["flop_per_s"] > 0
-    (row,) = res["rows"]
-    assert (row["num_envs"], row["rollout_steps"], row["samples_per_update"]) == (4, 8, 32)
-    for k in ("env_steps_per_s", "update_s", "compile_update_s", "collect_s", "learn_s", "network_s",
-              "train_over_network", "flops_per_env_step", "flops_per_agent_step", "flops_per_update",
-              "achieved_flop_per_s", "over_matmul"):
-        assert math.isfinite(row[k]) and row[k] > 0, k
-    assert all(v > 0 for v in row["flops_per_sample"].values())
-    # fwd+bwd costs more than the forward alone; per env-step = rollout + epochs x learn pieces
-    ps = row["flops_per_sample"]
-    assert ps["actor_fwd_bwd"] > ps["actor_fwd"] and ps["critic_fwd_bwd"] > ps["critic_fwd"]
-    assert math.isclose(row["flops_per_env_step"],
-                        row["flops_per_env_step_rollout"] + row["flops_per_env_step_learn"])
-    assert math.isclose(row["flops_per_agent_step"] * 2, row["flops_per_env_step"])  # quick: 2 UAVs
-    assert res["time_to"] is None
+    assert "f32 64^2 matmul" in capsys.readouterr().out
+    tr = json.loads(out.read_text())["train"]
+    assert (tr["num_envs"], tr["rollout_steps"], tr["samples_per_update"], tr["minibatch"]) == (4, 8, 32, 16)
+    assert 0.0 <= tr["collect_s"] <= tr["update_s"]  # the update's time less learn's
+    for k in ("update_s", "learn_s", "env_steps_per_s", "flops_per_update", "matmul_flop_per_s",
+              "flops_share_of_matmul"):
+        assert math.isfinite(tr[k]) and tr[k] > 0, k
+    assert math.isclose(tr["flops_per_update"], tr["flops_rollout"] + tr["flops_learn"])
+    assert math.isclose(tr["flops_share_of_matmul"],
+                        tr["flops_per_update"] / tr["update_s"] / tr["matmul_flop_per_s"], rel_tol=1e-9)
+    # learning (4 epochs of forward + backward) costs more than the rollout's forwards
+    assert tr["flops_learn"] > tr["flops_rollout"]
+    layers = {x["layer"] for x in tr["layers"]}
+    assert "ego" in layers and any(x.startswith("critic/") for x in layers)
+    assert all(x["flops"] > 0 and x["s"] > 0 for x in tr["layers"])
 
 
-def test_minibatches_fall_back_to_a_divisor():
-    assert _pick_minibatches(4, 10 * 819, None) == 3  # 8190 is not divisible by 4
-    assert _pick_minibatches(4, 768 * 60, None) == 4
-    assert _pick_minibatches(4, 8190, 2) == 2
+def test_host_loop_trainer_collects_the_fused_layout_and_learns():
+    m = default_config("quick").env.max_steps
+    config = dataclasses.replace(default_config("quick"), num_envs=2, rollout_steps=m - 2, num_minibatches=2,
+                                 update_epochs=1)
+    trainer, collect, learn = make_host_trainer(config)
+    rs = jax.jit(trainer.init)(jax.random.PRNGKey(0))
+    env = NumpyBatchEnv(config.env, 2)
+    env.reset()
+    state = env.reset_state()
+    data, state2 = collect(rs, env, state, 0)
+    # m - 2 steps into an m-step episode: every env's clock advanced, none reset
+    assert list(state2["t"]) == [m - 2, m - 2]
+    # the same flat [T * N, ...] layout as the fused trainer's collect
+    _, fused_data = jax.jit(lambda s: trainer.collect(s)[:2])(rs)
+    assert jax.tree.map(lambda x: (x.shape, x.dtype), data) == jax.tree.map(lambda x: (x.shape, x.dtype), fused_data)
+    rs2, _ = learn(rs, data)
+    assert int(rs2.update) == 1
+    moved = [bool(np.any(np.asarray(a) != np.asarray(b)))
+             for a, b in zip(jax.tree.leaves(rs.actor_params), jax.tree.leaves(rs2.actor_params))]
+    assert any(moved)
+    _, state3 = collect(rs2, env, state2, m - 2)  # crosses the episode end: resets, t = 2m - 4 - m
+    assert list(state3["t"]) == [m - 4, m - 4]
 
 
-def test_time_to_stops_at_the_budget():
-    res = _time_to("quick", 0.999, budget_s=0.5, seed=0, poll_s=0.2)
-    assert res["reached"] is False and res["bench_wall_s"] >= 0.5
+def test_bench_hostloop_tiny(tmp_path):
+    out = tmp_path / "h.json"
+    rc = main(["bench", "hostloop", "--preset", "quick", "--num-envs", "4", "--rollout-steps", "8",
+               "--num-minibatches", "2", "--host-envs", "2", "--updates", "1", "--updates-to-target", "7",
+               "--compile-cache", "--json", str(out)])
+    assert rc == 0
+    h = json.loads(out.read_text())["hostloop"]
+    assert (h["samples_per_update"], h["fused_envs"], h["host_envs"]) == (32, 4, 2)
+    assert math.isclose(h["time_to_target_ratio"], h["host_time_to_target_s"] / h["fused_time_to_target_s"])
+    assert math.isclose(h["host_time_to_target_s"], 7 * h["host_update_s"])
+    assert math.isclose(h["host_update_s"] - h["host_collect_s"], h["fused_update_s"] - h["fused_collect_s"])

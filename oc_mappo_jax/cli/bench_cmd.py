@@ -1,26 +1,110 @@
-"""`oc-mappo bench {env,train,ga}`: measured figures, side by side, in one run."""
+"""`oc-mappo bench {env,train,ga,mc,hostloop,all} --json FILE`: measured figures, each printed beside
+its comparison measured in the same run (so the ratios hold on a busy machine). `all` runs every
+bench at its default sizes and writes one JSON with a section per bench."""
 
 from __future__ import annotations
 
+import argparse
+import contextlib
 import importlib
+import json
+import os
+import sys
+import tempfile
 
 BENCHES = {
-    "env": "env-only throughput: JAX vmap+scan vs the NumPy reference, one env at a time and batched",
-    "train": "training env-steps/s, FLOPs per sample, network time and matmul FLOP/s",
-    "ga": "the JAX genetic algorithm against PyGAD on the same budget",
+    "env": "env-only throughput at N=768 against the streaming bandwidth and the NumPy env",
+    "train": "the trainer's update: env-steps/s, FLOPs, FLOP/s against the f32 matmul rate, per layer",
+    "ga": "the JAX genetic algorithm at Table 3's budget (bench/ga.py), against PyGAD when installed",
+    "mc": "Monte Carlo at Fig. 7's budget (200 plans x 1000 walks) against the NumPy reference",
+    "hostloop": "the host-loop trainer with the NumPy env (paper Fig. 8) against the fused trainer",
 }
 
 
 def register(sub) -> None:
-    p = sub.add_parser("bench", help="benchmarks (env, train, ga)", description=__doc__)
+    p = sub.add_parser("bench", help="benchmarks (" + ", ".join(BENCHES) + ", all)", description=__doc__)
     bsub = p.add_subparsers(dest="bench", required=True, metavar="BENCH")
     for name, hlp in BENCHES.items():
-        try:
-            mod = importlib.import_module(f"oc_mappo_jax.bench.{name}")
-        except ModuleNotFoundError as e:
-            if e.name != f"oc_mappo_jax.bench.{name}":
-                raise
-            continue
         bp = bsub.add_parser(name, help=hlp, description=hlp)
-        mod.add_args(bp)
-        bp.set_defaults(func=mod.run)
+        _module(name).add_args(bp)
+        if name != "ga":
+            bp.add_argument("--json", default=None, help="where to write the figures")
+            bp.add_argument("--compile-cache", action="store_true",
+                            help="keep the persistent compilation cache on (compile times may then be cache reads)")
+        bp.set_defaults(func=_run_one)
+    ap = bsub.add_parser("all", help="every bench at its defaults, one JSON", description=__doc__)
+    ap.add_argument("--json", default="results/bench_all.json", help="where to write the figures")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.set_defaults(func=_run_all)
+
+
+def _module(name: str):
+    return importlib.import_module(f"oc_mappo_jax.bench.{name}")
+
+
+def _defaults(name: str, seed: int, extra: list[str] = ()) -> argparse.Namespace:
+    p = argparse.ArgumentParser()
+    _module(name).add_args(p)
+    return p.parse_args(["--seed", str(seed), *extra])
+
+
+def run_ga(args: argparse.Namespace) -> dict:
+    """bench/ga.py's own run (its JSON read back): ga.table3_s is the JAX GA's median wall time."""
+    ga = _module("ga")
+    with tempfile.TemporaryDirectory() as tmp:
+        args.json = os.path.join(tmp, "ga.json")
+        ga.run(args)
+        with open(args.json) as f:
+            out = json.load(f)
+    rows = {r["mode"]: r for r in out["rows"]}
+    res = {"rows": out["rows"], "pygad_version": out.get("pygad_version")}
+    if "jax" in rows:
+        res["table3_s"] = rows["jax"]["wall_s"]
+        res["compile_s"] = rows["jax"]["compile_s"]
+    for mode in ("pygad_batch", "pygad"):
+        if mode in rows and "jax" in rows:
+            res[f"{mode}_s"] = rows[mode]["wall_s"]
+            res[f"{mode}_over_jax"] = rows[mode]["wall_s"] / rows["jax"]["wall_s"]
+    return res
+
+
+def _ga_args(seed: int) -> argparse.Namespace:
+    try:
+        import pygad  # noqa: F401
+
+        modes = "jax,pygad_batch"
+    except ImportError:
+        print("bench ga: PyGAD not installed (pip install -e '.[bench]'): JAX GA only", file=sys.stderr)
+        modes = "jax"
+    return _defaults("ga", seed, ["--seeds", "3", "--modes", modes])
+
+
+def _write(path, obj) -> None:
+    if path:
+        from ..runs import write_results
+
+        write_results(path, obj)
+
+
+def _run_one(args: argparse.Namespace) -> int:
+    from ..bench.common import machine, real_compiles
+
+    if args.bench == "ga":
+        with real_compiles():
+            return _module("ga").run(args)
+    with contextlib.nullcontext() if args.compile_cache else real_compiles():
+        res = _module(args.bench).measure(args)
+    _write(args.json, {"machine": machine(), args.bench: res})
+    return 0
+
+
+def _run_all(args: argparse.Namespace) -> int:
+    from ..bench.common import machine, real_compiles
+
+    out = {"machine": machine()}
+    with real_compiles():
+        for name in ("env", "mc", "train", "hostloop"):
+            out[name] = _module(name).measure(_defaults(name, args.seed))
+        out["ga"] = run_ga(_ga_args(args.seed))
+    _write(args.json, out)
+    return 0

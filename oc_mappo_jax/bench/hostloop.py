@@ -1,0 +1,154 @@
+"""`oc-mappo bench hostloop`: the structure of the original MAPPO code (paper Fig. 8, the CPU
+version) against the fused trainer, same machine, same run.
+
+Host-loop trainer: the NumPy env (`reference.NumpyBatchEnv`, float32) steps `--host-envs` (10)
+environments on the host; the policy (the trainer's own `logits_fn` / `value_fn`, jitted, vmapped
+over the envs) is called once per step; after R steps GAE (`agents.gae.gae`) and the trainer's own
+jitted `learn` (the same PPO epochs, minibatches and optimiser) update the networks. R is chosen so
+that an update holds as many samples as the fused trainer's (paper: 10 x 768 = 128 x 60 = 7680), so
+both learn steps are the same program on the same number of samples.
+
+Timing: the two collect halves (rollout + GAE) in turn, so the machine's load hits both alike;
+the learn step, one program for both, once. Time to 0.9: both trainers run the same learning maths on the same samples per update, so they need
+the same number of updates; time to target = updates to target x time per update, and the ratio of
+the two is the ratio of their update times. The number of updates (default 30) is where the paper
+preset's committed learning curve (experiments/results/learning_paper_metrics.jsonl, mean of 3
+seeds) first evaluates at >= 0.9.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+
+import numpy as np
+
+from .common import best_time, compiled, line
+from .train import bench_config
+
+UPDATES_TO_TARGET = 30
+
+
+def add_args(p: argparse.ArgumentParser) -> None:
+    from ..cli.common import add_common_args
+
+    add_common_args(p, out_required=False)
+    p.set_defaults(preset="paper")
+    p.add_argument("--num-envs", type=int, default=None, help="N of the fused trainer (default: the preset's)")
+    p.add_argument("--rollout-steps", type=int, default=None, help="its R (default: the preset's)")
+    p.add_argument("--num-minibatches", type=int, default=None, help="minibatches (default: the preset's)")
+    p.add_argument("--host-envs", type=int, default=10, help="environments of the host loop (10)")
+    p.add_argument("--updates", type=int, default=2, help="timed updates of each trainer, the best kept (2)")
+    p.add_argument("--updates-to-target", type=int, default=UPDATES_TO_TARGET,
+                   help="updates to 0.9 on the paper preset (30: its committed learning curve)")
+
+
+def make_host_trainer(config):
+    """-> (trainer, collect(rs, env, state, step0) -> (data, state), learn): the host-loop
+    structure. `learn` is the trainer's own, jitted; update = learn(rs, collect(...)[0])."""
+    import jax
+    import jax.numpy as jnp
+
+    from ..agents.gae import gae
+    from ..agents.mappo import Transition, make_trainer
+    from ..env import EnvState
+
+    trainer = make_trainer(config)
+    n, r = config.num_envs, config.rollout_steps
+
+    def as_state(tpm, pos, heading, t):
+        return EnvState(tpm=tpm, off_mass=jnp.zeros(t.shape, jnp.float32), pos=pos, heading=heading, t=t,
+                        target=jnp.zeros(pos.shape[:-2] + (2,), jnp.int32))
+
+    @jax.jit
+    def policy(rs, tpm, pos, heading, t, step):
+        s = as_state(tpm, pos, heading, t)
+        lg = jax.vmap(trainer.logits_fn, (None, 0))(rs.actor_params, s)
+        a = jax.random.categorical(jax.random.fold_in(rs.key, step), lg)
+        logp = jnp.take_along_axis(jax.nn.log_softmax(lg), a[..., None], -1)[..., 0]
+        return a, logp, jax.vmap(trainer.value_fn, (None, 0))(rs.critic_params, s)
+
+    @jax.jit
+    def finish(rs, tr, last):
+        last_value = jax.vmap(trainer.value_fn, (None, 0))(rs.critic_params, as_state(*last))
+        adv, ret = gae(tr.reward, tr.value, last_value, tr.terminated | tr.truncated, rs.hparams.gamma,
+                       rs.hparams.gae_lambda)
+        flat = lambda x: x.reshape((r * n,) + x.shape[2:])  # noqa: E731
+        return jax.tree.map(flat, tr), flat(adv), flat(ret)
+
+    def fields(state):
+        return (state["tpm"], state["pos"].astype(np.int32), state["heading"].astype(np.int32),
+                state["t"].astype(np.int32))
+
+    def collect(rs, env, state, step0):
+        reset = env._reset_state
+        rec = []
+        for i in range(r):
+            f = fields(state)
+            a, logp, v = (np.asarray(x) for x in policy(rs, *f, step0 + i))  # one policy call per step
+            state, reward, _ = env.step_state(state, a)
+            done = state["t"] >= config.env.max_steps
+            if done.any():
+                state = {k: np.where(done.reshape((-1,) + (1,) * (x.ndim - 1)), reset[k], x)
+                         for k, x in state.items()}
+            rec.append(f + (a, logp, v, reward.astype(np.float32), np.zeros(n, bool), done))
+        tr = Transition(*(np.stack(x) for x in zip(*rec)))
+        return jax.block_until_ready(finish(rs, tr, fields(state))), state
+
+    return trainer, collect, jax.jit(trainer.learn)
+
+
+def measure(args) -> dict:
+    """Both trainers' collect halves timed in turn (so the machine's load hits both alike); the
+    learn step, the same program on the same sample count in both, timed once."""
+    import time
+
+    import jax
+
+    from ..agents.mappo import make_trainer
+    from ..cli.common import env_from_args
+    from ..reference import NumpyBatchEnv
+
+    params, _ = env_from_args(args)
+    base = bench_config(args)
+    if base.batch_size % args.host_envs:
+        raise ValueError(f"--host-envs: {args.host_envs} must divide the samples per update {base.batch_size}")
+    host_cfg = dataclasses.replace(base, num_envs=args.host_envs, rollout_steps=base.batch_size // args.host_envs)
+    trainer, host_collect, _ = make_host_trainer(host_cfg)
+    fused = make_trainer(base)
+    rs_f = jax.jit(fused.init)(jax.random.PRNGKey(args.seed))
+    col_f, _ = compiled(lambda s: fused.collect(s)[:2], rs_f)
+    rs_f, data = jax.block_until_ready(col_f(rs_f))
+    learn, _ = compiled(fused.learn, rs_f, data)
+    rs_h = jax.jit(trainer.init)(jax.random.PRNGKey(args.seed))
+    env = NumpyBatchEnv(params, args.host_envs)
+    env.reset()
+    state = env.reset_state()
+    _, state = host_collect(rs_h, env, state, 0)  # warm-up: compiles the policy and GAE
+    fused_s = host_s = float("inf")
+    for k in range(args.updates):
+        t0 = time.perf_counter()
+        rs_f, data = jax.block_until_ready(col_f(rs_f))
+        fused_s = min(fused_s, time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        _, state = host_collect(rs_h, env, state, (k + 1) * host_cfg.rollout_steps)
+        host_s = min(host_s, time.perf_counter() - t0)
+    learn_s, _ = best_time(learn, rs_f, data, repeats=args.updates)
+    u = args.updates_to_target
+    fu, hu = fused_s + learn_s, host_s + learn_s
+    res = {"samples_per_update": base.batch_size, "fused_envs": base.num_envs, "host_envs": args.host_envs,
+           "fused_collect_s": fused_s, "host_collect_s": host_s, "learn_s": learn_s,
+           "fused_update_s": fu, "host_update_s": hu,
+           "fused_env_steps_per_s": base.batch_size / fu, "host_env_steps_per_s": base.batch_size / hu,
+           "host_collect_over_fused": host_s / fused_s,
+           "updates_to_target": u, "fused_time_to_target_s": u * fu, "host_time_to_target_s": u * hu,
+           "time_to_target_ratio": hu / fu}
+    print(f"bench hostloop: {base.batch_size} samples per update; fused {base.num_envs} envs x "
+          f"{base.rollout_steps} steps, host loop {args.host_envs} envs x {host_cfg.rollout_steps} steps; "
+          f"learn (the same in both) {learn_s:.2f} s")
+    print(line("host-loop collect (rollout + GAE)", host_s, "s", "fused collect", fused_s, "s"))
+    print(line("host-loop training env-steps/s", res["host_env_steps_per_s"], "st/s", "fused",
+               res["fused_env_steps_per_s"], "st/s"))
+    print(line(f"host-loop time to 0.9 ({u} updates)", u * hu, "s", "fused", u * fu, "s"))
+    return res
+
