@@ -1,0 +1,148 @@
+"""What each learning aid beyond the paper is worth: the defaults with one aid switched off at a time,
+and with all of them off (`--paper-settings`), on S seeds each, against greedy on the same scenario.
+
+The aids (agents/config.py, README "Learning"): gradient clipping (max_grad_norm 0.5), the KL guard
+(target_kl 0.02), the actor's egocentric crop (ego_radius 5) and the critic's per-UAV planes
+(critic_input per_uav). The two optimiser aids are traced settings, so the defaults and their two
+variants train as one run of 3 settings x S seeds (members are mapped, so each equals its solo run
+bit for bit); each network aid changes shapes and is a run of its own.
+
+    python experiments/ablation_learning_aids.py                  # quick, 3 seeds: ~15 min on 2 idle cores
+    python experiments/ablation_learning_aids.py --preset paper   # ~3.5x that
+    python experiments/ablation_learning_aids.py --updates 2 --seeds 1 --work /tmp/ab --out-dir /tmp/ab-out
+                                                                  # a smoke run
+
+Writes ablation_<preset>.json (every member's last and best argmax P, greedy's P, configs, seeds,
+the command) and ablation_<preset>.png (per-seed dots, mean bar, greedy line) into --out-dir.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+# name -> (static TrainConfig overrides: a run of its own, or None: a setting of the batched run)
+VARIANTS = {
+    "defaults": None,
+    "no gradient clipping": None,
+    "no KL guard": None,
+    "no egocentric crop": {"ego_radius": 0},
+    "summed critic planes": {"critic_input": "global"},
+    "--paper-settings (all off)": "paper",
+}
+BATCHED = {"defaults": {}, "no gradient clipping": {"max_grad_norm": 0.0}, "no KL guard": {"target_kl": 0.0}}
+
+
+def train(preset: str, seeds: int, updates: int | None, work: Path) -> dict[str, list[dict]]:
+    """-> variant name -> its members' summary entries (per seed)."""
+    from oc_mappo_jax import runs
+    from oc_mappo_jax.agents.config import PAPER_SETTINGS, default_config
+    from oc_mappo_jax.experiment import train_run
+
+    base = dict(num_seeds=seeds, **({"num_updates": updates} if updates else {}))
+
+    def run(name: str, over: dict, hparams=None) -> list[dict]:
+        out = work / name.replace(" ", "_").replace("(", "").replace(")", "").lstrip("-")
+        if not (out / "summary.json").is_file():
+            train_run(default_config(preset, **base, **over), out, seed=0, hparams=hparams)
+        return runs.read_json(out / "summary.json")["per_seed"]
+
+    members = run("optimiser_aids", {}, hparams=list(BATCHED.values()))
+    result = {name: [m for m in members if m["setting"] == k] for k, name in enumerate(BATCHED)}
+    for name, over in VARIANTS.items():
+        if name not in BATCHED:
+            result[name] = run(name, PAPER_SETTINGS if over == "paper" else over)
+    return result
+
+
+def greedy(preset: str, out: Path) -> float:
+    from oc_mappo_jax import runs
+    from oc_mappo_jax.cli.main import main
+
+    if not (out / "summary.json").is_file():
+        assert main(["eval", "--policy", "greedy", "--preset", preset, "--out", str(out)]) == 0
+    return float(runs.read_json(out / "summary.json")["detection_prob_predicted"])
+
+
+def plot(table: dict, p_greedy: float, title: str, png: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    names = list(table)
+    fig, ax = plt.subplots(figsize=(8, 0.55 * len(names) + 1.5))
+    for i, name in enumerate(names):
+        last = np.array(table[name]["last"])
+        ax.barh(i, last.mean(), color="#9ecae1", height=0.6)
+        ax.plot(last, np.full(len(last), i), "o", color="#08519c", ms=4, label="seed, last" if i == 0 else None)
+        ax.plot(table[name]["best"], np.full(len(last), i), "|", color="#d95f02", ms=10,
+                label="seed, best checkpoint" if i == 0 else None)
+    ax.axvline(p_greedy, color="k", ls="--", lw=1, label=f"greedy 3-step lookahead ({p_greedy:.3f})")
+    ax.set_yticks(range(len(names)), names)
+    ax.invert_yaxis()
+    lo = min(min(t["last"]) for t in table.values())
+    ax.set_xlim(max(0.0, min(lo, p_greedy) - 0.05), 1.0)
+    ax.set_xlabel("detection probability, argmax policy (predicted)")
+    ax.set_title(title)
+    ax.legend(loc="lower left", fontsize=8)
+    fig.tight_layout()
+    fig.savefig(png, dpi=110)
+    plt.close(fig)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--preset", default="quick", help="scenario preset (default: %(default)s)")
+    ap.add_argument("--seeds", type=int, default=3, help="seeds per variant (default: %(default)s)")
+    ap.add_argument("--updates", type=int, default=None, help="updates (default: the preset's)")
+    ap.add_argument("--work", default="runs/ablation", help="training runs (default: %(default)s)")
+    ap.add_argument("--out-dir", default=str(HERE / "results"), help="figure and JSON (default: experiments/results)")
+    args = ap.parse_args(argv)
+    if args.seeds < 1 or (args.updates is not None and args.updates < 1):
+        ap.error("--seeds and --updates must be positive")
+    if args.seeds < 3:
+        print("note: fewer than 3 seeds is an anecdote, not a learning figure", file=sys.stderr)
+    work = Path(args.work) / args.preset
+    t0 = time.time()
+    members = train(args.preset, args.seeds, args.updates, work)
+    p_greedy = greedy(args.preset, work / "greedy")
+
+    import numpy as np
+
+    from oc_mappo_jax import runs
+
+    table = {name: {"last": [m["detection_prob_predicted"] for m in ms],
+                    "best": [m["best"]["detection_prob_predicted"] for m in ms],
+                    "separation_violations": [m["separation_violations"] for m in ms]}
+             for name, ms in members.items()}
+    for t in table.values():
+        t["mean_last"], t["min_last"], t["max_last"] = (float(np.mean(t["last"])), min(t["last"]), max(t["last"]))
+    out_dir = Path(args.out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    png = out_dir / f"ablation_{args.preset}.png"
+    plot(table, p_greedy, f"{args.preset}: one learning aid off at a time, {args.seeds} seeds", png)
+    result = {"preset": args.preset, "seeds": args.seeds, "seed": 0, "greedy": p_greedy, "variants": VARIANTS,
+              "batched_settings": BATCHED, "table": table, "load_average": os.getloadavg(),
+              "configs": {name: runs.read_json(p / "config.json") for name, p in
+                          ((d.name, d) for d in sorted(work.iterdir()) if (d / "config.json").is_file())},
+              "command": "python experiments/ablation_learning_aids.py " + " ".join(argv or sys.argv[1:]),
+              "wall_s": time.time() - t0}
+    runs.write_json(out_dir / f"ablation_{args.preset}.json", result)
+    print(f"| {args.preset}, {args.seeds} seeds | mean last P | min | max | mean best P |")
+    print("|---|---|---|---|---|")
+    for name, t in table.items():
+        print(f"| {name} | {t['mean_last']:.3f} | {t['min_last']:.3f} | {t['max_last']:.3f} | "
+              f"{np.mean(t['best']):.3f} |")
+    print(f"| greedy 3-step lookahead | {p_greedy:.3f} | | | |")
+    print(f"wrote {png}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
