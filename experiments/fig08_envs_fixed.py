@@ -1,0 +1,114 @@
+"""Fig. 8: 768 environments x 1 round against 10 environments x 40 rounds, on the fixed scenario.
+
+A round is one episode's worth of steps per environment (`--rollout-steps` = max_steps for 768
+environments, 40 x max_steps for 10), so an update of the first samples 768 episodes and one of the
+second 400. Both get about the same env-step budget; each trains S seeds as one vmapped run.
+Detection probability (argmax policy, predicted) against env-steps and against wall time (the
+vmapped run's, all seeds together), seed mean and min-max band, greedy dashed.
+
+    python experiments/fig08_envs_fixed.py                  # quick preset, 3 seeds, ~92 k env-steps each
+    python experiments/fig08_envs_fixed.py --scale paper    # paper preset, 10 seeds, ~2.3 M env-steps each
+
+`fig09_envs_various.py` is the same comparison on the varying-target distribution.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+
+import numpy as np
+
+import fig_common as fc
+
+FIGURE = "fig08_envs_fixed"
+# per scale: preset, seeds, (envs, rounds, updates) of the two learners
+SCALES = {
+    "default": dict(preset="quick", seeds=3, large=(768, 1, 5), small=(10, 40, 10), extra=[]),
+    "paper": dict(preset="paper", seeds=10, large=(768, 1, 50), small=(10, 40, 96), extra=[]),
+    "smoke": dict(preset="quick", seeds=1, large=(8, 1, 2), small=(8, 1, 2), extra=fc.SMOKE_TRAIN),  # one run
+}
+
+
+def max_steps(sc: dict) -> int:
+    from oc_mappo_jax.env import get_preset
+
+    return 12 if sc["extra"] == fc.SMOKE_TRAIN else get_preset(sc["preset"]).env.max_steps
+
+
+def train_pair(work, sub: str, sc: dict, seeds: int, scenario: list[str], updates_scale: float = 1.0,
+               which=("large", "small")) -> dict:
+    """The two learners of Figs. 8/9 -> {"large": run, "small": run}."""
+    t = max_steps(sc)
+    out = {}
+    for which in which:
+        envs, rounds, updates = sc[which]
+        updates = max(1, round(updates * updates_scale))
+        extra = [*sc["extra"], *scenario, "--num-envs", str(envs), "--rollout-steps", str(rounds * t),
+                 "--log-every", str(max(1, updates // 5))]
+        if "--num-minibatches" not in extra:
+            extra += ["--num-minibatches", "8"]
+        out[which] = fc.train(work, f"{sub}/{sc['preset']}_n{envs}x{rounds}", sc["preset"], seeds, updates, extra)
+    return out
+
+
+def figure(args, argv, figure_name: str, sc: dict, scenario: list[str], title: str, t0: float) -> int:
+    seeds = args.seeds or sc["seeds"]
+    fc.check_seeds(seeds)
+    scale = (args.updates / sc["large"][2]) if args.updates else 1.0  # --updates sets the 768-env run's count
+    sub = figure_name.split("_")[0]
+    runs = train_pair(args.work, sub, sc, seeds, scenario, scale)
+    g = fc.greedy(args.work, f"{sub}/{sc['preset']}_greedy", ["--preset", sc["preset"], *fc.scenario_flags(sc),
+                                                             *scenario])
+    p_greedy = g["detection_prob_predicted"]
+    curves = {name: fc.curve(run) for name, run in runs.items()}
+    labels = {}
+    for name, run in runs.items():
+        c = fc.config(run)["train"]
+        labels[name] = f"{c['num_envs']} envs x {c['rollout_steps']} steps"
+
+    plt = fc.pyplot()
+    fig, (a, b) = plt.subplots(1, 2, figsize=(11, 4))
+    for name, c in curves.items():
+        fc.band(a, c["env_steps"], c["values"], labels[name])
+        fc.band(b, c["wall_s"], c["values"], labels[name])
+    for ax, xl in ((a, "env-steps per seed"), (b, f"wall time of the vmapped run, s ({seeds} seeds)")):
+        ax.axhline(p_greedy, ls="--", color="k", label=f"greedy {p_greedy:.3f}")
+        ax.set_xlabel(xl)
+        ax.set_ylabel("predicted P (argmax policy)")
+        ax.legend(fontsize=8)
+    a.set_title(title)
+
+    final = {n: np.asarray(c["values"][-1]) for n, c in curves.items()}
+    wall = {n: fc.summary(r)["wall_s"] for n, r in runs.items()}
+    big, small = "large", "small"
+    data = {
+        "scale": args.scale, "preset": sc["preset"], "scenario_flags": scenario, "seeds": list(range(seeds)),
+        "runs": {n: str(r) for n, r in runs.items()}, "configs": {n: fc.config(r) for n, r in runs.items()},
+        "greedy": p_greedy, "curves": curves, "final": {n: v.tolist() for n, v in final.items()}, "wall_s_runs": wall,
+        "claims": [
+            fc.claim(f"{labels[big]} learns at least as well per env-step as {labels[small]}",
+                     "768 GPU environments x 1 round reach the same P as 10 x 40 rounds",
+                     f"final P {final[big].mean():.3f} vs {final[small].mean():.3f} ({seeds} seeds, "
+                     f"{curves[big]['env_steps'][-1]:.0f} vs {curves[small]['env_steps'][-1]:.0f} env-steps)",
+                     bool(final[big].mean() >= final[small].mean() - 0.01),
+                     f"{final[big].mean() - final[small].mean():+.3f}"),
+            fc.claim("... and in less wall time", "768 x 1 much faster (GPU)",
+                     f"{wall[big]:.0f} s vs {wall[small]:.0f} s for the whole vmapped run on "
+                     f"{__import__('os').cpu_count()} CPU cores",
+                     bool(wall[big] <= wall[small]), f"{wall[small] / max(wall[big], 1e-9):.2f}x"),
+        ],
+    }
+    fc.write(args.out_dir, figure_name, fig, data, t0, argv)
+    return 0
+
+
+def main(argv=None) -> int:
+    ap = fc.parser(__doc__, "about 10 min on 2 shared CPU cores (2 runs of 3 seeds, ~92 k env-steps each, quick)")
+    args = ap.parse_args(argv)
+    sc = SCALES[args.scale]
+    return figure(args, argv, FIGURE, sc, [], f"Fig. 8 ({sc['preset']}, fixed scenario)", time.time())
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,49 @@
+"""Fig. 9: 10 against 768 environments when the target start varies (the `various` distribution:
+each environment draws its own target start at every reset, paper 5.3).
+
+The same two learners as Fig. 8 (`fig08_envs_fixed.py`: 768 envs x 1 round, 10 envs x 40 rounds,
+about the same env-steps, S seeds vmapped each), trained on the varying-start distribution and
+evaluated, like greedy, on every target start of its square. The 768-environment run is also the
+"trained on various" agent that Fig. 7 and Figs. 11-12 evaluate (reused when its command is the
+same).
+
+    python experiments/fig09_envs_various.py                # quick preset, starts within +-3, 3 seeds
+    python experiments/fig09_envs_various.py --scale paper  # the `various` preset (+-6), 10 seeds
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+
+import fig_common as fc
+from fig08_envs_fixed import SCALES as FIG8_SCALES
+from fig08_envs_fixed import figure, train_pair
+
+FIGURE = "fig09_envs_various"
+SPREAD = {"default": 3, "paper": 6, "smoke": 0}  # target start within +-SPREAD cells (smoke: Fig. 8's run)
+SCALES = {k: dict(v, preset="various" if k == "paper" else v["preset"]) for k, v in FIG8_SCALES.items()}
+
+
+def scenario(scale: str) -> list[str]:
+    return [] if scale == "paper" else ["--target-spread", str(SPREAD[scale])]
+
+
+def various_agent(work, scale: str):
+    """-> (run directory, target spread): this figure's 768-environment run at its scale's default
+    seeds and updates (trained here if it is not there yet)."""
+    sc = SCALES[scale]
+    (run,) = train_pair(work, "fig09", sc, sc["seeds"], scenario(scale), which=("large",)).values()
+    return run, SPREAD[scale]
+
+
+def main(argv=None) -> int:
+    ap = fc.parser(__doc__, "about 10 min on 2 shared CPU cores (2 runs of 3 seeds, ~92 k env-steps each, quick)")
+    args = ap.parse_args(argv)
+    sc = SCALES[args.scale]
+    return figure(args, argv, FIGURE, sc, scenario(args.scale),
+                  f"Fig. 9 ({sc['preset']}, target start within +-{SPREAD[args.scale]})", time.time())
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,80 @@
+"""Fig. 10: D3QN against OC-MAPPO by wall-clock training time.
+
+Both learn the OC reward on the same scenario, S seeds as one vmapped run each (`oc-mappo train
+--algo d3qn` / the default MAPPO), and are evaluated the same way (argmax / greedy-Q policy,
+predicted P, every block of updates). Plotted against the wall time of the vmapped run: the mean
+over seeds with its min-max band, and the best seed's curve (the paper plots the best and the mean
+detection probability). Greedy dashed. The MAPPO run is the one of Fig. 6 when the command is the
+same (reused, not retrained).
+
+    python experiments/fig10_d3qn_vs_mappo.py                # quick preset, 3 seeds, 30 updates each
+    python experiments/fig10_d3qn_vs_mappo.py --scale paper  # paper preset, 10 seeds, D3QN on 10 envs
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+
+import numpy as np
+
+import fig_common as fc
+
+FIGURE = "fig10_d3qn_vs_mappo"
+SCALES = {"default": dict(preset="quick", seeds=3, updates=30, log_every=3, extra=[], d3qn=[]),
+          "paper": dict(preset="paper", seeds=10, updates=70, log_every=5, extra=[], d3qn=["--num-envs", "10"]),
+          "smoke": dict(preset="quick", seeds=1, updates=2, log_every=1, extra=fc.SMOKE_TRAIN, d3qn=[])}
+
+
+def main(argv=None) -> int:
+    ap = fc.parser(__doc__, "about 5 min on 2 shared CPU cores when Fig. 6's MAPPO run is there (the D3QN run "
+                            "alone), about 9 min without")
+    args = ap.parse_args(argv)
+    t0 = time.time()
+    sc = SCALES[args.scale]
+    seeds, updates = args.seeds or sc["seeds"], args.updates or sc["updates"]
+    fc.check_seeds(seeds)
+    log = ["--log-every", str(min(sc["log_every"], updates)), *sc["extra"]]
+    runs = {"mappo": fc.train(args.work, f"fig06/{sc['preset']}_oc", sc["preset"], seeds, updates, log),
+            "d3qn": fc.train(args.work, f"fig10/{sc['preset']}_d3qn", sc["preset"], seeds, updates,
+                             [*log, "--algo", "d3qn", *sc["d3qn"]])}
+    g = fc.greedy(args.work, f"fig06/{sc['preset']}_greedy", ["--preset", sc["preset"], *fc.scenario_flags(sc)])
+    p_greedy = g["detection_prob_predicted"]
+    curves = {n: fc.curve(r) for n, r in runs.items()}
+
+    plt = fc.pyplot()
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    for n, label in (("mappo", "OC-MAPPO"), ("d3qn", "D3QN")):
+        c = curves[n]
+        line = fc.band(ax, c["wall_s"], c["values"], f"{label}, mean")
+        v = np.asarray(c["values"])
+        ax.plot(c["wall_s"], v[:, int(np.argmax(v[-1]))], color=line.get_color(), ls=":", label=f"{label}, best seed")
+    ax.axhline(p_greedy, ls="--", color="k", label=f"greedy {p_greedy:.3f}")
+    ax.set_xlabel(f"wall time of the vmapped training run, s ({seeds} seeds)")
+    ax.set_ylabel("predicted P (argmax / greedy-Q policy)")
+    ax.set_title(f"Fig. 10 ({sc['preset']}): D3QN vs OC-MAPPO")
+    ax.legend(fontsize=8)
+
+    fin = {n: np.asarray(c["values"][-1]) for n, c in curves.items()}
+    wall = {n: fc.summary(r)["wall_s"] for n, r in runs.items()}
+    best = {n: float(np.max(c["values"])) for n, c in curves.items()}
+    data = {
+        "scale": args.scale, "preset": sc["preset"], "seeds": list(range(seeds)), "updates": updates,
+        "runs": {n: str(r) for n, r in runs.items()}, "configs": {n: fc.config(r) for n, r in runs.items()},
+        "greedy": p_greedy, "curves": curves, "final": {n: v.tolist() for n, v in fin.items()},
+        "best_any_eval": best, "wall_s_runs": wall,
+        "claims": [
+            fc.claim("OC-MAPPO above D3QN, mean and best (Fig. 10)", "MAPPO's mean and best above D3QN's",
+                     f"final mean P {fin['mappo'].mean():.3f} vs {fin['d3qn'].mean():.3f}; best evaluation "
+                     f"{best['mappo']:.3f} vs {best['d3qn']:.3f}; {updates} updates each "
+                     f"({wall['mappo']:.0f} s vs {wall['d3qn']:.0f} s wall)",
+                     bool(fin["mappo"].mean() > fin["d3qn"].mean() and best["mappo"] >= best["d3qn"]),
+                     f"{fin['mappo'].mean() - fin['d3qn'].mean():+.3f} mean"),
+        ],
+    }
+    fc.write(args.out_dir, FIGURE, fig, data, t0, argv)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
