@@ -37,6 +37,40 @@ def test_ego_crop_is_centred_and_marks_the_border():
     np.testing.assert_allclose(np.asarray(scalars)[:, 0], 1.0)  # the whole episode left
 
 
+def _ego_crops_by_definition(state, params, radius):
+    """Crop each UAV's (2r+1)^2 window of [belief, in-grid, other UAVs] maps, then turn it."""
+    h, w, side = params.height, params.width, 2 * radius + 1
+    tpm = np.asarray(state.tpm)
+    maps = np.zeros((params.num_uavs, h + 2 * radius, w + 2 * radius, 3), np.float32)
+    maps[:, radius:-radius, radius:-radius, 0] = tpm / max(tpm.max(), 1e-30)
+    maps[:, radius:-radius, radius:-radius, 1] = 1.0
+    pos = np.asarray(state.pos)
+    for u in range(params.num_uavs):
+        for v in range(params.num_uavs):
+            if v != u:
+                maps[u, pos[v, 0] + radius, pos[v, 1] + radius, 2] += 1.0
+    crops = np.stack([maps[u, r:r + side, c:c + side] for u, (r, c) in enumerate(pos)])
+    return np.asarray(rotate_to_heading(jnp.asarray(crops), state.heading))
+
+
+def test_ego_view_is_the_turned_crop():
+    """ego_view reads the turned crop straight from the grid: the same numbers as cropping the
+    maps, then turning, for every heading, near borders and with UAVs sharing a cell."""
+    params = EnvParams(height=10, width=9, num_uavs=3, max_steps=10, target_start=(5, 4), time_since_lost=3,
+                       uav_starts=((0, 0), (4, 8), (5, 3)), uav_headings=(0, 1, 2))
+    _, s0 = reset(jax.random.PRNGKey(0), params)
+    view = jax.jit(lambda s: ego_view(s, params, 3)[0])
+    rng = np.random.default_rng(0)
+    for trial in range(12):
+        pos = np.stack([rng.integers(0, params.height, 3), rng.integers(0, params.width, 3)], -1)
+        if trial == 0:
+            pos[1] = pos[2]  # two UAVs on one cell
+        state = s0.replace(pos=jnp.asarray(pos, jnp.int32), heading=jnp.asarray(rng.integers(0, 8, 3), jnp.int32))
+        got, want = np.asarray(view(state)), _ego_crops_by_definition(state, params, 3)
+        np.testing.assert_array_equal(got[..., 1:], want[..., 1:])  # in-grid, other UAVs: exact
+        np.testing.assert_allclose(got[..., 0], want[..., 0], rtol=1e-6, atol=0)  # belief: XLA's division
+
+
 def test_critic_state_tells_the_uavs_apart():
     params = TINY_ENV
     _, state = reset(jax.random.PRNGKey(0), params)

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from ..env import available_actions
 from ..env.observe import _uav_planes
@@ -30,20 +31,30 @@ EGO_SCALARS = 8  # time left, diagonal flag, 3 available actions, row / H, col /
 
 
 def ego_view(state, params: EnvParams, radius: int) -> tuple[jax.Array, jax.Array]:
-    """-> (crops [U, 2r+1, 2r+1, EGO_CHANNELS], scalars [U, EGO_SCALARS])."""
+    """-> (crops [U, 2r+1, 2r+1, EGO_CHANNELS], scalars [U, EGO_SCALARS]).
+
+    The crop, turned by `rotate_to_heading`, is read straight from the grid: cell (i, j) of UAV u's
+    turned crop is grid cell pos_u - r + (A_q[i, j], B_q[i, j]), with (A_q, B_q) the static index
+    tables of q = heading // 2 quarter turns. So the belief is one gather from the padded map per
+    UAV, and the in-grid and other-UAV channels are index comparisons: no full-size per-UAV maps, no
+    crop-then-rotate copies (this runs per sample of every minibatch, so its memory traffic counts).
+    """
     u, side = params.num_uavs, 2 * radius + 1
-    at = _uav_planes(state, params)[..., 0]  # [U, H, W] one-hot positions
     belief = state.tpm / jnp.maximum(jnp.max(state.tpm), 1e-30)
-    inside = jnp.ones((params.height, params.width), jnp.float32)
-    others = jnp.sum(at, 0)[None] - at  # [U, H, W]: every UAV but u
-    maps = jnp.stack([jnp.broadcast_to(belief, others.shape), jnp.broadcast_to(inside, others.shape), others], -1)
-    maps = jnp.pad(maps, ((0, 0), (radius, radius), (radius, radius), (0, 0)))  # zero = off the grid
-
-    def crop(m, pos):
-        return jax.lax.dynamic_slice(m, (pos[0], pos[1], 0), (side, side, EGO_CHANNELS))
-
-    crops = jax.vmap(crop)(maps, state.pos)  # [U, side, side, C], centred on each UAV
-    crops = rotate_to_heading(crops, state.heading)
+    padded = jnp.pad(belief, radius)  # zero = off the grid
+    a_tab, b_tab = _turned_offsets(side)  # [4, side, side] each
+    q = (state.heading // 2)[:, None, None]  # [U, 1, 1]
+    pick = lambda tab: sum(jnp.where(q == k, tab[k], 0) for k in range(4))  # noqa: E731  (no gather)
+    rows = state.pos[:, 0, None, None] - radius + pick(a_tab)  # [U, side, side] grid rows
+    cols = state.pos[:, 1, None, None] - radius + pick(b_tab)
+    w_pad = params.width + 2 * radius
+    b = padded.reshape(-1).at[(rows + radius) * w_pad + cols + radius].get(mode="promise_in_bounds")
+    inside = (rows >= 0) & (rows < params.height) & (cols >= 0) & (cols < params.width)
+    others = jnp.zeros(rows.shape, jnp.float32)
+    for v in range(u):  # UAVs written out: every UAV but u at each cell
+        at_v = (rows == state.pos[v, 0]) & (cols == state.pos[v, 1]) & (jnp.arange(u) != v)[:, None, None]
+        others = others + at_v.astype(jnp.float32)
+    crops = jnp.stack([b, inside.astype(jnp.float32), others], -1)
     left = 1.0 - state.t.astype(jnp.float32) / params.max_steps
     scalars = jnp.concatenate([
         jnp.full((u, 1), left),
@@ -54,6 +65,14 @@ def ego_view(state, params: EnvParams, radius: int) -> tuple[jax.Array, jax.Arra
         jnp.ones((u, 1), jnp.float32),
     ], -1)
     return crops, scalars
+
+
+def _turned_offsets(side: int):
+    """(A, B) [4, side, side]: cell (i, j) of a crop turned q quarter turns by `rotate_to_heading`
+    holds cell (A[q, i, j], B[q, i, j]) of the unturned crop (numbers known at trace time)."""
+    idx = np.arange(side * side).reshape(side, side)
+    turned = np.stack([np.rot90(idx, q, axes=(0, 1)) for q in range(4)])
+    return turned // side, turned % side
 
 
 def rotate_to_heading(crops: jax.Array, heading: jax.Array) -> jax.Array:
