@@ -35,7 +35,9 @@ _HELP = {
     "normalize_advantages": "normalise advantages per minibatch",
     "conv_features": "channels of each patch-conv layer, e.g. 16,32",
     "conv_patches": "patch size (= stride) of each conv layer, e.g. 4,2",
-    "num_seeds": "independent seeds trained in one vmapped call",
+    "num_seeds": "independent seeds trained in one compiled call",
+    "member_batching": "map (members one after another in the program: each as if alone, bit for bit) or "
+                       "vmap (one batched program, for an accelerator)",
     "log_every": "updates per jitted block (metrics, progress, checkpoint between blocks)",
     "eval_envs": "episodes per final evaluation, at least one per scenario (the +-target-spread square of "
                  "starts, or the scenario alone): a deterministic policy plays each scenario once with "
