@@ -3,11 +3,12 @@ and with all of them off (`--paper-settings`), on S seeds each, against greedy o
 
 The aids (agents/config.py, README "Learning"): gradient clipping (max_grad_norm 0.5), the KL guard
 (target_kl 0.02), the actor's egocentric crop (ego_radius 5) and the critic's per-UAV planes
-(critic_input per_uav). The two optimiser aids are traced settings, so the defaults and their two
-variants train as one run of 3 settings x S seeds (members are mapped, so each equals its solo run
-bit for bit); each network aid changes shapes and is a run of its own.
+(critic_input per_uav). The two optimiser aids are traced settings, so the defaults and their three
+variants (either off, both off: Table 1's optimiser with our network) train as one run of 4 settings
+x S seeds (members are mapped, so each equals its solo run bit for bit); each network aid changes
+shapes and is a run of its own.
 
-    python experiments/ablation_learning_aids.py                  # quick, 3 seeds: ~15 min on 2 idle cores
+    python experiments/ablation_learning_aids.py                  # quick, 3 seeds: ~17 min on 2 idle cores
     python experiments/ablation_learning_aids.py --preset paper   # ~3.5x that
     python experiments/ablation_learning_aids.py --updates 2 --seeds 1 --work /tmp/ab --out-dir /tmp/ab-out
                                                                   # a smoke run
@@ -30,11 +31,13 @@ VARIANTS = {
     "defaults": None,
     "no gradient clipping": None,
     "no KL guard": None,
+    "neither (Table 1's optimiser)": None,
     "no egocentric crop": {"ego_radius": 0},
     "summed critic planes": {"critic_input": "global"},
     "--paper-settings (all off)": "paper",
 }
-BATCHED = {"defaults": {}, "no gradient clipping": {"max_grad_norm": 0.0}, "no KL guard": {"target_kl": 0.0}}
+BATCHED = {"defaults": {}, "no gradient clipping": {"max_grad_norm": 0.0}, "no KL guard": {"target_kl": 0.0},
+           "neither (Table 1's optimiser)": {"max_grad_norm": 0.0, "target_kl": 0.0}}
 
 
 def train(preset: str, seeds: int, updates: int | None, work: Path) -> dict[str, list[dict]]:
