@@ -6,7 +6,9 @@ collect (rollout + GAE) is the update's time less learn's. Default sizes: the pr
 FLOPs per update come from XLA's cost analysis of the trainer's loop-free pieces, multiplied out:
     rollout: N x R x (actor forward + critic forward) + N critic forwards (the bootstrap value)
     learn:   epochs x minibatches x (actor loss fwd+bwd + critic loss fwd+bwd) on one minibatch
-flops_share_of_matmul = (FLOPs per update / update time) / best f32 matmul rate of this run.
+flops_share_of_matmul = (FLOPs per update / update time) / best f32 matmul rate of this run (taken
+before and after the timed calls; the per-layer rates against the best of those and one after the
+table, so a load swing never flatters a ratio).
 Per layer: every Dense layer the two losses call, run alone as forward + backward at the shape it
 sees in one minibatch, with its FLOPs, bytes and achieved rate; their sum against the learn step
 shows how much of learning is matmul and how much everything else.
@@ -122,6 +124,9 @@ def measure(args) -> dict:
     rollout_flops = n * r * (fwd_a + fwd_c) + n * fwd_c
     learn_flops = config.update_epochs * config.num_minibatches * (bwd_a + bwd_c)
     update_flops = rollout_flops + learn_flops
+    # the machine's rate again after the timed calls, the best kept: on a shared machine the load
+    # swings, and the best rate seen is the conservative yardstick
+    rate_mm = max(rate_mm, matmul_rate(args.matmul_size))
     achieved = update_flops / update_s
     res = {
         "num_envs": n, "rollout_steps": r, "samples_per_update": config.batch_size, "minibatch": mb,
@@ -143,6 +148,7 @@ def measure(args) -> dict:
     print(line("learn-step FLOP/s", res["learn_flop_per_s"], "FLOP/s", "f32 matmul", rate_mm, "FLOP/s"))
     if not args.no_layers:
         rows = layer_table(config, rs, args.repeats)
+        rate_mm = res["layers_matmul_flop_per_s"] = max(rate_mm, matmul_rate(args.matmul_size))
         res["layers"] = rows
         layers_s = sum(x["s"] for x in rows) * config.update_epochs * config.num_minibatches
         res["learn_dense_s"] = layers_s
