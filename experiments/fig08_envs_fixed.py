@@ -52,7 +52,8 @@ def train_pair(work, sub: str, sc: dict, seeds: int, scenario: list[str], update
     return out
 
 
-def figure(args, argv, figure_name: str, sc: dict, scenario: list[str], title: str, t0: float) -> int:
+def figure(args, argv, figure_name: str, sc: dict, scenario: list[str], title: str, t0: float,
+           paper: str = "768 GPU environments x 1 round reach the same P as 10 x 40 rounds") -> int:
     seeds = args.seeds or sc["seeds"]
     fc.check_seeds(seeds)
     scale = (args.updates / sc["large"][2]) if args.updates else 1.0  # --updates sets the 768-env run's count
@@ -77,6 +78,7 @@ def figure(args, argv, figure_name: str, sc: dict, scenario: list[str], title: s
         ax.set_xlabel(xl)
         ax.set_ylabel("predicted P (argmax policy)")
         ax.legend(fontsize=8)
+    a.ticklabel_format(axis="x", style="sci", scilimits=(3, 3))
     a.set_title(title)
 
     final = {n: np.asarray(c["values"][-1]) for n, c in curves.items()}
@@ -88,7 +90,7 @@ def figure(args, argv, figure_name: str, sc: dict, scenario: list[str], title: s
         "greedy": p_greedy, "curves": curves, "final": {n: v.tolist() for n, v in final.items()}, "wall_s_runs": wall,
         "claims": [
             fc.claim(f"{labels[big]} learns at least as well per env-step as {labels[small]}",
-                     "768 GPU environments x 1 round reach the same P as 10 x 40 rounds",
+                     paper,
                      f"final P {final[big].mean():.3f} vs {final[small].mean():.3f} ({seeds} seeds, "
                      f"{curves[big]['env_steps'][-1]:.0f} vs {curves[small]['env_steps'][-1]:.0f} env-steps)",
                      bool(final[big].mean() >= final[small].mean() - 0.01),

@@ -3,9 +3,9 @@ each environment draws its own target start at every reset, paper 5.3).
 
 The same two learners as Fig. 8 (`fig08_envs_fixed.py`: 768 envs x 1 round, 10 envs x 40 rounds,
 about the same env-steps, S seeds vmapped each), trained on the varying-start distribution and
-evaluated, like greedy, on every target start of its square. The 768-environment run is also the
-"trained on various" agent that Fig. 7 and Figs. 11-12 evaluate (reused when its command is the
-same).
+evaluated, like greedy, on every target start of its square. The better of the two (final P,
+mean over seeds) is the "trained on various" agent that Figs. 11-12 (and Fig. 7) evaluate, reused
+when its command is the same.
 
     python experiments/fig09_envs_various.py                # quick preset, starts within +-3, 3 seeds
     python experiments/fig09_envs_various.py --scale paper  # the `various` preset (+-6), 10 seeds
@@ -15,6 +15,8 @@ from __future__ import annotations
 
 import sys
 import time
+
+import numpy as np
 
 import fig_common as fc
 from fig08_envs_fixed import SCALES as FIG8_SCALES
@@ -26,15 +28,18 @@ SCALES = {k: dict(v, preset="various" if k == "paper" else v["preset"]) for k, v
 
 
 def scenario(scale: str) -> list[str]:
-    return [] if scale == "paper" else ["--target-spread", str(SPREAD[scale])]
+    if scale == "paper" or SPREAD[scale] == 0:  # the various preset's own spread / the fixed scenario
+        return []
+    return ["--target-spread", str(SPREAD[scale])]
 
 
 def various_agent(work, scale: str):
-    """-> (run directory, target spread): this figure's 768-environment run at its scale's default
-    seeds and updates (trained here if it is not there yet)."""
+    """-> (run directory, target spread): the better of this figure's two learners (final argmax P,
+    mean over seeds) at its scale's default seeds and updates, trained here if not there yet."""
     sc = SCALES[scale]
-    (run,) = train_pair(work, "fig09", sc, sc["seeds"], scenario(scale), which=("large",)).values()
-    return run, SPREAD[scale]
+    runs = train_pair(work, "fig09", sc, sc["seeds"], scenario(scale))
+    final = {k: np.mean(fc.curve(r)["values"][-1]) for k, r in runs.items()}
+    return runs[max(final, key=final.get)], SPREAD[scale]
 
 
 def main(argv=None) -> int:
@@ -42,7 +47,8 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     sc = SCALES[args.scale]
     return figure(args, argv, FIGURE, sc, scenario(args.scale),
-                  f"Fig. 9 ({sc['preset']}, target start within +-{SPREAD[args.scale]})", time.time())
+                  f"Fig. 9 ({sc['preset']}, target start within +-{SPREAD[args.scale]})", time.time(),
+                  paper="with varying starts, 768 environments learn better than 10")
 
 
 if __name__ == "__main__":

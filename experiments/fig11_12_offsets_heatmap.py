@@ -5,7 +5,7 @@ algorithm, with the greedy planner and a re-planned GA beside them.
 A grid of target-start offsets (dr, dc), each within +-R cells (R >= 8) of the nominal start,
 offsets that leave the grid skipped. On every scenario of the grid, Monte Carlo detection
 probability with W target walks per plan (1100 walks: +-3 % at 95 % for any P):
-- OC-MAPPO trained on `various` (Fig. 9's 768-environment run, member 0, last checkpoint; the
+- OC-MAPPO trained on `various` (the better of Fig. 9's two runs, member 0, last checkpoint; the
   other members' means over the grid are in the JSON), argmax policy, closed loop;
 - the GA planned once for the unshifted scenario and flown unchanged (the paper's comparison; the
   plan is the re-planned GA's for offset (0, 0));

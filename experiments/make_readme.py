@@ -63,7 +63,7 @@ def page(results: Path) -> str:
            "`results/<figure>.png` and `results/<figure>.json` (configs, seeds, commands, curves, the claims "
            "below); this page is generated from the JSON by `python experiments/make_readme.py`. Training runs "
            "go to `experiments/runs/experiments/` (git-ignored) and are reused when the command is the same "
-           "(Fig. 10 reuses Fig. 6's OC-MAPPO run; Figs. 7 and 11-12 evaluate Fig. 9's 768-environment agent). "
+           "(Fig. 10 reuses Fig. 6's OC-MAPPO run; Figs. 7 and 11-12 evaluate the better of Fig. 9's two agents). "
            "Wall times were measured with other jobs sharing the 2 cores (the JSON keeps the load average).", "",
            "Other entries:", ""]
     out += [f"- `{f}`: {d}" for f, d in OTHERS]
@@ -84,9 +84,13 @@ def page(results: Path) -> str:
             out += [f"Not produced yet: `python experiments/{name}.py` (see `--help` for its budget)."]
             continue
         load = ", ".join(f"{x:.1f}" for x in d.get("load_average", []))
+        made = {k: v for k, v in d.get("runs_wall_s", {}).items() if v is not None}
+        made_s = ("; its training runs took " + ", ".join(f"{k} {v:.0f} s" for k, v in made.items())
+                  + " when they were made") if made else ""
         out += [f"![{name}](results/{name}.png)", "",
-                f"`{d['command']}` (scale `{d.get('scale')}`): {d['wall_s']:.0f} s wall on {d.get('cpu_count')} "
-                f"cores, load average {load}; numbers in [`results/{name}.json`](results/{name}.json).", ""]
+                f"`{d['command']}` (scale `{d.get('scale')}`): {d['wall_s']:.0f} s wall for this invocation on "
+                f"{d.get('cpu_count')} cores, load average {load}{made_s}; numbers in "
+                f"[`results/{name}.json`](results/{name}.json).", ""]
         for c in d.get("claims", []):
             out.append(f"- {_agree(c['agree'])}: {c['claim']}. Paper: {c['paper']}. Ours: {c['ours']}"
                        + (f" ({c['by']})." if c["by"] else "."))

@@ -1,0 +1,86 @@
+"""Every figure script of experiments/ runs end to end on the tiny `--scale smoke` budget, writes
+its PNG and its JSON (configs, seeds, command, claims), and the results page is generated from
+that JSON. The scripts share one work directory, so a training run with the same command is made
+once (the smoke scale gives them all the same shapes: four scripts use one trained run)."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import pytest
+
+EXPERIMENTS = Path(__file__).resolve().parent.parent / "experiments"
+sys.path.insert(0, str(EXPERIMENTS))
+
+# in this order: later scripts reuse the runs of earlier ones
+SCRIPTS = ["fig06_oc_vs_sparse", "fig08_envs_fixed", "fig09_envs_various", "fig07_predicted_vs_mc",
+           "fig11_12_offsets_heatmap", "fig10_d3qn_vs_mappo"]
+
+
+@pytest.fixture(scope="module")
+def dirs(tmp_path_factory):
+    root = tmp_path_factory.mktemp("experiments")
+    return root / "work", root / "results"
+
+
+def _module(name):
+    import importlib
+
+    return importlib.import_module(name)
+
+
+@pytest.mark.parametrize("name", SCRIPTS)
+def test_help(name, capsys):
+    with pytest.raises(SystemExit) as e:
+        _module(name).main(["--help"])
+    assert e.value.code == 0
+    out = capsys.readouterr().out
+    assert "--scale" in out and "default budget" in out
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(900)  # one test, so the scripts share their runs: ~3 trainings and ~8 evaluations in all
+def test_each_script_writes_its_figure_and_json(dirs):
+    work, results = dirs
+    for name in SCRIPTS:
+        assert _module(name).main(["--scale", "smoke", "--work", str(work), "--out-dir", str(results)]) == 0, name
+        png, js = results / f"{name}.png", results / f"{name}.json"
+        assert png.is_file() and png.read_bytes()[:4] == b"\x89PNG", name
+        d = json.loads(js.read_text())
+        assert d["figure"] == name and d["scale"] == "smoke" and d["command"].startswith(f"python experiments/{name}.py")
+        assert d["claims"] and all({"claim", "paper", "ours", "agree", "by"} <= set(c) for c in d["claims"]), name
+        assert any(k in d for k in ("configs", "agent_config")), name
+    # Fig. 10's MAPPO is Fig. 6's run, and Figs. 8 and 9 share theirs at this scale: trained once
+    trained = [p.parent for p in work.glob("**/command.json") if json.loads(p.read_text())[0] == "train"]
+    assert len(trained) == 3, trained  # OC (shared), sparse, D3QN
+    f11 = json.loads((results / "fig11_12_offsets_heatmap.json").read_text())
+    assert set(f11["per_scenario"]) == {"mappo", "ga_once", "greedy", "ga_replanned", "lawnmower"}
+    assert all(len(v) == len(f11["cells"]) for v in f11["per_scenario"].values())
+    i0 = [c[:2] for c in f11["cells"]].index([0, 0])
+    # at the unshifted start the GA planned once is the re-planned GA's plan: the same P up to walk noise
+    assert abs(f11["per_scenario"]["ga_once"][i0] - f11["per_scenario"]["ga_replanned"][i0]) < 0.25
+
+    import make_readme
+
+    page = tmp = results.parent / "README.md"
+    assert make_readme.main(["--results", str(results), "--out", str(tmp)]) == 0
+    text = page.read_text()
+    for name in SCRIPTS:
+        assert f"results/{name}.png" in text and f"python experiments/{name}.py" in text
+    for other in ("baselines_table.py", "learning_curves.py", "sweeps/"):
+        assert other in text
+
+
+def test_readme_lists_a_missing_figure_with_its_command(tmp_path):
+    import make_readme
+
+    text = make_readme.page(tmp_path)
+    assert "not produced yet" in text.lower() and "python experiments/fig07_predicted_vs_mc.py" in text
+
+
+def test_committed_page_is_generated_from_the_committed_json(tmp_path):
+    import make_readme
+
+    assert (EXPERIMENTS / "README.md").read_text() == make_readme.page(EXPERIMENTS / "results")
