@@ -417,7 +417,7 @@ def train_run(config: TrainConfig | None, out: str | Path, seed: int = 0, resume
             if jax.process_count() > 1:  # every process takes part in the gather; process 0 reports
                 from jax.experimental import multihost_utils
 
-                rs, best = multihost_utils.process_allgather((rs, best), tiled=True)
+                rs, best = multihost_utils.process_allgather(rs, tiled=True), sharding.to_host(best)
             if not primary:
                 return {}
             summary = report(config, algo, rs, best, out, seed, labels)

@@ -1,0 +1,43 @@
+"""A bounded soak (issue 10, item 7): train, resume-load and evaluate again and again in one
+process, and count what is left behind after each round: threads (Orbax's async savers),
+open files (checkpoint managers, metrics logs), live device arrays. Resident memory is not
+asserted: outside pytest each new trainer was measured to keep ~50 MB (JAX's tracing and
+compilation caches hold the traced functions of every trainer built; README "Long runs")."""
+
+import gc
+import threading
+
+import jax
+import psutil
+import pytest
+
+from oc_mappo_jax import experiment
+
+from test_mappo import tiny_config
+
+ROUNDS = 4
+
+
+@pytest.fixture(scope="module")
+def rounds(tmp_path_factory):
+    proc = psutil.Process()
+    config = tiny_config(num_updates=2, log_every=1, eval_envs=2, eval_walks=10)
+    seen = []
+    for i in range(ROUNDS):
+        out = tmp_path_factory.mktemp("soak") / "run"
+        experiment.train_run(config, out, seed=i, progress=False)
+        loaded = experiment.load_run(out)  # what `eval --run` and `--resume` read
+        del loaded
+        gc.collect()
+        seen.append({"threads": threading.active_count(), "fds": proc.num_fds(),
+                     "arrays": len(jax.live_arrays()), "rss_mb": proc.memory_info().rss / 2**20})
+    return seen
+
+
+@pytest.mark.slow
+def test_repeated_runs_leave_no_threads_open_files_or_device_arrays_behind(rounds):
+    first = rounds[1]  # after one round of warm-up (imports, first compiles)
+    for r in rounds[2:]:
+        assert r["threads"] <= first["threads"], rounds
+        assert r["fds"] <= first["fds"], rounds
+        assert r["arrays"] <= first["arrays"], rounds
