@@ -85,7 +85,7 @@ def test_a_run_killed_at_any_moment_resumes_to_the_uninterrupted_run(tmp_path, r
     _, err = proc.communicate(timeout=240)
     if mode != "random":  # a random moment may fall after the end (then there is nothing to resume)
         assert proc.returncode == -signal.SIGKILL, err
-    if proc.returncode == 0:
+    if mode == "random" and (proc.returncode == 0 or runs.is_complete(out)):
         pytest.skip("the random kill came after the run had finished")
     assert not runs.is_complete(out)
     if mode == "mid-metrics-write":
