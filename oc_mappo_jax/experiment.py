@@ -409,7 +409,8 @@ def train_run(config: TrainConfig | None, out: str | Path, seed: int = 0, resume
                     bar.close()
                     if primary:
                         print(f"{signal.Signals(signum).name}: stopped at update {done} of {config.num_updates}, "
-                              f"saved in {out / 'checkpoints'}; continue with: oc-mappo train --resume {out}",
+                              f"saved in {out / 'checkpoints'}; continue with: oc-mappo train --resume {out} "
+                              "(inside a sweep: rerun the sweep with --resume)",
                               file=sys.stderr, flush=True)
                     raise Interrupted(128 + signum)
             ckpt.close()
