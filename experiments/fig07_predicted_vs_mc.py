@@ -88,9 +88,18 @@ def main(argv=None) -> int:
     fig.suptitle(f"Fig. 7: {len(scen)} episodes of the various-trained agent", fontsize=10)
 
     ex, pa = modes["exact"], modes["paper"]
+    direction = "under" if pa["mean_gap"] < 0 else "over"
+    notes = (f"Why: in exact mode the map is the one target's posterior given no detection, so the predicted P is "
+             f"the trajectory's true detection probability and differs from Monte Carlo by walk noise only "
+             f"(mean |gap| {ex['mean_abs_gap']:.4f}, {100 * ex['within_2se']:.0f}% of episodes within 2 s.e.). "
+             f"The paper's Eq. 2 updates each scanned cell on its own, TPM' = TPM (1-tp) / ((1-tp) TPM + tp (1-TPM)), "
+             f"and never renormalises the map: after a scan without detection the scanned cells lose mass and "
+             f"the unscanned ones do not gain it, so the map holds less than the whole probability and every later "
+             f"scan finds less than there is: P is {direction}-predicted by {abs(pa['mean_gap']):.3f} on average "
+             f"(predicted {pa['mean_predicted']:.3f} against Monte Carlo {pa['mean_monte_carlo']:.3f}).")
     data = {
         "scale": args.scale, "agent": str(run), "agent_config": fc.config(run), "member": 0, "checkpoint": "last",
-        "episodes": len(scen), "walks": sc["walks"], "scenarios": scen, "modes": modes,
+        "episodes": len(scen), "walks": sc["walks"], "scenarios": scen, "modes": modes, "notes": notes,
         "claims": [
             fc.claim("predicted P matches Monte Carlo (Fig. 7), exact Bayes", "the two curves lie on each other",
                      f"mean gap {ex['mean_gap']:+.4f}, mean |gap| {ex['mean_abs_gap']:.4f}, "

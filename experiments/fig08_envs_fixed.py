@@ -95,10 +95,10 @@ def figure(args, argv, figure_name: str, sc: dict, scenario: list[str], title: s
                      f"{curves[big]['env_steps'][-1]:.0f} vs {curves[small]['env_steps'][-1]:.0f} env-steps)",
                      bool(final[big].mean() >= final[small].mean() - 0.01),
                      f"{final[big].mean() - final[small].mean():+.3f}"),
-            fc.claim("... and in less wall time", "768 x 1 much faster (GPU)",
+            fc.claim("... and in less wall time", "768 x 1 much faster (on a GPU)",
                      f"{wall[big]:.0f} s vs {wall[small]:.0f} s for the whole vmapped run on "
-                     f"{__import__('os').cpu_count()} CPU cores",
-                     bool(wall[big] <= wall[small]), f"{wall[small] / max(wall[big], 1e-9):.2f}x"),
+                     f"{__import__('os').cpu_count()} shared CPU cores: not the paper's hardware, not comparable",
+                     None, f"{wall[small] / max(wall[big], 1e-9):.2f}x"),
         ],
     }
     fc.write(args.out_dir, figure_name, fig, data, t0, argv)

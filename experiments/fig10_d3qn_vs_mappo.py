@@ -58,6 +58,10 @@ def main(argv=None) -> int:
     fin = {n: np.asarray(c["values"][-1]) for n, c in curves.items()}
     wall = {n: fc.summary(r)["wall_s"] for n, r in runs.items()}
     best = {n: float(np.max(c["values"])) for n, c in curves.items()}
+    # at equal wall time: MAPPO's mean P when the D3QN run ended (or MAPPO's last, if it ended first)
+    t_end = curves["d3qn"]["wall_s"][-1]
+    m_wall, m_mean = np.asarray(curves["mappo"]["wall_s"]), np.asarray(curves["mappo"]["values"]).mean(1)
+    mappo_at = float(np.interp(t_end, m_wall, m_mean, left=np.nan))
     data = {
         "scale": args.scale, "preset": sc["preset"], "seeds": list(range(seeds)), "updates": updates,
         "runs": {n: str(r) for n, r in runs.items()}, "configs": {n: fc.config(r) for n, r in runs.items()},
@@ -70,6 +74,12 @@ def main(argv=None) -> int:
                      f"({wall['mappo']:.0f} s vs {wall['d3qn']:.0f} s wall)",
                      bool(fin["mappo"].mean() > fin["d3qn"].mean() and best["mappo"] >= best["d3qn"]),
                      f"{fin['mappo'].mean() - fin['d3qn'].mean():+.3f} mean"),
+            fc.claim("... at equal wall time", "MAPPO above D3QN at every wall time",
+                     f"when the D3QN run ended ({t_end:.0f} s, compile included) MAPPO's mean P was "
+                     + ("not yet evaluated" if np.isnan(mappo_at) else f"{mappo_at:.3f}")
+                     + f" against D3QN's {fin['d3qn'].mean():.3f}; D3QN was not trained on to MAPPO's wall time",
+                     None if np.isnan(mappo_at) else bool(mappo_at > fin["d3qn"].mean()),
+                     "" if np.isnan(mappo_at) else f"{mappo_at - fin['d3qn'].mean():+.3f}"),
         ],
     }
     fc.write(args.out_dir, FIGURE, fig, data, t0, argv)

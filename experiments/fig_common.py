@@ -161,7 +161,7 @@ def write(out_dir, figure: str, fig, data: dict, t0: float, argv) -> Path:
     png = out_dir / f"{figure}.png"
     fig.savefig(png, dpi=110, bbox_inches="tight")
     runs = {k: v for k, v in data.get("runs", {}).items()}
-    data = {"figure": figure, "command": f"python experiments/{figure}.py " + " ".join(argv or sys.argv[1:]),
+    data = {"figure": figure, "command": " ".join(["python", f"experiments/{figure}.py", *(argv or sys.argv[1:])]),
             "wall_s": time.time() - t0, "load_average": os.getloadavg(), "cpu_count": os.cpu_count(),
             # what the runs took when they were made (this invocation may have reused them)
             "runs_wall_s": {k: summary(v).get("wall_s") for k, v in runs.items()}, **data}

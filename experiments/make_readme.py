@@ -65,6 +65,11 @@ def page(results: Path) -> str:
            "go to `experiments/runs/experiments/` (git-ignored) and are reused when the command is the same "
            "(Fig. 10 reuses Fig. 6's OC-MAPPO run; Figs. 7 and 11-12 evaluate the better of Fig. 9's two agents). "
            "Wall times were measured with other jobs sharing the 2 cores (the JSON keeps the load average).", "",
+           "**Read the default figures for what they are**: the default budgets run on the `quick` preset "
+           "(16x16 grid, 2 UAVs, 24 steps; Figs. 9, 7 and 11-12 with target starts within +-3 of (9, 9)) for a "
+           "few tens of updates, 3 seeds, on shared CPU cores, not the paper's 32x32 scenario and budgets "
+           "(`--scale paper`, not run here). The GA is ours (planners/ga.py: Table 3's budget, operators chosen to "
+           "give the best plan), not the paper's.", "",
            "Other entries:", ""]
     out += [f"- `{f}`: {d}" for f, d in OTHERS]
     out += ["", "## Our figures against the paper's claims", "",
@@ -76,7 +81,7 @@ def page(results: Path) -> str:
             continue
         for c in d.get("claims", []):
             out.append(f"| [{name.split('_')[0]}](#{name}) | {_cell(c['claim'])} | {_cell(c['paper'])} | "
-                       f"{_cell(c['ours'])} | {_agree(c['agree'])} | {_cell(c['by'])} | `{_cell(d['command'])}` |")
+                       f"{_cell(c['ours'])} | {_agree(c['agree'])} | {_cell(c['by'])} | `{_cell(d['command'].strip())}` |")
     for name, (title, paper) in FIGURES.items():
         out += ["", f"<a id=\"{name}\"></a>", f"## {title}", "", f"Paper: {paper}", ""]
         d = data.get(name)
@@ -88,7 +93,7 @@ def page(results: Path) -> str:
         made_s = ("; its training runs took " + ", ".join(f"{k} {v:.0f} s" for k, v in made.items())
                   + " when they were made") if made else ""
         out += [f"![{name}](results/{name}.png)", "",
-                f"`{d['command']}` (scale `{d.get('scale')}`): {d['wall_s']:.0f} s wall for this invocation on "
+                f"`{d['command'].strip()}` (scale `{d.get('scale')}`): {d['wall_s']:.0f} s wall for this invocation on "
                 f"{d.get('cpu_count')} cores, load average {load}{made_s}; numbers in "
                 f"[`results/{name}.json`](results/{name}.json).", ""]
         for c in d.get("claims", []):

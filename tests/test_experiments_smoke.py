@@ -64,8 +64,8 @@ def test_each_script_writes_its_figure_and_json(dirs):
 
     import make_readme
 
-    page = tmp = results.parent / "README.md"
-    assert make_readme.main(["--results", str(results), "--out", str(tmp)]) == 0
+    page = results.parent / "README.md"
+    assert make_readme.main(["--results", str(results), "--out", str(page)]) == 0
     text = page.read_text()
     for name in SCRIPTS:
         assert f"results/{name}.png" in text and f"python experiments/{name}.py" in text
@@ -80,7 +80,7 @@ def test_readme_lists_a_missing_figure_with_its_command(tmp_path):
     assert "not produced yet" in text.lower() and "python experiments/fig07_predicted_vs_mc.py" in text
 
 
-def test_committed_page_is_generated_from_the_committed_json(tmp_path):
+def test_committed_page_is_generated_from_the_committed_json():
     import make_readme
 
     assert (EXPERIMENTS / "README.md").read_text() == make_readme.page(EXPERIMENTS / "results")
