@@ -32,14 +32,40 @@ FIGURES = {
     "fig11_12_offsets_heatmap": ("Figs. 11-12: target start offsets, OC-MAPPO against the GA",
                                  "OC-MAPPO trained on various beats the GA by +26.97 % when the start deviates."),
 }
-OTHERS = [
-    ("baselines_table.py", "every baseline (random, lawnmower, greedy, GA, OC-MAPPO, sparse MAPPO, D3QN) on one "
-                           "preset through the same evaluation, as one table."),
-    ("learning_curves.py", "learning curves of the default trainer against `--paper-settings`, greedy as the "
-                           "yardstick (`results/learning_*`)."),
-    ("sweeps/", "hyperparameter studies with `oc-mappo sweep` (the study that chose the learning defaults, Table 1 "
-                "against the chosen settings, ent_coef x lr sensitivity); see `sweeps/README.md`."),
-]
+OTHERS = {
+    "baselines_table.py": "every baseline (random, lawnmower, greedy, GA, OC-MAPPO, sparse MAPPO, D3QN) on one "
+                          "preset through the same evaluation, as one table.",
+    "bench_gpu.sh": "the bench suite at accelerator sizes on one NVIDIA GPU (prepared, not run yet: no GPU at hand; "
+                    "docs/performance.md).",
+    "learning_curves.py": "learning curves of the default trainer against `--paper-settings`, greedy as the "
+                          "yardstick (`results/learning_*`).",
+    "sweeps/": "hyperparameter studies with `oc-mappo sweep` (the study that chose the learning defaults, Table 1 "
+               "against the chosen settings, ent_coef x lr sensitivity); see `sweeps/README.md`.",
+}
+MINE = {"fig_common.py", "make_readme.py", "README.md"}
+
+
+def _first_line(path: Path) -> str:
+    """A script's own summary: its docstring's first sentence, or a shell script's first comment."""
+    text = path.read_text()
+    if path.suffix == ".py" and text.lstrip().startswith('"""'):
+        body = text.lstrip()[3:].split('"""')[0]
+        return " ".join(body.split("\n\n")[0].split())
+    lines = [ln[1:].strip() for ln in text.splitlines()[1:] if ln.startswith("#")]
+    return lines[0] if lines else ""
+
+
+def others(root: Path = HERE) -> list[tuple[str, str]]:
+    """Every entry of experiments/ that is not a figure script, this page's machinery, results or runs:
+    the known ones with their descriptions, the rest with their own first line."""
+    out = dict(OTHERS)
+    for p in sorted(root.iterdir()):
+        name = p.name + ("/" if p.is_dir() else "")
+        if (name in out or p.name in MINE or p.name.startswith(("fig", ".", "_")) or p.name in ("results", "runs")
+                or (p.is_file() and p.suffix not in (".py", ".sh"))):
+            continue
+        out[name] = _first_line(p) if p.is_file() else ""
+    return sorted(out.items())
 
 
 def _agree(a) -> str:
@@ -71,7 +97,7 @@ def page(results: Path) -> str:
            "(`--scale paper`, not run here). The GA is ours (planners/ga.py: Table 3's budget, operators chosen to "
            "give the best plan), not the paper's.", "",
            "Other entries:", ""]
-    out += [f"- `{f}`: {d}" for f, d in OTHERS]
+    out += [f"- `{f}`: {d}" if d else f"- `{f}`" for f, d in others()]
     out += ["", "## Our figures against the paper's claims", "",
             "| figure | claim | paper | ours | agree? | by | regenerate |", "|---|---|---|---|---|---|---|"]
     for name, (title, _) in FIGURES.items():

@@ -69,8 +69,12 @@ def test_each_script_writes_its_figure_and_json(dirs):
     text = page.read_text()
     for name in SCRIPTS:
         assert f"results/{name}.png" in text and f"python experiments/{name}.py" in text
-    for other in ("baselines_table.py", "learning_curves.py", "sweeps/"):
+    for other in ("baselines_table.py", "learning_curves.py", "sweeps/", "bench_gpu.sh"):
         assert other in text
+    # every other script in experiments/ is listed too, whoever added it
+    for p in EXPERIMENTS.iterdir():
+        if p.suffix in (".py", ".sh") and not p.name.startswith(("fig", "_")) and p.name != "make_readme.py":
+            assert f"`{p.name}`" in text, p.name
 
 
 def test_readme_lists_a_missing_figure_with_its_command(tmp_path):
@@ -83,4 +87,8 @@ def test_readme_lists_a_missing_figure_with_its_command(tmp_path):
 def test_committed_page_is_generated_from_the_committed_json():
     import make_readme
 
-    assert (EXPERIMENTS / "README.md").read_text() == make_readme.page(EXPERIMENTS / "results")
+    # the figures' part (the list of other scripts follows the directory, which others may extend)
+    cut = "## Our figures against the paper's claims"
+    committed = (EXPERIMENTS / "README.md").read_text()
+    assert cut in committed
+    assert committed.split(cut)[1] == make_readme.page(EXPERIMENTS / "results").split(cut)[1]
