@@ -24,12 +24,9 @@ import numpy as np
 
 import _common
 from oc_mappo_jax import runs
-from oc_mappo_jax.agents.config import HPARAM_FIELDS, TrainConfig
+from oc_mappo_jax.agents.config import HPARAM_FIELDS, TrainConfig, default_config
 from oc_mappo_jax.experiment import train_run
 from oc_mappo_jax.plotting import _pyplot
-
-NAMES = ("Table 1", "chosen")
-
 
 def _stats(values) -> dict:
     v = np.asarray(values, np.float64)
@@ -47,12 +44,22 @@ def main(argv=None) -> int:
     ap.add_argument("--out", default="runs/sweeps/table1_vs_chosen", help="run directory (default: %(default)s)")
     ap.add_argument("--results", default=str(_common.HERE / "table1_vs_chosen"),
                     help="where results.md, results.json, curves.png go (default: %(default)s)")
+    ap.add_argument("--baseline", choices=("table1", "defaults"), default="table1",
+                    help="compare the chosen settings with Table 1's or with TrainConfig's defaults (default: %(default)s)")
+    ap.add_argument("--preset", default=None,
+                    help="train the chosen settings on this preset's scenario and sizes instead of the file's "
+                         "(to check a setting chosen on one preset on another)")
     ap.add_argument("--resume", action="store_true", help="continue a killed run in --out")
     args = ap.parse_args(argv)
     chosen_file = runs.read_json(args.chosen)
-    chosen = dataclasses.replace(TrainConfig.from_dict(chosen_file["train"]), num_updates=args.num_updates,
-                                 num_seeds=args.seeds)
-    settings = [dict(_common.TABLE1), {f: getattr(chosen, f) for f in HPARAM_FIELDS}]
+    chosen = TrainConfig.from_dict(chosen_file["train"])
+    if args.preset:
+        chosen = default_config(args.preset, **{f: getattr(chosen, f) for f in HPARAM_FIELDS})
+    chosen = dataclasses.replace(chosen, num_updates=args.num_updates, num_seeds=args.seeds)
+    baseline = dict(_common.TABLE1) if args.baseline == "table1" else {f: getattr(TrainConfig(), f)
+                                                                       for f in HPARAM_FIELDS}
+    names = ("Table 1" if args.baseline == "table1" else "defaults", "chosen")
+    settings = [baseline, {f: getattr(chosen, f) for f in HPARAM_FIELDS}]
     if args.resume:
         summary = train_run(None, args.out, resume=True)
     else:
@@ -61,7 +68,7 @@ def main(argv=None) -> int:
     rows, s_n = [], args.seeds
     plt = _pyplot()
     fig, ax = plt.subplots(figsize=(7, 4.2), constrained_layout=True)
-    for k, (name, hp) in enumerate(zip(NAMES, settings)):
+    for k, (name, hp) in enumerate(zip(names, settings)):
         per = summary["per_seed"][k * s_n:(k + 1) * s_n]
         rows.append({"setting": name, "hparams": hp,
                      "predicted": _stats([p["detection_prob_predicted"] for p in per]),
@@ -76,7 +83,7 @@ def main(argv=None) -> int:
         ax.fill_between(x, m - se, m + se, alpha=0.25)
     ax.set_xlabel("update")
     ax.set_ylabel("evaluated argmax P (mean +- stderr over seeds)")
-    ax.set_title(f"Table 1 vs chosen settings, {chosen.preset} preset, {s_n} seeds")
+    ax.set_title(f"{names[0]} vs chosen settings, {chosen.preset} preset, {s_n} seeds")
     ax.legend()
     results = Path(args.results)
     results.mkdir(parents=True, exist_ok=True)
@@ -84,7 +91,7 @@ def main(argv=None) -> int:
     plt.close(fig)
     diff = rows[1]["predicted"]["mean"] - rows[0]["predicted"]["mean"]
     diff_se = float(np.hypot(rows[0]["predicted"]["stderr"], rows[1]["predicted"]["stderr"]))
-    lines = [f"# Table 1 vs chosen settings ({chosen.preset} preset, {args.num_updates} updates, {s_n} seeds each, "
+    lines = [f"# {names[0]} vs chosen settings ({chosen.preset} preset, {args.num_updates} updates, {s_n} seeds each, "
              "one vmapped run)", "",
              "| setting | predicted P (last) | Monte Carlo P | predicted P (best checkpoint) | "
              + " | ".join(HPARAM_FIELDS) + " |", "|---" * (4 + len(HPARAM_FIELDS)) + "|"]
@@ -92,9 +99,10 @@ def main(argv=None) -> int:
         lines.append(f"| {r['setting']} | " + " | ".join(
             f"{r[k]['mean']:.4f} +- {r[k]['stderr']:.4f}" for k in ("predicted", "monte_carlo", "best_predicted"))
             + " | " + " | ".join(f"{r['hparams'][f]:.4g}" for f in HPARAM_FIELDS) + " |")
-    lines += ["", f"chosen - Table 1: {diff:+.4f} +- {diff_se:.4f} (stderr; the same seed keys for both settings)",
+    lines += ["", f"chosen - {names[0]}: {diff:+.4f} +- {diff_se:.4f} (stderr; the same seed keys for both settings)",
               "", f"command: python experiments/sweeps/table1_vs_chosen.py --chosen {args.chosen} "
-              f"--num-updates {args.num_updates} --seeds {s_n} --seed {args.seed}; wall {summary['wall_s']:.0f} s"]
+              f"--num-updates {args.num_updates} --seeds {s_n} --seed {args.seed} --baseline {args.baseline}"
+              + (f" --preset {args.preset}" if args.preset else "") + f"; wall {summary['wall_s']:.0f} s"]
     (results / "results.md").write_text("\n".join(lines) + "\n")
     (results / "results.json").write_text(json.dumps({"rows": rows, "difference": diff, "difference_stderr": diff_se,
                                                       "wall_s": summary["wall_s"]}, indent=2) + "\n")
