@@ -132,8 +132,8 @@ def main(argv=None) -> int:
     plot(table, p_greedy, f"{args.preset}: one learning aid off at a time, {args.seeds} seeds", png)
     result = {"preset": args.preset, "seeds": args.seeds, "seed": 0, "greedy": p_greedy, "variants": VARIANTS,
               "batched_settings": BATCHED, "table": table, "load_average": os.getloadavg(),
-              "configs": {name: runs.read_json(p / "config.json") for name, p in
-                          ((d.name, d) for d in sorted(work.iterdir()) if (d / "config.json").is_file())},
+              "configs": {d.name: runs.read_json(d / "config.json") for d in sorted(work.iterdir())
+                          if (d / "config.json").is_file()},
               "command": "python experiments/ablation_learning_aids.py " + " ".join(argv or sys.argv[1:]),
               "wall_s": time.time() - t0}
     runs.write_json(out_dir / f"ablation_{args.preset}.json", result)

@@ -431,8 +431,7 @@ def run_sweep(base: TrainConfig, out: str | os.PathLike, *, trials: int, batch: 
         if bad:
             raise ValueError(f"--sampler grid: every searched parameter must be categorical; {bad} are ranges")
     config = dataclasses.replace(base, **sp.fixed) if sp.fixed else base
-    if enqueue_base:
-        _base_point(config, sp)  # an out-of-range base fails before anything is written
+    base_point = _base_point(config, sp) if enqueue_base else None  # out of range: fails before any write
     spec = sweep_spec(base, seed, space_raw, study_name, sampler, enqueue_base)
     meta_path = out / "sweep.json"
     if resume:
@@ -470,8 +469,8 @@ def run_sweep(base: TrainConfig, out: str | os.PathLike, *, trials: int, batch: 
                                         sampler=_make_sampler(optuna, sampler, sp, seed, batch, trials))
         except optuna.exceptions.DuplicatedStudyError:
             study = optuna.load_study(storage=store, study_name=study_name, sampler=fresh)
-        if enqueue_base and not study.get_trials(deepcopy=False):
-            study.enqueue_trial(_base_point(config, sp), skip_if_exists=True)
+        if base_point is not None and not study.get_trials(deepcopy=False):
+            study.enqueue_trial(base_point, skip_if_exists=True)
     if study.direction != optuna.study.StudyDirection.MAXIMIZE:
         raise ValueError(f"--study-name {study_name}: that study exists in the storage and is not a sweep's")
     stored_spec = study.user_attrs.get("sweep")
