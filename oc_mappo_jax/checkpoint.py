@@ -5,7 +5,9 @@ Saves are asynchronous (training continues while the previous block is written);
 for them, so nothing is lost on a normal exit, and Orbax writes each step to a temporary directory
 renamed on completion, so a crash mid-save leaves the previous checkpoint intact: only committed
 steps are listed, and a step that cannot be read back whole (corrupt, truncated, another config's)
-is a one-line ValueError naming it, never a partly restored state.
+is a one-line ValueError naming it, never a partly restored state. A byte changed inside a data
+file can read back without any error from Orbax or TensorStore, so each save also stores a digest
+of every leaf's bits in its metadata, and a restore whose digest differs is refused the same way.
 
 With several processes (jax.distributed) every process calls save and restore on the same
 directory (a file system they share); Orbax writes each process's shards and process 0 the
@@ -19,7 +21,35 @@ import logging
 from pathlib import Path
 
 import jax
+import jax.numpy as jnp
+import numpy as np
 import orbax.checkpoint as ocp
+
+
+def _leaf_digest(x: jax.Array) -> jax.Array:
+    """uint32 digest of an array's bits: sum of its 32-bit words times odd weights, mod 2^32, so
+    any single changed bit changes it, and a random change keeps it with odds 2^-32."""
+    if jax.dtypes.issubdtype(x.dtype, jax.dtypes.prng_key):
+        x = jax.random.key_data(x)
+    size = x.dtype.itemsize
+    if x.dtype == jnp.bool_:
+        words = x.astype(jnp.uint32)
+    elif size == 4:
+        words = jax.lax.bitcast_convert_type(x, jnp.uint32)
+    elif size == 8:
+        words = jax.lax.bitcast_convert_type(x, jnp.uint32)  # [..., 2]
+    else:
+        words = jax.lax.bitcast_convert_type(x, {1: jnp.uint8, 2: jnp.uint16}[size]).astype(jnp.uint32)
+    words = words.ravel()
+    weights = (jnp.arange(words.size, dtype=jnp.uint32) * jnp.uint32(2654435761)) | jnp.uint32(1)
+    return jnp.sum(words * weights, dtype=jnp.uint32)
+
+
+@jax.jit
+def digest(tree) -> jax.Array:
+    """[leaves] uint32: a digest of each leaf of `tree` (see _leaf_digest)."""
+    leaves = jax.tree.leaves(tree)
+    return jnp.stack([_leaf_digest(x) for x in leaves]) if leaves else jnp.zeros(0, jnp.uint32)
 
 
 class Checkpoints:
@@ -32,6 +62,7 @@ class Checkpoints:
         )
 
     def save(self, step: int, state, meta: dict) -> None:
+        meta = {**meta, "digest": np.asarray(jax.device_get(digest(state))).tolist()}
         self.manager.save(
             step, args=ocp.args.Composite(state=ocp.args.StandardSave(state), meta=ocp.args.JsonSave(meta))
         )
@@ -64,6 +95,10 @@ class Checkpoints:
         meta = out["meta"]
         if not isinstance(meta, dict) or meta.get("update") != step:
             raise ValueError(f"checkpoint {self.directory} (step {step}): its metadata {meta!r} is not this step's")
+        saved = meta.pop("digest", None)  # absent in checkpoints written before digests
+        if saved is not None and np.asarray(jax.device_get(digest(out["state"]))).tolist() != saved:
+            raise ValueError(f"checkpoint {self.directory} (step {step}) cannot be read back (corrupt: its "
+                             "content differs from what was saved)")
         return out["state"], meta
 
     def close(self) -> None:

@@ -44,6 +44,8 @@ def test_train_config_from_any_dict_is_a_config_or_a_one_line_error(data):
     d = tiny_config().to_dict()
     fields = sorted(d) + sorted(d["env"])
     for name in data.draw(st.lists(st.sampled_from(fields), min_size=1, max_size=3, unique=True)):
+        if name not in d and not isinstance(d["env"], dict):
+            continue  # "env" itself was drawn first and is junk now
         (d if name in d else d["env"])[name] = data.draw(junk)
     if data.draw(st.booleans()):
         d[data.draw(st.text(min_size=1, max_size=6))] = data.draw(junk)
