@@ -31,7 +31,9 @@ the run directory, and every process saves its part of the Orbax checkpoint.
 
 from __future__ import annotations
 
+import collections
 import dataclasses
+import json
 import os
 import signal
 import sys
@@ -123,23 +125,64 @@ def over_members(how: str, fn: Callable) -> Callable:
     return lambda states: jax.lax.map(fn, states)
 
 
-def _initial(algo: Algorithm, keys, hp, mesh=None):
+def _initial(algo: Algorithm, keys, hp, mesh=None, made=None):
     """The checkpointed tree: the runner states and, per member, the best evaluated policy so far.
     With a mesh, the runner states and policies are created in place on it (split per
-    sharding.state_shardings) -> ((rs, best), their shardings)."""
+    sharding.state_shardings) -> ((rs, best), their shardings). made: a dict to keep that compiled
+    creation in, for the next run of the same programs (see _programs)."""
     m = keys.shape[0]
     host = {"eval": np.full(m, -np.inf, np.float32), "update": np.zeros(m, np.int32)}
     if mesh is None:
         rs = algo.init_seeds(keys, hp)
         return rs, {"params": algo.policy_params(rs), **host}
+    made = {} if made is None else made
+    if (m, hp is None) not in made:
+        def make(keys, hp):
+            rs = algo.init_seeds(keys, hp)
+            return rs, algo.policy_params(rs)
 
-    def make(keys, hp):
-        rs = algo.init_seeds(keys, hp)
-        return rs, algo.policy_params(rs)
-
-    shard = sharding.state_shardings(mesh, jax.eval_shape(make, keys, hp), algo.per_env)
-    rs, params = jax.jit(make, out_shardings=shard)(keys, hp)
+        shard = sharding.state_shardings(mesh, jax.eval_shape(make, keys, hp), algo.per_env)
+        made[m, hp is None] = jax.jit(make, out_shardings=shard), shard
+    fn, shard = made[m, hp is None]
+    rs, params = fn(keys, hp)
     return (rs, {"params": params, **host}), shard[0]
+
+
+class _Programs(NamedTuple):
+    """What train_run compiles for one config, kept for the next run of the same config in this
+    process (a sweep's batches, a figure script's runs, a resume, the tests): tracing and compiling
+    it again costs seconds each time, and the traced functions of every run would stay in JAX's
+    caches. Keyed on the config, the algorithm's extra settings, the device count and the
+    build_algorithm function itself (a test that swaps it gets programs of its own)."""
+
+    algo: Algorithm
+    quick_eval: Callable
+    mesh: object
+    made: dict  # (members, no hparams) -> (jitted creation of the initial state, its shardings)
+    blocks: dict  # (n updates, members, no hparams) -> compiled block
+
+
+# fields the programs do not depend on (the loop reads them; num_updates only shapes the schedule)
+_NOT_COMPILED = ("log_every", "eval_envs", "eval_walks", "num_seeds")
+_PROGRAMS: collections.OrderedDict = collections.OrderedDict()
+_KEEP_PROGRAMS = 4
+
+
+def _programs(config: TrainConfig, extra: dict | None, n_dev: int) -> _Programs:
+    """The programs of `config` (built and kept on first use, the 4 most recent configs kept)."""
+    fields = config.to_dict()
+    for f in _NOT_COMPILED + (() if config.anneal_lr else ("num_updates",)):
+        fields.pop(f)
+    key = (build_algorithm, json.dumps(fields, sort_keys=True), json.dumps(extra or {}, sort_keys=True), n_dev)
+    if key in _PROGRAMS:
+        _PROGRAMS.move_to_end(key)
+        return _PROGRAMS[key]
+    algo = build_algorithm(config, extra)
+    quick_eval = make_quick_eval(algo.logits_fn, default_scenarios(config.env, config.target_spread))
+    _PROGRAMS[key] = _Programs(algo, quick_eval, sharding.make_mesh(n_dev), {}, {})
+    while len(_PROGRAMS) > _KEEP_PROGRAMS:
+        _PROGRAMS.popitem(last=False)
+    return _PROGRAMS[key]
 
 
 def load_run(run_dir: str | Path):
@@ -309,6 +352,8 @@ def train_run(config: TrainConfig | None, out: str | Path, seed: int = 0, resume
         raise ValueError(f"on_nonfinite: {on_nonfinite!r}; choose stop or warn")
     algo = build_algorithm(config, extra)
     n_dev = sharding.resolve_devices(devices, config.num_envs, algo.per_env)
+    programs = _programs(config, algo.extra, n_dev)  # algo.extra: its own settings, not all of config.json
+    algo = programs.algo
     if not resume and primary:  # every check passed: only now is there a directory
         runs.prepare_out_dir(out)
     keys, hp, labels = members(config, seed, hparams)
@@ -319,10 +364,8 @@ def train_run(config: TrainConfig | None, out: str | Path, seed: int = 0, resume
                                               **({"hparams": hparams} if hparams else {})})
     _sync("config written")
     # the best policy is kept by its argmax P on the final report's scenarios (default_scenarios)
-    quick_eval = make_quick_eval(algo.logits_fn, default_scenarios(config.env, config.target_spread))
-    mesh = sharding.make_mesh(n_dev)
-    (rs, best), state_sh = _initial(algo, keys, hp, mesh)
-    blocks: dict[int, object] = {}
+    quick_eval, mesh = programs.quick_eval, programs.mesh
+    (rs, best), state_sh = _initial(algo, keys, hp, mesh, programs.made)
     compile_s = 0.0
 
     def checked_update(r):
@@ -333,14 +376,15 @@ def train_run(config: TrainConfig | None, out: str | Path, seed: int = 0, resume
         """The compiled block of n updates (compiled ahead of time, so compile time is apart):
         -> (state, (metrics, finite flags)), both [M, n] per leaf."""
         nonlocal compile_s
-        if n not in blocks:
+        key = (n, m_count, hp is None)
+        if key not in programs.blocks:
             t = time.perf_counter()
             fn = jax.jit(over_members(config.member_batching,
                                       lambda r: jax.lax.scan(lambda r, _: checked_update(r), r, None, length=n)),
                          in_shardings=(state_sh,), out_shardings=(state_sh, sharding.replicated(mesh)))
-            blocks[n] = fn.lower(rs).compile()
+            programs.blocks[key] = fn.lower(rs).compile()
             compile_s += time.perf_counter() - t
-        return blocks[n]
+        return programs.blocks[key]
 
     ckpt = Checkpoints(out / "checkpoints")
     log = runs.MetricsLog(out / "metrics.jsonl") if primary else None

@@ -62,9 +62,10 @@ def test_trainer_init_seeds_at_default_width_equal_single_inits():
     config = TrainConfig(**WIDE)
     trainer = make_trainer(config)
     keys = jax.random.split(jax.random.PRNGKey(1), 3)
-    batched = trainer.init_seeds(keys)
+    batched = jax.jit(trainer.init_seeds)(keys)
+    init = jax.jit(trainer.init)
     for i, k in enumerate(keys):
-        single = trainer.init(k)
+        single = init(k)
         for a, b in zip(jax.tree.leaves(single.critic_params), jax.tree.leaves(batched.critic_params)):
             np.testing.assert_allclose(np.asarray(a), np.asarray(b[i]), rtol=1e-6, atol=1e-6)
     actor, _ = networks(config)

@@ -18,17 +18,26 @@ from test_mappo import tiny_config
 ROUNDS = 4
 
 
+def _let_finishing_threads_end(before: set, wait_s: float = 10.0) -> None:
+    """Give threads started since `before` (an async save finishing, the test runner's own timer
+    threads) up to wait_s to end: a thread still alive after that is one left behind."""
+    for t in set(threading.enumerate()) - before:
+        t.join(timeout=wait_s)
+
+
 @pytest.fixture(scope="module")
 def rounds(tmp_path_factory):
     proc = psutil.Process()
     config = tiny_config(num_updates=2, log_every=1, eval_envs=2, eval_walks=10)
     seen = []
+    before = set(threading.enumerate())
     for i in range(ROUNDS):
         out = tmp_path_factory.mktemp("soak") / "run"
         experiment.train_run(config, out, seed=i, progress=False)
         loaded = experiment.load_run(out)  # what `eval --run` and `--resume` read
         del loaded
         gc.collect()
+        _let_finishing_threads_end(before)
         seen.append({"threads": threading.active_count(), "fds": proc.num_fds(),
                      "arrays": len(jax.live_arrays()), "rss_mb": proc.memory_info().rss / 2**20})
     return seen
