@@ -133,7 +133,7 @@ def _initial(algo: Algorithm, keys, hp, mesh=None, made=None):
     m = keys.shape[0]
     host = {"eval": np.full(m, -np.inf, np.float32), "update": np.zeros(m, np.int32)}
     if mesh is None:
-        rs = algo.init_seeds(keys, hp)
+        rs = jax.jit(algo.init_seeds)(keys, hp)
         return rs, {"params": algo.policy_params(rs), **host}
     made = {} if made is None else made
     if (m, hp is None) not in made:
@@ -194,10 +194,15 @@ def load_run(run_dir: str | Path):
     saved = runs.read_json(run_dir / "config.json")
     config = TrainConfig.from_dict(saved["train"])
     algo = build_algorithm(config, saved)
+    algo = _programs(config, algo.extra, 1).algo  # the same logits_fn, so evaluations compiled before are found
     keys, hp, labels = members(config, saved["seed"], saved.get("hparams"))
+    m = keys.shape[0]
+    rs_like = jax.eval_shape(algo.init_seeds, keys, hp)  # shapes only: restoring needs no initial values
+    like = (rs_like, {"params": algo.policy_params(rs_like), "eval": np.zeros(m, np.float32),
+                      "update": np.zeros(m, np.int32)})
     ckpt = Checkpoints(run_dir / "checkpoints")
     try:
-        state, meta = ckpt.restore(_initial(algo, keys, hp))
+        state, meta = ckpt.restore(like)
     finally:
         ckpt.close()
     return config, algo, state, {**meta, "seed": saved["seed"], "labels": labels}

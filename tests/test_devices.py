@@ -62,7 +62,7 @@ def test_devices_beyond_the_machine_are_a_one_line_error(tmp_path, capsys):
 
 @pytest.mark.slow
 def test_two_devices_train_what_one_device_trains(tmp_path):
-    env = {**os.environ, "XLA_FLAGS": "--xla_force_host_platform_device_count=2"}
+    env = {**os.environ, "XLA_FLAGS": os.environ.get("XLA_FLAGS", "") + " --xla_force_host_platform_device_count=2"}
     proc = subprocess.run([sys.executable, "-c", CHILD, str(HERE), str(tmp_path)], env=env, capture_output=True,
                           text=True, timeout=280)
     assert proc.returncode == 0, proc.stderr[-3000:]

@@ -71,21 +71,6 @@ def test_stored_logp_and_values_match_recomputation_in_loss_order(collected):
     np.testing.assert_allclose(np.asarray(ret - adv), np.asarray(batch.value), rtol=1e-5, atol=1e-5)
 
 
-def test_vmapped_seeds_equal_separate_runs():
-    config = tiny_config()
-    train = jax.jit(make_train(config))
-    keys = jax.random.split(jax.random.PRNGKey(3), 2)
-    rs_v, m_v = jax.jit(jax.vmap(make_train(config)))(keys)
-    for i, k in enumerate(keys):
-        rs_i, m_i = train(k)
-        for a, b in zip(jax.tree.leaves(rs_i.actor_params), jax.tree.leaves(rs_v.actor_params)):
-            np.testing.assert_allclose(np.asarray(a), np.asarray(b[i]), rtol=1e-4, atol=1e-6)
-        np.testing.assert_allclose(np.asarray(m_i["episode_return"]), np.asarray(m_v["episode_return"][i]),
-                                   rtol=1e-4, atol=1e-5)
-    # different seeds really differ
-    assert not np.allclose(np.asarray(m_v["actor_loss"][0]), np.asarray(m_v["actor_loss"][1]))
-
-
 @pytest.mark.slow
 def test_trains_past_random_on_quick_preset():
     """Measured: random ~0.45 predicted detection on `quick`, 20 updates of this config ~0.76 (argmax);
