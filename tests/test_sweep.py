@@ -353,3 +353,22 @@ def test_yaml_space_and_journal_storage(tmp_path):
     assert (t.number, u.number) == (0, 1)
     assert [tr.number for tr in optuna.load_study(storage=sweep.open_storage(url, tmp_path),
                                                    study_name="s").get_trials()] == [0, 1]
+
+
+@pytest.mark.parametrize("command", ["sweep", "train"])
+def test_ctrl_c_between_training_blocks_is_one_line_with_the_resume_command(tmp_path, monkeypatch, capsys, command):
+    """Inside a training block SIGINT stops at the block's end (test_reliability); anywhere else (a
+    sweep between batches: Optuna, plots; a run's final report) it used to print a traceback."""
+    from oc_mappo_jax import experiment
+
+    def interrupted(*a, **k):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(sweep, "run_sweep", interrupted)
+    monkeypatch.setattr(experiment, "train_run", interrupted)
+    out = tmp_path / "x"
+    argv = {"sweep": ["sweep", "--preset", "quick", "--trials", "2", "--out", str(out), "--no-progress"],
+            "train": ["train", "--preset", "quick", "--out", str(out), "--no-progress"]}[command]
+    assert main(argv) == 130
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and "interrupted" in err and "--resume" in err and str(out) in err, err

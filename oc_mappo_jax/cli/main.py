@@ -41,7 +41,19 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError as e:
         print(f"oc-mappo {args.command}: error: {e}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:  # Ctrl-C outside a training block (those stop at the block's end themselves)
+        print(f"\noc-mappo {args.command}: interrupted{_resume_hint(args)}", file=sys.stderr)
+        return 130
     return int(rc or 0)
+
+
+def _resume_hint(args) -> str:
+    """How to continue what was interrupted, for the commands that can."""
+    if args.command == "sweep":
+        return f"; continue it by running the same command with --resume (--out {args.out})"
+    if args.command == "train" and (getattr(args, "resume", None) or getattr(args, "out", None)):
+        return f"; continue it with: oc-mappo train --resume {args.resume or args.out}"
+    return ""
 
 
 if __name__ == "__main__":
