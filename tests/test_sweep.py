@@ -90,8 +90,8 @@ def test_killed_sweep_resumes_fails_diverged_trials_and_its_best_reruns(tmp_path
         return real_tell(self, trial, *a, **kw)
 
     monkeypatch.setattr(optuna.study.Study, "tell", tell_then_die)
-    with pytest.raises(KeyboardInterrupt):
-        main([*argv, "--resume"])
+    assert main([*argv, "--resume"]) == 130  # a Ctrl-C: one line naming --resume, exit 130
+    assert "--resume" in capsys.readouterr().err
     monkeypatch.setattr(optuna.study.Study, "tell", real_tell)
     assert {t.number: t.state.name for t in _study(out).get_trials()}[3] == "RUNNING"
     assert main([*argv, "--resume"]) == 0  # tells trial 3 from the finished batch, trains nothing
