@@ -34,9 +34,11 @@ def orthogonal(scale: float = np.sqrt(2)):
     Flax's initializer draws a QR decomposition. Vmapped (seeds, sweep settings), that becomes a
     batched LAPACK call, and jaxlib's CPU kernel for it (`lapack_sorgqr_ffi` -> `ParallelBatchMap`)
     splits the batch over the same thread pool that runs XLA's thunks, then blocks waiting: two such
-    calls in flight on a 2-thread pool wait for each other forever (seen with jaxlib 0.10.2 at
-    width >= 64). So a batch of draws is done one after another with `lax.map`, each an unbatched
-    QR: the same numbers as unbatched calls, at a cost paid once per run.
+    calls in flight on a 2-thread pool wait for each other forever. Bisected: jaxlib 0.10.0 to
+    0.10.2 hang, 0.9.2 and older do not; with batch 2 on 2 threads it needs width >= 54, where
+    jaxlib's chunking rule first splits the batch. So a batch of draws is done one after another
+    with `lax.map`, each an unbatched QR: the same numbers as unbatched calls, at a cost paid once
+    per run.
     """
     base = nn.initializers.orthogonal(scale)
 
