@@ -178,6 +178,57 @@ def test_a_damaged_checkpoint_is_restored_whole_or_refused_in_one_line(tmp_path_
     assert all(same), f"{how} {victim.relative_to(run)} restored a different state without an error"
 
 
+def test_the_digest_sees_any_single_bit_of_any_leaf():
+    import jax
+    import jax.numpy as jnp
+
+    from oc_mappo_jax.checkpoint import digest
+
+    tree = {"w": jnp.linspace(-1.0, 1.0, 40, dtype=jnp.float32).reshape(5, 8), "n": jnp.arange(7, dtype=jnp.int32),
+            "mask": jnp.array([True, False, True]), "key": jax.random.key(3), "small": jnp.ones(4, jnp.int8)}
+    base = np.asarray(digest(tree))
+    assert base.shape == (len(jax.tree.leaves(tree)),) and base.dtype == np.uint32
+    rng = np.random.default_rng(0)
+    for name in ("w", "n", "small"):
+        x = np.asarray(tree[name]).copy()
+        flat = x.view(np.uint8).reshape(-1)
+        for _ in range(20):
+            i, bit = rng.integers(flat.size), rng.integers(8)
+            flipped = flat.copy()
+            flipped[i] ^= np.uint8(1 << bit)
+            changed = {**tree, name: jnp.asarray(flipped.view(x.dtype).reshape(x.shape))}
+            assert not np.array_equal(np.asarray(digest(changed)), base), (name, i, bit)
+    assert not np.array_equal(np.asarray(digest({**tree, "mask": jnp.array([True, True, True])})), base)
+    assert not np.array_equal(np.asarray(digest({**tree, "key": jax.random.key(4)})), base)
+
+
+def test_a_checkpoint_whose_content_is_not_what_was_saved_is_refused(tmp_path, stopped_run):
+    """What a data byte changed inside TensorStore's compressed chunks can do (read back without an
+    error, as different values): the content's digest no longer matches the saved one."""
+    import json
+
+    pristine, state = stopped_run
+    run = tmp_path / "run"
+    shutil.copytree(pristine, run)
+    meta = next((run / "checkpoints").glob("*/meta/metadata"))
+    d = json.loads(meta.read_text())
+    d["digest"][0] = (d["digest"][0] + 1) % 2**32
+    meta.write_text(json.dumps(d))
+    ckpt = Checkpoints(run / "checkpoints")
+    try:
+        with pytest.raises(ValueError) as e:
+            ckpt.restore(state)
+    finally:
+        ckpt.close()
+    assert one_line_error(e.value).startswith(f"checkpoint {run / 'checkpoints'}") and "content differs" in str(e.value)
+    ckpt = Checkpoints(pristine / "checkpoints")
+    try:
+        got, _ = ckpt.restore(state)  # the untouched copy restores
+    finally:
+        ckpt.close()
+    assert all(np.array_equal(np.asarray(a), np.asarray(b)) for a, b in zip(_leaves(got), _leaves(state)))
+
+
 def _leaves(tree):
     import jax
 
