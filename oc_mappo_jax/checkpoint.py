@@ -34,10 +34,8 @@ def _leaf_digest(x: jax.Array) -> jax.Array:
     size = x.dtype.itemsize
     if x.dtype == jnp.bool_:
         words = x.astype(jnp.uint32)
-    elif size == 4:
-        words = jax.lax.bitcast_convert_type(x, jnp.uint32)
-    elif size == 8:
-        words = jax.lax.bitcast_convert_type(x, jnp.uint32)  # [..., 2]
+    elif size in (4, 8):
+        words = jax.lax.bitcast_convert_type(x, jnp.uint32)  # 8 bytes: [..., 2]
     else:
         words = jax.lax.bitcast_convert_type(x, {1: jnp.uint8, 2: jnp.uint16}[size]).astype(jnp.uint32)
     words = words.ravel()

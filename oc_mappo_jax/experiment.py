@@ -125,16 +125,13 @@ def over_members(how: str, fn: Callable) -> Callable:
     return lambda states: jax.lax.map(fn, states)
 
 
-def _initial(algo: Algorithm, keys, hp, mesh=None, made=None):
-    """The checkpointed tree: the runner states and, per member, the best evaluated policy so far.
-    With a mesh, the runner states and policies are created in place on it (split per
-    sharding.state_shardings) -> ((rs, best), their shardings). made: a dict to keep that compiled
-    creation in, for the next run of the same programs (see _programs)."""
+def _initial(algo: Algorithm, keys, hp, mesh, made=None):
+    """The checkpointed tree: the runner states and, per member, the best evaluated policy so far,
+    created in place on the mesh (split per sharding.state_shardings) -> ((rs, best), their
+    shardings). made: a dict to keep that compiled creation in, for the next run of the same
+    programs (see _programs)."""
     m = keys.shape[0]
     host = {"eval": np.full(m, -np.inf, np.float32), "update": np.zeros(m, np.int32)}
-    if mesh is None:
-        rs = jax.jit(algo.init_seeds)(keys, hp)
-        return rs, {"params": algo.policy_params(rs), **host}
     made = {} if made is None else made
     if (m, hp is None) not in made:
         def make(keys, hp):
@@ -168,16 +165,16 @@ _PROGRAMS: collections.OrderedDict = collections.OrderedDict()
 _KEEP_PROGRAMS = 4
 
 
-def _programs(config: TrainConfig, extra: dict | None, n_dev: int) -> _Programs:
-    """The programs of `config` (built and kept on first use, the 4 most recent configs kept)."""
+def _programs(config: TrainConfig, algo: Algorithm, n_dev: int) -> _Programs:
+    """The programs of `config`, whose algorithm `algo` was just built from it: the kept ones if a
+    run of the same config made them, else built around `algo` and kept (the 4 latest configs)."""
     fields = config.to_dict()
     for f in _NOT_COMPILED + (() if config.anneal_lr else ("num_updates",)):
         fields.pop(f)
-    key = (build_algorithm, json.dumps(fields, sort_keys=True), json.dumps(extra or {}, sort_keys=True), n_dev)
+    key = (build_algorithm, json.dumps(fields, sort_keys=True), json.dumps(algo.extra, sort_keys=True), n_dev)
     if key in _PROGRAMS:
         _PROGRAMS.move_to_end(key)
         return _PROGRAMS[key]
-    algo = build_algorithm(config, extra)
     quick_eval = make_quick_eval(algo.logits_fn, default_scenarios(config.env, config.target_spread))
     _PROGRAMS[key] = _Programs(algo, quick_eval, sharding.make_mesh(n_dev), {}, {})
     while len(_PROGRAMS) > _KEEP_PROGRAMS:
@@ -193,8 +190,8 @@ def load_run(run_dir: str | Path):
         raise ValueError(f"--run {run_dir}: no config.json; not a training run directory")
     saved = runs.read_json(run_dir / "config.json")
     config = TrainConfig.from_dict(saved["train"])
-    algo = build_algorithm(config, saved)
-    algo = _programs(config, algo.extra, 1).algo  # the same logits_fn, so evaluations compiled before are found
+    # the kept programs' algorithm: the same logits_fn, so evaluations compiled before are found
+    algo = _programs(config, build_algorithm(config, saved), 1).algo
     keys, hp, labels = members(config, saved["seed"], saved.get("hparams"))
     m = keys.shape[0]
     rs_like = jax.eval_shape(algo.init_seeds, keys, hp)  # shapes only: restoring needs no initial values
@@ -357,7 +354,7 @@ def train_run(config: TrainConfig | None, out: str | Path, seed: int = 0, resume
         raise ValueError(f"on_nonfinite: {on_nonfinite!r}; choose stop or warn")
     algo = build_algorithm(config, extra)
     n_dev = sharding.resolve_devices(devices, config.num_envs, algo.per_env)
-    programs = _programs(config, algo.extra, n_dev)  # algo.extra: its own settings, not all of config.json
+    programs = _programs(config, algo, n_dev)
     algo = programs.algo
     if not resume and primary:  # every check passed: only now is there a directory
         runs.prepare_out_dir(out)
