@@ -44,10 +44,11 @@ detection given detection, and separation violations. The summary holds their me
 - `detection_prob_predicted_stderr`: the same for the predicted P (no walk noise: sqrt(s^2 / n)).
 Several members (seeds): see `mean_stderr` (a crossed seeds x scenarios design).
 
-Compiled once: the evaluation is one module-level `jax.jit` whose static arguments are the policy
-maker, the episode and walk counts; the scenario batch and the network params are arguments, so
-jit's own cache keys it by the scenario statics and count. Evaluating every member's last and
-best policy (experiment.report) compiles one program per policy kind.
+Compiled once: the evaluation is a `jax.jit` whose static arguments are the episode and walk
+counts; the scenario batch and the network params are arguments, so jit's own cache keys it by the
+scenario statics and count. A trained actor's `ActorMaker` owns its jit, so evaluating every
+member's last and best policy (experiment.report) compiles one program per policy kind, and the
+programs are freed with the maker; planners share one module-level jit keyed by their maker.
 """
 
 from __future__ import annotations
@@ -84,11 +85,25 @@ def actor_policy(logits_fn, actor_params, deterministic: bool):
     return policy
 
 
-@functools.lru_cache(maxsize=64)
-def actor_maker(logits_fn):
-    """`make(actor_params, argmax) -> policy` for one logits_fn, the same object on every call, so
-    the compiled evaluator is found again for every member, checkpoint and call."""
-    return lambda a, argmax: actor_policy(logits_fn, a, argmax)
+class ActorMaker:
+    """`make(actor_params, argmax) -> policy` for one logits_fn, with a compiled evaluator of its
+    own (`.evaluate`). Whoever keeps the maker keeps its
+    programs, found again for every member, checkpoint and call; when it goes (experiment keeps the
+    makers of its latest configs) its programs go with it, instead of piling up, one per trained
+    network, in a module-level jit's cache."""
+
+    def __init__(self, logits_fn):
+        self.logits_fn = logits_fn
+
+        # a closure, not functools.partial(make_policy=self): jax's weak-keyed trace cache keeps the
+        # function's signature, and a default holding the maker would keep the maker alive for ever
+        def evaluate(policy_args, scen, key, *, argmax, episodes, walks, with_mc):
+            return _episodes(self(policy_args, argmax), scen, key, episodes, walks, with_mc)
+
+        self.evaluate = jax.jit(evaluate, static_argnames=("argmax", "episodes", "walks", "with_mc"))
+
+    def __call__(self, actor_params, argmax: bool):
+        return actor_policy(self.logits_fn, actor_params, argmax)
 
 
 # --------------------------------------------------------------------------- scenario lists
@@ -220,6 +235,7 @@ def _episodes(policy, scen: EnvParams, key: jax.Array, episodes: int, walks: int
     return _score(ep, actions, k_mc, walks, with_mc)
 
 
+# for planners and other module-level policy makers: one jit, keyed by the maker (a static argument)
 @functools.partial(jax.jit, static_argnames=("make_policy", "argmax", "episodes", "walks", "with_mc"))
 def _evaluate(policy_args, scen, key, *, make_policy, argmax, episodes, walks, with_mc):
     return _episodes(make_policy(policy_args, argmax), scen, key, episodes, walks, with_mc)
@@ -326,8 +342,11 @@ def evaluate_policy(scenarios: list[EnvParams], make_policy, policy_args=None, *
     deterministic (default: argmax): whether the policy's plan is a function of the scenario alone."""
     deterministic = argmax if deterministic is None else deterministic
     episodes, walks = counts(len(scenarios), num_episodes, num_walks, deterministic)
-    out = _evaluate(policy_args, stack(scenarios), key, make_policy=make_policy, argmax=argmax,
-                    episodes=episodes, walks=walks, with_mc=with_mc)
+    counts_ = dict(argmax=argmax, episodes=episodes, walks=walks, with_mc=with_mc)
+    if isinstance(make_policy, ActorMaker):
+        out = make_policy.evaluate(policy_args, stack(scenarios), key, **counts_)
+    else:
+        out = _evaluate(policy_args, stack(scenarios), key, make_policy=make_policy, **counts_)
     return Evaluation.from_device(scenarios, episodes, walks, out)
 
 
@@ -337,12 +356,11 @@ def score_plans(scenarios: list[EnvParams], actions, key: jax.Array, num_walks: 
     return Evaluation.from_device(scenarios, 1, num_walks, out)
 
 
-def make_quick_eval(logits_fn, scenarios: list[EnvParams]):
+def make_quick_eval(make: ActorMaker, scenarios: list[EnvParams]):
     """-> jitted (actor params [M], keys [M]) -> predicted P [M] of each member's argmax policy,
     averaged over `scenarios` (one episode each, no Monte Carlo): the figure the training loop keeps
     the best policy by; it equals the final report's detection_prob_predicted."""
     scen = stack(scenarios)
-    make = actor_maker(logits_fn)
     return jax.jit(jax.vmap(lambda ap, k: jnp.mean(_episodes(make(ap, True), scen, k, 1, 1, False)["p"])))
 
 

@@ -51,7 +51,7 @@ from .agents import sharding
 from .agents.config import HParams, TrainConfig
 from .agents.mappo import PER_ENV_FIELDS, make_trainer
 from .checkpoint import Checkpoints
-from .evaluate import actor_maker, default_scenarios, evaluate_to_dir, make_quick_eval, mean_stderr, public
+from .evaluate import ActorMaker, default_scenarios, evaluate_to_dir, make_quick_eval, mean_stderr, public
 
 
 class Progress:
@@ -83,6 +83,10 @@ class Algorithm(NamedTuple):
     sampled_eval: bool  # also evaluate the sampled (softmax) policy
     extra: dict  # algorithm-specific config, stored in config.json
     per_env: tuple = ()  # state fields with an environment axis (split over devices); () = one device only
+    make_policy: ActorMaker | None = None  # logits_fn as a policy maker, owning its compiled evaluator
+
+    def with_maker(self) -> "Algorithm":
+        return self._replace(make_policy=ActorMaker(self.logits_fn))
 
 
 def build_algorithm(config: TrainConfig, extra: dict | None = None) -> Algorithm:
@@ -90,7 +94,7 @@ def build_algorithm(config: TrainConfig, extra: dict | None = None) -> Algorithm
     if config.algo == "mappo":
         tr = make_trainer(config)
         return Algorithm(tr.init_seeds, tr.update, tr.logits_fn, lambda s: s.actor_params, True, {},
-                         PER_ENV_FIELDS)
+                         PER_ENV_FIELDS).with_maker()
     from .agents.d3qn import D3QNConfig, make_d3qn
 
     extra = extra or {}
@@ -102,7 +106,7 @@ def build_algorithm(config: TrainConfig, extra: dict | None = None) -> Algorithm
         return agent.init_seeds(keys)
 
     return Algorithm(init_seeds, agent.update, agent.logits_fn, lambda s: s.params, False,
-                     {"d3qn": dq.to_dict()})
+                     {"d3qn": dq.to_dict()}).with_maker()
 
 
 def members(config: TrainConfig, seed: int, hparams: list[dict] | None):
@@ -175,7 +179,7 @@ def _programs(config: TrainConfig, algo: Algorithm, n_dev: int) -> _Programs:
     if key in _PROGRAMS:
         _PROGRAMS.move_to_end(key)
         return _PROGRAMS[key]
-    quick_eval = make_quick_eval(algo.logits_fn, default_scenarios(config.env, config.target_spread))
+    quick_eval = make_quick_eval(algo.make_policy, default_scenarios(config.env, config.target_spread))
     _PROGRAMS[key] = _Programs(algo, quick_eval, sharding.make_mesh(n_dev), {}, {})
     while len(_PROGRAMS) > _KEEP_PROGRAMS:
         _PROGRAMS.popitem(last=False)
@@ -548,7 +552,7 @@ def report(config: TrainConfig, algo: Algorithm, state, best: dict, out: Path, s
     -> summary figures: the headline at top level, every member under per_seed (its best policy
     under "best"), and the spread over members under over_seeds."""
     scenarios = default_scenarios(config.env, config.target_spread) if scenarios is None else scenarios
-    make = actor_maker(algo.logits_fn)
+    make = algo.make_policy
     common = dict(stochastic=algo.sampled_eval, num_episodes=num_episodes or config.eval_envs,
                   num_walks=num_walks or config.eval_walks,
                   key=jax.random.PRNGKey(seed + 2) if key is None else key)

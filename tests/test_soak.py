@@ -1,11 +1,12 @@
 """A bounded soak (issue 10, item 7): train, resume-load and evaluate again and again in one
 process, and count what is left behind after each round: threads (Orbax's async savers),
 open files (checkpoint managers, metrics logs), live device arrays. Resident memory is not
-asserted: outside pytest each new trainer was measured to keep ~50 MB (JAX's tracing and
-compilation caches hold the traced functions of every trainer built; README "Long runs")."""
+asserted (allocator and pytest noise); what is asserted is that a config's compiled programs are
+freed once it is no longer kept (README "Long runs" has the measured MB per run)."""
 
 import gc
 import threading
+import weakref
 
 import jax
 import psutil
@@ -50,3 +51,24 @@ def test_repeated_runs_leave_no_threads_open_files_or_device_arrays_behind(round
         assert r["threads"] <= first["threads"], rounds
         assert r["fds"] <= first["fds"], rounds
         assert r["arrays"] <= first["arrays"], rounds
+
+
+@pytest.mark.slow
+def test_a_config_no_longer_kept_frees_its_compiled_evaluators(tmp_path):
+    """train_run keeps the programs of its latest configs only: once a config drops out, its
+    policy maker, and with it the evaluators compiled for it, must be garbage, not held by a
+    module-level cache (each trained network's evaluator kept ~30-50 MB before)."""
+    from oc_mappo_jax import evaluate
+
+    shared_before = evaluate._evaluate._cache_size()
+    config = tiny_config(num_updates=1, log_every=1, eval_envs=2, eval_walks=10)
+    experiment.train_run(config, tmp_path / "run", seed=0, progress=False)
+    gone = weakref.ref(next(reversed(experiment._PROGRAMS.values())).algo.make_policy)
+    own = gone().evaluate._cache_size()  # (no assert holds the maker: pytest keeps its operands)
+    assert own >= 1  # the report compiled its evaluator on the maker
+    assert evaluate._evaluate._cache_size() == shared_before  # ... and not in the shared jit
+    for i in range(experiment._KEEP_PROGRAMS):  # other configs push it out (building, not training)
+        other = tiny_config(num_updates=1, ent_coef=0.001 * (i + 1))
+        experiment._programs(other, experiment.build_algorithm(other), 1)
+    gc.collect()
+    assert gone() is None, [type(r) for r in gc.get_referrers(gone())]
