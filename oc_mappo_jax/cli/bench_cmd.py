@@ -1,6 +1,7 @@
 """`oc-mappo bench {env,train,ga,mc,hostloop,all} --json FILE`: measured figures, each printed beside
 its comparison measured in the same run (so the ratios hold on a busy machine). `all` runs every
-bench at its default sizes and writes one JSON with a section per bench."""
+bench at its default sizes and writes one JSON with a section per bench; `report FILE --into DOC`
+writes that JSON's summary table into a document's marked block (the README's cost section)."""
 
 from __future__ import annotations
 
@@ -36,6 +37,13 @@ def register(sub) -> None:
     ap.add_argument("--json", default="results/bench_all.json", help="where to write the figures")
     ap.add_argument("--seed", type=int, default=0)
     ap.set_defaults(func=_run_all)
+    rp = bsub.add_parser("report", help="the summary table of a `bench all` JSON, printed or written into docs",
+                         description="Render the summary table of `oc-mappo bench all --json FILE` and print it, "
+                                     "or write it into each --into document between its bench-table markers.")
+    rp.add_argument("file", help="a JSON written by `oc-mappo bench all --json`")
+    rp.add_argument("--into", nargs="+", default=[], metavar="DOC",
+                    help="Markdown files whose bench-table block is replaced (default: print only)")
+    rp.set_defaults(func=_run_report)
 
 
 def _module(name: str):
@@ -107,4 +115,30 @@ def _run_all(args: argparse.Namespace) -> int:
             out[name] = _module(name).measure(_defaults(name, args.seed))
         out["ga"] = run_ga(_ga_args(args.seed))
     _write(args.json, out)
+    from ..bench.report import table
+
+    print("\n" + table(out))
+    return 0
+
+
+def _run_report(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from ..bench.report import table, write_into
+    from ..runs import read_json
+
+    try:
+        res = read_json(Path(args.file))
+    except (OSError, ValueError) as e:
+        raise ValueError(f"{args.file}: cannot be read as JSON ({e.__class__.__name__}: {e})") from None
+    missing = [k for k in ("machine", *BENCHES) if not isinstance(res, dict) or k not in res]
+    if missing:
+        raise ValueError(f"{args.file}: not a `bench all` JSON (no {', '.join(missing)} section)")
+    if not args.into:
+        print(table(res))
+    for doc in args.into:
+        if not Path(doc).is_file():
+            raise ValueError(f"--into {doc}: no such file")
+        changed = write_into(Path(doc), res, args.file)
+        print(f"{doc}: {'updated ' + ', '.join(changed) if changed else 'already up to date'}")
     return 0

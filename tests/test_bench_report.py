@@ -1,0 +1,74 @@
+"""`oc-mappo bench report`: the README's and docs' bench tables are the committed `bench all` JSON
+rendered, never typed; the renderer says met / missed from the numbers; bad input is one line."""
+
+import copy
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from oc_mappo_jax.bench import report
+
+ROOT = Path(__file__).resolve().parents[1]
+COMMITTED = ROOT / "docs" / "bench" / "bench_all_cpu2.json"
+
+
+@pytest.fixture(scope="module")
+def res():
+    return json.loads(COMMITTED.read_text())
+
+
+@pytest.mark.parametrize("doc,names", [("README.md", ["summary"]), ("docs/performance.md", ["summary", "layers"])])
+def test_the_docs_tables_are_the_committed_json_rendered(res, doc, names):
+    for name in names:
+        assert report.block_of(ROOT / doc, name) == report.RENDER[name](res), (
+            f"{doc}'s {name} table is not docs/bench/bench_all_cpu2.json rendered: run "
+            "`oc-mappo bench report docs/bench/bench_all_cpu2.json --into README.md docs/performance.md`")
+
+
+def test_every_goal_key_of_the_json_has_a_row(res):
+    keys = " ".join(r[0] for r in report.rows(res))
+    for k in ("train.flops_share_of_matmul", "train.env_steps_per_s", "hostloop.time_to_target_ratio",
+              "mc.fig7_budget_s", "env.steps_per_s_768", "env.bound_fraction", "ga.table3_s"):
+        section, field = k.split(".")
+        assert field in res[section] and f"`{k}`" in keys
+
+
+def test_met_and_missed_follow_the_numbers(res):
+    goal = {r[0]: r[4] for r in report.rows(res)}
+    assert "missed" in goal["`env.steps_per_s_768`"] and "met" in goal["`mc.fig7_budget_s`"]
+    fast = copy.deepcopy(res)
+    fast["env"]["steps_per_s_768"] = 2.5e6
+    fast["mc"]["fig7_budget_s"] = 3.0
+    goal = {r[0]: r[4] for r in report.rows(fast)}
+    assert goal["`env.steps_per_s_768`"].endswith(": met") and "missed" in goal["`mc.fig7_budget_s`"]
+
+
+def test_write_into_replaces_the_block_only_and_is_idempotent(res, tmp_path):
+    doc = tmp_path / "doc.md"
+    doc.write_text("before\n" + report.BEGIN.format(name="summary", src="x") + "\nstale 0.01\n"
+                   + report.END.format(name="summary") + "\nafter\n")
+    assert report.write_into(doc, res, "x.json") == ["summary"]
+    text = doc.read_text()
+    assert text.startswith("before\n") and text.endswith("\nafter\n") and "stale" not in text
+    assert report.block_of(doc, "summary") == report.table(res)
+    assert report.write_into(doc, res, "x.json") == []
+    bare = tmp_path / "bare.md"
+    bare.write_text("no markers\n")
+    with pytest.raises(ValueError, match="no bench block"):
+        report.write_into(bare, res, "x.json")
+
+
+def test_the_command_refuses_what_is_not_a_bench_all_json_in_one_line(tmp_path):
+    bad = tmp_path / "train.json"
+    bad.write_text(json.dumps({"machine": {}, "env": {}}))
+    torn = tmp_path / "torn.json"
+    torn.write_text('{"machine": {')
+    for path, says in ((bad, "not a `bench all` JSON (no train, ga, mc, hostloop section"), (torn, "cannot be read as JSON"),
+                       (tmp_path / "absent.json", "cannot be read as JSON")):
+        r = subprocess.run([sys.executable, "-m", "oc_mappo_jax.cli.main", "bench", "report", str(path)],
+                           capture_output=True, text=True)
+        assert r.returncode == 2 and says in r.stderr, r.stderr
+        assert len(r.stderr.strip().splitlines()) == 1 and "Traceback" not in r.stderr
