@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import gc
 import logging
+import sys
 from pathlib import Path
 
 import jax
@@ -86,7 +87,7 @@ class Checkpoints:
             if "DATA_LOSS" in str(e) or "checksum" in str(e):
                 error = f"cannot be read back (corrupt or truncated): {_first_line(e)}"
         except Exception as e:  # noqa: BLE001  (Orbax, TensorStore and file errors of a damaged step)
-            error = f"cannot be read back (corrupt or truncated?): {type(e).__name__}: {_first_line(e)}"
+            error = f"cannot be read back (corrupt or truncated?): {_root_line(e)}"
         if error is not None:
             _drop_failed_reads()
             raise ValueError(f"checkpoint {self.directory} (step {step}) {error}")
@@ -107,17 +108,55 @@ class Checkpoints:
         self.manager.close()
 
 
+def _root_line(e: BaseException) -> str:
+    """'Type: first line' of the innermost exception of a chain: for a damaged step it is
+    TensorStore's own error (which key, which byte range), where Orbax's wrapper holds a repr of the
+    whole array spec. (Returns a string only: an exception kept alive would keep the failed reads'
+    coroutines alive past `_drop_failed_reads`, and they would print pages at exit.)"""
+    while (e.__cause__ or e.__context__) is not None:
+        e = e.__cause__ or e.__context__
+    return f"{type(e).__name__}: {_first_line(e)}"
+
+
 def _first_line(e: BaseException) -> str:
     text = str(e).strip().splitlines()
     return text[0][:300] if text else type(e).__name__
 
 
+READ_FAILED = False  # a restore was refused in this process (the CLI then exits without teardown)
+
+
 def _drop_failed_reads() -> None:
     """Collect the failed read's pending asyncio tasks now, without asyncio's "Task exception was
     never retrieved" report of each (pages of TensorStore errors behind the one-line error)."""
+    global READ_FAILED
+    READ_FAILED = True
     log = logging.getLogger("asyncio")
     before, log.disabled = log.disabled, True
+    _quiet_failed_reads_at_exit()
     try:
         gc.collect()
     finally:
         log.disabled = before
+
+
+def _is_failed_read(unraisable) -> bool:
+    """Orbax's per-array read coroutine finalised with the error this module already reported."""
+    return (getattr(unraisable.object, "__qualname__", "") == "_read_array_index_and_device_put"
+            or "Encountered error while reading array index" in str(unraisable.exc_value))
+
+
+def _quiet_failed_reads_at_exit() -> None:
+    """Some of a refused read's coroutines outlive gc.collect (Orbax's event loop holds them) and are
+    finalised at exit, each printing "Exception ignored in <coroutine>" and a page of array spec
+    through sys.unraisablehook. Drop exactly those; every other unraisable goes to the hook before."""
+    if getattr(sys.unraisablehook, "_oc_mappo_failed_reads", False):
+        return
+    previous = sys.unraisablehook
+
+    def hook(unraisable):
+        if not _is_failed_read(unraisable):
+            previous(unraisable)
+
+    hook._oc_mappo_failed_reads = True
+    sys.unraisablehook = hook

@@ -247,3 +247,25 @@ def test_resume_from_a_foreign_checkpoint_directory_is_a_one_line_error(tmp_path
     err = capsys.readouterr().err.strip()
     assert "\n" not in err and "checkpoint" in err, err
     assert not runs.is_complete(run)
+
+
+def test_truncated_data_files_are_one_line_naming_tensorstores_error_and_nothing_at_exit(tmp_path, stopped_run):
+    """`eval --run` on a step whose data files were cut short: the whole of stderr is one line, with
+    TensorStore's own reason (not Orbax's repr of the array spec), and no pages of "Exception
+    ignored in <coroutine>" when the process exits."""
+    import subprocess
+    import sys
+
+    pristine, _ = stopped_run
+    run = tmp_path / "run"
+    shutil.copytree(pristine, run)
+    for f in (run / "checkpoints").glob("*/state/ocdbt.process_0/d/*"):
+        f.write_bytes(f.read_bytes()[:20])
+    r = subprocess.run([sys.executable, "-m", "oc_mappo_jax.cli.main", "eval", "--run", str(run),
+                        "--out", str(tmp_path / "ev")], capture_output=True, text=True, timeout=240)
+    assert r.returncode == 2, r.stderr[-2000:]
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1, r.stderr[-3000:]
+    assert "cannot be read back" in lines[0] and "Error reading" in lines[0]
+    assert "TensorStore details" not in lines[0]
+    assert not (tmp_path / "ev").exists()
