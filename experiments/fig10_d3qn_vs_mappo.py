@@ -7,7 +7,8 @@ over seeds with its min-max band, and the best seed's curve (the paper plots the
 detection probability). Greedy dashed. The MAPPO run is the one of Fig. 6 when the command is the
 same (reused, not retrained).
 
-    python experiments/fig10_d3qn_vs_mappo.py                # quick preset, 3 seeds, 30 updates each
+    python experiments/fig10_d3qn_vs_mappo.py                # quick preset, 3 seeds, 30 updates each,
+                                                             # and D3QN on for 200 updates (past MAPPO's wall time)
     python experiments/fig10_d3qn_vs_mappo.py --scale paper  # paper preset, 10 seeds, D3QN on 10 envs
 """
 
@@ -21,14 +22,17 @@ import numpy as np
 import fig_common as fc
 
 FIGURE = "fig10_d3qn_vs_mappo"
-SCALES = {"default": dict(preset="quick", seeds=3, updates=30, log_every=3, extra=[], d3qn=[]),
-          "paper": dict(preset="paper", seeds=10, updates=70, log_every=5, extra=[], d3qn=["--num-envs", "10"]),
-          "smoke": dict(preset="quick", seeds=1, updates=2, log_every=1, extra=fc.SMOKE_TRAIN, d3qn=[])}
+# long: D3QN's updates for the equal-wall-time run, about MAPPO's wall time at that scale (D3QN's
+# update is 3-4x cheaper on 2 CPU cores: 26 s against 75 s for 30 quick updates, idle)
+SCALES = {"default": dict(preset="quick", seeds=3, updates=30, log_every=3, extra=[], d3qn=[], long=200),
+          "paper": dict(preset="paper", seeds=10, updates=70, log_every=5, extra=[], d3qn=["--num-envs", "10"],
+                        long=250),
+          "smoke": dict(preset="quick", seeds=1, updates=2, log_every=1, extra=fc.SMOKE_TRAIN, d3qn=[], long=4)}
 
 
 def main(argv=None) -> int:
-    ap = fc.parser(__doc__, "about 5 min on 2 shared CPU cores when Fig. 6's MAPPO run is there (the D3QN run "
-                            "alone), about 9 min without")
+    ap = fc.parser(__doc__, "about 6 min on 2 idle CPU cores when Fig. 6's MAPPO run is there (the two D3QN "
+                            "runs), about 10 min without")
     args = ap.parse_args(argv)
     t0 = time.time()
     sc = SCALES[args.scale]
@@ -38,15 +42,19 @@ def main(argv=None) -> int:
     runs = {"mappo": fc.train(args.work, f"fig06/{sc['preset']}_oc", sc["preset"], seeds, updates, log),
             "d3qn": fc.train(args.work, f"fig10/{sc['preset']}_d3qn", sc["preset"], seeds, updates,
                              [*log, "--algo", "d3qn", *sc["d3qn"]])}
+    long_log = ["--log-every", str(min(sc["log_every"], sc["long"])), *sc["extra"]]
+    runs["d3qn_long"] = fc.train(args.work, f"fig10/{sc['preset']}_d3qn_long", sc["preset"], seeds, sc["long"],
+                                 [*long_log, "--algo", "d3qn", *sc["d3qn"]])
     g = fc.greedy(args.work, f"fig06/{sc['preset']}_greedy", ["--preset", sc["preset"], *fc.scenario_flags(sc)])
     p_greedy = g["detection_prob_predicted"]
     curves = {n: fc.curve(r) for n, r in runs.items()}
 
     plt = fc.pyplot()
     fig, ax = plt.subplots(figsize=(7, 4.5))
-    for n, label in (("mappo", "OC-MAPPO"), ("d3qn", "D3QN")):
+    for n, label in (("mappo", "OC-MAPPO"), ("d3qn", f"D3QN, {updates} updates"),
+                     ("d3qn_long", f"D3QN, {sc['long']} updates")):
         c = curves[n]
-        line = fc.band(ax, c["wall_s"], c["values"], f"{label}, mean")
+        line = fc.band(ax, c["wall_s"], c["values"], f"{label}, mean", ls="-" if n != "d3qn_long" else "-.")
         v = np.asarray(c["values"])
         ax.plot(c["wall_s"], v[:, int(np.argmax(v[-1]))], color=line.get_color(), ls=":", label=f"{label}, best seed")
     ax.axhline(p_greedy, ls="--", color="k", label=f"greedy {p_greedy:.3f}")
@@ -58,10 +66,17 @@ def main(argv=None) -> int:
     fin = {n: np.asarray(c["values"][-1]) for n, c in curves.items()}
     wall = {n: fc.summary(r)["wall_s"] for n, r in runs.items()}
     best = {n: float(np.max(c["values"])) for n, c in curves.items()}
-    # at equal wall time: MAPPO's mean P when the D3QN run ended (or MAPPO's last, if it ended first)
-    t_end = curves["d3qn"]["wall_s"][-1]
+    # at equal wall time: the long D3QN run's mean P (its last evaluation at or before MAPPO's end)
+    # against MAPPO's final mean P; if the long run ended first, its final against MAPPO's at that time
+    t_m = curves["mappo"]["wall_s"][-1]
+    l_wall, l_mean = np.asarray(curves["d3qn_long"]["wall_s"]), np.asarray(curves["d3qn_long"]["values"]).mean(1)
     m_wall, m_mean = np.asarray(curves["mappo"]["wall_s"]), np.asarray(curves["mappo"]["values"]).mean(1)
-    mappo_at = float(np.interp(t_end, m_wall, m_mean, left=np.nan))
+    if l_wall[-1] >= t_m:
+        t_eq, mappo_at, d3qn_at = t_m, float(m_mean[-1]), float(l_mean[l_wall <= t_m][-1]) if (l_wall <= t_m).any() else np.nan
+    else:
+        t_eq, d3qn_at = float(l_wall[-1]), float(l_mean[-1])
+        mappo_at = float(m_mean[m_wall <= t_eq][-1]) if (m_wall <= t_eq).any() else np.nan
+    equal_known = not (np.isnan(mappo_at) or np.isnan(d3qn_at))
     data = {
         "scale": args.scale, "preset": sc["preset"], "seeds": list(range(seeds)), "updates": updates,
         "runs": {n: str(r) for n, r in runs.items()}, "configs": {n: fc.config(r) for n, r in runs.items()},
@@ -75,11 +90,12 @@ def main(argv=None) -> int:
                      bool(fin["mappo"].mean() > fin["d3qn"].mean() and best["mappo"] >= best["d3qn"]),
                      f"{fin['mappo'].mean() - fin['d3qn'].mean():+.3f} mean"),
             fc.claim("... at equal wall time", "MAPPO above D3QN at every wall time",
-                     f"when the D3QN run ended ({t_end:.0f} s, compile included) MAPPO's mean P was "
-                     + ("not yet evaluated" if np.isnan(mappo_at) else f"{mappo_at:.3f}")
-                     + f" against D3QN's {fin['d3qn'].mean():.3f}; D3QN was not trained on to MAPPO's wall time",
-                     None if np.isnan(mappo_at) else bool(mappo_at > fin["d3qn"].mean()),
-                     "" if np.isnan(mappo_at) else f"{mappo_at - fin['d3qn'].mean():+.3f}"),
+                     f"at {t_eq:.0f} s of training (compile included) MAPPO's mean P {mappo_at:.3f} against "
+                     f"D3QN's {d3qn_at:.3f} (D3QN trained on for {sc['long']} updates, "
+                     + ("past MAPPO's end)" if l_wall[-1] >= t_m else
+                        f"which ended at {l_wall[-1]:.0f} s, before MAPPO's {t_m:.0f} s)"),
+                     bool(mappo_at > d3qn_at) if equal_known else None,
+                     f"{mappo_at - d3qn_at:+.3f}" if equal_known else "not comparable: no evaluation by then"),
         ],
     }
     fc.write(args.out_dir, FIGURE, fig, data, t0, argv)

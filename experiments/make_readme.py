@@ -31,6 +31,9 @@ FIGURES = {
                             "OC-MAPPO's best and mean P are above D3QN's."),
     "fig11_12_offsets_heatmap": ("Figs. 11-12: target start offsets, OC-MAPPO against the GA",
                                  "OC-MAPPO trained on various beats the GA by +26.97 % when the start deviates."),
+    "fig_beyond_paper": ("Beyond the paper: the joint ratio, the Bayes model trained on, 2, 3 and 5 UAVs",
+                         "the paper fixes the joint ratio (Eq. 14), trains on its Eq. 2 and flies 3 UAVs; it compares "
+                         "none of these choices."),
 }
 OTHERS = {
     "baselines_table.py": "every baseline (random, lawnmower, greedy, GA, OC-MAPPO, sparse MAPPO, D3QN) on one "
@@ -106,7 +109,8 @@ def page(results: Path) -> str:
             out.append(f"| {name} | {_cell(title)} | | not produced yet | | | `python experiments/{name}.py` |")
             continue
         for c in d.get("claims", []):
-            out.append(f"| [{name.split('_')[0]}](#{name}) | {_cell(c['claim'])} | {_cell(c['paper'])} | "
+            short = name.split("_")[0] if name[3:4].isdigit() else "extras"
+            out.append(f"| [{short}](#{name}) | {_cell(c['claim'])} | {_cell(c['paper'])} | "
                        f"{_cell(c['ours'])} | {_agree(c['agree'])} | {_cell(c['by'])} | `{_cell(d['command'].strip())}` |")
     for name, (title, paper) in FIGURES.items():
         out += ["", f"<a id=\"{name}\"></a>", f"## {title}", "", f"Paper: {paper}", ""]
