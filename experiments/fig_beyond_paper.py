@@ -61,8 +61,8 @@ def main(argv=None) -> int:
                 "per_agent ratio": ["--ratio", "per_agent"],
                 "trained on the paper's Bayes (Eq. 2)": ["--bayes", "paper"],
                 "3 UAVs": team_flags(3), "5 UAVs": team_flags(5)}
-    if args.scale == "smoke":  # every code path, two compiles
-        variants = {k: v for k, v in variants.items() if k.startswith(("default", "3 UAVs"))}
+    if args.scale == "smoke":  # CI: the default variant only (Fig. 6's run, reused): the others differ by flags
+        variants = {k: v for k, v in variants.items() if k.startswith("default")}
     runs, learned = {}, {}
     for name, flags in variants.items():
         tag = name.split(" ")[0].replace("(", "").replace("'", "")

@@ -87,10 +87,9 @@ def actor_policy(logits_fn, actor_params, deterministic: bool):
 
 class ActorMaker:
     """`make(actor_params, argmax) -> policy` for one logits_fn, with a compiled evaluator of its
-    own (`.evaluate`). Whoever keeps the maker keeps its
-    programs, found again for every member, checkpoint and call; when it goes (experiment keeps the
-    makers of its latest configs) its programs go with it, instead of piling up, one per trained
-    network, in a module-level jit's cache."""
+    own (`.evaluate`). Whoever keeps the maker keeps its programs, found again for every member,
+    checkpoint and call; when it goes (experiment keeps the makers of its latest configs) its
+    programs go with it, instead of piling up, one per trained network, in a module-level jit."""
 
     def __init__(self, logits_fn):
         self.logits_fn = logits_fn
@@ -342,11 +341,11 @@ def evaluate_policy(scenarios: list[EnvParams], make_policy, policy_args=None, *
     deterministic (default: argmax): whether the policy's plan is a function of the scenario alone."""
     deterministic = argmax if deterministic is None else deterministic
     episodes, walks = counts(len(scenarios), num_episodes, num_walks, deterministic)
-    counts_ = dict(argmax=argmax, episodes=episodes, walks=walks, with_mc=with_mc)
+    statics = dict(argmax=argmax, episodes=episodes, walks=walks, with_mc=with_mc)
     if isinstance(make_policy, ActorMaker):
-        out = make_policy.evaluate(policy_args, stack(scenarios), key, **counts_)
+        out = make_policy.evaluate(policy_args, stack(scenarios), key, **statics)
     else:
-        out = _evaluate(policy_args, stack(scenarios), key, make_policy=make_policy, **counts_)
+        out = _evaluate(policy_args, stack(scenarios), key, make_policy=make_policy, **statics)
     return Evaluation.from_device(scenarios, episodes, walks, out)
 
 

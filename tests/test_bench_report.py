@@ -3,8 +3,6 @@ rendered, never typed; the renderer says met / missed from the numbers; bad inpu
 
 import copy
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
@@ -61,14 +59,16 @@ def test_write_into_replaces_the_block_only_and_is_idempotent(res, tmp_path):
         report.write_into(bare, res, "x.json")
 
 
-def test_the_command_refuses_what_is_not_a_bench_all_json_in_one_line(tmp_path):
+def test_the_command_refuses_what_is_not_a_bench_all_json_in_one_line(tmp_path, capsys):
+    from oc_mappo_jax.cli.main import main
+
     bad = tmp_path / "train.json"
     bad.write_text(json.dumps({"machine": {}, "env": {}}))
     torn = tmp_path / "torn.json"
     torn.write_text('{"machine": {')
-    for path, says in ((bad, "not a `bench all` JSON (no train, ga, mc, hostloop section"), (torn, "cannot be read as JSON"),
-                       (tmp_path / "absent.json", "cannot be read as JSON")):
-        r = subprocess.run([sys.executable, "-m", "oc_mappo_jax.cli.main", "bench", "report", str(path)],
-                           capture_output=True, text=True)
-        assert r.returncode == 2 and says in r.stderr, r.stderr
-        assert len(r.stderr.strip().splitlines()) == 1 and "Traceback" not in r.stderr
+    for argv, says in (([str(bad)], "not a `bench all` JSON (no train, ga, mc, hostloop section"),
+                       ([str(torn)], "cannot be read as JSON"), ([str(tmp_path / "absent.json")], "cannot be read as JSON"),
+                       ([str(COMMITTED), "--into", str(tmp_path / "absent.md")], "no such file")):
+        assert main(["bench", "report", *argv]) == 2
+        err = capsys.readouterr().err
+        assert says in err and len(err.strip().splitlines()) == 1 and "Traceback" not in err, err

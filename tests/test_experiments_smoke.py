@@ -54,7 +54,7 @@ def test_each_script_writes_its_figure_and_json(dirs):
         assert any(k in d for k in ("configs", "agent_config")), name
     # Fig. 10's MAPPO is Fig. 6's run, and Figs. 8 and 9 share theirs at this scale: trained once
     trained = [p.parent for p in work.glob("**/command.json") if json.loads(p.read_text())[0] == "train"]
-    assert len(trained) == 5, trained  # OC (shared, also beyond_paper's default), sparse, D3QN short and long, 3 UAVs
+    assert len(trained) == 4, trained  # OC (shared, also beyond_paper's default), sparse, D3QN short and long
     f11 = json.loads((results / "fig11_12_offsets_heatmap.json").read_text())
     assert set(f11["per_scenario"]) == {"mappo", "ga_once", "greedy", "ga_replanned", "lawnmower"}
     assert all(len(v) == len(f11["cells"]) for v in f11["per_scenario"].values())

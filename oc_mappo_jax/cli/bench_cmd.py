@@ -1,7 +1,7 @@
 """`oc-mappo bench {env,train,ga,mc,hostloop,all} --json FILE`: measured figures, each printed beside
 its comparison measured in the same run (so the ratios hold on a busy machine). `all` runs every
 bench at its default sizes and writes one JSON with a section per bench; `report FILE --into DOC`
-writes that JSON's summary table into a document's marked block (the README's cost section)."""
+writes that JSON's tables into a document's marked blocks (the README's cost section)."""
 
 from __future__ import annotations
 
@@ -37,12 +37,13 @@ def register(sub) -> None:
     ap.add_argument("--json", default="results/bench_all.json", help="where to write the figures")
     ap.add_argument("--seed", type=int, default=0)
     ap.set_defaults(func=_run_all)
-    rp = bsub.add_parser("report", help="the summary table of a `bench all` JSON, printed or written into docs",
+    rp = bsub.add_parser("report", help="the tables of a `bench all` JSON, printed or written into docs",
                          description="Render the summary table of `oc-mappo bench all --json FILE` and print it, "
-                                     "or write it into each --into document between its bench-table markers.")
+                                     "or write the summary and per-layer tables into each --into document's "
+                                     "`<!-- bench:summary ... -->` / `<!-- bench:layers ... -->` blocks.")
     rp.add_argument("file", help="a JSON written by `oc-mappo bench all --json`")
     rp.add_argument("--into", nargs="+", default=[], metavar="DOC",
-                    help="Markdown files whose bench-table block is replaced (default: print only)")
+                    help="Markdown files whose bench blocks are replaced (default: print only)")
     rp.set_defaults(func=_run_report)
 
 
