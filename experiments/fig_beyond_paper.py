@@ -31,7 +31,6 @@ SCALES = {"default": dict(preset="quick", seeds=3, updates=30, log_every=3, extr
           "smoke": dict(preset="quick", seeds=1, updates=2, log_every=1, extra=fc.SMOKE_TRAIN, ga_seeds=1)}
 # teams beyond the preset's own: start cells on the preset's corner, each pair >= 2 apart (Chebyshev)
 TEAMS = {3: ("0,0;0,2;2,0", "1,1,1"), 5: ("0,0;0,2;2,0;2,2;0,4", "1,1,1,1,1")}
-GA_SMOKE = ["--iterations", "3", "--population", "10", "--parents", "4", "--elites", "2"]
 
 
 def team_flags(u: int) -> list[str]:
@@ -73,7 +72,7 @@ def main(argv=None) -> int:
         learned[name]["predicted"] = [m["detection_prob_predicted"] for m in fc.summary(run)["per_seed"]]
 
     teams = sorted({2, *[u for u in TEAMS if any(f == team_flags(u) for f in variants.values())]})
-    smoke = args.scale == "smoke"  # CI: greedy everywhere, one tiny GA, no lawnmower (each is a compile)
+    smoke = args.scale == "smoke"  # CI: greedy only (reused from Fig. 6), no GA or lawnmower (each is a compile)
     planners = {}
     for u in teams:
         flags = ["--preset", preset, *scen, *team_flags(u)]
@@ -81,9 +80,9 @@ def main(argv=None) -> int:
         for pol in ("greedy",) if smoke else ("greedy", "lawnmower"):
             row[pol] = mc(fc.summary(fc.cached(args.work, f"beyond/{preset}_{u}uav_{pol}",
                                                ["eval", "--policy", pol, *flags])))[0][0]
-        row["ga"] = [] if smoke and u != 2 else [
+        row["ga"] = [] if smoke else [  # (the GA's path is in Fig. 11-12's smoke run)
             mc(fc.summary(fc.cached(args.work, f"beyond/{preset}_{u}uav_ga{s}",
-                                    ["ga", *flags, "--seed", str(s), *(GA_SMOKE if smoke else [])])))[0][0]
+                                    ["ga", *flags, "--seed", str(s)])))[0][0]
             for s in range(sc["ga_seeds"])]
         planners[u] = row
 

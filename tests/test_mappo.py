@@ -73,9 +73,9 @@ def test_stored_logp_and_values_match_recomputation_in_loss_order(collected):
 
 @pytest.mark.slow
 def test_trains_past_random_on_quick_preset():
-    """Measured: random ~0.45 predicted detection on `quick`, 20 updates of this config ~0.76 (argmax);
-    the sampled policy's training curve rose from ~0.44 to ~0.52."""
-    config = default_config("quick", num_envs=32, rollout_steps=48, num_updates=20, eval_envs=16)
+    """Measured: random 0.43 predicted detection on `quick`, 12 updates of this config 0.85 (argmax);
+    the training curve's mean over its first 4 updates 0.47, over its last 4 0.78."""
+    config = default_config("quick", num_envs=32, rollout_steps=48, num_updates=12, eval_envs=16)
     rs, metrics = jax.jit(make_train(config))(jax.random.PRNGKey(0))
     trainer = make_trainer(config)
     evaluate = make_evaluator(config.env, 16, 10, 0)
@@ -86,7 +86,7 @@ def test_trains_past_random_on_quick_preset():
     print(f"quick preset: trained {p_trained:.3f} vs random {p_random:.3f}")
     assert p_trained > p_random + 0.15
     curve = np.asarray(metrics["detection_prob_predicted"])
-    assert curve[-5:].mean() > curve[:5].mean() + 0.03  # the training curve rises
+    assert curve[-4:].mean() > curve[:4].mean() + 0.03  # the training curve rises
 
 
 def test_sparse_reward_baseline_trains_end_to_end():

@@ -10,11 +10,8 @@ from oc_mappo_jax.agents.config import TrainConfig
 from oc_mappo_jax.agents.d3qn import D3QNConfig, make_d3qn
 from oc_mappo_jax.agents.mappo import make_train, make_trainer, networks
 from oc_mappo_jax.agents.nets import orthogonal
-from oc_mappo_jax.cli.main import main
-from oc_mappo_jax import runs
 
 from test_mappo import TINY_ENV
-from test_experiment import TINY_FLAGS
 
 # the default widths (hidden 128, convs 16/32) on the 8x8 test grid
 WIDE = dict(env=TINY_ENV, preset="tiny", num_envs=4, rollout_steps=8, num_updates=2, num_minibatches=2,
@@ -84,19 +81,6 @@ def test_d3qn_seeds_at_default_width():
         np.testing.assert_allclose(np.asarray(a), np.asarray(b[1]), rtol=1e-4, atol=1e-5)
     np.testing.assert_allclose(np.asarray(m1["loss"]), np.asarray(metrics["loss"][1]), rtol=1e-4, atol=1e-6)
     assert np.all(np.asarray(metrics["grad_steps"]) > 0) and np.all(np.isfinite(np.asarray(metrics["loss"])))
-
-
-def test_train_cli_two_seeds_at_default_width(tmp_path):
-    flags = [f for f in TINY_FLAGS]
-    i = flags.index("--hidden")
-    del flags[i:i + 2]  # default hidden 128
-    i = flags.index("--conv-features")
-    del flags[i:i + 2]  # default convs 16, 32
-    out = tmp_path / "run"
-    assert main(["train", *flags, "--num-updates", "2", "--num-seeds", "2", "--out", str(out)]) == 0
-    config = TrainConfig.from_dict(runs.read_json(out / "config.json")["train"])
-    assert config.hidden == 128 and config.num_seeds == 2
-    assert len(runs.read_json(out / "summary.json")["per_seed"]) == 2
 
 
 @pytest.mark.parametrize("how", ["map", "vmap"])

@@ -38,7 +38,12 @@ def cost(fn, *args) -> dict:
     while-loop body (what lax.scan lowers to) once, not once per trip."""
     import jax
 
-    ca = jax.jit(fn).lower(*args).compile().cost_analysis()
+    return cost_of(jax.jit(fn).lower(*args).compile())
+
+
+def cost_of(compiled) -> dict:
+    """cost() of an already compiled function (time the same object, compile once)."""
+    ca = compiled.cost_analysis()
     if isinstance(ca, (list, tuple)):  # older JAX: one dict per computation
         ca = ca[0] if ca else {}
     ca = ca or {}

@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import argparse
 
-from .common import best_time, compiled, cost, line, matmul_rate
+from .common import best_time, compiled, cost, cost_of, line, matmul_rate
 
 
 def add_args(p: argparse.ArgumentParser) -> None:
@@ -86,8 +86,8 @@ def layer_table(config, rs, repeats: int) -> list[dict]:
         w = jax.random.normal(jax.random.PRNGKey(2), (k, f), jnp.float32) / k**0.5
         # a layer reading the network's input (data) needs no gradient with respect to it
         argnums = 1 if path in _DATA_INPUT_LAYERS else (0, 1)
-        fwd_bwd = jax.jit(jax.grad(lambda x, w: jnp.sum(jax.nn.relu(x @ w)), argnums=argnums))
-        c = cost(fwd_bwd, x, w)
+        fwd_bwd = jax.jit(jax.grad(lambda x, w: jnp.sum(jax.nn.relu(x @ w)), argnums=argnums)).lower(x, w).compile()
+        c = cost_of(fwd_bwd)  # the timed program itself: one compile per layer
         sec, _ = best_time(fwd_bwd, x, w, repeats=repeats)
         rows.append({"layer": path or "actor", "shape": f"{m}x{k} @ {k}x{f}", "flops": c["flops"],
                      "bytes": c["bytes"], "s": sec, "flop_per_s": c["flops"] / sec})
