@@ -24,17 +24,19 @@ import time
 import numpy as np
 
 import fig_common as fc
+from oc_mappo_jax.env import get_preset
 
 FIGURE = "fig_beyond_paper"
 SCALES = {"default": dict(preset="quick", seeds=3, updates=30, log_every=3, extra=[], ga_seeds=3),
           "paper": dict(preset="paper", seeds=10, updates=70, log_every=5, extra=[], ga_seeds=3),
           "smoke": dict(preset="quick", seeds=1, updates=2, log_every=1, extra=fc.SMOKE_TRAIN, ga_seeds=1)}
 # teams beyond the preset's own: start cells on the preset's corner, each pair >= 2 apart (Chebyshev)
-TEAMS = {3: ("0,0;0,2;2,0", "1,1,1"), 5: ("0,0;0,2;2,0;2,2;0,4", "1,1,1,1,1")}
+TEAMS = {2: ("0,0;0,2", "1,1"), 3: ("0,0;0,2;2,0", "1,1,1"), 5: ("0,0;0,2;2,0;2,2;0,4", "1,1,1,1,1")}
 
 
-def team_flags(u: int) -> list[str]:
-    if u not in TEAMS:
+def team_flags(u: int, own: int) -> list[str]:
+    """Flags for a team of u UAVs on a preset whose own team has `own` (none for its own team)."""
+    if u == own:
         return []
     starts, headings = TEAMS[u]
     return ["--num-uavs", str(u), "--uav-starts", starts, "--uav-headings", headings]
@@ -56,12 +58,14 @@ def main(argv=None) -> int:
     fc.check_seeds(seeds)
     preset, scen = sc["preset"], fc.scenario_flags(sc)
     log = ["--log-every", str(min(sc["log_every"], updates)), *sc["extra"]]
-    variants = {"default (joint ratio, exact Bayes, 2 UAVs)": [],
-                "per_agent ratio": ["--ratio", "per_agent"],
+    own = get_preset(preset).env.num_uavs
+    base = f"default (joint ratio, exact Bayes, {own} UAVs)"
+    variants = {base: [], "per_agent ratio": ["--ratio", "per_agent"],
                 "trained on the paper's Bayes (Eq. 2)": ["--bayes", "paper"],
-                "3 UAVs": team_flags(3), "5 UAVs": team_flags(5)}
+                **{f"{u} UAVs": team_flags(u, own) for u in TEAMS if u != own}}
+    team_of = {name: int(name.split()[0]) if name[0].isdigit() else own for name in variants}
     if args.scale == "smoke":  # CI: the default variant only (Fig. 6's run, reused): the others differ by flags
-        variants = {k: v for k, v in variants.items() if k.startswith("default")}
+        variants = {base: []}
     runs, learned = {}, {}
     for name, flags in variants.items():
         tag = name.split(" ")[0].replace("(", "").replace("'", "")
@@ -71,11 +75,11 @@ def main(argv=None) -> int:
         learned[name] = dict(zip(("mc", "stderr"), mc(fc.summary(run))))
         learned[name]["predicted"] = [m["detection_prob_predicted"] for m in fc.summary(run)["per_seed"]]
 
-    teams = sorted({2, *[u for u in TEAMS if any(f == team_flags(u) for f in variants.values())]})
+    teams = sorted({team_of[name] for name in variants})
     smoke = args.scale == "smoke"  # CI: greedy only (reused from Fig. 6), no GA or lawnmower (each is a compile)
     planners = {}
     for u in teams:
-        flags = ["--preset", preset, *scen, *team_flags(u)]
+        flags = ["--preset", preset, *scen, *team_flags(u, own)]
         row = {}
         for pol in ("greedy",) if smoke else ("greedy", "lawnmower"):
             row[pol] = mc(fc.summary(fc.cached(args.work, f"beyond/{preset}_{u}uav_{pol}",
@@ -91,9 +95,9 @@ def main(argv=None) -> int:
     names = list(learned)
     for i, name in enumerate(names):
         v = np.asarray(learned[name]["mc"])
-        ax.bar(i, v.mean(), color="C0" if "UAV" not in name or name.startswith("default") else "C2", alpha=0.8)
+        ax.bar(i, v.mean(), color="C0" if team_of[name] == own else "C2", alpha=0.8)
         ax.plot([i] * len(v), v, "k.", ms=6)
-        u = 3 if name == "3 UAVs" else 5 if name == "5 UAVs" else 2
+        u = team_of[name]
         ax.plot(i, planners[u]["greedy"], "_", color="C3", ms=30, mew=2.5, label="greedy" if i == 0 else None)
         if "lawnmower" in planners[u]:  # far below the rest: a number at the foot of the bar
             ax.annotate(f"lawnmower {planners[u]['lawnmower']:.3f}", (i, 0), xycoords=("data", "axes fraction"),
@@ -111,7 +115,6 @@ def main(argv=None) -> int:
     def mean(name):
         return float(np.mean(learned[name]["mc"]))
 
-    base = names[0]
     claims = []
     if "per_agent ratio" in learned:
         d = mean("per_agent ratio") - mean(base)
@@ -125,7 +128,7 @@ def main(argv=None) -> int:
                                f"(paper-trained predicts {np.mean(learned[k]['predicted']):.3f} for itself)",
                                None, f"{mean(k) - mean(base):+.3f}"))
     for u in teams:
-        name = base if u == 2 else f"{u} UAVs"
+        name = base if u == own else f"{u} UAVs"
         g = planners[u]
         others = [f"GA median {np.median(g['ga']):.3f} ({len(g['ga'])} seeds)"] if g["ga"] else []
         others += [f"lawnmower {g['lawnmower']:.3f}"] if "lawnmower" in g else []
