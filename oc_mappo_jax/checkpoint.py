@@ -141,15 +141,18 @@ def _drop_failed_reads() -> None:
 
 
 def _is_failed_read(unraisable) -> bool:
-    """Orbax's per-array read coroutine finalised with the error this module already reported."""
+    """Orbax's per-array read coroutine finalised with the error this module already reported, or
+    a TensorStore callback of that read arriving after Orbax closed its event loop."""
     return (getattr(unraisable.object, "__qualname__", "") == "_read_array_index_and_device_put"
-            or "Encountered error while reading array index" in str(unraisable.exc_value))
+            or "Encountered error while reading array index" in str(unraisable.exc_value)
+            or (isinstance(unraisable.exc_value, RuntimeError) and str(unraisable.exc_value) == "Event loop is closed"))
 
 
 def _quiet_failed_reads_at_exit() -> None:
     """Some of a refused read's coroutines outlive gc.collect (Orbax's event loop holds them) and are
     finalised at exit, each printing "Exception ignored in <coroutine>" and a page of array spec
-    through sys.unraisablehook. Drop exactly those; every other unraisable goes to the hook before."""
+    through sys.unraisablehook, and TensorStore's late callbacks find the loop closed. Drop exactly
+    those (installed only once a read was refused); every other unraisable goes to the hook before."""
     if getattr(sys.unraisablehook, "_oc_mappo_failed_reads", False):
         return
     previous = sys.unraisablehook
