@@ -93,14 +93,8 @@ def plot(res: dict, img: Path) -> list[Path]:
         axes[1, col].set_ylabel("peak memory (MiB)")
         axes[1, col].set_xlabel(xlabel)
         axes[1, col].legend()
-        for ax in axes[:, col]:
-            ax.set_xticks(xs, [str(v) for v in xs])
-            ax.minorticks_off()
-    fig.suptitle(f"env alone: throughput and XLA's peak memory ({title})")
-    fig.tight_layout()
-    env_png = img / "scaling_env.png"
-    fig.savefig(env_png, dpi=100)
-    plt.close(fig)
+        _ticks_at(axes[:, col], xs)
+    env_png = _save(fig, img / "scaling_env.png", f"env alone: throughput and XLA's peak memory ({title})")
 
     fig, axes = plt.subplots(2, 3, figsize=(13, 7))
     for col, (key, x, xlabel) in enumerate((("train_T", "T", "horizon T (= rollout steps)"),
@@ -117,14 +111,26 @@ def plot(res: dict, img: Path) -> list[Path]:
         axes[1, col].set_xlabel(xlabel)
         for ax in axes[:, col]:
             ax.set_xscale("log", base=2)
-            ax.set_xticks(xs, [str(v) for v in xs])
-            ax.minorticks_off()
-    fig.suptitle(f"make_train(config) under one jit, quick preset: compile time and peak memory ({title})")
-    fig.tight_layout()
-    train_png = img / "scaling_train.png"
-    fig.savefig(train_png, dpi=100)
-    plt.close(fig)
+        _ticks_at(axes[:, col], xs)
+    train_png = _save(fig, img / "scaling_train.png",
+                      f"make_train(config) under one jit, quick preset: compile time and peak memory ({title})")
     return [env_png, train_png]
+
+
+def _ticks_at(axes, xs) -> None:
+    for ax in axes:
+        ax.set_xticks(xs, [str(v) for v in xs])
+        ax.minorticks_off()
+
+
+def _save(fig, path: Path, title: str) -> Path:
+    import matplotlib.pyplot as plt
+
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path
 
 
 def main(argv=None) -> int:
