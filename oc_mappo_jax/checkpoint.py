@@ -123,14 +123,9 @@ def _first_line(e: BaseException) -> str:
     return text[0][:300] if text else type(e).__name__
 
 
-READ_FAILED = False  # a restore was refused in this process (the CLI then exits without teardown)
-
-
 def _drop_failed_reads() -> None:
     """Collect the failed read's pending asyncio tasks now, without asyncio's "Task exception was
     never retrieved" report of each (pages of TensorStore errors behind the one-line error)."""
-    global READ_FAILED
-    READ_FAILED = True
     log = logging.getLogger("asyncio")
     before, log.disabled = log.disabled, True
     _quiet_failed_reads_at_exit()

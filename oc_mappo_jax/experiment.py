@@ -186,6 +186,13 @@ def _programs(config: TrainConfig, algo: Algorithm, n_dev: int) -> _Programs:
     return _PROGRAMS[key]
 
 
+@jax.jit
+def _keep_best(new, old, better):
+    """Per member (leading axis), the new policy params where `better`, else the old: module level,
+    so every run of the same shapes finds it compiled."""
+    return jax.tree.map(lambda a, b: jax.numpy.where(better.reshape((-1,) + (1,) * (a.ndim - 1)), a, b), new, old)
+
+
 def load_run(run_dir: str | Path):
     """A training run directory's config, algorithm, last checkpointed state (runner states and
     best policies) and its metadata (the checkpoint's, plus the run's "seed" and member "labels")."""
@@ -401,8 +408,6 @@ def train_run(config: TrainConfig | None, out: str | Path, seed: int = 0, resume
         done, wall_before = int(meta["update"]), float(meta["wall_s"])
     if resume and log:
         log.truncate_after(done - 1)
-    keep_best = jax.jit(lambda new, old, better: jax.tree.map(
-        lambda a, b: jax.numpy.where(better.reshape((-1,) + (1,) * (a.ndim - 1)), a, b), new, old))
 
     bar = Progress(config.num_updates, progress and primary)
     t_start = time.perf_counter() - wall_before
@@ -437,7 +442,7 @@ def train_run(config: TrainConfig | None, out: str | Path, seed: int = 0, resume
                 params_now = algo.policy_params(rs)
                 evals = sharding.to_host(quick_eval(params_now, eval_keys))
                 better = evals > best["eval"]
-                best = {"params": keep_best(params_now, best["params"], better),
+                best = {"params": _keep_best(params_now, best["params"], better),
                         "eval": np.where(better, evals, best["eval"]).astype(np.float32),
                         "update": np.where(better, done + n, best["update"]).astype(np.int32)}
                 steps_per_s = n * config.batch_size * m_count / dt

@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import argparse
 import importlib
-import os
 import sys
 
 from .. import __version__
@@ -57,18 +56,5 @@ def _resume_hint(args) -> str:
     return ""
 
 
-def entry() -> None:
-    """The `oc-mappo` command: main(), then exit with its code. After a refused checkpoint read it
-    exits at once (streams flushed): the read's leftover TensorStore callbacks would otherwise print
-    tracebacks ("Event loop is closed") while the interpreter shuts down, after the one-line error."""
-    rc = main()
-    ckpt = sys.modules.get("oc_mappo_jax.checkpoint")
-    if ckpt is not None and ckpt.READ_FAILED:
-        sys.stdout.flush()
-        sys.stderr.flush()
-        os._exit(rc)
-    sys.exit(rc)
-
-
 if __name__ == "__main__":
-    entry()
+    sys.exit(main())
