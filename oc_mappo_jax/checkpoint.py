@@ -76,6 +76,7 @@ class Checkpoints:
         if step is None:
             raise ValueError(f"checkpoint {self.directory}: no checkpoint found to resume from")
         abstract = jax.tree.map(ocp.utils.to_shape_dtype_struct, state_like)
+        _quiet_failed_reads(self.directory)  # before the read: a failed one reports while it fails
         error = None
         try:
             out = self.manager.restore(
@@ -91,6 +92,7 @@ class Checkpoints:
         if error is not None:
             _drop_failed_reads()
             raise ValueError(f"checkpoint {self.directory} (step {step}) {error}")
+        _READ_DIRS.discard(str(self.directory))  # read whole: nothing of it is left to report
         meta = out["meta"]
         if not isinstance(meta, dict) or meta.get("update") != step:
             raise ValueError(f"checkpoint {self.directory} (step {step}): its metadata {meta!r} is not this step's")
@@ -124,37 +126,60 @@ def _first_line(e: BaseException) -> str:
 
 
 def _drop_failed_reads() -> None:
-    """Collect the failed read's pending asyncio tasks now, without asyncio's "Task exception was
-    never retrieved" report of each (pages of TensorStore errors behind the one-line error)."""
-    log = logging.getLogger("asyncio")
-    before, log.disabled = log.disabled, True
-    _quiet_failed_reads_at_exit()
-    try:
-        gc.collect()
-    finally:
-        log.disabled = before
+    """Collect the failed read's pending asyncio tasks now, so few are left to be finalised at exit
+    (what they report is dropped by the filters of _quiet_failed_reads)."""
+    gc.collect()
 
 
-def _is_failed_read(unraisable) -> bool:
-    """Orbax's per-array read coroutine finalised with the error this module already reported, or
-    a TensorStore callback of that read arriving after Orbax closed its event loop."""
-    return (getattr(unraisable.object, "__qualname__", "") == "_read_array_index_and_device_put"
-            or "Encountered error while reading array index" in str(unraisable.exc_value)
-            or (isinstance(unraisable.exc_value, RuntimeError) and str(unraisable.exc_value) == "Event loop is closed"))
+# Checkpoint directories being read or whose read failed, in this process: an error report that
+# names one is noise from a failed read (a good read reports nothing and is taken off the set).
+_READ_DIRS: set[str] = set()
 
 
-def _quiet_failed_reads_at_exit() -> None:
-    """Some of a refused read's coroutines outlive gc.collect (Orbax's event loop holds them) and are
-    finalised at exit, each printing "Exception ignored in <coroutine>" and a page of array spec
-    through sys.unraisablehook, and TensorStore's late callbacks find the loop closed. Drop exactly
-    those (installed only once a read was refused); every other unraisable goes to the hook before."""
-    if getattr(sys.unraisablehook, "_oc_mappo_failed_reads", False):
-        return
-    previous = sys.unraisablehook
+def _from_a_failed_read(exc) -> bool:
+    """The error of a failed read's leftover work: Orbax's and TensorStore's messages name the
+    directory (TensorStore's as `local file "DIR/..."`, Orbax's inside its array spec), and
+    TensorStore's late callbacks find Orbax's event loop closed."""
+    if exc is None:
+        return False
+    text = str(exc)
+    return (isinstance(exc, RuntimeError) and text == "Event loop is closed") or any(d in text for d in _READ_DIRS)
 
-    def hook(unraisable):
-        if not _is_failed_read(unraisable):
-            previous(unraisable)
 
-    hook._oc_mappo_failed_reads = True
-    sys.unraisablehook = hook
+class _FailedReadFilter(logging.Filter):
+    """asyncio's "Task / Future / _GatheringFuture exception was never retrieved" of a failed read."""
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        return not (record.exc_info and _from_a_failed_read(record.exc_info[1]))
+
+
+_FAILED_READ_FILTER = _FailedReadFilter()
+
+
+def _quiet_failed_reads(directory: Path) -> None:
+    """A failed read leaves work behind that reports, in pages, what restore reports in one line:
+    its asyncio tasks and futures (through the asyncio logger), Orbax's read coroutines finalised
+    late (through sys.unraisablehook) and TensorStore's callbacks, some while the read is still
+    failing (through sys.excepthook). So before each read, its directory is noted (and dropped again
+    if the read succeeds) and each of the three channels gets a filter that drops exactly those reports (once per channel; a hook that
+    was replaced since, e.g. by pytest, gets it again); everything else passes on."""
+    _READ_DIRS.add(str(directory))
+    logging.getLogger("asyncio").addFilter(_FAILED_READ_FILTER)  # the same object: added once
+    if not getattr(sys.unraisablehook, "_oc_mappo", False):
+        before_unraisable = sys.unraisablehook
+
+        def unraisable_hook(unraisable):
+            if not _from_a_failed_read(unraisable.exc_value):
+                before_unraisable(unraisable)
+
+        unraisable_hook._oc_mappo = True
+        sys.unraisablehook = unraisable_hook
+    if not getattr(sys.excepthook, "_oc_mappo", False):
+        before_except = sys.excepthook
+
+        def except_hook(kind, value, tb):  # only the callbacks' error: never hide a real crash
+            if not (kind is RuntimeError and str(value) == "Event loop is closed" and _READ_DIRS):
+                before_except(kind, value, tb)
+
+        except_hook._oc_mappo = True
+        sys.excepthook = except_hook
