@@ -86,13 +86,13 @@ def main(argv=None) -> int:
             fc.claim("OC-MAPPO above D3QN, mean and best (Fig. 10)", "MAPPO's mean and best above D3QN's",
                      f"final mean P {fin['mappo'].mean():.3f} vs {fin['d3qn'].mean():.3f}; best evaluation "
                      f"{best['mappo']:.3f} vs {best['d3qn']:.3f}; {updates} updates each "
-                     f"({wall['mappo']:.0f} s vs {wall['d3qn']:.0f} s wall)",
+                     f"({wall['mappo']:.0f} s vs {wall['d3qn']:.0f} s wall); greedy {p_greedy:.3f}",
                      bool(fin["mappo"].mean() > fin["d3qn"].mean() and best["mappo"] >= best["d3qn"]),
                      f"{fin['mappo'].mean() - fin['d3qn'].mean():+.3f} mean"),
             fc.claim("... at equal wall time", "MAPPO above D3QN at every wall time",
                      f"at {t_eq:.0f} s of training (compile included) MAPPO's mean P {mappo_at:.3f} against "
                      f"D3QN's {d3qn_at:.3f} (D3QN trained on for {sc['long']} updates, "
-                     + ("past MAPPO's end)" if l_wall[-1] >= t_m else
+                     + ("past MAPPO's end; greedy " + f"{p_greedy:.3f})" if l_wall[-1] >= t_m else
                         f"which ended at {l_wall[-1]:.0f} s, before MAPPO's {t_m:.0f} s)"),
                      bool(mappo_at > d3qn_at) if equal_known else None,
                      f"{mappo_at - d3qn_at:+.3f}" if equal_known else "not comparable: no evaluation by then"),
