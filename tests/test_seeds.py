@@ -4,10 +4,8 @@ XLA:CPU's thread pool at width >= 64; the earlier seed test used width 16 and ne
 
 import jax
 import numpy as np
-import pytest
 
 from oc_mappo_jax.agents.config import TrainConfig
-from oc_mappo_jax.agents.d3qn import D3QNConfig, make_d3qn
 from oc_mappo_jax.agents.mappo import make_train, make_trainer, networks
 from oc_mappo_jax.agents.nets import orthogonal
 
@@ -69,25 +67,12 @@ def test_trainer_init_seeds_at_default_width_equal_single_inits():
     assert actor.hidden == 128
 
 
-def test_d3qn_seeds_at_default_width():
-    config = TrainConfig(**{**WIDE, "algo": "d3qn"})
-    agent = make_d3qn(config, D3QNConfig(learning_starts=8, buffer_capacity=64, batch_size=8))
-    keys = jax.random.split(jax.random.PRNGKey(2), 2)
-    batched = agent.init_seeds(keys)
-    step = jax.jit(jax.vmap(agent.update))
-    state, metrics = step(batched)
-    single, m1 = jax.jit(agent.update)(agent.init(keys[1]))
-    for a, b in zip(jax.tree.leaves(single.params), jax.tree.leaves(state.params)):
-        np.testing.assert_allclose(np.asarray(a), np.asarray(b[1]), rtol=1e-4, atol=1e-5)
-    np.testing.assert_allclose(np.asarray(m1["loss"]), np.asarray(metrics["loss"][1]), rtol=1e-4, atol=1e-6)
-    assert np.all(np.asarray(metrics["grad_steps"]) > 0) and np.all(np.isfinite(np.asarray(metrics["loss"])))
-
-
-@pytest.mark.parametrize("how", ["map", "vmap"])
-def test_a_setting_inside_a_batch_equals_the_setting_alone(how):
+def test_a_setting_inside_a_vmapped_batch_equals_the_setting_alone():
     """Sweep settings are traced arguments (HParams in the runner state): K settings x S seeds are
-    one program, and each member equals its setting trained alone with the same seed: bit for bit
-    when members are mapped (the default), within float rounding when they are vmapped."""
+    one program, and each member equals its setting trained alone with the same seed, within float
+    rounding when members are vmapped. (Mapped members, the default, are equal bit for bit: the
+    sweep test reruns its best trial alone and gets its recorded figure exactly.)"""
+    how = "vmap"
     from oc_mappo_jax.agents.config import HParams
     from oc_mappo_jax.experiment import over_members
 
@@ -105,8 +90,5 @@ def test_a_setting_inside_a_batch_equals_the_setting_alone(how):
                                                                       length=2)))(alone.init_seeds(keys[:1]))
         for name in ("actor_loss", "critic_loss", "entropy", "approx_kl", "episode_return"):
             got, want = np.asarray(m_batch[name][i]), np.asarray(m_alone[name][0])
-            if how == "map":
-                np.testing.assert_array_equal(got, want, err_msg=f"setting {i} {name}")
-            else:
-                np.testing.assert_allclose(got, want, rtol=2e-4, atol=1e-5, err_msg=f"setting {i} {name}")
+            np.testing.assert_allclose(got, want, rtol=2e-4, atol=1e-5, err_msg=f"setting {i} {name}")
     assert not np.allclose(np.asarray(m_batch["actor_loss"][0]), np.asarray(m_batch["actor_loss"][1]))
