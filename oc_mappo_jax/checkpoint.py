@@ -54,6 +54,7 @@ def digest(tree) -> jax.Array:
 class Checkpoints:
     def __init__(self, directory: str | Path, max_to_keep: int = 2):
         self.directory = Path(directory).absolute()
+        self.max_to_keep = max_to_keep
         self.closed = False
         self.manager = ocp.CheckpointManager(
             self.directory,
@@ -101,6 +102,17 @@ class Checkpoints:
             raise ValueError(f"checkpoint {self.directory} (step {step}) cannot be read back (corrupt: its "
                              "content differs from what was saved)")
         return out["state"], meta
+
+    def drop_beyond_kept(self) -> list[int]:
+        """Delete the oldest steps beyond `max_to_keep`; -> the steps deleted. Orbax deletes old steps
+        only after the next save has committed, so a kill between that commit and the deletion leaves one
+        step too many, and a resumed run that has nothing left to save would never drop it. Call it once
+        a resume has read the latest step back, never from a reader of someone else's run."""
+        steps = sorted(self.manager.all_steps())
+        extra = steps[: max(len(steps) - self.max_to_keep, 0)]
+        for step in extra:
+            self.manager.delete(step)
+        return extra
 
     def close(self) -> None:
         if self.closed:

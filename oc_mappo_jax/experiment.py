@@ -404,6 +404,7 @@ def train_run(config: TrainConfig | None, out: str | Path, seed: int = 0, resume
     done, wall_before = 0, 0.0
     if resume and ckpt.latest_step() is not None:  # else: killed before its first checkpoint, start over
         (rs, best), meta = ckpt.restore((rs, best))
+        ckpt.drop_beyond_kept()  # a kill between a commit and Orbax's cleanup leaves one step too many
         best = {**best, "eval": np.asarray(best["eval"]), "update": np.asarray(best["update"])}
         done, wall_before = int(meta["update"]), float(meta["wall_s"])
     if resume and log:

@@ -5,7 +5,8 @@ for tests/test_reliability.py:
 
 MODE: before-first-checkpoint (the first save is never started), mid-block (while the third block
 computes), mid-checkpoint (right after the second save was handed to Orbax, its files half written),
-mid-metrics-write (half of the third metrics line written), random (at a time drawn from SEED,
+mid-metrics-write (half of the third metrics line written), before-cleanup (the last step committed,
+Orbax about to delete the step it replaces: one step too many is left), random (at a time drawn from SEED,
 once the first block has been saved), none (no kill).
 """
 
@@ -34,7 +35,7 @@ def die_in(seconds: float) -> None:
     threading.Thread(target=lambda: (time.sleep(seconds), die()), daemon=True).start()
 
 
-def install(mode: str, seed: int) -> None:
+def install(mode: str, seed: int, last_step: int) -> None:
     real_save, real_write = Checkpoints.save, runs.MetricsLog.write
     calls = {"save": 0, "write": 0}
 
@@ -42,6 +43,9 @@ def install(mode: str, seed: int) -> None:
         calls["save"] += 1
         if mode == "before-first-checkpoint":
             die()
+        if mode == "before-cleanup" and step == last_step:  # Orbax's deleter runs on its finalize thread
+            self.manager.wait_until_finished()  # the previous save's cleanup must not be the one to die
+            self.manager._checkpoint_deleter.delete_steps = lambda steps: die()
         real_save(self, step, state, meta)
         if mode == "mid-checkpoint" and calls["save"] == 2:
             die()
@@ -64,5 +68,6 @@ def install(mode: str, seed: int) -> None:
 
 
 if __name__ == "__main__":
-    install(sys.argv[1], int(sys.argv[2]))
-    sys.exit(main(sys.argv[3:]))
+    args = sys.argv[3:]
+    install(sys.argv[1], int(sys.argv[2]), int(args[args.index("--num-updates") + 1]))
+    sys.exit(main(args))

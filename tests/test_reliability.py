@@ -78,7 +78,7 @@ def test_metrics_log_skips_a_torn_last_line_and_resume_rewrites_it(tmp_path):
 
 @pytest.mark.slow
 @pytest.mark.parametrize("mode", ["before-first-checkpoint", "mid-block", "mid-checkpoint", "mid-metrics-write",
-                                  "random"])
+                                  "before-cleanup", "random"])
 def test_a_run_killed_at_any_moment_resumes_to_the_uninterrupted_run(tmp_path, reference, mode, caplog):
     out = tmp_path / "run"
     proc = child(mode, out, seed=int(time.time()) if mode == "random" else 0)
@@ -90,6 +90,8 @@ def test_a_run_killed_at_any_moment_resumes_to_the_uninterrupted_run(tmp_path, r
     assert not runs.is_complete(out)
     if mode == "mid-metrics-write":
         assert runs.MetricsLog(out / "metrics.jsonl").torn()
+    if mode == "before-cleanup":  # the last step is in, the one it replaces not yet deleted
+        assert sorted(int(p.name) for p in (out / "checkpoints").iterdir()) == [UPDATES - 4, UPDATES - 2, UPDATES]
     with caplog.at_level(logging.WARNING):
         assert main(["train", "--resume", str(out), "--no-progress"]) == 0
     assert "for deletion" not in caplog.text  # Orbax found every step it was asked to delete
