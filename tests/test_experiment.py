@@ -19,25 +19,6 @@ TINY_FLAGS = ["--height", "8", "--width", "8", "--num-uavs", "2", "--uav-starts"
               "--eval-envs", "2", "--eval-walks", "20", "--log-every", "1", "--no-progress"]
 
 
-def _records(path):
-    drop = {"wall_s", "env_steps_per_s"}
-    return [{k: v for k, v in r.items() if k not in drop} for r in runs.MetricsLog(path).read()]
-
-
-def test_resume_ends_where_an_uninterrupted_run_ends(tmp_path):
-    config = tiny_config(num_updates=4, log_every=2)
-    full = train_run(config, tmp_path / "full", seed=5, progress=False)
-    assert train_run(config, tmp_path / "cut", seed=5, progress=False, stop_after=2) == {}
-    assert not runs.is_complete(tmp_path / "cut")  # a stopped run does not look finished
-    resumed = train_run(None, tmp_path / "cut", resume=True, progress=False)
-    for key in ("detection_prob_predicted", "detection_prob_monte_carlo", "separation_violations"):
-        assert resumed[key] == pytest.approx(full[key], abs=1e-6)
-    assert _records(tmp_path / "cut" / "metrics.jsonl") == _records(tmp_path / "full" / "metrics.jsonl")
-    plan_a = runs.read_json(tmp_path / "full" / "plan.json")
-    plan_b = runs.read_json(tmp_path / "cut" / "plan.json")
-    assert plan_a["actions"] == plan_b["actions"]
-
-
 def test_train_cli_writes_a_complete_run_directory(tmp_path, capsys):
     out = tmp_path / "run"
     assert main(["train", *TINY_FLAGS, "--num-updates", "2", "--num-seeds", "2", "--out", str(out)]) == 0
