@@ -1,42 +1,83 @@
-"""The factored actor equals a plain patch-conv network applied to each UAV's observation."""
+"""The factored networks equal plain patch-conv networks on the image channels they stand for: the
+actor on each UAV's observation `observe(state)`, the critic on `critic_state` (per_uav) or
+`global_state` (global), with the same parameters."""
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from oc_mappo_jax.agents.nets import ActorNet, PatchConvStack, pad_to_multiple, patchify
+from oc_mappo_jax.agents.features import critic_state
+from oc_mappo_jax.agents.nets import ActorNet, Board, CriticNet, PatchConvStack, pad_to_multiple, patchify
 from oc_mappo_jax.env import EnvParams, global_state, observe, reset, step
 
 
-def dense_reference(net: ActorNet, variables, obs):
-    """The unfactored network: conv over the full observation image [U, H, W, C]."""
-    p = variables["params"]
+def plain_net(net, p, image, first_kernel, first_bias, head):
+    """The unfactored network: a patch conv over the full image [..., H, W, C], then the rest."""
     p0 = net.patches[0]
-    kernel = p["first_kernel"]  # [p0*p0*C, f0], patch-major then channel, as patchify lays it out
-    x = patchify(pad_to_multiple(obs, p0), p0) @ kernel + p["first_bias"]
-    x = jax.nn.relu(x)
+    # first_kernel [p0*p0*C, f0], patch-major then channel, as patchify lays it out
+    x = jax.nn.relu(patchify(pad_to_multiple(image, p0), p0) @ first_kernel + first_bias)
     stack = PatchConvStack(net.features[1:], net.patches[1:], net.hidden, net.activation)
     x = stack.apply({"params": p["PatchConvStack_0"]}, x)
-    head = p["Dense_0"]
     return x @ head["kernel"] + head["bias"]
 
 
-@pytest.mark.parametrize("grid,patches,uavs", [((16, 16), (4, 2), 2), ((10, 9), (4, 2), 3), ((8, 8), (2, 2), 1)])
-def test_factored_actor_equals_conv_on_observation(grid, patches, uavs):
+def moved_state(grid, uavs):
     h, w = grid
     starts = ((0, 0), (0, 2), (2, 0))[:uavs]
     params = EnvParams(height=h, width=w, num_uavs=uavs, max_steps=10, target_start=(h // 2, w // 2),
                        time_since_lost=2, uav_starts=starts, uav_headings=(1,) * uavs)
     _, state = reset(jax.random.PRNGKey(0), params)
-    for t in range(3):  # move off the start so positions sit at different patch offsets
+    for t in range(3):  # move off the start so positions sit at different patch offsets, time left < 1
         _, state, *_ = step(jax.random.PRNGKey(t), state, jnp.array([0, 1, 2][:uavs]), params)
+    return state, params
+
+
+def perturbed(variables):
+    """Non-trivial biases (the bias path is checked too) and no two weights alike."""
+    return jax.tree.map(lambda x: x + 0.01 * jnp.arange(x.size).reshape(x.shape) / x.size, variables)
+
+
+CASES = [((16, 16), (4, 2), 2), ((10, 9), (4, 2), 3), ((8, 8), (2, 2), 1)]
+
+
+@pytest.mark.parametrize("grid,patches,uavs", CASES)
+def test_factored_actor_equals_conv_on_observation(grid, patches, uavs):
+    state, params = moved_state(grid, uavs)
     net = ActorNet(num_uavs=uavs, features=(8, 16), patches=patches, hidden=32)
-    g = global_state(state, params)
-    variables = net.init(jax.random.PRNGKey(1), g, state.pos, state.heading)
-    # non-trivial biases, so the bias path is checked too
-    variables = jax.tree.map(lambda x: x + 0.01 * jnp.arange(x.size).reshape(x.shape) / x.size, variables)
-    got = net.apply(variables, g, state.pos, state.heading)
-    want = dense_reference(net, variables, observe(state, params))
+    board = Board.of(state, params)
+    variables = perturbed(net.init(jax.random.PRNGKey(1), board))
+    got = net.apply(variables, board)
+    p = variables["params"]
+    want = plain_net(net, p, observe(state, params), p["first_kernel"], p["first_bias"], p["Dense_0"])
     assert got.shape == (uavs, 3)
     np.testing.assert_allclose(np.asarray(got), np.asarray(want), rtol=1e-4, atol=1e-5)
+
+
+@pytest.mark.parametrize("critic_input", ["per_uav", "global"])
+@pytest.mark.parametrize("grid,patches,uavs", CASES)
+def test_factored_critic_equals_conv_on_its_state(grid, patches, uavs, critic_input):
+    state, params = moved_state(grid, uavs)
+    net = CriticNet(features=(8, 16), patches=patches, hidden=32, critic_input=critic_input)
+    board = Board.of(state, params)
+    variables = perturbed(net.init(jax.random.PRNGKey(1), board))
+    got = net.apply(variables, board)
+    p = variables["params"]
+    image = critic_state(state, params) if critic_input == "per_uav" else global_state(state, params)
+    assert p["Dense_0"]["kernel"].shape[0] == patches[0] ** 2 * image.shape[-1]  # the plain conv's parameters
+    want = plain_net(net, p, image, p["Dense_0"]["kernel"], p["Dense_0"]["bias"], p["Dense_1"])[..., 0]
+    assert got.shape == ()
+    np.testing.assert_allclose(np.asarray(got), np.asarray(want), rtol=1e-4, atol=1e-5)
+
+
+def test_two_uavs_in_one_cell_add_up_like_their_planes():
+    """The summed planes of the global state count a shared cell twice: so does the factored sum."""
+    state, params = moved_state((8, 8), 2)
+    state = state.replace(pos=jnp.array([[3, 5], [3, 5]]), heading=jnp.array([2, 5]))
+    net = CriticNet(features=(8, 16), patches=(2, 2), hidden=32, critic_input="global")
+    board = Board.of(state, params)
+    variables = perturbed(net.init(jax.random.PRNGKey(2), board))
+    p = variables["params"]
+    want = plain_net(net, p, global_state(state, params), p["Dense_0"]["kernel"], p["Dense_0"]["bias"],
+                     p["Dense_1"])[..., 0]
+    np.testing.assert_allclose(np.asarray(net.apply(variables, board)), np.asarray(want), rtol=1e-4, atol=1e-5)

@@ -47,10 +47,10 @@ import optax
 from flax import struct
 
 from ..config_io import check_fields
-from ..env import EnvState, available_actions, global_state, reset, step_state
+from ..env import EnvState, available_actions, reset, step_state
 from .config import TrainConfig
 from .episodes import EpisodeStats, episode_metrics, reset_env, reset_where
-from .nets import ActorNet, masked_logits
+from .nets import ActorNet, Board, masked_logits
 
 LOSSES = ("mse", "huber")
 
@@ -203,9 +203,9 @@ class QNet(nn.Module):
     num_actions: int = 3
 
     @nn.compact
-    def __call__(self, g, pos, heading):
+    def __call__(self, board: Board):
         out = ActorNet(self.num_uavs, self.features, self.patches, self.hidden, self.activation,
-                       num_actions=1 + self.num_actions)(g, pos, heading)  # [U, 1 + A]
+                       num_actions=1 + self.num_actions)(board)  # [U, 1 + A]
         return dueling(out[..., 0], out[..., 1:])
 
 
@@ -271,7 +271,7 @@ def make_d3qn(config: TrainConfig, d3qn_config: D3QNConfig | None = None) -> D3Q
     start = max(dq.learning_starts, dq.batch_size)
 
     def q_fn(params, state: EnvState):
-        return net.apply(params, global_state(state, env), state.pos, state.heading)
+        return net.apply(params, Board.of(state, env))
 
     def logits_fn(params, state: EnvState):
         return masked_logits(q_fn(params, state), available_actions(state, env))
@@ -282,7 +282,7 @@ def make_d3qn(config: TrainConfig, d3qn_config: D3QNConfig | None = None) -> D3Q
     def init(key) -> D3QNState:
         k_net, k_env, key = jax.random.split(key, 3)
         _, s0 = reset(k_env, env)
-        params = net.init(k_net, global_state(s0, env), s0.pos, s0.heading)
+        params = net.init(k_net, Board.of(s0, env))
         u = env.num_uavs
         example = Transition(_obs(s0), jnp.zeros(u, jnp.int32), jnp.zeros((), jnp.float32),
                              jnp.zeros((), bool), jnp.zeros((), bool), _obs(s0))

@@ -24,12 +24,12 @@ import jax.numpy as jnp
 import optax
 from flax import struct
 
-from ..env import EnvState, available_actions, global_state, reset, step_state
+from ..env import EnvState, available_actions, reset, step_state
 from .episodes import EpisodeStats, episode_metrics, reset_env, reset_where
-from .features import critic_state, ego_view
+from .features import ego_view
 from .config import HParams, TrainConfig
 from .gae import gae
-from .nets import ActorNet, CriticNet, masked_logits
+from .nets import ActorNet, Board, CriticNet, masked_logits
 
 
 @struct.dataclass
@@ -81,7 +81,7 @@ def clipped_surrogate(logp, logp_old, adv, clip_eps, ratio_mode):
 def networks(config: TrainConfig):
     kw = dict(features=config.conv_features, patches=config.conv_patches, hidden=config.hidden,
               activation=config.activation)
-    return ActorNet(num_uavs=config.env.num_uavs, **kw), CriticNet(**kw)
+    return ActorNet(num_uavs=config.env.num_uavs, **kw), CriticNet(critic_input=config.critic_input, **kw)
 
 
 def _state_of(tr) -> EnvState:
@@ -97,10 +97,10 @@ def network_inputs(config: TrainConfig):
 
     def actor_inputs(state: EnvState):
         ego = ego_view(state, params, config.ego_radius) if config.ego_radius > 0 else None
-        return global_state(state, params), state.pos, state.heading, ego
+        return Board.of(state, params), ego
 
     def critic_input(state: EnvState):
-        return critic_state(state, params) if config.critic_input == "per_uav" else global_state(state, params)
+        return Board.of(state, params)
 
     return actor_inputs, critic_input
 

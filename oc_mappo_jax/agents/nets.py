@@ -5,25 +5,29 @@ reshape plus one matmul. On XLA CPU a general convolution's backward pass inside
 slow layouts (measured 15-20x slower than the same maths as a matmul), and downsampling in the
 first layer cuts the FLOPs per sample by the square of the patch size.
 
-Why the actor's first layer is factored: the actor observation (env/observe.py) is the global
-state plus per-UAV planes (own position, own heading at that cell, constant one-hot ID planes).
-A convolution is linear, so conv(obs_u) = conv(shared) + conv(own_u) + conv(id_u): the shared
-part is computed once per environment instead of once per UAV, the own planes are non-zero in a
-single patch, and a constant plane contributes the same vector to every patch. `ActorNet` computes
-exactly the patch conv of `observe(state)` (a test checks it against the dense computation) at
-about 1/U of the cost.
+Why the first layers are factored: both networks read image channels that are mostly zero or
+constant (env/observe.py, agents/features.py): the belief map, a constant plane (fraction of the
+episode left; the actor's one-hot ID planes too), and UAV planes that are non-zero in one cell each
+(position one-hot, cos and sin of the heading there). A convolution is linear, so its first layer
+is the conv of the belief alone, plus each constant plane's kernel summed over the in-grid pixels
+of a patch, plus one kernel tap per UAV plane added to that UAV's patch. `first_patch_conv`
+computes exactly that from a `Board` (the few numbers the planes are made of), never building the
+C-channel image: on the paper preset this cuts the critic's first layer from 176 to 16 inputs per
+patch, and the actor's shared part is computed once per environment instead of once per UAV. The
+parameters are those of the plain patch conv (same names and shapes), and tests check both
+networks against the dense computation on `observe(state)` and `critic_state(state)`.
 """
 
 from __future__ import annotations
 
-from typing import Sequence
+from typing import NamedTuple, Sequence
 
 import flax.linen as nn
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..env.observe import _ANGLES
+from ..env.observe import _ANGLES, GLOBAL_CHANNELS
 
 ACTIVATIONS = {"tanh": nn.tanh, "relu": nn.relu}
 
@@ -74,6 +78,84 @@ def pad_to_multiple(x: jax.Array, m: int) -> jax.Array:
     return jnp.pad(x, pad)
 
 
+class Board(NamedTuple):
+    """What the networks' image channels are made of, for one environment."""
+
+    tpm: jax.Array  # [H, W] the belief, unscaled (the networks see tpm / max(tpm))
+    left: jax.Array  # [] fraction of the episode left
+    pos: jax.Array  # [U, 2] int cells
+    heading: jax.Array  # [U] int 0..7
+
+    @classmethod
+    def of(cls, state, params) -> "Board":
+        return cls(state.tpm, 1.0 - state.t.astype(jnp.float32) / params.max_steps, state.pos, state.heading)
+
+
+def uav_values(heading: jax.Array) -> jax.Array:
+    """[U, 3]: what each UAV's three planes hold at its cell: 1 (position), cos and sin of its heading."""
+    ones = jnp.ones(heading.shape, jnp.float32)
+    return jnp.stack([ones, jnp.asarray(np.cos(_ANGLES), jnp.float32)[heading],
+                      jnp.asarray(np.sin(_ANGLES), jnp.float32)[heading]], -1)
+
+
+def in_grid(h: int, w: int, p: int) -> jax.Array:
+    """[h', w', p*p]: 1 where a patch's pixel lies on the grid, 0 in the padding."""
+    return patchify(pad_to_multiple(jnp.ones((h, w, 1), jnp.float32), p), p)
+
+
+def point_taps(kernel: jax.Array, pos: jax.Array, values: jax.Array, channels: np.ndarray) -> jax.Array:
+    """[P, f]: what P one-cell images add to the patch they fall in: image i is zero but for values[i]
+    [K] on the channels channels[i] [K] at cell pos[i], so it meets one kernel tap (kernel [p, p, C, f])."""
+    p, c, f = kernel.shape[0], kernel.shape[2], kernel.shape[3]
+    # one-hot contractions, not a gather of kernel taps: a gather's gradient is a scatter-add into
+    # the kernel, vmapped over the minibatch, which XLA:CPU runs far slower than these small matmuls
+    pixel = jax.nn.one_hot((pos[:, 0] % p) * p + pos[:, 1] % p, p * p)  # [P, p*p]
+    select = np.zeros((len(channels), channels.shape[1], c), np.float32)  # [P, K, C] which channel k is
+    select[np.arange(len(channels))[:, None], np.arange(channels.shape[1])[None, :], channels] = 1.0
+    planes = jnp.einsum("pk,pkc->pc", values, jnp.asarray(select))  # [P, C]: the point's values by channel
+    return jnp.einsum("pi,pc,icf->pf", pixel, planes, kernel.reshape(p * p, c, f))
+
+
+def patch_of(pos: jax.Array, p: int, hp: int, wp: int) -> jax.Array:
+    """[P, h', w']: one-hot of the patch each cell pos [P, 2] lies in."""
+    return jax.nn.one_hot(pos[:, 0] // p, hp)[:, :, None] * jax.nn.one_hot(pos[:, 1] // p, wp)[:, None, :]
+
+
+def first_patch_conv(kernel: jax.Array, board: Board, left_channel: int, uav_channels: np.ndarray) -> jax.Array:
+    """[h', w', f]: the patch conv (no bias) of the image whose channel 0 is tpm / max(tpm), channel
+    `left_channel` the constant `board.left`, UAV u's planes (position, cos, sin) the channels
+    uav_channels[u] [3], and every other channel zero. kernel [p, p, C, f]."""
+    p, f = kernel.shape[0], kernel.shape[-1]
+    h, w = board.tpm.shape
+    belief = patchify(pad_to_multiple(board.tpm[..., None], p), p) @ kernel[:, :, 0].reshape(p * p, f)
+    x = belief / jnp.maximum(jnp.max(board.tpm), 1e-30)  # the map's scale, applied after the (linear) conv
+    x = x + board.left * (in_grid(h, w, p) @ kernel[:, :, left_channel].reshape(p * p, f))
+    taps = point_taps(kernel, board.pos, uav_values(board.heading), uav_channels)  # [U, f]
+    return x + jnp.einsum("uij,uf->ijf", patch_of(board.pos, p, *x.shape[:2]), taps)  # summed over the UAVs
+
+
+def global_channels(u: int) -> tuple[int, np.ndarray]:
+    """(left channel, UAV channels [U, 3]) of the global state: every UAV on the summed planes 1-3."""
+    return GLOBAL_CHANNELS - 1, np.tile(np.arange(1, 4), (u, 1))
+
+
+def per_uav_channels(u: int) -> tuple[int, np.ndarray]:
+    """... of features.critic_state: UAV u's planes are 2 + 3u .. 4 + 3u."""
+    return 1, 2 + np.arange(3 * u).reshape(u, 3)
+
+
+class _DenseParams(nn.Module):
+    """The parameters of an nn.Dense (same names, shapes, init), for a layer computed another way."""
+
+    inputs: int
+    features: int
+
+    @nn.compact
+    def __call__(self):
+        return (self.param("kernel", orthogonal(), (self.inputs, self.features)),
+                self.param("bias", nn.initializers.zeros, (self.features,)))
+
+
 class PatchConvStack(nn.Module):
     """Patch convs after the first one, then flatten and the dense head trunk."""
 
@@ -97,24 +179,28 @@ class PatchConvStack(nn.Module):
 
 
 class CriticNet(nn.Module):
-    """V(global state): [..., H, W, GLOBAL_CHANNELS] -> [...]."""
+    """V(global state) from a Board -> []. critic_input "per_uav": the image of features.critic_state
+    (UAV planes in ID order); "global": of env.global_state (summed, paper)."""
 
     features: Sequence[int] = (16, 32)
     patches: Sequence[int] = (4, 2)
     hidden: int = 128
     activation: str = "tanh"
+    critic_input: str = "per_uav"
 
     @nn.compact
-    def __call__(self, g):
-        p0 = self.patches[0]
-        x = patchify(pad_to_multiple(g, p0), p0)
-        x = nn.relu(nn.Dense(self.features[0], kernel_init=orthogonal())(x))
+    def __call__(self, board: Board):
+        p0, f0, u = self.patches[0], self.features[0], board.pos.shape[0]
+        left, uav = per_uav_channels(u) if self.critic_input == "per_uav" else global_channels(u)
+        c = 2 + 3 * u if self.critic_input == "per_uav" else GLOBAL_CHANNELS
+        kernel, bias = _DenseParams(p0 * p0 * c, f0, name="Dense_0")()  # as the plain conv's first Dense
+        x = nn.relu(first_patch_conv(kernel.reshape(p0, p0, c, f0), board, left, uav) + bias)
         x = PatchConvStack(self.features[1:], self.patches[1:], self.hidden, self.activation)(x)
-        return nn.Dense(1, kernel_init=orthogonal(1.0))(x)[..., 0]
+        return nn.Dense(1, kernel_init=orthogonal(1.0), name="Dense_1")(x)[..., 0]
 
 
 class ActorNet(nn.Module):
-    """Shared policy: (global state [H, W, Cg], pos [U, 2], heading [U]) -> logits [U, 3].
+    """Shared policy: a Board -> logits [U, 3].
 
     Equal to a patch-conv network applied to each UAV's observation `observe(state)`; see the
     module docstring for the factoring. With `ego` = (crops [U, s, s, C], scalars [U, S]) from
@@ -132,30 +218,24 @@ class ActorNet(nn.Module):
     ego_features: int = 64
 
     @nn.compact
-    def __call__(self, g, pos, heading, ego=None):
+    def __call__(self, board: Board, ego=None):
         u, p0, f0 = self.num_uavs, self.patches[0], self.features[0]
-        h, w, cg = g.shape
+        h, w = board.tpm.shape
+        cg = GLOBAL_CHANNELS
         c_obs = cg + 3 + u  # observe(): global, own (pos, cos, sin), one-hot ID
         kernel = self.param("first_kernel", orthogonal(), (p0 * p0 * c_obs, f0)).reshape(p0, p0, c_obs, f0)
         bias = self.param("first_bias", nn.initializers.zeros, (f0,))
 
-        # shared channels: once per environment
-        gp = patchify(pad_to_multiple(g, p0), p0)  # [h', w', p0*p0*cg]
-        shared = gp @ kernel[:, :, :cg].reshape(-1, f0)  # [h', w', f0]
-        # constant ID planes: each patch gets the sum of the ID kernel over its in-grid pixels
-        inside = pad_to_multiple(jnp.ones((h, w, 1)), p0)
-        inside = patchify(inside, p0)  # [h', w', p0*p0]
-        id_kernel = kernel[:, :, cg + 3 :].reshape(p0 * p0, u, f0)
-        ids = jnp.einsum("ijk,kuf->uijf", inside, id_kernel)  # [U, h', w', f0]
-        # own planes: non-zero in one pixel, so one kernel tap per UAV
-        own_vals = jnp.stack(
-            [jnp.ones(u), jnp.asarray(np.cos(_ANGLES))[heading], jnp.asarray(np.sin(_ANGLES))[heading]], -1
-        )  # [U, 3]
-        taps = kernel[pos[:, 0] % p0, pos[:, 1] % p0, cg : cg + 3]  # [U, 3, f0]
-        own = jnp.einsum("uc,ucf->uf", own_vals, taps)
+        # the global channels: once per environment
+        shared = first_patch_conv(kernel, board, *global_channels(u))  # [h', w', f0]
         hp, wp = shared.shape[:2]
-        where = jax.nn.one_hot(pos[:, 0] // p0, hp)[:, :, None] * jax.nn.one_hot(pos[:, 1] // p0, wp)[:, None, :]
-        x = shared[None] + ids + where[..., None] * own[:, None, None, :] + bias
+        # constant ID planes: each patch gets the sum of the ID kernel over its in-grid pixels
+        id_kernel = kernel[:, :, cg + 3 :].reshape(p0 * p0, u, f0)
+        ids = jnp.einsum("ijk,kuf->uijf", in_grid(h, w, p0), id_kernel)  # [U, h', w', f0]
+        # own planes: UAV u's own planes are the channels cg .. cg + 2 of its observation only
+        own_channels = np.tile(np.arange(cg, cg + 3), (u, 1))
+        own = point_taps(kernel, board.pos, uav_values(board.heading), own_channels)  # [U, f0]
+        x = shared[None] + ids + patch_of(board.pos, p0, hp, wp)[..., None] * own[:, None, None, :] + bias
         x = nn.relu(x)
         extra = None
         if ego is not None:

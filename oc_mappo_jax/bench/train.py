@@ -44,7 +44,7 @@ def bench_config(args):
     return default_config(args.preset, env=params, target_spread=spread, **over)
 
 
-_DATA_INPUT_LAYERS = ("ego", "critic/Dense_0")  # their input is an observation, not an activation
+_DATA_INPUT_LAYERS = ("ego",)  # its input is an observation, not an activation
 
 
 def _dense_layers(net, params, inputs, batch: int) -> list[tuple[str, tuple, tuple]]:
@@ -158,5 +158,5 @@ def measure(args) -> dict:
             print(f"  {x['layer']:<34} {x['shape']:>24} {x['flops'] / 1e6:>8.1f} {x['bytes'] / 2**20:>7.1f} "
                   f"{x['flop_per_s'] / 1e9:>8.1f} {x['flop_per_s'] / rate_mm:>7.3f}")
         print(line("Dense layers alone, per learn step", layers_s, "s", "the learn step", learn_s, "s"))
-        print("  (the actor's factored first layer is not a Dense: it is in the learn step, not the table)")
+        print("  (the networks' factored first layers are not Dense layers: they are in the learn step, not the table)")
     return res
