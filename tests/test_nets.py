@@ -1,24 +1,30 @@
 """The factored networks equal plain patch-conv networks on the image channels they stand for: the
-actor on each UAV's observation `observe(state)`, the critic on `critic_state` (per_uav) or
-`global_state` (global), with the same parameters."""
+actor on each UAV's observation `observe(state)` (and a plain Dense on its flattened egocentric
+crop), the critic on `critic_state` (per_uav) or `global_state` (global), with the same parameters."""
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from oc_mappo_jax.agents.features import critic_state
+from oc_mappo_jax.agents.features import critic_state, ego_view
 from oc_mappo_jax.agents.nets import ActorNet, Board, CriticNet, PatchConvStack, pad_to_multiple, patchify
 from oc_mappo_jax.env import EnvParams, global_state, observe, reset, step
 
 
-def plain_net(net, p, image, first_kernel, first_bias, head):
-    """The unfactored network: a patch conv over the full image [..., H, W, C], then the rest."""
+def plain_net(net, p, image, first_kernel, first_bias, head, ego=None):
+    """The unfactored network: a patch conv over the full image [..., H, W, C], then the rest (with
+    the actor's egocentric crop: a plain Dense on the flattened crop)."""
     p0 = net.patches[0]
     # first_kernel [p0*p0*C, f0], patch-major then channel, as patchify lays it out
     x = jax.nn.relu(patchify(pad_to_multiple(image, p0), p0) @ first_kernel + first_bias)
+    extra = None
+    if ego is not None:
+        crops, scalars = ego
+        e = jax.nn.relu(crops.reshape(crops.shape[0], -1) @ p["ego"]["kernel"] + p["ego"]["bias"])
+        extra = jnp.concatenate([e, scalars], -1)
     stack = PatchConvStack(net.features[1:], net.patches[1:], net.hidden, net.activation)
-    x = stack.apply({"params": p["PatchConvStack_0"]}, x)
+    x = stack.apply({"params": p["PatchConvStack_0"]}, x, extra)
     return x @ head["kernel"] + head["bias"]
 
 
@@ -41,15 +47,17 @@ def perturbed(variables):
 CASES = [((16, 16), (4, 2), 2), ((10, 9), (4, 2), 3), ((8, 8), (2, 2), 1)]
 
 
+@pytest.mark.parametrize("ego_radius", [0, 2])
 @pytest.mark.parametrize("grid,patches,uavs", CASES)
-def test_factored_actor_equals_conv_on_observation(grid, patches, uavs):
+def test_factored_actor_equals_conv_on_observation(grid, patches, uavs, ego_radius):
     state, params = moved_state(grid, uavs)
-    net = ActorNet(num_uavs=uavs, features=(8, 16), patches=patches, hidden=32)
+    net = ActorNet(num_uavs=uavs, features=(8, 16), patches=patches, hidden=32, ego_features=8)
     board = Board.of(state, params)
-    variables = perturbed(net.init(jax.random.PRNGKey(1), board))
-    got = net.apply(variables, board)
+    ego = ego_view(state, params, ego_radius) if ego_radius else None
+    variables = perturbed(net.init(jax.random.PRNGKey(1), board, ego))
+    got = net.apply(variables, board, ego)
     p = variables["params"]
-    want = plain_net(net, p, observe(state, params), p["first_kernel"], p["first_bias"], p["Dense_0"])
+    want = plain_net(net, p, observe(state, params), p["first_kernel"], p["first_bias"], p["Dense_0"], ego)
     assert got.shape == (uavs, 3)
     np.testing.assert_allclose(np.asarray(got), np.asarray(want), rtol=1e-4, atol=1e-5)
 
