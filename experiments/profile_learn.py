@@ -1,4 +1,6 @@
-"""Where one minibatch step of learning spends its time, kernel by kernel: the trainer's own actor and critic losses (forward + backward) at a preset's training size, traced with JAX's profiler, each XLA kernel's time next to the operation it came from.
+"""Where one minibatch step of learning spends its time, kernel by kernel: the trainer's own actor
+and critic losses (forward + backward) at a preset's training size, traced with JAX's profiler,
+each XLA kernel's time next to the operation it came from.
 
     python experiments/profile_learn.py                       # paper preset, both losses, top 15
     python experiments/profile_learn.py --part actor --top 30
