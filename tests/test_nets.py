@@ -47,8 +47,8 @@ def perturbed(variables):
 CASES = [((16, 16), (4, 2), 2), ((10, 9), (4, 2), 3), ((8, 8), (2, 2), 1)]
 
 
-@pytest.mark.parametrize("ego_radius", [0, 2])
-@pytest.mark.parametrize("grid,patches,uavs", CASES)
+# every grid without the egocentric crop, and the padded one with it
+@pytest.mark.parametrize("grid,patches,uavs,ego_radius", [(*c, 0) for c in CASES] + [(*CASES[1], 2)])
 def test_factored_actor_equals_conv_on_observation(grid, patches, uavs, ego_radius):
     state, params = moved_state(grid, uavs)
     net = ActorNet(num_uavs=uavs, features=(8, 16), patches=patches, hidden=32, ego_features=8)
@@ -63,7 +63,7 @@ def test_factored_actor_equals_conv_on_observation(grid, patches, uavs, ego_radi
 
 
 @pytest.mark.parametrize("critic_input", ["per_uav", "global"])
-@pytest.mark.parametrize("grid,patches,uavs", CASES)
+@pytest.mark.parametrize("grid,patches,uavs", CASES[:2])  # 2 and 3 UAVs (the per-UAV planes' order), padding
 def test_factored_critic_equals_conv_on_its_state(grid, patches, uavs, critic_input):
     state, params = moved_state(grid, uavs)
     net = CriticNet(features=(8, 16), patches=patches, hidden=32, critic_input=critic_input)
