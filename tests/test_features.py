@@ -4,9 +4,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from oc_mappo_jax.agents.config import TrainConfig
+from oc_mappo_jax.agents.config import HParams, TrainConfig
 from oc_mappo_jax.agents.features import critic_state, ego_view, rotate_to_heading
-from oc_mappo_jax.agents.mappo import make_train
+from oc_mappo_jax.agents.mappo import make_trainer
 from oc_mappo_jax.env import EnvParams, global_state, reset
 from oc_mappo_jax.env.dynamics import HEADING_DELTAS
 
@@ -83,8 +83,11 @@ def test_critic_state_tells_the_uavs_apart():
 def test_kl_guard_skips_the_rest_of_an_update():
     base = dict(env=TINY_ENV, preset="tiny", num_envs=4, rollout_steps=8, num_updates=1, num_minibatches=2,
                 conv_features=(8, 8), conv_patches=(2, 2), hidden=16, ego_radius=2, critic_input="per_uav")
-    _, m_free = jax.jit(make_train(TrainConfig(**base)))(jax.random.PRNGKey(0))
-    _, m_kl = jax.jit(make_train(TrainConfig(**base, target_kl=1e-12)))(jax.random.PRNGKey(0))
-    assert float(m_free["policy_steps"][0]) == 1.0
+    config = TrainConfig(**base)
+    trainer = make_trainer(config)
+    # target_kl is a traced setting: one program for both
+    run = jax.jit(lambda hp: trainer.update(trainer.init(jax.random.PRNGKey(0), hp))[1])
+    m_free, m_kl = run(HParams.from_config(config)), run(HParams.from_config(config, target_kl=1e-12))
+    assert float(m_free["policy_steps"]) == 1.0
     # the first minibatch sees the collecting policy (KL 0) and steps; every later one is skipped
-    assert float(m_kl["policy_steps"][0]) == 1.0 / (4 * 2)
+    assert float(m_kl["policy_steps"]) == 1.0 / (4 * 2)
