@@ -15,7 +15,8 @@ computes exactly that from a `Board` (the few numbers the planes are made of), n
 C-channel image: on the paper preset this cuts the critic's first layer from 176 to 16 inputs per
 patch, and the actor's shared part is computed once per environment instead of once per UAV. The
 parameters are those of the plain patch conv (same names and shapes), and tests check both
-networks against the dense computation on `observe(state)` and `critic_state(state)`.
+networks against the dense computation on `observe(state)`, `critic_state(state)` and
+`global_state(state)`.
 """
 
 from __future__ import annotations
@@ -27,7 +28,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..env.observe import _ANGLES, GLOBAL_CHANNELS
+from ..env.observe import GLOBAL_CHANNELS, obs_channels, uav_plane_values
+from .features import critic_channels
 
 ACTIVATIONS = {"tanh": nn.tanh, "relu": nn.relu}
 
@@ -91,13 +93,6 @@ class Board(NamedTuple):
         return cls(state.tpm, 1.0 - state.t.astype(jnp.float32) / params.max_steps, state.pos, state.heading)
 
 
-def uav_values(heading: jax.Array) -> jax.Array:
-    """[U, 3]: what each UAV's three planes hold at its cell: 1 (position), cos and sin of its heading."""
-    ones = jnp.ones(heading.shape, jnp.float32)
-    return jnp.stack([ones, jnp.asarray(np.cos(_ANGLES), jnp.float32)[heading],
-                      jnp.asarray(np.sin(_ANGLES), jnp.float32)[heading]], -1)
-
-
 def in_grid(h: int, w: int, p: int) -> jax.Array:
     """[h', w', p*p]: 1 where a patch's pixel lies on the grid, 0 in the padding."""
     return patchify(pad_to_multiple(jnp.ones((h, w, 1), jnp.float32), p), p)
@@ -130,18 +125,20 @@ def first_patch_conv(kernel: jax.Array, board: Board, left_channel: int, uav_cha
     belief = patchify(pad_to_multiple(board.tpm[..., None], p), p) @ kernel[:, :, 0].reshape(p * p, f)
     x = belief / jnp.maximum(jnp.max(board.tpm), 1e-30)  # the map's scale, applied after the (linear) conv
     x = x + board.left * (in_grid(h, w, p) @ kernel[:, :, left_channel].reshape(p * p, f))
-    taps = point_taps(kernel, board.pos, uav_values(board.heading), uav_channels)  # [U, f]
+    taps = point_taps(kernel, board.pos, uav_plane_values(board.heading), uav_channels)  # [U, f]
     return x + jnp.einsum("uij,uf->ijf", patch_of(board.pos, p, *x.shape[:2]), taps)  # summed over the UAVs
 
 
-def global_channels(u: int) -> tuple[int, np.ndarray]:
-    """(left channel, UAV channels [U, 3]) of the global state: every UAV on the summed planes 1-3."""
-    return GLOBAL_CHANNELS - 1, np.tile(np.arange(1, 4), (u, 1))
+def global_channels(u: int) -> tuple[int, int, np.ndarray]:
+    """(channels, left channel, UAV channels [U, 3]) of env.global_state: every UAV on the summed
+    planes 1-3, time left last."""
+    return GLOBAL_CHANNELS, GLOBAL_CHANNELS - 1, np.tile(np.arange(1, 4), (u, 1))
 
 
-def per_uav_channels(u: int) -> tuple[int, np.ndarray]:
-    """... of features.critic_state: UAV u's planes are 2 + 3u .. 4 + 3u."""
-    return 1, 2 + np.arange(3 * u).reshape(u, 3)
+def per_uav_channels(u: int) -> tuple[int, int, np.ndarray]:
+    """(channels, left channel, UAV channels [U, 3]) of features.critic_state: time left is channel
+    1, UAV u's planes 2 + 3u .. 4 + 3u."""
+    return critic_channels(u), 1, 2 + np.arange(3 * u).reshape(u, 3)
 
 
 class _DenseParams(nn.Module):
@@ -191,8 +188,7 @@ class CriticNet(nn.Module):
     @nn.compact
     def __call__(self, board: Board):
         p0, f0, u = self.patches[0], self.features[0], board.pos.shape[0]
-        left, uav = per_uav_channels(u) if self.critic_input == "per_uav" else global_channels(u)
-        c = 2 + 3 * u if self.critic_input == "per_uav" else GLOBAL_CHANNELS
+        c, left, uav = per_uav_channels(u) if self.critic_input == "per_uav" else global_channels(u)
         kernel, bias = _DenseParams(p0 * p0 * c, f0, name="Dense_0")()  # as the plain conv's first Dense
         x = nn.relu(first_patch_conv(kernel.reshape(p0, p0, c, f0), board, left, uav) + bias)
         x = PatchConvStack(self.features[1:], self.patches[1:], self.hidden, self.activation)(x)
@@ -222,19 +218,20 @@ class ActorNet(nn.Module):
         u, p0, f0 = self.num_uavs, self.patches[0], self.features[0]
         h, w = board.tpm.shape
         cg = GLOBAL_CHANNELS
-        c_obs = cg + 3 + u  # observe(): global, own (pos, cos, sin), one-hot ID
+        c_obs = obs_channels(u)  # observe(): global, own (pos, cos, sin), one-hot ID
         kernel = self.param("first_kernel", orthogonal(), (p0 * p0 * c_obs, f0)).reshape(p0, p0, c_obs, f0)
         bias = self.param("first_bias", nn.initializers.zeros, (f0,))
 
         # the global channels: once per environment
-        shared = first_patch_conv(kernel, board, *global_channels(u))  # [h', w', f0]
+        _, left, uav = global_channels(u)
+        shared = first_patch_conv(kernel, board, left, uav)  # [h', w', f0]
         hp, wp = shared.shape[:2]
         # constant ID planes: each patch gets the sum of the ID kernel over its in-grid pixels
         id_kernel = kernel[:, :, cg + 3 :].reshape(p0 * p0, u, f0)
         ids = jnp.einsum("ijk,kuf->uijf", in_grid(h, w, p0), id_kernel)  # [U, h', w', f0]
         # own planes: UAV u's own planes are the channels cg .. cg + 2 of its observation only
         own_channels = np.tile(np.arange(cg, cg + 3), (u, 1))
-        own = point_taps(kernel, board.pos, uav_values(board.heading), own_channels)  # [U, f0]
+        own = point_taps(kernel, board.pos, uav_plane_values(board.heading), own_channels)  # [U, f0]
         x = shared[None] + ids + patch_of(board.pos, p0, hp, wp)[..., None] * own[:, None, None, :] + bias
         x = nn.relu(x)
         extra = None

@@ -26,15 +26,19 @@ def obs_channels(num_uavs: int) -> int:
     return GLOBAL_CHANNELS + 3 + num_uavs
 
 
+def uav_plane_values(heading: jax.Array) -> jax.Array:
+    """[U, 3]: what each UAV's three planes hold at its cell: 1 (position), cos and sin of its heading."""
+    cos = jnp.asarray(np.cos(_ANGLES), jnp.float32)[heading]
+    sin = jnp.asarray(np.sin(_ANGLES), jnp.float32)[heading]
+    return jnp.stack([jnp.ones(heading.shape, jnp.float32), cos, sin], -1)
+
+
 def _uav_planes(state, params: EnvParams) -> jax.Array:
     """[U, H, W, 3]: each UAV's one-hot position, cos and sin of its heading at that cell."""
     rows = jnp.arange(params.height)[None, :, None]
     cols = jnp.arange(params.width)[None, None, :]
     at = (rows == state.pos[:, 0, None, None]) & (cols == state.pos[:, 1, None, None])
-    at = at.astype(jnp.float32)
-    cos = jnp.asarray(np.cos(_ANGLES), jnp.float32)[state.heading][:, None, None]
-    sin = jnp.asarray(np.sin(_ANGLES), jnp.float32)[state.heading][:, None, None]
-    return jnp.stack([at, at * cos, at * sin], axis=-1)
+    return at.astype(jnp.float32)[..., None] * uav_plane_values(state.heading)[:, None, None, :]
 
 
 def _global_from_planes(state, params: EnvParams, planes: jax.Array) -> jax.Array:
