@@ -42,9 +42,9 @@ BATCHED = {"defaults": {}, "no gradient clipping": {"max_grad_norm": 0.0}, "no K
 
 def train(preset: str, seeds: int, updates: int | None, work: Path) -> dict[str, list[dict]]:
     """-> variant name -> its members' summary entries (per seed)."""
-    from oc_mappo_jax import runs
+    from oc_mappo_jax.training import runs
     from oc_mappo_jax.agents.config import PAPER_SETTINGS, default_config
-    from oc_mappo_jax.experiment import train_run
+    from oc_mappo_jax.training.loop import train_run
 
     base = dict(num_seeds=seeds, **({"num_updates": updates} if updates else {}))
 
@@ -63,7 +63,7 @@ def train(preset: str, seeds: int, updates: int | None, work: Path) -> dict[str,
 
 
 def greedy(preset: str, out: Path) -> float:
-    from oc_mappo_jax import runs
+    from oc_mappo_jax.training import runs
     from oc_mappo_jax.cli.main import main
 
     if not (out / "summary.json").is_file():
@@ -118,7 +118,7 @@ def main(argv=None) -> int:
 
     import numpy as np
 
-    from oc_mappo_jax import runs
+    from oc_mappo_jax.training import runs
 
     table = {name: {"last": [m["detection_prob_predicted"] for m in ms],
                     "best": [m["best"]["detection_prob_predicted"] for m in ms],

@@ -18,9 +18,9 @@ from pathlib import Path
 
 import jax
 
-from oc_mappo_jax import compile_cache, runs
+from oc_mappo_jax.training import compile_cache, runs
 from oc_mappo_jax.agents.config import default_config
-from oc_mappo_jax.experiment import train_run
+from oc_mappo_jax.training.loop import train_run
 
 
 def main() -> None:

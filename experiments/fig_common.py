@@ -110,7 +110,7 @@ def summary(run: Path) -> dict:
 
 def curve(run: Path, metric: str = "eval_detection_prob_predicted") -> dict:
     """-> {"update", "env_steps", "wall_s", "values" [N, seeds]} as lists (JSON-ready)."""
-    from oc_mappo_jax.runs import MetricsLog
+    from oc_mappo_jax.training.runs import MetricsLog
 
     rows = [r for r in MetricsLog(Path(run) / "metrics.jsonl").read() if metric in r]
     return {"metric": metric, "update": [r["update"] for r in rows], "env_steps": [r["env_steps"] for r in rows],

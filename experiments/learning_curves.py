@@ -27,7 +27,7 @@ HERE = Path(__file__).resolve().parent
 
 def train(preset: str, seeds: int, out: Path, paper: bool, updates: int | None) -> Path:
     from oc_mappo_jax.agents.config import PAPER_SETTINGS, default_config
-    from oc_mappo_jax.experiment import train_run
+    from oc_mappo_jax.training.loop import train_run
 
     over = dict(num_seeds=seeds, **(PAPER_SETTINGS if paper else {}))
     if updates:
@@ -37,7 +37,7 @@ def train(preset: str, seeds: int, out: Path, paper: bool, updates: int | None) 
 
 
 def greedy(preset: str, out: Path) -> float:
-    from oc_mappo_jax import runs
+    from oc_mappo_jax.training import runs
     from oc_mappo_jax.cli.main import main
 
     if not (out / "summary.json").is_file():
@@ -46,8 +46,8 @@ def greedy(preset: str, out: Path) -> float:
 
 
 def record(run: Path) -> dict:
-    from oc_mappo_jax import runs
-    from oc_mappo_jax.curves import read_curve
+    from oc_mappo_jax.training import runs
+    from oc_mappo_jax.viz.curves import read_curve
 
     s = runs.read_json(run / "summary.json")
     c = read_curve(run, "eval_detection_prob_predicted")
@@ -85,8 +85,8 @@ def main(argv=None) -> int:
             args.preset, args.seeds, work / name, name == "paper", args.updates)
     p_greedy = greedy(args.preset, Path(reuse.get("greedy", work / "greedy")))
 
-    from oc_mappo_jax import runs
-    from oc_mappo_jax.curves import plot_curves
+    from oc_mappo_jax.training import runs
+    from oc_mappo_jax.viz.curves import plot_curves
 
     out_dir = Path(args.out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)

@@ -1,7 +1,7 @@
 """Members mapped against members vmapped: the cost of `member_batching map` (the default) beside
 `vmap`, measured interleaved in one process, and whether a member inside a batch equals its solo run.
 
-Both trace the same block of training updates (experiment.py's `over_members`, the real trainer);
+Both trace the same block of training updates (training/loop.py's `over_members`, the real trainer);
 "map" runs the M members one after another inside the program, "vmap" as one batched program.
 
     python experiments/member_batching.py                      # quick preset, 4 members, 4 updates, 3 reps
@@ -33,7 +33,7 @@ def main(argv=None) -> int:
     import numpy as np
 
     from oc_mappo_jax.agents.config import default_config
-    from oc_mappo_jax.experiment import build_algorithm, members, over_members
+    from oc_mappo_jax.training.loop import build_algorithm, members, over_members
 
     config = default_config(args.preset)
     algo = build_algorithm(config)

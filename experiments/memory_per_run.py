@@ -23,7 +23,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))
 
 import psutil  # noqa: E402
 
-from oc_mappo_jax import experiment  # noqa: E402
+from oc_mappo_jax.training import loop as experiment  # noqa: E402
 from test_mappo import tiny_config  # noqa: E402
 
 

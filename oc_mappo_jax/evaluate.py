@@ -47,7 +47,7 @@ Several members (seeds): see `mean_stderr` (a crossed seeds x scenarios design).
 Compiled once: the evaluation is a `jax.jit` whose static arguments are the episode and walk
 counts; the scenario batch and the network params are arguments, so jit's own cache keys it by the
 scenario statics and count. A trained actor's `ActorMaker` owns its jit, so evaluating every
-member's last and best policy (experiment.report) compiles one program per policy kind, and the
+member's last and best policy (training.loop.report) compiles one program per policy kind, and the
 programs are freed with the maker; planners share one module-level jit keyed by their maker.
 """
 
@@ -394,8 +394,8 @@ def public(summary: dict) -> dict:
 
 def write_evaluation(out, ev: Evaluation, title: str) -> None:
     """plans.jsonl (every scenario), plan.json (its first line) and tracks.png (the first episode)."""
-    from . import runs
-    from .plotting import plot_tracks
+    from .training import runs
+    from .viz.tracks import plot_tracks
 
     lines = ev.plan_lines()
     runs.write_plans(out, lines)

@@ -15,7 +15,7 @@ if "xla_backend_optimization_level" not in os.environ.get("XLA_FLAGS", ""):
 
 sys.path.insert(0, str(Path(__file__).parent))  # tests import each other's small helpers
 
-from oc_mappo_jax import compile_cache  # noqa: E402
+from oc_mappo_jax.training import compile_cache  # noqa: E402
 
 compile_cache.enable(os.environ.get("OC_MAPPO_TEST_CACHE", Path(__file__).parent.parent / ".xla-cache-tests"),
                      min_compile_secs=0.2)

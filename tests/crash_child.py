@@ -22,8 +22,8 @@ sys.path.insert(0, str(Path(__file__).parent))
 
 import conftest  # noqa: E402,F401  (the tests' compile cache)
 
-from oc_mappo_jax import runs  # noqa: E402
-from oc_mappo_jax.checkpoint import Checkpoints  # noqa: E402
+from oc_mappo_jax.training import runs  # noqa: E402
+from oc_mappo_jax.training.checkpoint import Checkpoints  # noqa: E402
 from oc_mappo_jax.cli.main import main  # noqa: E402
 
 

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from oc_mappo_jax import runs
+from oc_mappo_jax.training import runs
 from oc_mappo_jax.cli.main import main
 
 from test_experiment import TINY_FLAGS
@@ -26,7 +26,7 @@ import json, sys
 sys.path.insert(0, sys.argv[1])
 import conftest, jax, numpy as np
 from oc_mappo_jax.agents import sharding
-from oc_mappo_jax.experiment import _initial, build_algorithm, members, train_run
+from oc_mappo_jax.training.loop import _initial, build_algorithm, members, train_run
 from test_mappo import tiny_config
 
 out = sys.argv[2]

@@ -9,7 +9,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from oc_mappo_jax import runs
+from oc_mappo_jax.training import runs
 from oc_mappo_jax.cli.main import main
 from oc_mappo_jax.env import EnvParams, detection_probability, rollout
 from oc_mappo_jax.evaluate import default_scenarios, mean_stderr, spread_starts

@@ -6,10 +6,10 @@ import json
 import numpy as np
 import pytest
 
-from oc_mappo_jax import runs
+from oc_mappo_jax.training import runs
 from oc_mappo_jax.agents.config import TrainConfig
 from oc_mappo_jax.cli.main import main
-from oc_mappo_jax.experiment import train_run
+from oc_mappo_jax.training.loop import train_run
 
 from test_mappo import tiny_config
 

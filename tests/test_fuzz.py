@@ -15,9 +15,9 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from oc_mappo_jax import experiment, runs
+from oc_mappo_jax.training import loop as experiment, runs
 from oc_mappo_jax.agents.config import TrainConfig
-from oc_mappo_jax.checkpoint import Checkpoints
+from oc_mappo_jax.training.checkpoint import Checkpoints
 from oc_mappo_jax.cli.main import main
 
 from test_experiment import TINY_FLAGS
@@ -182,7 +182,7 @@ def test_the_digest_sees_any_single_bit_of_any_leaf():
     import jax
     import jax.numpy as jnp
 
-    from oc_mappo_jax.checkpoint import digest
+    from oc_mappo_jax.training.checkpoint import digest
 
     tree = {"w": jnp.linspace(-1.0, 1.0, 40, dtype=jnp.float32).reshape(5, 8), "n": jnp.arange(7, dtype=jnp.int32),
             "mask": jnp.array([True, False, True]), "key": jax.random.key(3), "small": jnp.ones(4, jnp.int8)}

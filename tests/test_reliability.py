@@ -19,8 +19,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from oc_mappo_jax import experiment, runs
-from oc_mappo_jax.checkpoint import Checkpoints
+from oc_mappo_jax.training import loop as experiment, runs
+from oc_mappo_jax.training.checkpoint import Checkpoints
 from oc_mappo_jax.cli.main import main
 
 from test_experiment import TINY_FLAGS

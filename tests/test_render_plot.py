@@ -8,12 +8,12 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from oc_mappo_jax import runs
+from oc_mappo_jax.training import runs
 from oc_mappo_jax.cli.main import main
-from oc_mappo_jax.curves import read_curve
+from oc_mappo_jax.viz.curves import read_curve
 from oc_mappo_jax.env import EnvParams, detection_probability
 from oc_mappo_jax.env import rollout as _rollout
-from oc_mappo_jax.render import breaches, cumulative_detection, load_plan
+from oc_mappo_jax.viz.render import breaches, cumulative_detection, load_plan
 
 TINY = EnvParams(height=8, width=8, num_uavs=2, max_steps=6, target_start=(5, 5), uav_starts=((0, 0), (0, 2)),
                  uav_headings=(1, 1))

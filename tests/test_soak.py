@@ -12,7 +12,7 @@ import jax
 import psutil
 import pytest
 
-from oc_mappo_jax import experiment
+from oc_mappo_jax.training import loop as experiment
 
 from test_mappo import tiny_config
 

@@ -16,7 +16,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from oc_mappo_jax import runs, sweep
+from oc_mappo_jax.training import runs
+
+from oc_mappo_jax.sweep import loop as sweep
 from oc_mappo_jax.agents.config import TrainConfig
 from oc_mappo_jax.cli.main import build_parser, main
 from oc_mappo_jax.cli.sweep_cmd import base_config
@@ -359,7 +361,7 @@ def test_yaml_space_and_journal_storage(tmp_path):
 def test_ctrl_c_between_training_blocks_is_one_line_with_the_resume_command(tmp_path, monkeypatch, capsys, command):
     """Inside a training block SIGINT stops at the block's end (test_reliability); anywhere else (a
     sweep between batches: Optuna, plots; a run's final report) it used to print a traceback."""
-    from oc_mappo_jax import experiment
+    from oc_mappo_jax.training import loop as experiment
 
     def interrupted(*a, **k):
         raise KeyboardInterrupt

@@ -8,9 +8,9 @@ import types
 import numpy as np
 import pytest
 
-from oc_mappo_jax import runs
+from oc_mappo_jax.training import runs
 from oc_mappo_jax.cli.main import main
-from oc_mappo_jax.tracking import TrackingOptions, read_tensorboard, track
+from oc_mappo_jax.training.tracking import TrackingOptions, read_tensorboard, track
 
 
 def _record(u, seeds=2):
@@ -107,7 +107,7 @@ def test_train_flag_routes_the_runs_metrics(tmp_path, monkeypatch):
     """`oc-mappo train --tensorboard`: whatever the trainer logs through runs.MetricsLog into its
     run directory reaches TensorBoard. (The trainer is replaced by one that logs two records, so
     that this test compiles nothing; the experiment tests cover train_run itself.)"""
-    import oc_mappo_jax.experiment as experiment
+    import oc_mappo_jax.training.loop as experiment
 
     def fake_train_run(config, out, seed=0, progress=True, **kw):
         log = runs.MetricsLog(runs.prepare_out_dir(out) / "metrics.jsonl")

@@ -23,7 +23,7 @@ import json
 import sys
 
 import _common
-from oc_mappo_jax import runs
+from oc_mappo_jax.training import runs
 from oc_mappo_jax.agents.config import TrainConfig
 
 

@@ -23,10 +23,10 @@ from pathlib import Path
 import numpy as np
 
 import _common
-from oc_mappo_jax import runs
+from oc_mappo_jax.training import runs
 from oc_mappo_jax.agents.config import HPARAM_FIELDS, TrainConfig, default_config
-from oc_mappo_jax.experiment import train_run
-from oc_mappo_jax.plotting import _pyplot
+from oc_mappo_jax.training.loop import train_run
+from oc_mappo_jax.viz.tracks import _pyplot
 
 def _stats(values) -> dict:
     v = np.asarray(values, np.float64)

@@ -2,7 +2,7 @@
 
     train = make_train(config); out = jax.jit(train)(key)                # the whole run
     trainer = make_trainer(config); rs = trainer.init(key)               # experiment mode
-    rs, metrics = trainer.update(rs)                                      #   (experiment.py)
+    rs, metrics = trainer.update(rs)                                      #   (training/loop.py)
 
 One update: `rollout_steps` steps of `num_envs` environments (scan over steps, vmap over envs;
 every environment draws its own scenario at each reset, paper 5.3), GAE on the shared team reward,

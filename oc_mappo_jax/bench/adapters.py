@@ -144,7 +144,7 @@ def main(argv=None) -> int:
     print(f"vmap + scan, {b['num_envs']} envs x {b['steps']} steps: native {b['native_env_steps_per_s']:,.0f} "
           f"env-steps/s, JaxMARL {b['jaxmarl_env_steps_per_s']:,.0f} ({b['jaxmarl_over_native_time']:.2f}x the time)")
     if a.json:
-        from ..runs import write_results
+        from ..training.runs import write_results
 
         write_results(a.json, r)
     return 0

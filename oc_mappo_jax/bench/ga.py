@@ -29,7 +29,7 @@ import os
 import statistics
 import time
 
-from ..runs import write_results
+from ..training.runs import write_results
 
 MODES = ("jax", "jax_pygad", "pygad", "pygad_batch")
 

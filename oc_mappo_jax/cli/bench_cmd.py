@@ -90,7 +90,7 @@ def _ga_args(seed: int) -> argparse.Namespace:
 
 def _write(path, obj) -> None:
     if path:
-        from ..runs import write_results
+        from ..training.runs import write_results
 
         write_results(path, obj)
 
@@ -126,7 +126,7 @@ def _run_report(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from ..bench.report import table, write_into
-    from ..runs import read_json
+    from ..training.runs import read_json
 
     try:
         res = read_json(Path(args.file))

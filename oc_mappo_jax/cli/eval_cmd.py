@@ -18,7 +18,7 @@ import time
 
 import jax
 
-from .. import runs
+from ..training import runs
 from .common import HelpFormatter, add_common_args, env_from_args, env_overrides
 
 
@@ -67,7 +67,7 @@ def _episode_steps(fig: dict, max_steps: int) -> int:
 
 def _eval_run(args):
     from ..evaluate import check_network_fields
-    from ..experiment import load_run, report
+    from ..training.loop import load_run, report
 
     config, algo, (state, best), meta = load_run(args.run)
     params = dataclasses.replace(config.env, **env_overrides(args))

@@ -17,7 +17,7 @@ import numpy as np
 
 from ..evaluate import public, scenario_set, score_plans, stack, write_evaluation
 from ..planners.ga import CROSSOVERS, MUTATIONS, PAIRINGS, SELECTIONS, GAConfig, ga_env_steps, make_ga, pygad_operators
-from ..runs import MetricsLog, prepare_out_dir, write_json
+from ..training.runs import MetricsLog, prepare_out_dir, write_json
 from .common import add_common_args, env_from_args
 
 _DEFAULT = GAConfig()

@@ -33,7 +33,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
-    from .. import compile_cache
+    from ..training import compile_cache
 
     compile_cache.enable()
     try:

@@ -28,7 +28,7 @@ def register(sub) -> None:
 
 
 def run(args) -> int:
-    from ..curves import plot_curves
+    from ..viz.curves import plot_curves
 
     if args.out is None:
         if len(args.runs) > 1:

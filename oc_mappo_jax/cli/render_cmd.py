@@ -29,7 +29,7 @@ def register(sub) -> None:
 
 
 def run(args) -> int:
-    from ..render import load_plan, render_episode
+    from ..viz.render import load_plan, render_episode
 
     if args.fps <= 0:
         raise ValueError(f"--fps: must be > 0, got {args.fps}")

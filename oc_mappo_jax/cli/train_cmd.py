@@ -6,7 +6,7 @@ import argparse
 import dataclasses
 
 from ..agents.config import PAPER_SETTINGS, TRAIN_DEFAULTS, TrainConfig, default_config
-from .. import tracking
+from ..training import tracking
 from .common import HelpFormatter, add_common_args, add_parallel_args, env_from_args, init_distributed, parse_ints
 
 # TrainConfig fields exposed as flags (env, preset, target_spread come from the scenario group).
@@ -96,7 +96,7 @@ def config_from_args(args) -> TrainConfig:
 
 def resume_options(args) -> dict:
     """The options given beside --resume (TrainConfig fields, "env": EnvParams overrides): the run
-    applies the safe ones and names the others (experiment.resume_settings). --preset and --seed
+    applies the safe ones and names the others (training.loop.resume_settings). --preset and --seed
     are the run's own."""
     from .common import env_overrides
 
@@ -113,7 +113,7 @@ def resume_options(args) -> dict:
 
 
 def run(args) -> int:
-    """SIGINT / SIGTERM end it after a saved block (experiment.Interrupted, status 128 + signal);
+    """SIGINT / SIGTERM end it after a saved block (training.loop.Interrupted, status 128 + signal);
     an OSError (a full disk, a folder it may not write) is a one-line error like bad input."""
     try:
         return _run(args)
@@ -124,7 +124,7 @@ def run(args) -> int:
 
 
 def _run(args) -> int:
-    from ..experiment import train_run
+    from ..training.loop import train_run
 
     if args.config:
         return run_config_file(args)
@@ -154,8 +154,8 @@ def _run(args) -> int:
 def run_config_file(args) -> int:
     """`train --config FILE --out RUN`: rerun a run's config.json or a sweep's best.json as it is
     (its seed, its algorithm's settings, a sweep batch's "hparams"), training flags on top."""
-    from .. import runs
-    from ..experiment import train_run
+    from ..training import runs
+    from ..training.loop import train_run
     from .common import ENV_OVERRIDES
 
     if args.resume:

@@ -15,8 +15,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .env import EnvParams
-from .plotting import _pyplot
+from ..env import EnvParams
+from .tracks import _pyplot
 
 
 def load_plan(path: str | os.PathLike, index: int | None = None) -> tuple[EnvParams, np.ndarray, dict, Path]:
@@ -152,7 +152,7 @@ def render_episode(params: EnvParams, actions, out: str | os.PathLike, *, title:
     import jax.numpy as jnp
     from PIL import Image
 
-    from .env import rollout
+    from ..env import rollout
 
     import jax
 

@@ -13,8 +13,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .plotting import _pyplot
-from .runs import MetricsLog
+from .tracks import _pyplot
+from ..training.runs import MetricsLog
 
 DEFAULT_METRICS = ("eval_detection_prob_predicted", "detection_prob_predicted")
 LABELS = {

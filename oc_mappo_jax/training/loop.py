@@ -24,7 +24,7 @@ Numerical safety: each update's metrics and state are checked for NaN / inf insi
 block is checkpointed (`NonFiniteError`), or, in a batch of sweep settings, is reported once per
 member and left to the sweep to fail.
 
-Devices and hosts: the state is placed on a mesh of `devices` devices (agents/sharding.py), the
+Devices and hosts: the state is placed on a mesh of `devices` devices (training/sharding.py), the
 environment batch split over them; with several processes (jax.distributed) only process 0 writes
 the run directory, and every process saves its part of the Orbax checkpoint.
 """
@@ -47,11 +47,11 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import runs
-from .agents import sharding
-from .agents.config import HParams, TrainConfig
-from .agents.mappo import PER_ENV_FIELDS, make_trainer
+from . import sharding
+from ..agents.config import HParams, TrainConfig
+from ..agents.mappo import PER_ENV_FIELDS, make_trainer
 from .checkpoint import Checkpoints
-from .evaluate import ActorMaker, default_scenarios, evaluate_to_dir, make_quick_eval, mean_stderr, public
+from ..evaluate import ActorMaker, default_scenarios, evaluate_to_dir, make_quick_eval, mean_stderr, public
 
 
 class Progress:
@@ -95,7 +95,7 @@ def build_algorithm(config: TrainConfig, extra: dict | None = None) -> Algorithm
         tr = make_trainer(config)
         return Algorithm(tr.init_seeds, tr.update, tr.logits_fn, lambda s: s.actor_params, True, {},
                          PER_ENV_FIELDS).with_maker()
-    from .agents.d3qn import D3QNConfig, make_d3qn
+    from ..agents.d3qn import D3QNConfig, make_d3qn
 
     extra = extra or {}
     dq = D3QNConfig.from_dict(extra["d3qn"]) if "d3qn" in extra else D3QNConfig()

@@ -3,7 +3,7 @@
 Rounds. Each round asks Optuna (ask/tell interface) for up to K trials, groups them by their static
 settings (TrainConfig fields that shape the compiled program: num_envs, rollout_steps, network
 sizes, ...; one compile per distinct combination), trains each group as ONE vmapped run with
-`experiment.train_run(config, hparams=[...])` into `DIR/rounds/<n>/` (n = the group's first trial
+`training.loop.train_run(config, hparams=[...])` into `DIR/rounds/<n>/` (n = the group's first trial
 number), and tells every trial its result. The continuous settings (`agents.config.HPARAM_FIELDS`:
 learning rates, ent_coef, clip_eps, ...) are traced leaves of the runner state, so K of them x S
 seeds train as one XLA program; every setting sees the same S seed keys, so a trial trained inside
@@ -67,13 +67,13 @@ from typing import Any
 
 import numpy as np
 
-from . import runs
-from .agents.config import HPARAM_FIELDS, TrainConfig
+from ..training import runs
+from ..agents.config import HPARAM_FIELDS, TrainConfig
 
 
 def train_run(*args, **kwargs):
-    """experiment.train_run, imported on first use (so that `oc-mappo --help` stays light)."""
-    from .experiment import train_run as run
+    """training.loop.train_run, imported on first use (so that `oc-mappo --help` stays light)."""
+    from ..training.loop import train_run as run
 
     return run(*args, **kwargs)
 
@@ -579,7 +579,7 @@ def _finish_pending(sw: _Sweep) -> bool:
 
 
 def _has_checkpoint(run_dir: Path) -> bool:
-    from .checkpoint import Checkpoints
+    from ..training.checkpoint import Checkpoints
 
     if not (run_dir / "checkpoints").is_dir():
         return False
@@ -820,7 +820,7 @@ def _write_text(path: Path, text: str) -> None:
 def plot_objective(done: list[dict], path: Path) -> None:
     """One panel per parameter: the objective of each finished trial against its value (failed
     trials as red crosses at the bottom)."""
-    from .plotting import _pyplot
+    from ..viz.tracks import _pyplot
 
     plt = _pyplot()
     names = sorted({k for e in done for k in e["params"]})
@@ -862,7 +862,7 @@ def plot_objective(done: list[dict], path: Path) -> None:
 def plot_curves(ranked: list[dict], path: Path, top: int = 5) -> None:
     """Learning curves of the best `top` trials: the evaluated argmax P (solid) and the training
     rollouts' P (dotted), mean over each trial's seeds, against updates."""
-    from .plotting import _pyplot
+    from ..viz.tracks import _pyplot
 
     plt = _pyplot()
     fig, ax = plt.subplots(figsize=(7, 4.2), constrained_layout=True)

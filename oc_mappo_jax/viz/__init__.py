@@ -1,0 +1,1 @@
+"""Figures of runs and plans: learning curves, UAV tracks, and episode renders (GIF / PNG)."""
