@@ -33,7 +33,7 @@ def main(argv=None) -> int:
     import numpy as np
 
     from oc_mappo_jax.agents.config import default_config
-    from oc_mappo_jax.training.loop import build_algorithm, members, over_members
+    from oc_mappo_jax.training.programs import build_algorithm, members, over_members
 
     config = default_config(args.preset)
     algo = build_algorithm(config)

@@ -26,7 +26,8 @@ import json, sys
 sys.path.insert(0, sys.argv[1])
 import conftest, jax, numpy as np
 from oc_mappo_jax.agents import sharding
-from oc_mappo_jax.training.loop import _initial, build_algorithm, members, train_run
+from oc_mappo_jax.training.loop import train_run
+from oc_mappo_jax.training.programs import build_algorithm, initial_state, members
 from test_mappo import tiny_config
 
 out = sys.argv[2]
@@ -34,7 +35,7 @@ config = tiny_config(num_updates=4, log_every=2, num_envs=6)
 report = {"devices": jax.device_count()}
 algo = build_algorithm(config)
 keys, hp, _ = members(config, 0, None)
-(rs, best), _ = _initial(algo, np.asarray(keys), hp, sharding.make_mesh(2))
+(rs, best), _ = initial_state(algo, np.asarray(keys), hp, sharding.make_mesh(2))
 tpm = rs.env_state.tpm  # [members, envs, H, W]: the envs split in two, the parameters whole on both
 report["tpm_shards"] = sorted(s.data.shape[1] for s in tpm.addressable_shards)
 report["param_shards"] = sorted({s.data.shape == x.shape for x in jax.tree.leaves(best["params"])

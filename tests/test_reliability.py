@@ -19,7 +19,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from oc_mappo_jax.training import loop as experiment, runs
+from oc_mappo_jax.training import guards, loop as experiment, programs, runs
 from oc_mappo_jax.training.checkpoint import Checkpoints
 from oc_mappo_jax.cli.main import main
 
@@ -131,7 +131,7 @@ def test_the_same_seed_and_config_twice_give_identical_metrics(tmp_path, referen
 
 def _poisoned(at_update: int):
     """build_algorithm whose update turns the actor's parameters to NaN once `at_update` updates are done."""
-    real = experiment.build_algorithm
+    real = programs.build_algorithm
 
     def build(config, extra=None):
         algo = real(config, extra)
@@ -148,7 +148,7 @@ def _poisoned(at_update: int):
 
 def test_a_nonfinite_update_stops_the_run_naming_it_and_keeps_the_last_good_checkpoint(tmp_path, monkeypatch,
                                                                                         capsys):
-    monkeypatch.setattr(experiment, "build_algorithm", _poisoned(at_update=3))
+    monkeypatch.setattr(programs, "build_algorithm", _poisoned(at_update=3))
     out = tmp_path / "run"
     assert main(["train", *FLAGS, "--out", str(out)]) == 2
     err = capsys.readouterr().err.strip().splitlines()[-1]
@@ -164,7 +164,7 @@ def test_a_nonfinite_update_stops_the_run_naming_it_and_keeps_the_last_good_chec
 
 
 def test_a_batch_of_settings_reports_a_diverged_member_and_trains_on(tmp_path, monkeypatch, capsys):
-    monkeypatch.setattr(experiment, "build_algorithm", _poisoned(at_update=1))
+    monkeypatch.setattr(programs, "build_algorithm", _poisoned(at_update=1))
     from test_mappo import tiny_config
 
     config = tiny_config(num_updates=2, log_every=2)
@@ -215,5 +215,5 @@ def test_training_on_a_map_that_lost_almost_all_its_mass_stays_finite():
     trainer = make_trainer(tiny_config(env=env, ego_radius=1))
     rs = trainer.init_seeds(jax.random.split(jax.random.PRNGKey(0), 1))
     rs, m = jax.jit(jax.vmap(trainer.update))(rs)
-    flags = experiment.finite_flags(rs, m)
+    flags = guards.finite_flags(rs, m)
     assert all(bool(v) for v in flags.values()), [k for k, v in flags.items() if not bool(v)]

@@ -74,7 +74,7 @@ def test_a_setting_inside_a_vmapped_batch_equals_the_setting_alone():
     sweep test reruns its best trial alone and gets its recorded figure exactly.)"""
     how = "vmap"
     from oc_mappo_jax.agents.config import HParams
-    from oc_mappo_jax.training.loop import over_members
+    from oc_mappo_jax.training.programs import over_members
 
     config = TrainConfig(**{**WIDE, "max_grad_norm": 0.5})
     trainer = make_trainer(config)

@@ -12,7 +12,7 @@ import jax
 import psutil
 import pytest
 
-from oc_mappo_jax.training import loop as experiment
+from oc_mappo_jax.training import loop as experiment, programs
 
 from test_mappo import tiny_config
 
@@ -63,12 +63,12 @@ def test_a_config_no_longer_kept_frees_its_compiled_evaluators(tmp_path):
     shared_before = evaluate._evaluate._cache_size()
     config = tiny_config(num_updates=1, log_every=1, eval_envs=2, eval_walks=10)
     experiment.train_run(config, tmp_path / "run", seed=0, progress=False)
-    gone = weakref.ref(next(reversed(experiment._PROGRAMS.values())).algo.make_policy)
+    gone = weakref.ref(next(reversed(programs._PROGRAMS.values())).algo.make_policy)
     own = gone().evaluate._cache_size()  # (no assert holds the maker: pytest keeps its operands)
     assert own >= 1  # the report compiled its evaluator on the maker
     assert evaluate._evaluate._cache_size() == shared_before  # ... and not in the shared jit
-    for i in range(experiment._KEEP_PROGRAMS):  # other configs push it out (building, not training)
+    for i in range(programs._KEEP_PROGRAMS):  # other configs push it out (building, not training)
         other = tiny_config(num_updates=1, ent_coef=0.001 * (i + 1))
-        experiment._programs(other, experiment.build_algorithm(other), 1)
+        programs.programs_for(other, programs.build_algorithm(other), 1)
     gc.collect()
     assert gone() is None, [type(r) for r in gc.get_referrers(gone())]

@@ -18,7 +18,8 @@ import pytest
 
 from oc_mappo_jax.training import runs
 
-from oc_mappo_jax.sweep import loop as sweep
+from oc_mappo_jax import sweep
+from oc_mappo_jax.sweep import loop as sweep_loop
 from oc_mappo_jax.agents.config import TrainConfig
 from oc_mappo_jax.cli.main import build_parser, main
 from oc_mappo_jax.cli.sweep_cmd import base_config
@@ -74,13 +75,13 @@ def test_killed_sweep_resumes_fails_diverged_trials_and_its_best_reruns(tmp_path
 
     # 2. resumed from the command line: only the killed batch trains, from its checkpoint
     calls = []
-    real = sweep.train_run
+    real = sweep_loop.train_run
 
     def recording(config, run_dir, *a, **kw):
         calls.append((Path(run_dir).name, kw.get("resume", False)))
         return real(config, run_dir, *a, **kw)
 
-    monkeypatch.setattr(sweep, "train_run", recording)
+    monkeypatch.setattr(sweep_loop, "train_run", recording)
     # ... and killed again between the two tells of that batch
     import optuna
 
@@ -196,13 +197,13 @@ def test_static_settings_make_one_batch_each(tmp_path, monkeypatch):
     space = {**TINY, "eval_walks": {"type": "categorical", "choices": [20, 30]},
              "ent_coef": {"type": "categorical", "choices": [0.0, 0.01]}}
     calls = []
-    real = sweep.train_run
+    real = sweep_loop.train_run
 
     def recording(config, run_dir, *a, **kw):
         calls.append((Path(run_dir).name, config.eval_walks, len(kw["hparams"])))
         return real(config, run_dir, *a, **kw)
 
-    monkeypatch.setattr(sweep, "train_run", recording)
+    monkeypatch.setattr(sweep_loop, "train_run", recording)
     base = base_config(build_parser().parse_args(_flags(tmp_path / "x", tmp_path / "space.json")))
     out = tmp_path / "grouped"
     sweep.run_sweep(base, out, trials=4, batch=4, space=space, sampler="grid", progress=False)

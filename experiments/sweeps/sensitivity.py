@@ -23,7 +23,7 @@ import _common
 from oc_mappo_jax.training import runs
 from oc_mappo_jax.agents.config import default_config
 from oc_mappo_jax.viz.tracks import _pyplot
-from oc_mappo_jax.sweep.loop import NOT_IN_SPACE
+from oc_mappo_jax.sweep import NOT_IN_SPACE
 
 
 def _floats(s: str) -> list[float]:

@@ -26,7 +26,7 @@ from .common import HelpFormatter, add_common_args, env_from_args
 
 
 def register(sub) -> None:
-    from ..sweep.loop import DEFAULT_SPACE, DEFAULT_STUDY, SAMPLERS
+    from ..sweep import DEFAULT_SPACE, DEFAULT_STUDY, SAMPLERS
 
     space_help = "; ".join(f"{k} {v['low']:g}..{v['high']:g}{' log' if v.get('log') else ''}"
                            for k, v in DEFAULT_SPACE.items())
@@ -65,7 +65,7 @@ def base_config(args):
 
 
 def run(args) -> int:
-    from ..sweep.loop import read_space, run_sweep
+    from ..sweep import read_space, run_sweep
 
     for flag, v in (("--seeds", args.seeds), ("--num-updates", args.num_updates)):
         if v is not None and v < 1:

@@ -47,28 +47,25 @@ DIR/rounds/<n>/config.json` reruns the whole batch bit for bit (best.json names 
 
 from __future__ import annotations
 
-import contextlib
-import csv
 import dataclasses
-import io
-import itertools
 import json
 import math
 import os
-import re
 import secrets
 import shutil
 import sys
 import time
 import uuid
-import warnings
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from ..training import runs
 from ..agents.config import HPARAM_FIELDS, TrainConfig
+from ..training import runs
+from .report import best_trial, finished_trials, json_safe, write_outputs
+from .space import DEFAULT_SPACE, DEFAULT_STUDY, SAMPLERS, Space, optuna_module, parse_space
+from .storage import hide_password, open_storage
 
 
 def train_run(*args, **kwargs):
@@ -76,282 +73,6 @@ def train_run(*args, **kwargs):
     from ..training.loop import train_run as run
 
     return run(*args, **kwargs)
-
-
-# The default search space: the continuous PPO settings (each is traced, so a batch of them is one
-# compile). Ranges around the paper's Table 1 values (actor lr 3e-4, critic lr 1e-3, ent 0.005,
-# clip 0.2, lambda 0.95, gamma 0.99, vf 0.05, no clipping), log-uniform where the scale is unknown.
-DEFAULT_SPACE: dict[str, Any] = {
-    "actor_lr": {"type": "float", "low": 3e-5, "high": 3e-3, "log": True},
-    "critic_lr": {"type": "float", "low": 1e-4, "high": 1e-2, "log": True},
-    "ent_coef": {"type": "float", "low": 1e-4, "high": 5e-2, "log": True},
-    "clip_eps": {"type": "float", "low": 0.05, "high": 0.4},
-    "gae_lambda": {"type": "float", "low": 0.8, "high": 1.0},
-    "gamma": {"type": "float", "low": 0.95, "high": 1.0},
-    "vf_coef": {"type": "float", "low": 0.01, "high": 1.0, "log": True},
-    "max_grad_norm": {"type": "float", "low": 0.1, "high": 10.0, "log": True},
-}
-
-# Fields a space may not set: the scenario and algorithm come from the command, the budget from
-# --num-updates and --seeds.
-NOT_IN_SPACE = ("env", "preset", "target_spread", "algo", "num_updates", "num_seeds")
-SAMPLERS = ("tpe", "random", "grid")
-DEFAULT_STUDY = "oc-mappo"
-_SPEC_KEYS = {"float": {"type", "low", "high", "log", "step"}, "int": {"type", "low", "high", "log", "step"},
-              "categorical": {"type", "choices"}}
-
-
-def _optuna():
-    import optuna
-
-    optuna.logging.set_verbosity(optuna.logging.WARNING)
-    warnings.filterwarnings("ignore", category=optuna.exceptions.ExperimentalWarning)
-    return optuna
-
-
-# ----------------------------------------------------------------------------------------- space
-
-
-@dataclasses.dataclass(frozen=True)
-class Space:
-    """A checked search space: Optuna distributions of the searched fields, and fixed values."""
-
-    searched: dict  # field -> optuna distribution
-    fixed: dict  # field -> value (lists already tuples), applied to every trial
-    raw: dict  # as given (JSON-able), kept in sweep.json and the study
-
-
-def read_space(path: str | os.PathLike) -> dict:
-    """A space file (JSON, or YAML by its .yaml/.yml suffix) -> its dict; one-line ValueError."""
-    path = Path(path)
-    where = f"--space {path}"
-    try:
-        text = path.read_text()
-    except OSError as e:
-        raise ValueError(f"{where}: cannot read it ({e.strerror or e})") from None
-    if path.suffix.lower() in (".yaml", ".yml"):
-        import yaml
-
-        class Loader(yaml.SafeLoader):
-            pass
-
-        # YAML 1.1 reads 1e-4 (no dot) as a string; a space file means the number
-        Loader.add_implicit_resolver("tag:yaml.org,2002:float", re.compile(r"^[-+]?(\d+(\.\d*)?|\.\d+)[eE][-+]?\d+$"),
-                                     list("-+.0123456789"))
-        try:
-            raw = yaml.load(text, Loader=Loader)  # noqa: S506  (a SafeLoader)
-        except yaml.YAMLError as e:
-            mark = getattr(e, "problem_mark", None)
-            at = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
-            raise ValueError(f"{where}: not valid YAML{at}: {getattr(e, 'problem', None) or e}") from None
-    else:
-        try:
-            raw = json.loads(text)
-        except json.JSONDecodeError as e:
-            raise ValueError(f"{where}: not valid JSON at line {e.lineno}, column {e.colno}: {e.msg}") from None
-    if not isinstance(raw, dict):
-        raise ValueError(f"{where}: must be a mapping of TrainConfig field -> spec or value, "
-                         f"got {type(raw).__name__}")
-    return raw
-
-
-def _field_types() -> dict[str, type]:
-    return {f.name: type(f.default) if f.default is not dataclasses.MISSING else object
-            for f in dataclasses.fields(TrainConfig)}
-
-
-def _as_field_value(name: str, value):
-    return tuple(value) if isinstance(value, list) else value
-
-
-def parse_space(raw: dict, base: TrainConfig, where: str = "--space") -> Space:
-    """Check a space dict against TrainConfig and `base`; -> Space. Each entry is one of
-    {"type": "float", "low": a, "high": b, "log": bool, "step": s} (a continuous HPARAM field),
-    {"type": "int", "low": a, "high": b, "step": s, "log": bool} (an int field),
-    {"type": "categorical", "choices": [...]} (any field; scalars only), or a plain value (fixed).
-    Raises a one-line ValueError naming the entry."""
-    optuna = _optuna()
-    dist = optuna.distributions
-    types = _field_types()
-    if not isinstance(raw, dict):
-        raise ValueError(f"{where}: must be a mapping of TrainConfig field -> spec or value")
-    searched, fixed = {}, {}
-    for name, spec in raw.items():
-        at = f"{where}: {name}"
-        if name not in types or name in NOT_IN_SPACE:
-            allowed = sorted(n for n in types if n not in NOT_IN_SPACE)
-            why = "is set by the command, not the space" if name in NOT_IN_SPACE else "is not a TrainConfig field"
-            raise ValueError(f"{at} {why}; a space may hold {', '.join(allowed)}")
-        if not isinstance(spec, dict):
-            fixed[name] = _as_field_value(name, spec)
-            continue
-        kind = spec.get("type")
-        if kind not in _SPEC_KEYS:
-            raise ValueError(f"{at}: 'type' must be one of {sorted(_SPEC_KEYS)}, got {kind!r}")
-        extra = set(spec) - _SPEC_KEYS[kind]
-        if extra:
-            raise ValueError(f"{at}: unknown key(s) {sorted(extra)} for type {kind}; allowed: "
-                             f"{sorted(_SPEC_KEYS[kind])}")
-        if kind == "categorical":
-            choices = spec.get("choices")
-            if not isinstance(choices, list) or not choices:
-                raise ValueError(f"{at}: 'choices' must be a non-empty list")
-            for c in choices:
-                if not (c is None or isinstance(c, (bool, int, float, str))):
-                    raise ValueError(f"{at}: choices must be numbers, strings or booleans, got {c!r} "
-                                     "(set a list-valued field as a fixed value instead)")
-            searched[name] = dist.CategoricalDistribution(choices)
-            continue
-        if kind == "float" and name not in HPARAM_FIELDS:
-            raise ValueError(f"{at}: type float is for the batched settings {list(HPARAM_FIELDS)}; "
-                             "use categorical for other fields")
-        if kind == "int" and types[name] is not int:
-            raise ValueError(f"{at}: type int needs an int field, and {name} is {types[name].__name__}")
-        num = float if kind == "float" else int
-        low, high = spec.get("low"), spec.get("high")
-        for key, v in (("low", low), ("high", high)):
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or (num is int and not isinstance(v, int)):
-                raise ValueError(f"{at}: '{key}' must be {'an int' if num is int else 'a number'}, got {v!r}")
-        if not low <= high:
-            raise ValueError(f"{at}: needs low <= high, got low {low} and high {high}")
-        log, step = spec.get("log", False), spec.get("step")
-        if not isinstance(log, bool):
-            raise ValueError(f"{at}: 'log' must be true or false, got {log!r}")
-        if log and low <= 0:
-            raise ValueError(f"{at}: a log range needs low > 0, got {low}")
-        if step is not None and (log or isinstance(step, bool) or not isinstance(step, (int, float)) or step <= 0):
-            raise ValueError(f"{at}: 'step' must be a positive number and cannot go with log, got {step!r}")
-        if kind == "float":
-            searched[name] = dist.FloatDistribution(float(low), float(high), log=log,
-                                                    step=None if step is None else float(step))
-        else:
-            searched[name] = dist.IntDistribution(low, high, log=log, step=1 if step is None else int(step))
-    if not searched:
-        raise ValueError(f"{where}: no searched parameter (every entry is a fixed value)")
-    try:
-        with_fixed = dataclasses.replace(base, **fixed)
-    except (ValueError, TypeError) as e:
-        raise ValueError(f"{where}: the fixed values {sorted(fixed)} make no valid config: {e}") from None
-    # a value must make a valid config with the fixed values and some choice of the other static
-    # categorical parameters (num_minibatches must divide num_envs x rollout_steps, ...)
-    statics = {n: d.choices for n, d in searched.items()
-               if n not in HPARAM_FIELDS and isinstance(d, dist.CategoricalDistribution)}
-    for name, d in searched.items():
-        values = d.choices if isinstance(d, dist.CategoricalDistribution) else (d.low, d.high)
-        others = {n: c for n, c in statics.items() if n != name}
-        combos = list(itertools.islice(itertools.product(*others.values()), 4096)) or [()]
-        for v in values:
-            errors = []
-            for combo in combos:
-                try:
-                    dataclasses.replace(with_fixed, **dict(zip(others, combo)), **{name: _as_field_value(name, v)})
-                    break
-                except (ValueError, TypeError) as e:
-                    errors.append(e)
-            else:
-                context = " with the space's other values" if fixed or others else ""
-                raise ValueError(f"{where}: {name}: {v!r} is not a valid {name}{context} ({errors[0]})")
-    return Space(searched, fixed, raw)
-
-
-# --------------------------------------------------------------------------------------- storage
-
-
-def _hide_password(url: str) -> str:
-    try:
-        from sqlalchemy.engine import make_url
-
-        return make_url(url).render_as_string(hide_password=True)
-    except Exception:  # noqa: BLE001  (not an SQLAlchemy URL: show it as given)
-        return url
-
-
-def open_storage(url: str | None, out: Path):
-    """The study's storage: None -> SQLite file DIR/study.db; "journal:PATH" -> Optuna's
-    JournalStorage on that file (for a shared file system); "sqlite:///...", "postgresql://...",
-    "mysql://..." -> RDBStorage. Anything that cannot be opened is a one-line ValueError."""
-    optuna = _optuna()
-    if url is None:
-        url = f"sqlite:///{(Path(out) / 'study.db').absolute()}"
-    shown = _hide_password(url)
-    where = f"--storage {shown}"
-    if url.startswith("journal:"):
-        path = Path(url[len("journal:"):])
-        if not str(path) or str(path) == ".":
-            raise ValueError(f"{where}: journal needs a file, e.g. journal:/shared/sweep.log")
-        if not path.absolute().parent.is_dir():
-            raise ValueError(f"{where}: directory {path.absolute().parent} does not exist")
-        try:
-            from optuna.storages.journal import JournalFileBackend
-
-            return optuna.storages.JournalStorage(JournalFileBackend(str(path)))
-        except Exception as e:  # noqa: BLE001
-            raise ValueError(f"{where}: cannot open the journal ({_one_line(e)})") from None
-    scheme = url.split(":", 1)[0].split("+", 1)[0].lower()
-    if "://" not in url or scheme not in ("sqlite", "postgresql", "mysql", "oracle", "mssql"):
-        raise ValueError(f"{where}: expected sqlite:///FILE, postgresql://USER@HOST/DB, mysql://USER@HOST/DB "
-                         "or journal:FILE")
-    engine = {"connect_args": {"timeout": 60}} if scheme == "sqlite" else {"pool_pre_ping": True}
-    for attempt in range(5):
-        try:
-            with _creation_lock(url if scheme == "sqlite" else None):
-                return optuna.storages.RDBStorage(url, engine_kwargs=engine)
-        except Exception as e:  # noqa: BLE001  (SQLAlchemy, driver and Optuna errors alike)
-            msg = _one_line(e)
-            # another process creating the schema at the same moment: its tables or its
-            # alembic_version row appear under us; once it has finished, opening succeeds
-            racing = ("already exists", "locked", "UNIQUE constraint", "IntegrityError", "Duplicate")
-            if attempt < 4 and any(r in msg for r in racing):
-                time.sleep(0.5 + attempt)
-                continue
-            if isinstance(e, ModuleNotFoundError):
-                msg = f"the database driver is not installed ({msg})"
-            raise ValueError(f"{where}: cannot open it: {msg}") from None
-    raise AssertionError("unreachable")
-
-
-@contextlib.contextmanager
-def _creation_lock(sqlite_url: str | None):
-    """Serialises schema creation between processes on one machine. Optuna creates the tables
-    and stamps alembic_version without a transaction spanning both, so two processes opening
-    a fresh SQLite file at once can collide; an exclusive lock on FILE.lock beside it makes the
-    second wait until the first has finished. Other databases are left to their own locking."""
-    path = sqlite_url.split(":///", 1)[1] if sqlite_url and ":///" in sqlite_url else ""
-    if not path or path == ":memory:" or not Path(path).absolute().parent.is_dir():
-        yield
-        return
-    try:
-        import fcntl
-    except ImportError:  # not POSIX: fall back on the retry loop alone
-        yield
-        return
-    with open(f"{path}.lock", "a") as lock:
-        fcntl.flock(lock, fcntl.LOCK_EX)
-        try:
-            yield
-        finally:
-            fcntl.flock(lock, fcntl.LOCK_UN)
-
-
-def _one_line(e: BaseException) -> str:
-    text = str(e).strip().splitlines()
-    return f"{type(e).__name__}: {text[0] if text else ''}".strip()
-
-
-# ----------------------------------------------------------------------------------------- sweep
-
-
-def _clean(x):
-    """JSON-safe: NaN/inf -> None, numpy -> Python."""
-    if isinstance(x, dict):
-        return {k: _clean(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_clean(v) for v in x]
-    if isinstance(x, (np.generic,)):
-        x = x.item()
-    if isinstance(x, float) and not math.isfinite(x):
-        return None
-    return x
 
 
 def _finite(values) -> bool:
@@ -415,7 +136,7 @@ def run_sweep(base: TrainConfig, out: str | os.PathLike, *, trials: int, batch: 
     next one (for tests). enqueue_base: the study's first trial is `base`'s own value of every
     searched parameter (the defaults, when base is a preset's), so its best is judged against them.
     -> {"best": best trial's entry or None, "done": finished trials, "stopped": bool}."""
-    optuna = _optuna()
+    optuna = optuna_module()
     out = Path(out)
     for name, v in (("--trials", trials), ("--batch", batch)):
         if isinstance(v, bool) or not isinstance(v, int) or v < 1:
@@ -453,7 +174,7 @@ def run_sweep(base: TrainConfig, out: str | os.PathLike, *, trials: int, batch: 
         store = store or open_storage(None, out)
         sweep_id = uuid.uuid4().hex
         runs.write_json(meta_path, {"sweep_id": sweep_id, "spec": spec,
-                                    "storage": None if storage is None else _hide_password(storage)})
+                                    "storage": None if storage is None else hide_password(storage)})
     # the creator samples reproducibly from --seed; a process joining or resuming the study draws its
     # own seed, so that two processes do not propose the same points
     fresh = _make_sampler(optuna, sampler, sp, secrets.randbits(31), batch, trials)
@@ -493,8 +214,8 @@ def run_sweep(base: TrainConfig, out: str | os.PathLike, *, trials: int, batch: 
             write_outputs(study, out, plots=False)
     if not stopped:
         write_outputs(study, out, plots=True)
-    done = _finished(study)
-    best = _best(done)
+    done = finished_trials(study)
+    best = best_trial(done)
     return {"best": best, "done": len(done), "stopped": stopped}
 
 
@@ -559,7 +280,7 @@ def _groups(trials: list) -> list[list]:
 
 def _finish_pending(sw: _Sweep) -> bool:
     """Train and tell this sweep's trials left RUNNING by a killed process. -> stopped."""
-    optuna = _optuna()
+    optuna = optuna_module()
     mine = [optuna.trial.Trial(sw.study, t._trial_id)
             for t in sw.study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.RUNNING,))
             if t.user_attrs.get("sweep_id") == sw.sweep_id]
@@ -594,7 +315,7 @@ def _train_batch(sw: _Sweep, members: list, resumed: bool, name: str | None = No
     """Train one batch of trials (same static settings; members = [(index in the batch, trial)])
     as one vmapped run, or continue it (resumed), and tell each trial.
     -> True if stopped early (stop_after), False when every trial of the batch was told."""
-    optuna = _optuna()
+    optuna = optuna_module()
     group = [t for _, t in members]
     numbers = [t.number for t in group]
     name = name or str(numbers[0])
@@ -648,7 +369,7 @@ def _train_batch(sw: _Sweep, members: list, resumed: bool, name: str | None = No
                                 run_dir=rel, batch_elapsed_s=elapsed, compile_s=summary.get("compile_s"))
         for key, value in (("seeds", entry["seeds"]), ("metrics", entry["metrics"]), ("curve", entry["curve"]),
                            ("wall_s", summary.get("wall_s")), ("config", trial_config)):
-            t.set_user_attr(key, _clean(value))
+            t.set_user_attr(key, json_safe(value))
         if entry["ok"]:
             sw.study.tell(t.number, entry["value"])
         else:
@@ -722,158 +443,12 @@ def _fmt_s(s: float) -> str:
 
 
 def _show_progress(sw: _Sweep) -> None:
-    done = _finished(sw.study)
+    done = finished_trials(sw.study)
     failed = sum(1 for t in done if t["state"] == "FAIL")
-    best = _best(done)
+    best = best_trial(done)
     elapsed = time.perf_counter() - sw.started
     left = max(0, sw.trials - len(done))
     eta = _fmt_s(left * elapsed / sw.trained_here) if sw.trained_here else "?"
     best_s = f"best {best['value']:.4f} (trial {best['number']})" if best else "best -"
     _show(sw, f"{len(done)}/{sw.trials} trials done ({failed} failed), {best_s}, {_fmt_s(elapsed)} here, "
               f"ETA {eta} (this process alone)")
-
-
-# --------------------------------------------------------------------------------------- outputs
-
-
-def _finished(study) -> list[dict]:
-    """The study's finished trials as trials.jsonl entries, by number."""
-    optuna = _optuna()
-    states = (optuna.trial.TrialState.COMPLETE, optuna.trial.TrialState.FAIL)
-    out = []
-    for t in study.get_trials(deepcopy=False, states=states):
-        a = t.user_attrs
-        if a.get("over_budget"):
-            continue
-        out.append({"number": t.number, "params": dict(t.params),
-                    "value": t.value if t.state == optuna.trial.TrialState.COMPLETE else None,
-                    "seeds": a.get("seeds", []), "metrics": a.get("metrics", {}), "wall_s": a.get("wall_s"),
-                    "state": t.state.name, "_curve": a.get("curve"), "_config": a.get("config"),
-                    "_log": [k for k, d in t.distributions.items() if getattr(d, "log", False)]})
-    return sorted(out, key=lambda e: e["number"])
-
-
-def _best(done: list[dict]) -> dict | None:
-    ok = [e for e in done if e["state"] == "COMPLETE" and e["value"] is not None]
-    return max(ok, key=lambda e: (e["value"], -e["number"])) if ok else None
-
-
-def _public(entry: dict) -> dict:
-    return _clean({k: v for k, v in entry.items() if not k.startswith("_")})
-
-
-def write_outputs(study, out: str | os.PathLike, plots: bool = True) -> None:
-    """trials.jsonl, best.json, results.md, results.csv (and with plots=True the two PNGs) in
-    `out`, from what the study holds now."""
-    out = Path(out)
-    done = _finished(study)
-    lines = "".join(json.dumps(_public(e), allow_nan=False) + "\n" for e in done)
-    _write_text(out / "trials.jsonl", lines)
-    best = _best(done)
-    if best is not None and best["_config"]:
-        # rerun alone, the trial is the same computation up to float rounding, which training
-        # amplifies over many updates; its batch's config.json (batch_run) reruns it bit for bit
-        runs.write_json(out / "best.json", {**best["_config"], "sweep": {
-            "trial": best["number"], "value": best["value"], "params": best["params"],
-            "study": study.study_name,
-            "objective": "mean over seeds of the last argmax policy's detection_prob_predicted",
-            "batch_run": best["metrics"].get("run_dir"), "member_first": best["metrics"].get("member_first")}})
-    names = sorted({k for e in done for k in e["params"]})
-    ranked = sorted(done, key=lambda e: (e["value"] is None, -(e["value"] or 0.0), e["number"]))
-    cols = ["rank", "trial", "state", "objective", "best_checkpoint", "monte_carlo", *names, "wall_s"]
-    rows = []
-    for i, e in enumerate(ranked):
-        m = e["metrics"]
-        rows.append([i + 1, e["number"], e["state"], e["value"], m.get("best_detection_prob_predicted"),
-                     m.get("detection_prob_monte_carlo"), *[e["params"].get(n) for n in names], e["wall_s"]])
-    buf = io.StringIO()
-    w = csv.writer(buf)
-    w.writerow(cols)
-    w.writerows([["" if v is None else v for v in r] for r in rows])
-    _write_text(out / "results.csv", buf.getvalue())
-    md = [f"# Sweep {study.study_name}: {len(done)} finished trials", "",
-          "objective: mean over seeds of the final argmax policy's predicted detection probability on the "
-          "evaluation scenarios (best_checkpoint: the same for the best evaluated policy; monte_carlo: "
-          "simulated target walks against the last policy)", "",
-          "| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
-    md += ["| " + " | ".join(_cell(v) for v in r) + " |" for r in rows]
-    _write_text(out / "results.md", "\n".join(md) + "\n")
-    if plots and done:
-        plot_objective(done, out / "objective_vs_params.png")
-        plot_curves(ranked, out / "learning_curves.png")
-
-
-def _cell(v) -> str:
-    if v is None:
-        return "-"
-    if isinstance(v, float):
-        return f"{v:.4g}"
-    return str(v)
-
-
-def _write_text(path: Path, text: str) -> None:
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
-
-
-def plot_objective(done: list[dict], path: Path) -> None:
-    """One panel per parameter: the objective of each finished trial against its value (failed
-    trials as red crosses at the bottom)."""
-    from ..viz.tracks import _pyplot
-
-    plt = _pyplot()
-    names = sorted({k for e in done for k in e["params"]})
-    log_names = {k for e in done for k in e.get("_log", ())}
-    ok = [e for e in done if e["value"] is not None]
-    low = min((e["value"] for e in ok), default=0.0)
-    cols = min(4, max(1, len(names)))
-    rows = math.ceil(len(names) / cols)
-    fig, axes = plt.subplots(rows, cols, figsize=(3.6 * cols, 3.0 * rows), squeeze=False, constrained_layout=True)
-    for ax, name in zip(axes.flat, names):
-        vals = [e["params"].get(name) for e in done]
-        numeric = all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in vals if v is not None)
-        if numeric:
-            pos = {id(e): e["params"].get(name) for e in done}
-        else:
-            cats = sorted({str(v) for v in vals}, key=str)
-            pos = {id(e): cats.index(str(e["params"].get(name))) for e in done}
-            ax.set_xticks(range(len(cats)), cats, rotation=30, fontsize=7)
-        xs = [pos[id(e)] for e in ok]
-        ax.scatter(xs, [e["value"] for e in ok], s=18, c="tab:blue")
-        bad = [pos[id(e)] for e in done if e["value"] is None]
-        if bad:
-            ax.scatter(bad, [low] * len(bad), marker="x", c="tab:red", s=24, label="failed")
-            ax.legend(fontsize=7)
-        every = [v for v in pos.values() if v is not None]
-        if numeric and every and min(every) > 0 and (name in log_names or max(every) / min(every) > 20):
-            ax.set_xscale("log")
-            ax.xaxis.set_minor_formatter(plt.NullFormatter())  # minor labels overlap on short log ranges
-        ax.set_xlabel(name)
-        ax.set_ylabel("objective")
-    for ax in list(axes.flat)[len(names):]:
-        ax.axis("off")
-    fig.suptitle(f"objective (argmax predicted P, mean over seeds) of {len(ok)} trials"
-                 + (f", {len(done) - len(ok)} failed" if len(done) > len(ok) else ""))
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
-
-
-def plot_curves(ranked: list[dict], path: Path, top: int = 5) -> None:
-    """Learning curves of the best `top` trials: the evaluated argmax P (solid) and the training
-    rollouts' P (dotted), mean over each trial's seeds, against updates."""
-    from ..viz.tracks import _pyplot
-
-    plt = _pyplot()
-    fig, ax = plt.subplots(figsize=(7, 4.2), constrained_layout=True)
-    for e in [e for e in ranked if e["value"] is not None and e["_curve"]][:top]:
-        c = e["_curve"]
-        line, = ax.plot(c["eval_update"], c["eval"], "-o", ms=3, label=f"trial {e['number']}: {e['value']:.3f}")
-        ax.plot(c["update"], c["train"], ":", color=line.get_color())
-    ax.set_xlabel("update")
-    ax.set_ylabel("detection probability")
-    ax.set_title(f"best {top} trials: evaluated argmax P (solid), training P (dotted)")
-    if ax.lines:
-        ax.legend(fontsize=8)
-    fig.savefig(path, dpi=100)
-    plt.close(fig)

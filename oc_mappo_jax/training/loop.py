@@ -31,166 +31,22 @@ the run directory, and every process saves its part of the Orbax checkpoint.
 
 from __future__ import annotations
 
-import collections
 import dataclasses
-import json
-import os
 import signal
 import sys
-import threading
 import time
 from pathlib import Path
-from typing import Callable, NamedTuple
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 
-from . import runs
-from . import sharding
-from ..agents.config import HParams, TrainConfig
-from ..agents.mappo import PER_ENV_FIELDS, make_trainer
+from . import programs, runs, sharding
+from ..agents.config import TrainConfig
 from .checkpoint import Checkpoints
-from ..evaluate import ActorMaker, default_scenarios, evaluate_to_dir, make_quick_eval, mean_stderr, public
-
-
-class Progress:
-    """One status line on stderr, rewritten in place (plain lines when stderr is not a terminal)."""
-
-    def __init__(self, total: int, enabled: bool = True):
-        self.total, self.enabled, self.tty = total, enabled, sys.stderr.isatty()
-
-    def show(self, done: int, text: str) -> None:
-        if not self.enabled:
-            return
-        width = 24
-        bar = "#" * int(width * done / self.total) + "-" * (width - int(width * done / self.total))
-        line = f"[{bar}] {done}/{self.total} {text}"
-        print(("\r" + line) if self.tty else line, end="" if self.tty else "\n", file=sys.stderr, flush=True)
-
-    def close(self) -> None:
-        if self.enabled and self.tty:
-            print(file=sys.stderr)
-
-
-class Algorithm(NamedTuple):
-    """What the experiment loop needs of a trainer, whichever algorithm it is."""
-
-    init_seeds: Callable  # (keys [M], hparams [M] or None) -> state [M]
-    update: Callable  # state -> (state, metrics): one update, one seed
-    logits_fn: Callable  # (policy params, env state) -> masked logits / Q-values [U, 3]
-    policy_params: Callable  # state -> the params logits_fn reads
-    sampled_eval: bool  # also evaluate the sampled (softmax) policy
-    extra: dict  # algorithm-specific config, stored in config.json
-    per_env: tuple = ()  # state fields with an environment axis (split over devices); () = one device only
-    make_policy: ActorMaker | None = None  # logits_fn as a policy maker, owning its compiled evaluator
-
-    def with_maker(self) -> "Algorithm":
-        return self._replace(make_policy=ActorMaker(self.logits_fn))
-
-
-def build_algorithm(config: TrainConfig, extra: dict | None = None) -> Algorithm:
-    """MAPPO or D3QN for `config.algo`; `extra` is config.json's algorithm-specific part."""
-    if config.algo == "mappo":
-        tr = make_trainer(config)
-        return Algorithm(tr.init_seeds, tr.update, tr.logits_fn, lambda s: s.actor_params, True, {},
-                         PER_ENV_FIELDS).with_maker()
-    from ..agents.d3qn import D3QNConfig, make_d3qn
-
-    extra = extra or {}
-    dq = D3QNConfig.from_dict(extra["d3qn"]) if "d3qn" in extra else D3QNConfig()
-    agent = make_d3qn(config, dq)
-    def init_seeds(keys, hparams=None):
-        if hparams is not None:
-            raise ValueError("hparams: D3QN has no batched settings; sweep MAPPO runs")
-        return agent.init_seeds(keys)
-
-    return Algorithm(init_seeds, agent.update, agent.logits_fn, lambda s: s.params, False,
-                     {"d3qn": dq.to_dict()}).with_maker()
-
-
-def members(config: TrainConfig, seed: int, hparams: list[dict] | None):
-    """-> (keys [M], HParams [M] or None, labels): setting-major, every setting on the same seeds."""
-    keys = jax.random.split(jax.random.PRNGKey(seed), config.num_seeds)
-    if not hparams:
-        return keys, None, [{"seed_index": s} for s in range(config.num_seeds)]
-    per = [HParams.from_config(config, **h) for h in hparams]
-    batch = jax.tree.map(lambda *x: np.repeat(np.stack(x), config.num_seeds, axis=0), *per)
-    keys = jax.numpy.tile(keys, (len(hparams), 1))
-    labels = [{"setting": k, "seed_index": s} for k in range(len(hparams)) for s in range(config.num_seeds)]
-    return keys, batch, labels
-
-
-def over_members(how: str, fn: Callable) -> Callable:
-    """fn on one member's state -> fn on the states of all members (leading axis): "map" runs them
-    one after another (each member's numbers as if it ran alone), "vmap" as one batch."""
-    if how == "vmap":
-        return jax.vmap(fn)
-    return lambda states: jax.lax.map(fn, states)
-
-
-def _initial(algo: Algorithm, keys, hp, mesh, made=None):
-    """The checkpointed tree: the runner states and, per member, the best evaluated policy so far,
-    created in place on the mesh (split per sharding.state_shardings) -> ((rs, best), their
-    shardings). made: a dict to keep that compiled creation in, for the next run of the same
-    programs (see _programs)."""
-    m = keys.shape[0]
-    host = {"eval": np.full(m, -np.inf, np.float32), "update": np.zeros(m, np.int32)}
-    made = {} if made is None else made
-    if (m, hp is None) not in made:
-        def make(keys, hp):
-            rs = algo.init_seeds(keys, hp)
-            return rs, algo.policy_params(rs)
-
-        shard = sharding.state_shardings(mesh, jax.eval_shape(make, keys, hp), algo.per_env)
-        made[m, hp is None] = jax.jit(make, out_shardings=shard), shard
-    fn, shard = made[m, hp is None]
-    rs, params = fn(keys, hp)
-    return (rs, {"params": params, **host}), shard[0]
-
-
-class _Programs(NamedTuple):
-    """What train_run compiles for one config, kept for the next run of the same config in this
-    process (a sweep's batches, a figure script's runs, a resume, the tests): tracing and compiling
-    it again costs seconds each time, and the traced functions of every run would stay in JAX's
-    caches. Keyed on the config, the algorithm's extra settings, the device count and the
-    build_algorithm function itself (a test that swaps it gets programs of its own)."""
-
-    algo: Algorithm
-    quick_eval: Callable
-    mesh: object
-    made: dict  # (members, no hparams) -> (jitted creation of the initial state, its shardings)
-    blocks: dict  # (n updates, members, no hparams) -> compiled block
-
-
-# fields the programs do not depend on (the loop reads them; num_updates only shapes the schedule)
-_NOT_COMPILED = ("log_every", "eval_envs", "eval_walks", "num_seeds")
-_PROGRAMS: collections.OrderedDict = collections.OrderedDict()
-_KEEP_PROGRAMS = 4
-
-
-def _programs(config: TrainConfig, algo: Algorithm, n_dev: int) -> _Programs:
-    """The programs of `config`, whose algorithm `algo` was just built from it: the kept ones if a
-    run of the same config made them, else built around `algo` and kept (the 4 latest configs)."""
-    fields = config.to_dict()
-    for f in _NOT_COMPILED + (() if config.anneal_lr else ("num_updates",)):
-        fields.pop(f)
-    key = (build_algorithm, json.dumps(fields, sort_keys=True), json.dumps(algo.extra, sort_keys=True), n_dev)
-    if key in _PROGRAMS:
-        _PROGRAMS.move_to_end(key)
-        return _PROGRAMS[key]
-    quick_eval = make_quick_eval(algo.make_policy, default_scenarios(config.env, config.target_spread))
-    _PROGRAMS[key] = _Programs(algo, quick_eval, sharding.make_mesh(n_dev), {}, {})
-    while len(_PROGRAMS) > _KEEP_PROGRAMS:
-        _PROGRAMS.popitem(last=False)
-    return _PROGRAMS[key]
-
-
-@jax.jit
-def _keep_best(new, old, better):
-    """Per member (leading axis), the new policy params where `better`, else the old: module level,
-    so every run of the same shapes finds it compiled."""
-    return jax.tree.map(lambda a, b: jax.numpy.where(better.reshape((-1,) + (1,) * (a.ndim - 1)), a, b), new, old)
+from .guards import (Interrupted, NonFiniteError, StopRequests, finite_flags, first_nonfinite,  # noqa: F401
+                     warn_if_deterministic, warn_nonfinite)
+from .programs import initial_state, keep_best, members, over_members, programs_for
+from .report import Progress, metric_records, progress_text, report
 
 
 def load_run(run_dir: str | Path):
@@ -202,7 +58,7 @@ def load_run(run_dir: str | Path):
     saved = runs.read_json(run_dir / "config.json")
     config = TrainConfig.from_dict(saved["train"])
     # the kept programs' algorithm: the same logits_fn, so evaluations compiled before are found
-    algo = _programs(config, build_algorithm(config, saved), 1).algo
+    algo = programs_for(config, programs.build_algorithm(config, saved), 1).algo
     keys, hp, labels = members(config, saved["seed"], saved.get("hparams"))
     m = keys.shape[0]
     rs_like = jax.eval_shape(algo.init_seeds, keys, hp)  # shapes only: restoring needs no initial values
@@ -214,77 +70,6 @@ def load_run(run_dir: str | Path):
     finally:
         ckpt.close()
     return config, algo, state, {**meta, "seed": saved["seed"], "labels": labels}
-
-
-class Interrupted(SystemExit):
-    """SIGINT or SIGTERM stopped train_run at a block boundary, after saving its checkpoint. A
-    SystemExit (status 128 + the signal): the process ends without a traceback, through any caller."""
-
-
-class NonFiniteError(ValueError):
-    """An update produced NaN or inf; the run stopped with the checkpoint before it kept."""
-
-
-class _StopRequests:
-    """While active (main thread only): SIGINT / SIGTERM ask for a stop at the next block boundary;
-    a second one ends the process at once (unsaved, as a kill would: the last checkpoint stays)."""
-
-    SIGNALS = (signal.SIGINT, signal.SIGTERM)
-
-    def __init__(self):
-        self.signum, self._old = None, {}
-
-    def __enter__(self):
-        if threading.current_thread() is threading.main_thread():
-            self._old = {s: signal.signal(s, self._handle) for s in self.SIGNALS}
-        return self
-
-    def __exit__(self, *exc):
-        for s, h in self._old.items():
-            signal.signal(s, h)
-
-    def _handle(self, signum, _frame):
-        name = signal.Signals(signum).name
-        if self.signum is not None:
-            print(f"\n{name} again: stopping now; the run continues from its last checkpoint with --resume",
-                  file=sys.stderr, flush=True)
-            os._exit(128 + signum)
-        self.signum = signum
-        print(f"\n{name}: stopping after this block, once its checkpoint is saved ({name} again: stop now)",
-              file=sys.stderr, flush=True)
-
-    def pending(self) -> int | None:
-        """The signal asked for, agreed over all processes (any process's request stops them all)."""
-        if jax.process_count() == 1:
-            return self.signum
-        from jax.experimental import multihost_utils
-
-        got = multihost_utils.process_allgather(np.int32(self.signum or 0))
-        return int(np.max(got)) or None
-
-
-def finite_flags(state, metrics: dict) -> dict:
-    """Traceable: for each float metric and each top-level field of the state, whether all its
-    values are finite (state fields as "state.<field>")."""
-    flags = {k: jnp.all(jnp.isfinite(v)) for k, v in metrics.items() if jnp.issubdtype(v.dtype, jnp.inexact)}
-    groups: dict[str, list] = {}
-    for path, leaf in jax.tree_util.tree_flatten_with_path(state)[0]:
-        if jnp.issubdtype(leaf.dtype, jnp.inexact):
-            name = getattr(path[0], "name", getattr(path[0], "key", str(path[0])))
-            groups.setdefault(f"state.{name}", []).append(jnp.all(jnp.isfinite(leaf)))
-    flags.update({k: jnp.all(jnp.stack(v)) for k, v in groups.items()})
-    return flags
-
-
-def first_nonfinite(flags: dict) -> tuple[int, list[int], list[str]] | None:
-    """Host side, flags {name: bool [M, n]} of one block: None if all finite, else (the first
-    update j of the block with a non-finite quantity, the members affected, the quantities)."""
-    bad = ~np.stack([np.asarray(v) for v in flags.values()])  # [Q, M, n]
-    if not bad.any():
-        return None
-    j = int(np.flatnonzero(bad.any(axis=(0, 1)))[0])
-    names = [k for k, b in zip(flags, bad) if b[:, j].any()]
-    return j, np.flatnonzero(bad[:, :, j].any(axis=0)).tolist(), names
 
 
 # Options a resumed run may change: they shape no array of the checkpoint and are read fresh by the
@@ -335,10 +120,6 @@ def resume_settings(out: Path, given, write: bool = True) -> tuple[dict, TrainCo
     return saved, given, applied
 
 
-def _take_seed(tree, i: int):
-    return jax.tree.map(lambda x: x[i], tree)
-
-
 def train_run(config: TrainConfig | None, out: str | Path, seed: int = 0, resume: bool = False,
               progress: bool = True, stop_after: int | None = None, extra: dict | None = None,
               hparams: list[dict] | None = None, devices: int | str | None = None,
@@ -363,10 +144,10 @@ def train_run(config: TrainConfig | None, out: str | Path, seed: int = 0, resume
     on_nonfinite = on_nonfinite or ("warn" if hparams else "stop")
     if on_nonfinite not in ("stop", "warn"):
         raise ValueError(f"on_nonfinite: {on_nonfinite!r}; choose stop or warn")
-    algo = build_algorithm(config, extra)
+    algo = programs.build_algorithm(config, extra)
     n_dev = sharding.resolve_devices(devices, config.num_envs, algo.per_env)
-    programs = _programs(config, algo, n_dev)
-    algo = programs.algo
+    compiled = programs_for(config, algo, n_dev)
+    algo = compiled.algo
     if not resume and primary:  # every check passed: only now is there a directory
         runs.prepare_out_dir(out)
     keys, hp, labels = members(config, seed, hparams)
@@ -377,8 +158,8 @@ def train_run(config: TrainConfig | None, out: str | Path, seed: int = 0, resume
                                               **({"hparams": hparams} if hparams else {})})
     _sync("config written")
     # the best policy is kept by its argmax P on the final report's scenarios (default_scenarios)
-    quick_eval, mesh = programs.quick_eval, programs.mesh
-    (rs, best), state_sh = _initial(algo, keys, hp, mesh, programs.made)
+    quick_eval, mesh = compiled.quick_eval, compiled.mesh
+    (rs, best), state_sh = initial_state(algo, keys, hp, mesh, compiled.made)
     compile_s = 0.0
 
     def checked_update(r):
@@ -390,14 +171,14 @@ def train_run(config: TrainConfig | None, out: str | Path, seed: int = 0, resume
         -> (state, (metrics, finite flags)), both [M, n] per leaf."""
         nonlocal compile_s
         key = (n, m_count, hp is None)
-        if key not in programs.blocks:
+        if key not in compiled.blocks:
             t = time.perf_counter()
             fn = jax.jit(over_members(config.member_batching,
                                       lambda r: jax.lax.scan(lambda r, _: checked_update(r), r, None, length=n)),
                          in_shardings=(state_sh,), out_shardings=(state_sh, sharding.replicated(mesh)))
-            programs.blocks[key] = fn.lower(rs).compile()
+            compiled.blocks[key] = fn.lower(rs).compile()
             compile_s += time.perf_counter() - t
-        return programs.blocks[key]
+        return compiled.blocks[key]
 
     ckpt = Checkpoints(out / "checkpoints")
     log = runs.MetricsLog(out / "metrics.jsonl") if primary else None
@@ -415,7 +196,7 @@ def train_run(config: TrainConfig | None, out: str | Path, seed: int = 0, resume
     eval_keys = np.asarray(jax.random.split(jax.random.PRNGKey(seed + 1), m_count))
     warned: set = set()
     diverged: set = set()
-    stops = _StopRequests()
+    stops = StopRequests()
     try:
         with stops:
             while done < config.num_updates:
@@ -433,7 +214,7 @@ def train_run(config: TrainConfig | None, out: str | Path, seed: int = 0, resume
                 if bad is not None and on_nonfinite == "stop":
                     j, who, names = bad
                     if log:
-                        for rec in _records(m, done, j + 1, config.batch_size, t_start, 0.0):
+                        for rec in metric_records(m, done, j + 1, config.batch_size, t_start, 0.0):
                             log.write(rec)
                     ckpt.close()
                     raise NonFiniteError(
@@ -443,22 +224,22 @@ def train_run(config: TrainConfig | None, out: str | Path, seed: int = 0, resume
                 params_now = algo.policy_params(rs)
                 evals = sharding.to_host(quick_eval(params_now, eval_keys))
                 better = evals > best["eval"]
-                best = {"params": _keep_best(params_now, best["params"], better),
+                best = {"params": keep_best(params_now, best["params"], better),
                         "eval": np.where(better, evals, best["eval"]).astype(np.float32),
                         "update": np.where(better, done + n, best["update"]).astype(np.int32)}
                 steps_per_s = n * config.batch_size * m_count / dt
                 if log:
-                    recs = _records(m, done, n, config.batch_size, t_start, steps_per_s)
+                    recs = metric_records(m, done, n, config.batch_size, t_start, steps_per_s)
                     recs[-1]["eval_detection_prob_predicted"] = evals.tolist()
                     for rec in recs:
                         log.write(rec)
                 done += n
                 ckpt.save(done, (rs, best), {"update": done, "wall_s": time.perf_counter() - t_start})
-                bar.show(done, _progress_text(m, evals, steps_per_s))
+                bar.show(done, progress_text(m, evals, steps_per_s))
                 if primary:
-                    _warn_if_deterministic(m, done, config.num_updates, warned)
+                    warn_if_deterministic(m, done, config.num_updates, warned)
                     if bad is not None:
-                        _warn_nonfinite(bad, done - n, diverged)
+                        warn_nonfinite(bad, done - n, diverged)
                 signum = stops.pending()
                 if signum:
                     ckpt.close()
@@ -496,103 +277,3 @@ def _sync(name: str) -> None:
         multihost_utils.sync_global_devices(name)
 
 
-def _records(m: dict, done: int, n: int, batch_size: int, t_start: float, steps_per_s: float) -> list[dict]:
-    """metrics.jsonl lines for the first n updates of a block (m: metric -> [M, >= n])."""
-    recs = []
-    for j in range(n):
-        rec = {"update": done + j, "env_steps": (done + j + 1) * batch_size,
-               "wall_s": time.perf_counter() - t_start, "env_steps_per_s": steps_per_s}
-        rec.update({k: np.asarray(v)[:, j].tolist() for k, v in m.items()})
-        recs.append(rec)
-    return recs
-
-
-def _warn_nonfinite(bad: tuple, done: int, warned: set) -> None:
-    """Once per member: a non-finite update in a run that goes on (a sweep batch)."""
-    j, who, names = bad
-    new = [i for i in who if i not in warned]
-    if new:
-        warned.update(new)
-        print(f"\nwarning: member(s) {new} went non-finite at update {done + j} ({', '.join(names)}); "
-              "the others train on", file=sys.stderr)
-
-
-def _progress_text(m: dict, evals: np.ndarray, steps_per_s: float) -> str:
-    """The progress line: what the learner is doing, beside what it scores."""
-    last = lambda k: float(np.mean(m[k][:, -1]))  # noqa: E731  (mean over members, last update)
-    text = f"P(train) {last('detection_prob_predicted'):.3f}  P(eval, argmax) {float(evals.mean()):.3f}"
-    if "epsilon" in m:
-        text += f"  eps {last('epsilon'):.3f}"
-    if "entropy" in m:
-        text += (f"  ent {last('entropy'):.3f}  kl {last('approx_kl'):.1e}  clip {last('clip_frac'):.2f}"
-                 f"  ev {last('explained_variance'):.2f}  V {last('value_mean'):.1f}/{last('return_to_go_mean'):.1f}")
-    return text + f"  {steps_per_s:,.0f} env-steps/s"
-
-
-# below this mean entropy per UAV (nats; uniform over 3 actions is 1.10) the sampled policy is
-# essentially its argmax, and PPO has nothing left to explore with
-DETERMINISTIC_ENTROPY = 0.01
-
-
-def _warn_if_deterministic(m: dict, done: int, total: int, warned: set) -> None:
-    """Once per member: its policy stopped exploring with budget left."""
-    if "entropy" not in m or done >= total:
-        return
-    ent = np.asarray(m["entropy"])[:, -1]
-    low = [i for i in np.flatnonzero(ent < DETERMINISTIC_ENTROPY).tolist() if i not in warned]
-    if low:
-        warned.update(low)
-        print(f"\nwarning: the policy of member(s) {low} has become deterministic (entropy "
-              f"{float(ent[low].min()):.1e}) at update {done} of {total}: the rest of the budget explores nothing",
-              file=sys.stderr)
-
-
-def report(config: TrainConfig, algo: Algorithm, state, best: dict, out: Path, seed: int,
-           labels: list[dict], *, scenarios=None, num_episodes: int | None = None, num_walks: int | None = None,
-           key=None, headline: tuple[int, str] = (0, "last")) -> dict:
-    """Evaluate every member's last and best policy (argmax, and sampled where the algorithm has
-    one) on `scenarios` (default: evaluate.default_scenarios of the run's env and spread, the set the
-    training loop kept its best policy by) with num_episodes / num_walks (default: the config's
-    eval_envs / eval_walks) and the key PRNGKey(seed + 2) unless given. The headline policy
-    (member, "last" | "best") writes plans.jsonl, plan.json and tracks.png and is the top level.
-    -> summary figures: the headline at top level, every member under per_seed (its best policy
-    under "best"), and the spread over members under over_seeds."""
-    scenarios = default_scenarios(config.env, config.target_spread) if scenarios is None else scenarios
-    make = algo.make_policy
-    common = dict(stochastic=algo.sampled_eval, num_episodes=num_episodes or config.eval_envs,
-                  num_walks=num_walks or config.eval_walks,
-                  key=jax.random.PRNGKey(seed + 2) if key is None else key)
-    head_i, head_which = headline
-    title = f"{config.algo.upper()} ({config.preset}, argmax"
-    per_seed = []
-    for i, label in enumerate(labels):
-        last = evaluate_to_dir(out, scenarios, make, _take_seed(algo.policy_params(state), i), title=title + ")",
-                               write_files=(i, "last") == (head_i, head_which), **common)
-        best_fig = evaluate_to_dir(out, scenarios, make, _take_seed(best["params"], i),
-                                   title=title + f", best: update {int(best['update'][i])})",
-                                   write_files=(i, "best") == (head_i, head_which), **common)
-        best_fig["update"] = int(best["update"][i])
-        per_seed.append({**label, **last, "best": best_fig})
-    head = per_seed[head_i] if head_which == "last" else {**labels[head_i], **per_seed[head_i]["best"]}
-    summary = {**head, "checkpoint": head_which}
-    summary["per_seed"] = per_seed
-    summary["over_seeds"] = spread_over_members(per_seed)
-    summary["policy"] = config.algo
-    return public(summary)
-
-
-def spread_over_members(per_seed: list[dict]) -> dict:
-    """Over members, for the last and the best policy: mean, min, max of the predicted and Monte
-    Carlo P, and "stderr", the standard error of that mean with members and scenarios both counted
-    as random draws, and walk noise (evaluate.mean_stderr on the members x episodes table)."""
-    out = {"num_members": len(per_seed)}
-    for name, key in (("detection_prob_predicted", "predicted"), ("detection_prob_monte_carlo", "monte_carlo")):
-        for which, get in (("last", lambda r: r), ("best", lambda r: r["best"])):
-            v = np.asarray([get(r)[name] for r in per_seed], np.float64)
-            fig = {"mean": float(v.mean()), "min": float(v.min()), "max": float(v.max())}
-            per = [get(r).get("per_episode", {}) for r in per_seed]
-            if all(key in p for p in per):
-                walk = np.asarray([p["walk_var"] for p in per]) if key == "monte_carlo" else None
-                fig["stderr"] = mean_stderr(np.asarray([p[key] for p in per]), walk)
-            out[f"{name}_{which}"] = fig
-    return out

@@ -1,0 +1,112 @@
+"""What a run reports: the progress line, metrics.jsonl's records, and the final evaluation of
+every member's last and best policy (summary.json, plans.jsonl, plan.json, tracks.png)."""
+
+from __future__ import annotations
+
+import sys
+import time
+from pathlib import Path
+
+import jax
+import numpy as np
+
+from ..agents.config import TrainConfig
+from ..evaluate import default_scenarios, evaluate_to_dir, mean_stderr, public
+from .programs import Algorithm
+
+
+class Progress:
+    """One status line on stderr, rewritten in place (plain lines when stderr is not a terminal)."""
+
+    def __init__(self, total: int, enabled: bool = True):
+        self.total, self.enabled, self.tty = total, enabled, sys.stderr.isatty()
+
+    def show(self, done: int, text: str) -> None:
+        if not self.enabled:
+            return
+        width = 24
+        bar = "#" * int(width * done / self.total) + "-" * (width - int(width * done / self.total))
+        line = f"[{bar}] {done}/{self.total} {text}"
+        print(("\r" + line) if self.tty else line, end="" if self.tty else "\n", file=sys.stderr, flush=True)
+
+    def close(self) -> None:
+        if self.enabled and self.tty:
+            print(file=sys.stderr)
+
+
+def metric_records(m: dict, done: int, n: int, batch_size: int, t_start: float, steps_per_s: float) -> list[dict]:
+    """metrics.jsonl lines for the first n updates of a block (m: metric -> [M, >= n])."""
+    recs = []
+    for j in range(n):
+        rec = {"update": done + j, "env_steps": (done + j + 1) * batch_size,
+               "wall_s": time.perf_counter() - t_start, "env_steps_per_s": steps_per_s}
+        rec.update({k: np.asarray(v)[:, j].tolist() for k, v in m.items()})
+        recs.append(rec)
+    return recs
+
+
+def progress_text(m: dict, evals: np.ndarray, steps_per_s: float) -> str:
+    """The progress line: what the learner is doing, beside what it scores."""
+    last = lambda k: float(np.mean(m[k][:, -1]))  # noqa: E731  (mean over members, last update)
+    text = f"P(train) {last('detection_prob_predicted'):.3f}  P(eval, argmax) {float(evals.mean()):.3f}"
+    if "epsilon" in m:
+        text += f"  eps {last('epsilon'):.3f}"
+    if "entropy" in m:
+        text += (f"  ent {last('entropy'):.3f}  kl {last('approx_kl'):.1e}  clip {last('clip_frac'):.2f}"
+                 f"  ev {last('explained_variance'):.2f}  V {last('value_mean'):.1f}/{last('return_to_go_mean'):.1f}")
+    return text + f"  {steps_per_s:,.0f} env-steps/s"
+
+
+def take_member(tree, i: int):
+    return jax.tree.map(lambda x: x[i], tree)
+
+
+def report(config: TrainConfig, algo: Algorithm, state, best: dict, out: Path, seed: int,
+           labels: list[dict], *, scenarios=None, num_episodes: int | None = None, num_walks: int | None = None,
+           key=None, headline: tuple[int, str] = (0, "last")) -> dict:
+    """Evaluate every member's last and best policy (argmax, and sampled where the algorithm has
+    one) on `scenarios` (default: evaluate.default_scenarios of the run's env and spread, the set the
+    training loop kept its best policy by) with num_episodes / num_walks (default: the config's
+    eval_envs / eval_walks) and the key PRNGKey(seed + 2) unless given. The headline policy
+    (member, "last" | "best") writes plans.jsonl, plan.json and tracks.png and is the top level.
+    -> summary figures: the headline at top level, every member under per_seed (its best policy
+    under "best"), and the spread over members under over_seeds."""
+    scenarios = default_scenarios(config.env, config.target_spread) if scenarios is None else scenarios
+    make = algo.make_policy
+    common = dict(stochastic=algo.sampled_eval, num_episodes=num_episodes or config.eval_envs,
+                  num_walks=num_walks or config.eval_walks,
+                  key=jax.random.PRNGKey(seed + 2) if key is None else key)
+    head_i, head_which = headline
+    title = f"{config.algo.upper()} ({config.preset}, argmax"
+    per_seed = []
+    for i, label in enumerate(labels):
+        last = evaluate_to_dir(out, scenarios, make, take_member(algo.policy_params(state), i), title=title + ")",
+                               write_files=(i, "last") == (head_i, head_which), **common)
+        best_fig = evaluate_to_dir(out, scenarios, make, take_member(best["params"], i),
+                                   title=title + f", best: update {int(best['update'][i])})",
+                                   write_files=(i, "best") == (head_i, head_which), **common)
+        best_fig["update"] = int(best["update"][i])
+        per_seed.append({**label, **last, "best": best_fig})
+    head = per_seed[head_i] if head_which == "last" else {**labels[head_i], **per_seed[head_i]["best"]}
+    summary = {**head, "checkpoint": head_which}
+    summary["per_seed"] = per_seed
+    summary["over_seeds"] = spread_over_members(per_seed)
+    summary["policy"] = config.algo
+    return public(summary)
+
+
+def spread_over_members(per_seed: list[dict]) -> dict:
+    """Over members, for the last and the best policy: mean, min, max of the predicted and Monte
+    Carlo P, and "stderr", the standard error of that mean with members and scenarios both counted
+    as random draws, and walk noise (evaluate.mean_stderr on the members x episodes table)."""
+    out = {"num_members": len(per_seed)}
+    for name, key in (("detection_prob_predicted", "predicted"), ("detection_prob_monte_carlo", "monte_carlo")):
+        for which, get in (("last", lambda r: r), ("best", lambda r: r["best"])):
+            v = np.asarray([get(r)[name] for r in per_seed], np.float64)
+            fig = {"mean": float(v.mean()), "min": float(v.min()), "max": float(v.max())}
+            per = [get(r).get("per_episode", {}) for r in per_seed]
+            if all(key in p for p in per):
+                walk = np.asarray([p["walk_var"] for p in per]) if key == "monte_carlo" else None
+                fig["stderr"] = mean_stderr(np.asarray([p[key] for p in per]), walk)
+            out[f"{name}_{which}"] = fig
+    return out
