@@ -24,25 +24,10 @@ R x num_walks walks: the same figures, at 1/R of the cost. So on a fixed scenari
 eval_envs = 64 still means 64 sampled episodes and 64 x eval_walks walks for the argmax plan, and on
 `various` (S = 169) every start is played once.
 
-Figures
--------
-Per played episode e (n = S x episodes in all): the predicted detection probability
-p_e = 1 - prod(1 - up) of its plan (`detection_probability(rollout(...))`, exact), the Monte Carlo
-estimate m_e from W walks with walk variance v_e = m_e (1 - m_e) / W, the predicted mean time to
-detection given detection, and separation violations. The summary holds their means over episodes
-(equal to the mean over scenarios: every scenario has the same number of episodes) and:
-- `stderr_walks` = sqrt(sum_e v_e) / n: the walk noise of the mean, for exactly these scenarios;
-- `stderr` = `mean_stderr`: the scenarios (and, over seeds, the members) counted as random draws
-  too, i.e. the standard error of the mean as an estimate of the expected P over the scenario
-  distribution. Derivation (one member): m_e = p_e + eps_e with Var(eps_e | p_e) = v_e, so
-  Var(mean) = (sigma^2_scen + mean v) / n, where sigma^2_scen is the variance of the true p_e over
-  scenarios. The sample variance s^2 of the m_e has expectation sigma^2_scen + mean v, so
-  sigma^2_scen ~ s^2 - mean v and stderr^2 = max(s^2 - mean v, 0) / n + mean v / n = max(s^2, mean v) / n;
-  with n = 1 there is no spread to see and it is the walk stderr. For the enumerated +-spread grid
-  this is conservative (the grid is the whole training distribution when nothing is clipped);
-  `stderr_walks` is the figure for "these 169 starts".
-- `detection_prob_predicted_stderr`: the same for the predicted P (no walk noise: sqrt(s^2 / n)).
-Several members (seeds): see `mean_stderr` (a crossed seeds x scenarios design).
+Figures: per played episode the predicted P of its plan (exact), the Monte Carlo estimate from
+its walks, the mean time to detection and separation violations; the summary holds their means
+over episodes, `stderr_walks` (walk noise alone, for exactly these scenarios) and `stderr`
+(`mean_stderr`: scenarios and members counted as random draws too). docs/evaluation.md derives them.
 
 Compiled once: the evaluation is a `jax.jit` whose static arguments are the episode and walk
 counts; the scenario batch and the network params are arguments, so jit's own cache keys it by the
@@ -253,7 +238,7 @@ def mean_stderr(x, v=None) -> float:
     of the episode means and R = the residual mean square, E[A] = s_a^2 + s_c^2/n,
     E[B] = s_b^2 + s_c^2/K, E[R] = s_c^2, so A/K + B/n - R/(K n) is unbiased. A term whose factor has
     one level is 0; the result is never below the walk noise alone, sqrt(sum v) / (K n). With K = 1
-    this is the one-member stderr of the module docstring."""
+    this is the one-member stderr of docs/evaluation.md."""
     x = np.asarray(x, np.float64)
     k, n = x.shape
     a = x.mean(1).var(ddof=1) if k > 1 else 0.0
@@ -394,11 +379,11 @@ def public(summary: dict) -> dict:
 
 def write_evaluation(out, ev: Evaluation, title: str) -> None:
     """plans.jsonl (every scenario), plan.json (its first line) and tracks.png (the first episode)."""
-    from .training import runs
+    from . import files
     from .viz.tracks import plot_tracks
 
     lines = ev.plan_lines()
-    runs.write_plans(out, lines)
+    files.write_plans(out, lines)
     p0 = lines[0]["detection_prob_predicted"]
     plot_tracks(Path(out) / "tracks.png", ev.scenarios[0], ev.traj0, f"{title}, predicted P = {p0:.3f}")
 

@@ -5,10 +5,9 @@ import os
 import sys
 from pathlib import Path
 
-# Most of the suite's time is XLA compiling many small programs, and none of them runs long enough
-# for LLVM's optimisations to pay: compile with them off (measured on 2 cores: XLA compile of a tiny
-# training run 17 s -> 11 s; test_mappo + test_gae from a cold cache 132 s -> 102 s). Set before JAX
-# starts, so child processes the tests spawn inherit it; flags given by the caller come first.
+# Most of the suite's time is XLA compiling many small programs, none of which runs long enough for
+# LLVM's optimisations to pay: compile with them off (docs/performance.md, "The suite"). Set before
+# JAX starts, so child processes inherit it; flags given by the caller come first.
 _FAST_COMPILE = "--xla_backend_optimization_level=0 --xla_llvm_disable_expensive_passes=true"
 if "xla_backend_optimization_level" not in os.environ.get("XLA_FLAGS", ""):
     os.environ["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} {_FAST_COMPILE}".strip()

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from oc_mappo_jax.agents.config import TrainConfig, default_config
-from oc_mappo_jax.agents.mappo import _state_of, clipped_surrogate, make_train, make_trainer
+from oc_mappo_jax.agents.mappo import state_of, clipped_surrogate, make_train, make_trainer
 from oc_mappo_jax.env import EnvParams, available_actions
 from oc_mappo_jax.evaluate import actor_policy, make_evaluator
 from oc_mappo_jax.planners.classic import get_policy
@@ -49,7 +49,7 @@ def collected():
 
 def test_masked_actions_are_never_sampled(collected):
     config, _, _, (batch, _, _), _ = collected
-    state = _state_of(batch)
+    state = state_of(batch)
     avail = jax.vmap(lambda s: available_actions(s, config.env))(state)  # [B, U, 3]
     taken = np.take_along_axis(np.asarray(avail), np.asarray(batch.actions)[..., None], -1)
     assert taken.all()
@@ -59,7 +59,7 @@ def test_masked_actions_are_never_sampled(collected):
 def test_stored_logp_and_values_match_recomputation_in_loss_order(collected):
     """The flattened [T*N] batch the loss sees lines up env by env, UAV by UAV, with the rollout."""
     _, trainer, rs, (batch, adv, ret), traj = collected
-    state = _state_of(batch)
+    state = state_of(batch)
     lg = jax.vmap(trainer.logits_fn, (None, 0))(rs.actor_params, state)
     logp = jnp.take_along_axis(jax.nn.log_softmax(lg), batch.actions[..., None], -1)[..., 0]
     np.testing.assert_allclose(np.asarray(logp), np.asarray(batch.logp), rtol=1e-5, atol=1e-5)

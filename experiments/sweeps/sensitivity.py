@@ -22,7 +22,7 @@ import numpy as np
 import _common
 from oc_mappo_jax.training import runs
 from oc_mappo_jax.agents.config import default_config
-from oc_mappo_jax.viz.tracks import _pyplot
+from oc_mappo_jax.viz.tracks import pyplot
 from oc_mappo_jax.sweep import NOT_IN_SPACE
 
 
@@ -57,7 +57,7 @@ def main(argv=None) -> int:
     for t in trials:
         if t["value"] is not None:
             grid[args.ent_coefs.index(t["params"]["ent_coef"]), args.lrs.index(t["params"]["actor_lr"])] = t["value"]
-    plt = _pyplot()
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(3.2 + 1.1 * len(args.lrs), 1.4 + 0.7 * len(args.ent_coefs)),
                            constrained_layout=True)
     im = ax.imshow(grid, cmap="viridis", aspect="auto", origin="lower")

@@ -26,7 +26,7 @@ import _common
 from oc_mappo_jax.training import runs
 from oc_mappo_jax.agents.config import HPARAM_FIELDS, TrainConfig, default_config
 from oc_mappo_jax.training.loop import train_run
-from oc_mappo_jax.viz.tracks import _pyplot
+from oc_mappo_jax.viz.tracks import pyplot
 
 def _stats(values) -> dict:
     v = np.asarray(values, np.float64)
@@ -66,7 +66,7 @@ def main(argv=None) -> int:
         summary = train_run(chosen, args.out, seed=args.seed, hparams=settings)
     records = runs.MetricsLog(Path(args.out) / "metrics.jsonl").read()
     rows, s_n = [], args.seeds
-    plt = _pyplot()
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(7, 4.2), constrained_layout=True)
     for k, (name, hp) in enumerate(zip(names, settings)):
         per = summary["per_seed"][k * s_n:(k + 1) * s_n]

@@ -45,7 +45,7 @@ class TrainConfig:
     critic_lr: float = 1e-3
     ratio: str = "joint"  # paper Eq. 14; "per_agent" = standard MAPPO
     # --- options beyond the paper (paper setting: off)
-    # Defaults beyond the paper, each measured (README "Learning"); PAPER_SETTINGS undoes them all.
+    # Defaults beyond the paper (why each: docs/design-choices.md); PAPER_SETTINGS undoes them all.
     max_grad_norm: float = 0.5  # global-norm clipping; 0 = none (paper)
     target_kl: float = 0.02  # stop an update's remaining policy steps once approx KL > 1.5 x this; 0 = never (paper)
     anneal_lr: bool = False
@@ -194,14 +194,11 @@ class HParams:
         return cls(**{f: jnp.asarray(getattr(merged, f), jnp.float32) for f in HPARAM_FIELDS})
 
 
-# Per-preset training defaults (our measured choices; see README "What a run costs").
+# Per-preset training defaults: budgets chosen where each preset's learning curve flattens (the
+# measurements behind them are in docs/learning.md).
 TRAIN_DEFAULTS: dict[str, dict[str, Any]] = {
-    # converged by update ~40 with the egocentric actor (measured 0.891-0.896 over 3 seeds at 150)
     "quick": dict(num_envs=64, rollout_steps=48, num_updates=60, log_every=10),
-    # 8 minibatches of 960 env-steps (same FLOPs as 4, better with the paper's network); with the
-    # egocentric actor 70 updates give 0.920-0.936 over 3 seeds against greedy's 0.920
     "paper": dict(num_envs=128, rollout_steps=60, num_updates=70, num_minibatches=8, log_every=10),
-    # 90 updates: 0.932-0.937 over the 169 starts (3 seeds) against greedy's 0.931
     "various": dict(num_envs=128, rollout_steps=60, num_updates=90, num_minibatches=8, log_every=10),
 }
 

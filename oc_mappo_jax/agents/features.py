@@ -23,7 +23,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..env import available_actions
-from ..env.observe import _uav_planes
+from ..env.observe import uav_planes
 from ..env.params import EnvParams
 
 EGO_CHANNELS = 3
@@ -87,7 +87,7 @@ def rotate_to_heading(crops: jax.Array, heading: jax.Array) -> jax.Array:
 
 def critic_state(state, params: EnvParams) -> jax.Array:
     """[H, W, 2 + 3U]: belief, time left, then each UAV's position / cos / sin planes in ID order."""
-    planes = _uav_planes(state, params)  # [U, H, W, 3]
+    planes = uav_planes(state, params)  # [U, H, W, 3]
     belief = state.tpm / jnp.maximum(jnp.max(state.tpm), 1e-30)
     left = jnp.full(belief.shape, 1.0 - state.t.astype(jnp.float32) / params.max_steps)
     per_uav = jnp.moveaxis(planes, 0, 2).reshape(params.height, params.width, -1)

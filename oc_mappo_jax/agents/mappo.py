@@ -84,7 +84,7 @@ def networks(config: TrainConfig):
     return ActorNet(num_uavs=config.env.num_uavs, **kw), CriticNet(critic_input=config.critic_input, **kw)
 
 
-def _state_of(tr) -> EnvState:
+def state_of(tr) -> EnvState:
     """An EnvState with just the fields the networks read (batched like `tr`)."""
     z = jnp.zeros(tr.t.shape, jnp.float32)
     return EnvState(tpm=tr.tpm, off_mass=z, pos=tr.pos, heading=tr.heading, t=tr.t,
@@ -190,7 +190,7 @@ def make_trainer(config: TrainConfig) -> Trainer:
         return rs, (tr, (done, totals))
 
     def loss_actor(actor_params, batch, adv, hp: HParams):
-        lg = jax.vmap(logits_fn, (None, 0))(actor_params, _state_of(batch))  # [B, U, 3]
+        lg = jax.vmap(logits_fn, (None, 0))(actor_params, state_of(batch))  # [B, U, 3]
         logp_all = jax.nn.log_softmax(lg)
         logp = jnp.take_along_axis(logp_all, batch.actions[..., None], -1)[..., 0]  # [B, U]
         probs = jnp.exp(logp_all)
@@ -206,7 +206,7 @@ def make_trainer(config: TrainConfig) -> Trainer:
         return pg - hp.ent_coef * ent, aux
 
     def loss_critic(critic_params, batch, returns, hp: HParams):
-        v = jax.vmap(value_fn, (None, 0))(critic_params, _state_of(batch))
+        v = jax.vmap(value_fn, (None, 0))(critic_params, state_of(batch))
         return hp.vf_coef * jnp.mean((v - returns) ** 2)
 
     def collect(rs: RunnerState):

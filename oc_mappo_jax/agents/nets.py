@@ -37,14 +37,9 @@ ACTIVATIONS = {"tanh": nn.tanh, "relu": nn.relu}
 def orthogonal(scale: float = np.sqrt(2)):
     """Orthogonal initialisation that stays safe under `jax.vmap` on XLA:CPU.
 
-    Flax's initializer draws a QR decomposition. Vmapped (seeds, sweep settings), that becomes a
-    batched LAPACK call, and jaxlib's CPU kernel for it (`lapack_sorgqr_ffi` -> `ParallelBatchMap`)
-    splits the batch over the same thread pool that runs XLA's thunks, then blocks waiting: two such
-    calls in flight on a 2-thread pool wait for each other forever. Bisected: jaxlib 0.10.0 to
-    0.10.2 hang, 0.9.2 and older do not; with batch 2 on 2 threads it needs width >= 54, where
-    jaxlib's chunking rule first splits the batch. So a batch of draws is done one after another
-    with `lax.map`, each an unbatched QR: the same numbers as unbatched calls, at a cost paid once
-    per run.
+    Flax's initializer draws a QR decomposition, which vmapped becomes a batched LAPACK call that
+    deadlocks jaxlib 0.10's CPU thread pool (docs/known-issues.md). So a batch of draws is done one
+    after another with `lax.map`, each an unbatched QR: the same numbers as unbatched calls.
     """
     base = nn.initializers.orthogonal(scale)
 

@@ -98,7 +98,7 @@ def measure(args) -> dict:
     import jax
 
     from ..agents.config import HParams
-    from ..agents.mappo import _state_of, make_trainer
+    from ..agents.mappo import state_of, make_trainer
 
     config = bench_config(args)
     n, r = config.num_envs, config.rollout_steps
@@ -117,8 +117,8 @@ def measure(args) -> dict:
     hp = HParams.from_config(config)
     tr, adv, ret = jax.tree.map(lambda x: x[:mb], data)
     ap, cp = rs.actor_params, rs.critic_params
-    fwd_a = cost(lambda p, b: jax.vmap(trainer.logits_fn, (None, 0))(p, _state_of(b)), ap, tr)["flops"] / mb
-    fwd_c = cost(lambda p, b: jax.vmap(trainer.value_fn, (None, 0))(p, _state_of(b)), cp, tr)["flops"] / mb
+    fwd_a = cost(lambda p, b: jax.vmap(trainer.logits_fn, (None, 0))(p, state_of(b)), ap, tr)["flops"] / mb
+    fwd_c = cost(lambda p, b: jax.vmap(trainer.value_fn, (None, 0))(p, state_of(b)), cp, tr)["flops"] / mb
     bwd_a = cost(jax.grad(lambda p, b, a: trainer.loss_actor(p, b, a, hp)[0]), ap, tr, adv)["flops"]
     bwd_c = cost(jax.grad(lambda p, b, x: trainer.loss_critic(p, b, x, hp)), cp, tr, ret)["flops"]
     rollout_flops = n * r * (fwd_a + fwd_c) + n * fwd_c

@@ -1,6 +1,6 @@
 """reset / step / rollout: the search model as pure functions (Gymnax 1.0 conventions).
 
-Order inside one step (DESIGN.md, paper Algorithm 1): move every UAV, diffuse the TPM with M, then
+Order inside one step (docs/model.md, paper Algorithm 1): move every UAV, diffuse the TPM with M, then
 scan-update it with B for each UAV in index order (`dyn.diffuse_and_scan`: both in one pass over the
 map). Reset does not scan: the UAVs first look after their first move.
 """

@@ -1,4 +1,4 @@
-"""The three pieces of one step: target motion M, UAV motion, and the scan update B (DESIGN.md).
+"""The three pieces of one step: target motion M, UAV motion, and the scan update B (docs/model.md).
 
 Every function works on one environment; batching is `jax.vmap`'s job. Grid shapes are static.
 """

@@ -33,7 +33,7 @@ def uav_plane_values(heading: jax.Array) -> jax.Array:
     return jnp.stack([jnp.ones(heading.shape, jnp.float32), cos, sin], -1)
 
 
-def _uav_planes(state, params: EnvParams) -> jax.Array:
+def uav_planes(state, params: EnvParams) -> jax.Array:
     """[U, H, W, 3]: each UAV's one-hot position, cos and sin of its heading at that cell."""
     rows = jnp.arange(params.height)[None, :, None]
     cols = jnp.arange(params.width)[None, None, :]
@@ -50,12 +50,12 @@ def _global_from_planes(state, params: EnvParams, planes: jax.Array) -> jax.Arra
 
 def global_state(state, params: EnvParams) -> jax.Array:
     """[H, W, GLOBAL_CHANNELS] for the centralised critic."""
-    return _global_from_planes(state, params, _uav_planes(state, params))
+    return _global_from_planes(state, params, uav_planes(state, params))
 
 
 def observe(state, params: EnvParams) -> jax.Array:
     """[U, H, W, obs_channels(U)]: one observation per UAV, for the shared actor."""
-    planes = _uav_planes(state, params)
+    planes = uav_planes(state, params)
     g = _global_from_planes(state, params, planes)
     u = params.num_uavs
     ids = jnp.broadcast_to(jnp.eye(u, dtype=jnp.float32)[:, None, None, :], (u, params.height, params.width, u))

@@ -40,7 +40,7 @@ SCENARIO_FIELDS = (
 class EnvParams:
     """One search scenario (or, with a leading batch axis on the scenario leaves, a batch of them).
 
-    Defaults are the "paper" preset of DESIGN.md. Invalid values raise ValueError naming the field.
+    Defaults are the "paper" preset (docs/model.md). Invalid values raise ValueError naming the field.
     """
 
     # --- static: shapes and modes -------------------------------------------------------------

@@ -55,7 +55,7 @@ register_preset(
         "paper",
         EnvParams(),
         0,
-        "DESIGN.md default: 32x32, 3 UAVs from the lower-left corner heading NE, target lost at "
+        "The paper's scenario: 32x32, 3 UAVs from the lower-left corner heading NE, target lost at "
         "(20, 20), 60 steps, p=0.9, 3x3 footprint, separation 2.",
     )
 )

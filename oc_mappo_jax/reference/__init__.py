@@ -1,6 +1,6 @@
-"""Independent, plainly written NumPy reference of the search model in DESIGN.md.
+"""Independent, plainly written NumPy reference of the search model in docs/model.md.
 
-Written from DESIGN.md alone (not from oc_mappo_jax.env.dynamics) so that tests can compare the
+Written from docs/model.md alone (not from oc_mappo_jax.env.dynamics) so that tests can compare the
 JAX environment against it. `NumpyBatchEnv` is the vectorised NumPy comparator used by benchmarks.
 """
 

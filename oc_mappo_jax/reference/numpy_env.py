@@ -1,6 +1,6 @@
-"""A plain NumPy reference of DESIGN.md: loops over cells and UAVs, float64, obviously correct.
+"""A plain NumPy reference of docs/model.md: loops over cells and UAVs, float64, obviously correct.
 
-Conventions (DESIGN.md):
+Conventions (docs/model.md):
 - arrays are [row, col], row 0 at the bottom;
 - heading k in 0..7 means k * 45 degrees, 0 = east, counter-clockwise; it moves by
   (d_row, d_col) = (round(sin(k * 45deg)), round(cos(k * 45deg)));

@@ -111,9 +111,9 @@ def _write_text(path: Path, text: str) -> None:
 def plot_objective(done: list[dict], path: Path) -> None:
     """One panel per parameter: the objective of each finished trial against its value (failed
     trials as red crosses at the bottom)."""
-    from ..viz.tracks import _pyplot
+    from ..viz.tracks import pyplot
 
-    plt = _pyplot()
+    plt = pyplot()
     names = sorted({k for e in done for k in e["params"]})
     log_names = {k for e in done for k in e.get("_log", ())}
     ok = [e for e in done if e["value"] is not None]
@@ -153,9 +153,9 @@ def plot_objective(done: list[dict], path: Path) -> None:
 def plot_trial_curves(ranked: list[dict], path: Path, top: int = 5) -> None:
     """Learning curves of the best `top` trials: the evaluated argmax P (solid) and the training
     rollouts' P (dotted), mean over each trial's seeds, against updates."""
-    from ..viz.tracks import _pyplot
+    from ..viz.tracks import pyplot
 
-    plt = _pyplot()
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(7, 4.2), constrained_layout=True)
     for e in [e for e in ranked if e["value"] is not None and e["_curve"]][:top]:
         c = e["_curve"]

@@ -13,8 +13,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .tracks import _pyplot
-from ..training.runs import MetricsLog
+from .tracks import pyplot
+from ..files import MetricsLog
 
 DEFAULT_METRICS = ("eval_detection_prob_predicted", "detection_prob_predicted")
 LABELS = {
@@ -64,7 +64,7 @@ def plot_curves(runs: list, out: str | os.PathLike, *, labels: list[str] | None 
     if len(names) > 1:
         raise ValueError(f"the runs log different metrics {sorted(names)}; choose one with --metric")
     (name,) = names
-    plt = _pyplot()
+    plt = pyplot()
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.8), sharey=True, constrained_layout=True)
     for k, (run, c) in enumerate(zip(runs, curves)):
         label = labels[k] if labels else Path(run).name or str(run)

@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from ..env import EnvParams
-from .tracks import _pyplot
+from .tracks import pyplot
 
 
 def load_plan(path: str | os.PathLike, index: int | None = None) -> tuple[EnvParams, np.ndarray, dict, Path]:
@@ -67,7 +67,7 @@ class EpisodeFigure:
     """The two-panel figure of one trajectory, redrawn for any step t by `draw(t)`."""
 
     def __init__(self, params: EnvParams, traj, title: str = "", dpi: int = 80):
-        plt = _pyplot()
+        plt = pyplot()
         self.params, self.plt = params, plt
         self.tpm = np.asarray(traj.tpm)
         self.pos = np.asarray(traj.pos)

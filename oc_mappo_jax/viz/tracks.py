@@ -7,7 +7,7 @@ import os
 import numpy as np
 
 
-def _pyplot():
+def pyplot():
     import matplotlib
 
     matplotlib.use("Agg", force=True)
@@ -24,7 +24,7 @@ def plot_tracks(path: str | os.PathLike, params, traj, title: str = "") -> None:
     `traj` is a Trajectory (tpm [T+1, H, W], pos [T+1, U, 2]); written as PNG (or whatever
     format `path`'s suffix names).
     """
-    plt = _pyplot()
+    plt = pyplot()
     tpm = np.asarray(traj.tpm)
     pos = np.asarray(traj.pos)
     u_n = pos.shape[1]
