@@ -1,0 +1,58 @@
+site_name: oc_mappo_jax
+site_description: OC-MAPPO multi-UAV cooperative search for a moving target (Wei et al., Drones 2024), in JAX
+docs_dir: docs
+strict: true
+
+theme:
+  name: material
+  features:
+    - navigation.sections
+    - content.code.copy
+
+nav:
+  - Home: README.md
+  - The model: model.md
+  - API: api.md
+  - API reference: reference.md
+  - Adapters: adapters.md
+  - Performance: performance.md
+  - How-tos:
+      - Run the paper's experiments: howto/run-the-paper.md
+      - Use the environment from your own JAX code: howto/use-the-env.md
+      - Write a new policy or planner: howto/write-a-policy.md
+      - Add a preset: howto/add-a-preset.md
+      - Read a run directory: howto/read-a-run.md
+      - Long runs: howto/long-runs.md
+
+validation:
+  omitted_files: warn
+  absolute_links: warn
+  unrecognized_links: warn
+  anchors: warn
+
+markdown_extensions:
+  - toc:
+      permalink: true
+      # GitHub's anchors, which the pages' links use (tests/test_docs.py checks them the same way)
+      slugify: !!python/object/apply:pymdownx.slugs.slugify
+        kwds:
+          case: lower
+  - admonition
+  - pymdownx.superfences
+
+plugins:
+  - search
+  - mkdocstrings:
+      handlers:
+        python:
+          paths: [.]
+          options:
+            show_source: false
+            show_root_heading: true
+            show_root_full_path: false
+            heading_level: 4
+            members_order: source
+            filters: ["!^_"]
+            show_if_no_docstring: true
+            show_signature_annotations: true
+            separate_signature: true
