@@ -12,6 +12,10 @@ theme:
 nav:
   - Home: README.md
   - The model: model.md
+  - Architecture: architecture.md
+  - Design choices beyond the paper: design-choices.md
+  - How a policy is scored: evaluation.md
+  - Learning: learning.md
   - API: api.md
   - API reference: reference.md
   - Adapters: adapters.md
@@ -23,6 +27,7 @@ nav:
       - Add a preset: howto/add-a-preset.md
       - Read a run directory: howto/read-a-run.md
       - Long runs: howto/long-runs.md
+  - Known issues: known-issues.md
 
 validation:
   omitted_files: warn
