@@ -43,7 +43,8 @@ def collected():
     config = tiny_config()
     trainer = make_trainer(config)
     rs = trainer.init(jax.random.PRNGKey(0))
-    rs, data, (traj, stats) = jax.jit(trainer.collect)(rs)
+    rs, data, rollout = jax.jit(trainer.collect)(rs)
+    traj = rollout.traj
     return config, trainer, rs, data, traj
 
 

@@ -47,9 +47,9 @@ import optax
 from flax import struct
 
 from ..config_io import check_fields
-from ..env import EnvState, available_actions, reset, step_state
+from ..env import EnvState, available_actions, reset
 from .config import TrainConfig
-from .episodes import EpisodeStats, episode_metrics, reset_env, reset_where
+from .episodes import EpisodeStats, episode_metrics, reset_env, step_envs
 from .nets import ActorNet, Board, masked_logits
 
 LOSSES = ("mse", "huber")
@@ -336,18 +336,13 @@ def make_d3qn(config: TrainConfig, d3qn_config: D3QNConfig | None = None) -> D3Q
         k_act, k_step, k_reset, k_learn = jax.random.split(key, 4)
         eps = dq.epsilon(ds.update)
 
-        def one(state, k_act, k_step, k_reset):
-            q = q_fn(ds.params, state)
-            a = epsilon_greedy(k_act, q, available_actions(state, env), eps)
-            nxt, r, term, trunc, info = step_state(k_step, state, a, env)
-            tr = Transition(_obs(state), a, r, term, trunc, _obs(nxt))
-            done = term | trunc
-            nxt = reset_where(done, fresh_env(k_reset), nxt)
-            return nxt, tr, info["log_miss"], info["violations"], done
+        def act(state, k):
+            return epsilon_greedy(k, q_fn(ds.params, state), available_actions(state, env), eps), None
 
-        split = lambda k: jax.random.split(k, n)  # noqa: E731
-        nxt, tr, log_miss, viol, done = jax.vmap(one)(ds.env_state, split(k_act), split(k_step), split(k_reset))
-        episodes, totals = ds.episodes.add(tr.reward, log_miss, viol, done)
+        nxt, s, done = step_envs((k_act, k_step, k_reset), ds.env_state, act, env, fresh_env)
+        tr = Transition(jax.vmap(_obs)(s.state), s.actions, s.reward, s.terminated, s.truncated,
+                        jax.vmap(_obs)(s.next_state))
+        episodes, totals = ds.episodes.add(s.reward, s.log_miss, s.violations, done)
         ds = ds.replace(env_state=nxt, episodes=episodes, buffer=replay_add(ds.buffer, tr))
         ds, (loss, q_mean, learned) = learn(ds, k_learn)
         return ds, (done, totals, loss, q_mean, learned)

@@ -3,11 +3,13 @@ episode end, and keep per-env episode totals that become the per-update metrics.
 
 from __future__ import annotations
 
+from typing import Any, Callable, NamedTuple
+
 import jax
 import jax.numpy as jnp
 from flax import struct
 
-from ..env import EnvParams, EnvState, reset, sample_scenario
+from ..env import EnvParams, EnvState, reset, sample_scenario, step_state
 
 
 def reset_env(key: jax.Array, env: EnvParams, target_spread: int) -> EnvState:
@@ -19,6 +21,40 @@ def reset_env(key: jax.Array, env: EnvParams, target_spread: int) -> EnvState:
 
 def reset_where(done: jax.Array, fresh: EnvState, state: EnvState) -> EnvState:
     return jax.tree.map(lambda f, s: jnp.where(done, f, s), fresh, state)
+
+
+class EnvStep(NamedTuple):
+    """One step of one environment as a trainer records it ([N] under `step_envs`)."""
+
+    state: EnvState  # before the step
+    actions: jax.Array  # [U]
+    policy_out: Any  # what the policy returned beside the actions (log-probs, values, ...)
+    next_state: EnvState  # after the step, before any auto-reset
+    reward: jax.Array
+    terminated: jax.Array
+    truncated: jax.Array
+    log_miss: jax.Array
+    violations: jax.Array
+
+
+def step_envs(keys: tuple[jax.Array, jax.Array, jax.Array], states: EnvState, act: Callable, env: EnvParams,
+              fresh_env: Callable) -> tuple[EnvState, EnvStep, jax.Array]:
+    """All N environments one step, each reset into `fresh_env(key)` where its episode ended.
+
+    keys: (for the actions, for the env step, for the resets), each split over the N envs.
+    act(state, key) -> (actions [U], policy_out), for one env.
+    -> (the states to go on from [N], the steps [N], done [N])."""
+    k_act, k_step, k_reset = (jax.random.split(k, states.t.shape[0]) for k in keys)
+
+    def one(state, k_act, k_step, k_reset):
+        actions, policy_out = act(state, k_act)
+        nxt, reward, term, trunc, info = step_state(k_step, state, actions, env)
+        done = term | trunc
+        go_on = reset_where(done, fresh_env(k_reset), nxt)
+        return go_on, EnvStep(state, actions, policy_out, nxt, reward, term, trunc, info["log_miss"],
+                              info["violations"]), done
+
+    return jax.vmap(one)(states, k_act, k_step, k_reset)
 
 
 @struct.dataclass

@@ -24,8 +24,8 @@ import jax.numpy as jnp
 import optax
 from flax import struct
 
-from ..env import EnvState, available_actions, reset, step_state
-from .episodes import EpisodeStats, episode_metrics, reset_env, reset_where
+from ..env import EnvState, available_actions, reset
+from .episodes import EpisodeStats, episode_metrics, reset_env, step_envs
 from .features import ego_view
 from .config import HParams, TrainConfig
 from .gae import gae
@@ -49,6 +49,16 @@ class RunnerState:
 PER_ENV_FIELDS = ("env_state", "episodes")
 
 
+class Learner(NamedTuple):
+    """The carry of the PPO steps of one update."""
+
+    actor: Any
+    critic: Any
+    actor_opt: Any
+    critic_opt: Any
+    policy_stopped: jax.Array  # [] bool: the KL guard has stopped this update's policy steps
+
+
 class Transition(NamedTuple):
     tpm: jax.Array
     pos: jax.Array
@@ -60,6 +70,22 @@ class Transition(NamedTuple):
     reward: jax.Array
     terminated: jax.Array
     truncated: jax.Array
+
+
+class Batch(NamedTuple):
+    """What the PPO steps learn from: the rollout flattened to [T*N, ...] with its GAE targets."""
+
+    transitions: Transition
+    advantages: jax.Array
+    returns: jax.Array
+
+
+class Rollout(NamedTuple):
+    """The rollout as collected, [T, N]: for the metrics."""
+
+    traj: Transition
+    done: jax.Array
+    totals: EpisodeStats
 
 
 def clipped_surrogate(logp, logp_old, adv, clip_eps, ratio_mode):
@@ -121,9 +147,12 @@ def make_policy_fns(config: TrainConfig):
     return actor, critic, logits_fn, value_fn
 
 
-def _adam_step(tx, grads, opt_state, params, lr, max_norm, frac):
+def adam_step(tx, grads, opt_state, params, *, lr, max_norm, frac):
     """Adam with a traced learning rate (x frac, the annealing factor) and global-norm clipping
-    (max_norm 0 = none): optax.chain(clip_by_global_norm, adam) with the settings as arguments."""
+    (max_norm 0 = none): optax.chain(clip_by_global_norm, adam) with the settings as arguments.
+    Written out rather than with optax.inject_hyperparams, whose update applies the rate in
+    another order (not the same numbers bit for bit as the runs and checkpoints made so far).
+    -> (params, opt_state, the gradients' global norm before clipping)."""
     norm = optax.tree.norm(grads)
     scale = jnp.where(max_norm > 0, jnp.minimum(1.0, max_norm / jnp.maximum(norm, 1e-12)), 1.0)
     grads = jax.tree.map(lambda g: g * scale, grads)
@@ -132,10 +161,15 @@ def _adam_step(tx, grads, opt_state, params, lr, max_norm, frac):
     return params, opt_state, norm
 
 
+def keep_where(stop: jax.Array, old, new):
+    """`old` where `stop`, else `new` (a traced choice between two pytrees of the same shapes)."""
+    return jax.tree.map(lambda o, n: jnp.where(stop, o, n), old, new)
+
+
 class Trainer(NamedTuple):
     init: Any  # key -> RunnerState
-    collect: Any  # RunnerState -> (RunnerState, data, (traj, stats))
-    learn: Any  # (RunnerState, data) -> (RunnerState, aux)
+    collect: Any  # RunnerState -> (RunnerState, Batch, Rollout)
+    learn: Any  # (RunnerState, Batch) -> (RunnerState, aux)
     update: Any  # RunnerState -> (RunnerState, metrics)
     init_seeds: Any  # jitted: (keys [K], hparams [K] or None) -> RunnerState[K]
     loss_actor: Any  # (actor_params, Transition batch, adv, hparams) -> (loss, aux)
@@ -169,25 +203,20 @@ def make_trainer(config: TrainConfig) -> Trainer:
         return jax.vmap(init)(keys) if hparams is None else jax.vmap(init)(keys, hparams)
 
     def env_step(rs: RunnerState, key):
-        """One step of all N environments, with auto-reset. -> (rs, Transition [N], episode stats)."""
-        k_act, k_step, k_reset = jax.random.split(key, 3)
+        """One step of all N environments, with auto-reset. -> (rs, (Transition [N], (done, totals)))."""
 
-        def one(state, k_act, k_step, k_reset):
+        def act(state, k):
             lg = logits_fn(rs.actor_params, state)
-            a = jax.random.categorical(k_act, lg)
+            a = jax.random.categorical(k, lg)
             logp = jnp.take_along_axis(jax.nn.log_softmax(lg), a[:, None], -1)[:, 0]
-            v = value_fn(rs.critic_params, state)
-            nxt, r, term, trunc, info = step_state(k_step, state, a, env)
-            done = term | trunc
-            nxt = reset_where(done, fresh_env(k_reset), nxt)
-            tr = Transition(state.tpm, state.pos, state.heading, state.t, a, logp, v, r, term, trunc)
-            return nxt, tr, info["log_miss"], info["violations"], done
+            return a, (logp, value_fn(rs.critic_params, state))
 
-        split = lambda k: jax.random.split(k, n)  # noqa: E731
-        nxt, tr, log_miss, viol, done = jax.vmap(one)(rs.env_state, split(k_act), split(k_step), split(k_reset))
-        episodes, totals = rs.episodes.add(tr.reward, log_miss, viol, done)
-        rs = rs.replace(env_state=nxt, episodes=episodes)
-        return rs, (tr, (done, totals))
+        nxt, s, done = step_envs(tuple(jax.random.split(key, 3)), rs.env_state, act, env, fresh_env)
+        logp, v = s.policy_out
+        tr = Transition(s.state.tpm, s.state.pos, s.state.heading, s.state.t, s.actions, logp, v, s.reward,
+                        s.terminated, s.truncated)
+        episodes, totals = rs.episodes.add(s.reward, s.log_miss, s.violations, done)
+        return rs.replace(env_state=nxt, episodes=episodes), (tr, (done, totals))
 
     def loss_actor(actor_params, batch, adv, hp: HParams):
         lg = jax.vmap(logits_fn, (None, 0))(actor_params, state_of(batch))  # [B, U, 3]
@@ -209,74 +238,78 @@ def make_trainer(config: TrainConfig) -> Trainer:
         v = jax.vmap(value_fn, (None, 0))(critic_params, state_of(batch))
         return hp.vf_coef * jnp.mean((v - returns) ** 2)
 
-    def collect(rs: RunnerState):
-        """Rollout + GAE: -> (rs, (traj, adv, returns) flattened to [T*N, ...], episode stats)."""
+    def collect(rs: RunnerState) -> tuple[RunnerState, Batch, Rollout]:
+        """Rollout + GAE: the batch flattened to [T*N, ...], and the rollout as collected [T, N]."""
         key, k_roll = jax.random.split(rs.key)
-        rs, (traj, stats) = jax.lax.scan(env_step, rs.replace(key=key), jax.random.split(k_roll, t_roll))
+        rs, (traj, (done, totals)) = jax.lax.scan(env_step, rs.replace(key=key), jax.random.split(k_roll, t_roll))
         last_value = jax.vmap(value_fn, (None, 0))(rs.critic_params, rs.env_state)
         hp = rs.hparams
         adv, returns = gae(traj.reward, traj.value, last_value, traj.terminated | traj.truncated,
                            hp.gamma, hp.gae_lambda)
         flat = lambda x: x.reshape((t_roll * n,) + x.shape[2:])  # noqa: E731
-        return rs, (jax.tree.map(flat, traj), flat(adv), flat(returns)), (traj, stats)
+        return rs, Batch(jax.tree.map(flat, traj), flat(adv), flat(returns)), Rollout(traj, done, totals)
 
-    def learn(rs: RunnerState, data):
-        """update_epochs x num_minibatches PPO steps on the collected data. -> (rs, aux [E, M])."""
+    def learn(rs: RunnerState, batch: Batch):
+        """update_epochs x num_minibatches PPO steps on the collected batch. -> (rs, aux [E, M])."""
         key, k_perm = jax.random.split(rs.key)
-        mb = config.batch_size // config.num_minibatches
+        mb_size = config.batch_size // config.num_minibatches
         hp = rs.hparams
         # linear decay to 0 over the run when annealing, one factor for every minibatch of this update
         frac = 1.0 - rs.update.astype(jnp.float32) / config.num_updates if config.anneal_lr else 1.0
 
-        def epoch(carry, k):
-            def minibatch(carry, idx):
-                ap, cp, ao, co, stopped = carry
-                batch, a, ret = jax.tree.map(lambda x: x[idx], data)
-                if config.normalize_advantages:
-                    a = (a - a.mean()) / (a.std() + 1e-8)
-                (_, aux), ga = jax.value_and_grad(loss_actor, has_aux=True)(ap, batch, a, hp)
-                vloss, gc = jax.value_and_grad(loss_critic)(cp, batch, ret, hp)
-                # KL guard: once the policy has moved too far from the one that collected the data,
-                # the rest of this update's policy steps are skipped (the critic keeps learning)
-                stopped = stopped | ((hp.target_kl > 0) & (aux["approx_kl"] > 1.5 * hp.target_kl))
-                ap2, ao2, aux["actor_grad_norm"] = _adam_step(actor_tx, ga, ao, ap, hp.actor_lr, hp.max_grad_norm,
-                                                              frac)
-                ap, ao = jax.tree.map(lambda new, old: jnp.where(stopped, old, new), (ap2, ao2), (ap, ao))
-                cp, co, aux["critic_grad_norm"] = _adam_step(critic_tx, gc, co, cp, hp.critic_lr, hp.max_grad_norm,
-                                                             frac)
-                aux["critic_loss"] = vloss
-                aux["policy_steps"] = 1.0 - stopped.astype(jnp.float32)
-                return (ap, cp, ao, co, stopped), aux
+        def minibatch_step(ls: Learner, idx):
+            mb = jax.tree.map(lambda x: x[idx], batch)
+            adv = mb.advantages
+            if config.normalize_advantages:
+                adv = (adv - adv.mean()) / (adv.std() + 1e-8)
+            (_, aux), actor_grads = jax.value_and_grad(loss_actor, has_aux=True)(ls.actor, mb.transitions, adv, hp)
+            critic_loss, critic_grads = jax.value_and_grad(loss_critic)(ls.critic, mb.transitions, mb.returns, hp)
+            # KL guard: once the policy has moved too far from the one that collected the data,
+            # the rest of this update's policy steps are skipped (the critic keeps learning)
+            stopped = ls.policy_stopped | ((hp.target_kl > 0) & (aux["approx_kl"] > 1.5 * hp.target_kl))
+            actor, actor_opt, actor_norm = adam_step(actor_tx, actor_grads, ls.actor_opt, ls.actor,
+                                                     lr=hp.actor_lr, max_norm=hp.max_grad_norm, frac=frac)
+            actor, actor_opt = keep_where(stopped, (ls.actor, ls.actor_opt), (actor, actor_opt))
+            critic, critic_opt, critic_norm = adam_step(critic_tx, critic_grads, ls.critic_opt, ls.critic,
+                                                        lr=hp.critic_lr, max_norm=hp.max_grad_norm, frac=frac)
+            aux = {**aux, "actor_grad_norm": actor_norm, "critic_grad_norm": critic_norm, "critic_loss": critic_loss,
+                   "policy_steps": 1.0 - stopped.astype(jnp.float32)}
+            return Learner(actor, critic, actor_opt, critic_opt, stopped), aux
 
-            perm = jax.random.permutation(k, config.batch_size).reshape(config.num_minibatches, mb)
-            return jax.lax.scan(minibatch, carry, perm)
+        def epoch(ls: Learner, k):
+            order = jax.random.permutation(k, config.batch_size).reshape(config.num_minibatches, mb_size)
+            return jax.lax.scan(minibatch_step, ls, order)
 
-        carry = (rs.actor_params, rs.critic_params, rs.actor_opt, rs.critic_opt, jnp.zeros((), bool))
-        carry, aux = jax.lax.scan(epoch, carry, jax.random.split(k_perm, config.update_epochs))
-        ap, cp, ao, co, _ = carry
-        rs = rs.replace(actor_params=ap, critic_params=cp, actor_opt=ao, critic_opt=co, key=key,
-                        update=rs.update + 1)
+        ls = Learner(rs.actor_params, rs.critic_params, rs.actor_opt, rs.critic_opt, jnp.zeros((), bool))
+        ls, aux = jax.lax.scan(epoch, ls, jax.random.split(k_perm, config.update_epochs))
+        rs = rs.replace(actor_params=ls.actor, critic_params=ls.critic, actor_opt=ls.actor_opt,
+                        critic_opt=ls.critic_opt, key=key, update=rs.update + 1)
         return rs, aux
 
-    def update(rs: RunnerState):
-        rs, data, (traj, stats) = collect(rs)
-        rs, aux = learn(rs, data)
-        done, totals = stats
-        metrics = {k: jnp.mean(v) for k, v in aux.items()}  # reduced inside jit: O(1) memory per update
+    def diagnostics(aux: dict, batch: Batch, rollout: Rollout, hp: HParams) -> dict:
+        """The per-update metrics, reduced inside jit (O(1) memory per update): the PPO steps' means,
+        the episodes that ended, and the critic's health."""
+        metrics = {k: jnp.mean(v) for k, v in aux.items()}
         metrics["approx_kl_max"] = jnp.max(aux["approx_kl"])  # one wild minibatch is what breaks a policy
-        metrics.update(episode_metrics(done, totals))
+        metrics.update(episode_metrics(rollout.done, rollout.totals))
+        traj = rollout.traj
         found = traj.terminated.astype(jnp.float32)
-        _, adv, returns = data
-        values = returns - adv
-        # the critic's health: explained variance of the GAE targets, and mean V against the mean
-        # discounted return-to-go actually collected (GAE with lambda 1)
+        values = batch.returns - batch.advantages
+        # explained variance of the GAE targets, and mean V against the mean discounted return-to-go
+        # actually collected (GAE with lambda 1)
         _, rtg = gae(traj.reward, traj.value, jnp.zeros_like(traj.value[0]), traj.terminated | traj.truncated,
-                     rs.hparams.gamma, 1.0)
-        explained = 1.0 - jnp.var(returns - values) / jnp.maximum(jnp.var(returns), 1e-12)
-        metrics.update(detection_rate_sampled=jnp.sum(found) / jnp.maximum(jnp.sum(done), 1),
+                     hp.gamma, 1.0)
+        explained = 1.0 - jnp.var(batch.returns - values) / jnp.maximum(jnp.var(batch.returns), 1e-12)
+        metrics.update(detection_rate_sampled=jnp.sum(found) / jnp.maximum(jnp.sum(rollout.done), 1),
                        value_mean=jnp.mean(traj.value), return_to_go_mean=jnp.mean(rtg),
                        explained_variance=explained)
-        return rs, metrics
+        return metrics
+
+    def update(rs: RunnerState):
+        """One update of paper Algorithm 1: collect, advantages (inside collect), PPO steps."""
+        rs, batch, rollout = collect(rs)
+        rs, aux = learn(rs, batch)
+        return rs, diagnostics(aux, batch, rollout, rs.hparams)
 
     return Trainer(
         init=init,

@@ -50,7 +50,7 @@ def make_host_trainer(config):
     import jax.numpy as jnp
 
     from ..agents.gae import gae
-    from ..agents.mappo import Transition, make_trainer
+    from ..agents.mappo import Batch, Transition, make_trainer
     from ..env import EnvState
 
     trainer = make_trainer(config)
@@ -74,7 +74,7 @@ def make_host_trainer(config):
         adv, ret = gae(tr.reward, tr.value, last_value, tr.terminated | tr.truncated, rs.hparams.gamma,
                        rs.hparams.gae_lambda)
         flat = lambda x: x.reshape((r * n,) + x.shape[2:])  # noqa: E731
-        return jax.tree.map(flat, tr), flat(adv), flat(ret)
+        return Batch(jax.tree.map(flat, tr), flat(adv), flat(ret))
 
     def fields(state):
         return (state["tpm"], state["pos"].astype(np.int32), state["heading"].astype(np.int32),
