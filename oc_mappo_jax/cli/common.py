@@ -68,21 +68,30 @@ class HelpFormatter(argparse.RawDescriptionHelpFormatter):
 
 
 def add_common_args(p: argparse.ArgumentParser, *, out_required: bool = True) -> None:
+    add_scenario_args(p)
+    p.add_argument("--seed", type=int, default=0, help="PRNG seed")
+    p.add_argument("--out", required=out_required, default=None, help="run directory to create (must be new or empty)")
+
+
+def add_scenario_args(p: argparse.ArgumentParser, *, preset: str = "quick", spread: bool = True) -> None:
+    """--preset and the overrides of its EnvParams fields (what env_from_args reads); spread=False
+    leaves out --target-spread for a command that never draws a training distribution."""
     g = p.add_argument_group("scenario (a preset, then overrides of its EnvParams fields)")
-    g.add_argument("--preset", default="quick", choices=sorted(PRESETS), help="named scenario")
+    g.add_argument("--preset", default=preset, choices=sorted(PRESETS), help="named scenario")
     for flag, _field, typ, hlp in ENV_OVERRIDES:
         g.add_argument(flag, type=typ, default=None, help=hlp)
     g.add_argument("--target-start", type=_pair, default=None, help="target's last known cell 'ROW,COL'")
-    g.add_argument("--target-spread", type=int, default=None,
-                   help="training distribution: target start uniform within +-N cells (preset's default)")
+    if spread:
+        g.add_argument("--target-spread", type=int, default=None,
+                       help="training distribution: target start uniform within +-N cells (preset's default)")
+    else:
+        p.set_defaults(target_spread=None)  # env_from_args reads it: the preset's
     g.add_argument("--uav-starts", type=_pairs, default=None, help="UAV start cells 'R,C;R,C;...'")
     g.add_argument("--uav-headings", type=parse_ints, default=None, help="UAV start headings 0..7 'K,K,...'")
     g.add_argument("--bayes", choices=BAYES_MODES, default=None, help="scan update: exact posterior or paper Eq. 2")
     g.add_argument("--boundary", choices=BOUNDARIES, default=None, help="target motion at the border")
     g.add_argument("--reward-mode", choices=REWARD_MODES, default=None, help="oc objective or sparse detection reward")
     g.add_argument("--tpm-init", choices=TPM_INITS, default=None, help="initial TPM shape")
-    p.add_argument("--seed", type=int, default=0, help="PRNG seed")
-    p.add_argument("--out", required=out_required, default=None, help="run directory to create (must be new or empty)")
 
 
 def env_overrides(args: argparse.Namespace) -> dict:
