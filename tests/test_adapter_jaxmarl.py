@@ -146,10 +146,11 @@ def test_bad_overrides():
 
 
 def test_step_cost_bench_runs(capsys):
-    """`python -m oc_mappo_jax.bench.adapters` (tiny sizes): every figure is measured and printed."""
+    """bench adapters' `measure` (`oc-mappo bench adapters`, tiny sizes): every figure is measured and printed."""
     from oc_mappo_jax.bench import adapters as bench
 
     r = bench.measure("quick", steps=3, num_envs=4, rollout=2)
+    assert "PettingZoo" in capsys.readouterr().out
     assert all(v > 0 for v in r["one_env_us_per_step"].values())
     assert r["batch"]["native_env_steps_per_s"] > 0 and r["batch"]["jaxmarl_env_steps_per_s"] > 0
     assert r["pettingzoo_over_native"] == pytest.approx(r["one_env_us_per_step"]["pettingzoo"]

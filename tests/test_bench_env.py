@@ -1,5 +1,5 @@
-"""`oc-mappo bench env` and `bench mc` end to end on tiny sizes: the figures are there, positive, and
-consistent with each other. No timing is asserted."""
+"""`oc-mappo bench env` end to end and bench mc's `measure` on tiny sizes: the figures are there,
+positive, and consistent with each other. No timing is asserted."""
 
 import json
 import math
@@ -8,6 +8,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from oc_mappo_jax.bench import mc
 from oc_mappo_jax.bench.env import make_runner, random_policy
 from oc_mappo_jax.cli.main import main
 from oc_mappo_jax.env import get_preset
@@ -47,11 +48,9 @@ def test_runner_steps_every_env_and_resets():
     assert bool(jnp.all(out["ret"] > 0))
 
 
-def test_bench_mc_tiny(tmp_path):
-    out = tmp_path / "mc.json"
-    rc = main(["bench", "mc", "--preset", "quick", "--plans", "3", "--walks", "50", "--repeats", "1",
-               "--numpy-plans", "1", "--compile-cache", "--json", str(out)])
-    assert rc == 0
-    mc = json.loads(out.read_text())["mc"]
-    assert mc["fig7_budget_s"] > 0 and mc["numpy_budget_s_scaled"] > 0 and mc["plans"] == 3
-    assert 0.0 <= mc["max_abs_diff_vs_numpy_first_plans"] <= 1.0
+def test_bench_mc_tiny(capsys):
+    # the library function, as `bench all` calls it (the CLI's flags: tests/test_cli_help.py)
+    res = mc.measure(get_preset("quick").env, plans=3, walks=50, repeats=1, numpy_plans=1)
+    assert "Fig. 7 budget, NumPy reference" in capsys.readouterr().out
+    assert res["fig7_budget_s"] > 0 and res["numpy_budget_s_scaled"] > 0 and res["plans"] == 3
+    assert 0.0 <= res["max_abs_diff_vs_numpy_first_plans"] <= 1.0

@@ -51,3 +51,33 @@ def test_version(capsys):
 def test_every_subcommand_is_registered():
     names = {p[0] for p, _ in _subparsers(build_parser()) if len(p) == 1}
     assert names == set(SUBCOMMANDS)
+
+
+def test_each_bench_takes_its_functions_settings_with_their_defaults_and_nothing_else():
+    import inspect
+
+    from oc_mappo_jax.cli import bench_cmd
+
+    sub = dict(_subparsers(build_parser()))
+    for name in bench_cmd.BENCHES:
+        actions = {a.option_strings[0]: a for a in sub[("bench", name)]._actions if a.option_strings}
+        assert "--out" not in actions, name
+        for param in inspect.signature(bench_cmd._function(name)).parameters.values():
+            if param.kind is param.KEYWORD_ONLY:  # every setting is a flag with the function's default
+                assert actions[bench_cmd._flag(param.name)].default == param.default, (name, param.name)
+    # only the benches that train read the training distribution's spread
+    assert [n for n in bench_cmd.BENCHES if "--target-spread" in sub[("bench", n)]._option_string_actions] == [
+        "train", "hostloop"]
+    assert set(sub[("bench", "adapters")]._option_string_actions) == {
+        "-h", "--help", "--preset", "--steps", "--num-envs", "--rollout", "--seed", "--json", "--compile-cache",
+        "--no-compile-cache"}
+
+
+def test_bench_adapters_without_its_extra_is_a_one_line_error(monkeypatch, capsys):
+    from oc_mappo_jax.cli import bench_cmd
+
+    find_spec = bench_cmd.importlib.util.find_spec
+    monkeypatch.setattr(bench_cmd.importlib.util, "find_spec", lambda n, *a: None if n == "jaxmarl" else find_spec(n, *a))
+    assert main(["bench", "adapters"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and "the jaxmarl extra" in err and ".[jaxmarl]" in err

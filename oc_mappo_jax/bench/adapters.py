@@ -1,6 +1,5 @@
-"""What the adapters cost per step against the native env (paper preset unless --preset):
-
-    python -m oc_mappo_jax.bench.adapters [--preset paper] [--steps 2000] [--num-envs 1024] [--json FILE]
+"""`oc-mappo bench adapters`: what the adapters cost per step against the native env, on a preset
+(the adapters are built from a preset's name):
 
 - one env, one call per step (how a NumPy / PyTorch loop or a Python JaxMARL loop steps it): the
   native jitted `step` (observations built, outputs fetched to the host) against the PettingZoo
@@ -12,7 +11,6 @@ Needs the pettingzoo and jaxmarl extras.
 
 from __future__ import annotations
 
-import argparse
 import time
 
 import jax
@@ -30,19 +28,22 @@ def _per_call_us(fn, n: int) -> float:
     return (time.perf_counter() - t) / n * 1e6
 
 
-def measure(preset: str = "paper", steps: int = 2000, num_envs: int = 1024, rollout: int = 60) -> dict:
+def measure(preset: str = "paper", *, steps: int = 2000, num_envs: int = 1024, rollout: int = 60,
+            seed: int = 0) -> dict:
+    """`steps` calls one env at a time of each of the three; then num_envs envs under vmap for
+    `rollout` steps of lax.scan, native against JaxMARL. Needs the pettingzoo and jaxmarl extras."""
     from ..adapters.jaxmarl import make
     from ..adapters.pettingzoo import parallel_env
 
     params = get_preset(preset).env
     u = params.num_uavs
-    rng = np.random.default_rng(0)
+    rng = np.random.default_rng(seed)
     acts_np = rng.integers(0, 3, (steps + 1, u)).astype(np.int32)
 
     # --- one env, one call per step -------------------------------------------------------------
     native_step = jax.jit(lambda k, s, a: step(k, s, a, params))
-    _, s0 = reset(jax.random.PRNGKey(0), params)
-    box = {"s": s0, "i": 0, "k": jax.random.PRNGKey(1)}
+    _, s0 = reset(jax.random.PRNGKey(seed), params)
+    box = {"s": s0, "i": 0, "k": jax.random.PRNGKey(seed + 1)}
 
     def native_once():
         k, box["k"] = jax.random.split(box["k"])
@@ -54,7 +55,7 @@ def measure(preset: str = "paper", steps: int = 2000, num_envs: int = 1024, roll
     native_us = _per_call_us(native_once, steps)
 
     pz = parallel_env(preset)
-    pz.reset(seed=0)
+    pz.reset(seed=seed)
     cnt = {"i": 0}
 
     def pz_once():
@@ -68,8 +69,8 @@ def measure(preset: str = "paper", steps: int = 2000, num_envs: int = 1024, roll
 
     jm = make(preset)
     jm_step = jax.jit(jm.step)
-    _, js = jm.reset(jax.random.PRNGKey(0))
-    jbox = {"s": js, "i": 0, "k": jax.random.PRNGKey(1)}
+    _, js = jm.reset(jax.random.PRNGKey(seed))
+    jbox = {"s": js, "i": 0, "k": jax.random.PRNGKey(seed + 1)}
 
     def jm_once():
         k, jbox["k"] = jax.random.split(jbox["k"])
@@ -81,7 +82,7 @@ def measure(preset: str = "paper", steps: int = 2000, num_envs: int = 1024, roll
     jm_us = _per_call_us(jm_once, steps)
 
     # --- a batch under vmap + scan ----------------------------------------------------------------
-    keys = jax.random.split(jax.random.PRNGKey(2), num_envs)
+    keys = jax.random.split(jax.random.PRNGKey(seed + 2), num_envs)
     plan = jnp.asarray(rng.integers(0, 3, (rollout, num_envs, u)), jnp.int32)
 
     @jax.jit
@@ -114,7 +115,7 @@ def measure(preset: str = "paper", steps: int = 2000, num_envs: int = 1024, roll
         return num_envs * rollout / best
 
     native_rate, jm_rate = rate(native_batch), rate(jaxmarl_batch)
-    return {
+    r = {
         "preset": preset,
         "device": str(jax.devices()[0]),
         "one_env_us_per_step": {"native_step": native_us, "pettingzoo": pz_us, "jaxmarl": jm_us},
@@ -123,19 +124,6 @@ def measure(preset: str = "paper", steps: int = 2000, num_envs: int = 1024, roll
         "batch": {"num_envs": num_envs, "steps": rollout, "native_env_steps_per_s": native_rate,
                   "jaxmarl_env_steps_per_s": jm_rate, "jaxmarl_over_native_time": native_rate / jm_rate},
     }
-
-
-def main(argv=None) -> int:
-    p = argparse.ArgumentParser(prog="python -m oc_mappo_jax.bench.adapters", description=__doc__,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--preset", default="paper")
-    p.add_argument("--steps", type=int, default=2000, help="steps timed one at a time")
-    p.add_argument("--num-envs", type=int, default=1024, help="batch size under vmap")
-    p.add_argument("--json", default=None, help="also write the figures to this JSON file")
-    a = p.parse_args(argv)
-    if a.steps < 1 or a.num_envs < 1:
-        p.error("--steps and --num-envs must be >= 1")
-    r = measure(a.preset, a.steps, a.num_envs)
     one = r["one_env_us_per_step"]
     print(f"{r['preset']} preset on {r['device']}, one env, one call per step (µs/step): native step "
           f"{one['native_step']:.0f}, PettingZoo {one['pettingzoo']:.0f} ({r['pettingzoo_over_native']:.2f}x), "
@@ -143,12 +131,4 @@ def main(argv=None) -> int:
     b = r["batch"]
     print(f"vmap + scan, {b['num_envs']} envs x {b['steps']} steps: native {b['native_env_steps_per_s']:,.0f} "
           f"env-steps/s, JaxMARL {b['jaxmarl_env_steps_per_s']:,.0f} ({b['jaxmarl_over_native_time']:.2f}x the time)")
-    if a.json:
-        from ..training.runs import write_results
-
-        write_results(a.json, r)
-    return 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())
+    return r

@@ -7,6 +7,16 @@ import contextlib
 import os
 import time
 
+PRESET = "paper"  # the scenario every bench measures unless told otherwise (the CLI's --preset default)
+
+
+def preset_name(params) -> str:
+    """The first preset whose EnvParams these are (what the printed lines call the scenario), else
+    "custom"."""
+    from ..env.presets import PRESETS
+
+    return next((name for name, p in PRESETS.items() if p.env == params), "custom")
+
 
 def best_time(fn, *args, repeats: int = 3, chain: bool = False):
     """One warm-up call, then `repeats` timed calls; -> (best wall s, last output). chain=True feeds

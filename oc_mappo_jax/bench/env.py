@@ -1,9 +1,9 @@
 """`oc-mappo bench env`: env-only throughput against the machine's memory bound and the NumPy env.
 
 In one run, at batch size N (default 768, the paper preset):
-- JAX: `lax.scan` over `--steps` steps of `jax.vmap(step_state)` over N envs, with random actions
+- JAX: `lax.scan` over `steps` steps of `jax.vmap(step_state)` over N envs, with random actions
   drawn among the available ones and a reset where an episode ends (so nothing is dead code but the
-  observation, which the trainer never builds either). Best of `--repeats` calls.
+  observation, which the trainer never builds either). Best of `repeats` calls.
 - bytes per env-step: XLA's "bytes accessed" of one vmapped step (loop-free, so counted right),
   over N; the floor is one read and one write of the H x W f32 map (2 x 4 H W bytes).
 - streaming bandwidth: one fused read + write pass over N maps' worth of f32, same working set.
@@ -14,21 +14,9 @@ In one run, at batch size N (default 768, the paper preset):
 
 from __future__ import annotations
 
-import argparse
 import time
 
-from .common import best_time, compiled, cost, line, stream_bandwidth
-
-
-def add_args(p: argparse.ArgumentParser) -> None:
-    from ..cli.common import add_common_args
-
-    add_common_args(p, out_required=False)
-    p.set_defaults(preset="paper")
-    p.add_argument("--num-envs", type=int, default=768, help="batch size N (768)")
-    p.add_argument("--steps", type=int, default=600, help="env steps per timed call (600)")
-    p.add_argument("--repeats", type=int, default=3, help="timed calls, the best kept (3)")
-    p.add_argument("--numpy-budget-s", type=float, default=2.0, help="wall time of the NumPy row (2 s)")
+from .common import best_time, compiled, cost, line, preset_name, stream_bandwidth
 
 
 def random_policy(uniform, avail):
@@ -103,28 +91,29 @@ def numpy_rate(params, n: int, budget_s: float, seed: int) -> float:
     return n * steps / (time.perf_counter() - t0)
 
 
-def measure(args) -> dict:
+def measure(params, *, num_envs: int = 768, steps: int = 600, repeats: int = 3, numpy_budget_s: float = 2.0,
+            seed: int = 0) -> dict:
+    """The figures of one run at batch size num_envs (the module docstring says what each is);
+    `steps` env steps per timed call, the best of `repeats` calls; the NumPy row runs for about
+    numpy_budget_s seconds."""
     import jax
     import numpy as np
 
-    from ..cli.common import env_from_args
-
-    params, _ = env_from_args(args)
-    n, h, w = args.num_envs, params.height, params.width
-    init, one_step, loop = make_runner(params, args.steps)
-    carry, s0 = jax.jit(init, static_argnums=1)(jax.random.PRNGKey(args.seed), n)
+    n, h, w = num_envs, params.height, params.width
+    init, one_step, loop = make_runner(params, steps)
+    carry, s0 = jax.jit(init, static_argnums=1)(jax.random.PRNGKey(seed), n)
     step_cost = cost(one_step, carry, s0)
     fn, compile_s = compiled(loop, carry, s0, donate=(0,))
-    best, carry = best_time(fn, carry, s0, repeats=args.repeats, chain=True)
+    best, carry = best_time(fn, carry, s0, repeats=repeats, chain=True)
     if not np.isfinite(float(carry["ret"].sum())):
         raise RuntimeError("bench env: non-finite reward")
-    rate = n * args.steps / best
+    rate = n * steps / best
     bandwidth = stream_bandwidth(n * h * w)
     bytes_step = step_cost["bytes"] / n
     floor = 2.0 * 4 * h * w
-    np_rate = numpy_rate(params, n, args.numpy_budget_s, args.seed)
+    np_rate = numpy_rate(params, n, numpy_budget_s, seed)
     res = {
-        "num_envs": n, "steps": args.steps, "compile_s": compile_s,
+        "num_envs": n, "steps": steps, "compile_s": compile_s,
         f"steps_per_s_{n}": rate,
         "bytes_per_step": bytes_step, "flops_per_step": step_cost["flops"] / n, "floor_bytes_per_step": floor,
         "stream_bytes_per_s": bandwidth,
@@ -132,7 +121,7 @@ def measure(args) -> dict:
         "bound_fraction": rate * bytes_step / bandwidth, "floor_fraction": rate * floor / bandwidth,
         "numpy_batch_steps_per_s": np_rate, "over_numpy_batch": rate / np_rate,
     }
-    print(f"bench env: preset {args.preset} {h}x{w}, {params.num_uavs} UAVs, N={n}, {args.steps} steps/call "
+    print(f"bench env: preset {preset_name(params)} {h}x{w}, {params.num_uavs} UAVs, N={n}, {steps} steps/call "
           f"(compile {compile_s:.1f} s)")
     print(line(f"env-steps/s at N={n}", rate, "st/s", "NumPy batched env", np_rate, "st/s"))
     print(line("bytes per env-step (XLA)", bytes_step, "B", "floor: map read + write", floor, "B"))

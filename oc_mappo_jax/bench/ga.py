@@ -8,7 +8,7 @@ row (`planners.ga.pygad_operators`: one algorithm in two implementations), while
 our default operators (planners/ga.py: repair of clipped moves, straight-biased genes, random
 pairing, two-point crossover), on the same budget.
 
-Rows, each over `--seeds` seeds (median reported, per-seed values in the JSON):
+Rows, each over `seeds` seeds (median reported, per-seed values in the JSON):
 - jax:         `make_ga` with the default operators, the whole run as one XLA program (vmap over
                the population, lax.scan over generations). Compile time (lower + compile, once) is
                reported apart from wall time.
@@ -24,38 +24,13 @@ re-checked with rollout. env_steps counts the rollout steps the fitness calls si
 
 from __future__ import annotations
 
-import argparse
 import os
 import statistics
 import time
 
-from ..training.runs import write_results
+from .common import preset_name
 
 MODES = ("jax", "jax_pygad", "pygad", "pygad_batch")
-
-
-def _modes(s: str) -> tuple[str, ...]:
-    out = tuple(x.strip() for x in s.split(",") if x.strip())
-    bad = [m for m in out if m not in MODES]
-    if bad or not out:
-        raise argparse.ArgumentTypeError(f"modes are {','.join(MODES)}; got {s!r}")
-    return out
-
-
-def add_args(p: argparse.ArgumentParser) -> None:
-    from ..cli.common import add_common_args
-
-    add_common_args(p, out_required=False)
-    p.set_defaults(preset="paper")
-    g = p.add_argument_group("benchmark (defaults: the paper's Table 3)")
-    g.add_argument("--seeds", type=int, default=5, help="seeds per row, median reported (5)")
-    g.add_argument("--generations", type=int, default=300, help="generations (300)")
-    g.add_argument("--population", type=int, default=100, help="population (100)")
-    g.add_argument("--parents", type=int, default=20, help="parents mating (20)")
-    g.add_argument("--elites", type=int, default=10, help="elites kept (10)")
-    g.add_argument("--mutation-rate", type=float, default=0.1, help="per-gene mutation probability (0.1)")
-    g.add_argument("--modes", type=_modes, default=MODES, help=f"rows to measure (default {','.join(MODES)})")
-    g.add_argument("--json", default="results/bench_ga.json", help="where to write the results")
 
 
 def _pygad():
@@ -64,7 +39,7 @@ def _pygad():
     except ImportError:
         raise ValueError(
             "PyGAD is not installed: pip install -e '.[bench]' (or pip install pygad), "
-            "or run --modes jax"
+            "or measure the jax modes only"
         ) from None
     return pygad
 
@@ -175,31 +150,35 @@ def _fmt(x, spec):
     return "-".rjust(int(spec.split(".")[0] or 0)) if x is None else format(x, spec)
 
 
-def run(args: argparse.Namespace) -> int:
+def run(params, *, seeds: int = 5, generations: int = 300, population: int = 100, parents: int = 20,
+        elites: int = 10, mutation_rate: float = 0.1, modes: tuple[str, ...] = MODES, seed: int = 0) -> dict:
+    """Each of `modes` (the module docstring's rows) on `params` at Table 3's budget (the
+    defaults), over seeds seed, seed + 1, ...: the medians and per-seed figures, as written to JSON."""
     import jax
     import jax.numpy as jnp
 
-    from ..cli.common import env_from_args
     from ..env import predicted_detection_of_plan, rollout
     from ..planners.ga import GAConfig, pygad_operators
 
-    params, _ = env_from_args(args)
-    if args.seeds < 1:
-        raise ValueError(f"--seeds: must be >= 1, got {args.seeds}")
-    config = GAConfig(iterations=args.generations, population=args.population, parents=args.parents,
-                      elites=args.elites, mutation_rate=args.mutation_rate)
-    if any(m.startswith("pygad") for m in args.modes):
+    if seeds < 1:
+        raise ValueError(f"seeds: must be >= 1, got {seeds}")
+    bad = [m for m in modes if m not in MODES]
+    if bad or not modes:
+        raise ValueError(f"modes: expected names among {','.join(MODES)}, got {','.join(modes) or 'none'}")
+    config = GAConfig(iterations=generations, population=population, parents=parents, elites=elites,
+                      mutation_rate=mutation_rate)
+    if any(m.startswith("pygad") for m in modes):
         _pygad()  # fail before any work if it is missing
-    seeds = [args.seed + i for i in range(args.seeds)]
+    run_seeds = [seed + i for i in range(seeds)]
     score = jax.jit(lambda a: (jnp.sum(rollout(params, a).reward), predicted_detection_of_plan(params, a)))
 
     rows = []
     fns = None
-    for mode in args.modes:
+    for mode in modes:
         per_seed = []
         compiled = None
         compile_s = None
-        for s in seeds:
+        for s in run_seeds:
             if mode.startswith("jax"):
                 ops = config if mode == "jax" else pygad_operators(config)
                 compiled, r = _measure_jax(params, ops, s, compiled)
@@ -232,10 +211,10 @@ def run(args: argparse.Namespace) -> int:
         })
 
     base = next((r["wall_s"] for r in rows if r["mode"] == "pygad"), None)
-    print(f"\nbench ga: preset {args.preset}, {params.height}x{params.width}, {params.num_uavs} UAVs, "
+    print(f"\nbench ga: preset {preset_name(params)}, {params.height}x{params.width}, {params.num_uavs} UAVs, "
           f"T={params.max_steps}; population {config.population}, {config.iterations} generations, "
           f"{config.parents} parents, {config.elites} elites, mutation {config.mutation_rate}; "
-          f"median over {len(seeds)} seeds; device {jax.devices()[0]}")
+          f"median over {len(run_seeds)} seeds; device {jax.devices()[0]}")
     hdr = (f"{'mode':12s} {'wall_s':>9s} {'fitness_s':>9s} {'compile_s':>9s} {'speedup':>8s} {'best_J':>8s} "
            f"{'P_pred':>7s} {'steps/s':>10s}")
     print(hdr)
@@ -247,20 +226,18 @@ def run(args: argparse.Namespace) -> int:
               f"{r['best_fitness']:8.3f} {r['detection_prob_predicted']:7.4f} {r['env_steps_per_s']:10.3g}")
     out = {
         "bench": "ga",
-        "preset": args.preset,
+        "preset": preset_name(params),
         "env": params.to_dict(),
         "ga": config.to_dict(),
         "ga_pygad_operators": pygad_operators(config).to_dict(),
-        "seeds": seeds,
+        "seeds": run_seeds,
         "device": str(jax.devices()[0]),
         "jax_version": jax.__version__,
         "pygad_version": _pygad_version(),
         "cpu_count": os.cpu_count(),
         "rows": rows,
     }
-    if args.json:
-        write_results(args.json, out)
-    return 0
+    return out
 
 
 def _pygad_version():

@@ -1,7 +1,7 @@
 """`oc-mappo bench hostloop`: the structure of the original MAPPO code (paper Fig. 8, the CPU
 version) against the fused trainer, same machine, same run.
 
-Host-loop trainer: the NumPy env (`reference.NumpyBatchEnv`, float32) steps `--host-envs` (10)
+Host-loop trainer: the NumPy env (`reference.NumpyBatchEnv`, float32) steps `host_envs` (10)
 environments on the host; the policy (the trainer's own `logits_fn` / `value_fn`, jitted, vmapped
 over the envs) is called once per step; after R steps GAE (`agents.gae.gae`) and the trainer's own
 jitted `learn` (the same PPO epochs, minibatches and optimiser) update the networks. R is chosen so
@@ -11,36 +11,20 @@ both learn steps are the same program on the same number of samples.
 Timing: the two collect halves (rollout + GAE) in turn, so the machine's load hits both alike;
 the learn step, one program for both, once. Time to 0.9: both trainers run the same learning maths on the same samples per update, so they need
 the same number of updates; time to target = updates to target x time per update, and the ratio of
-the two is the ratio of their update times. The number of updates (default 30) is where the paper
+the two is the ratio of their update times. The number of updates (`updates_to_target`, 30) is where the paper
 preset's committed learning curve (experiments/results/learning_paper_metrics.jsonl, mean of 3
 seeds) first evaluates at >= 0.9.
 """
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 
 import numpy as np
 
 from .common import best_time, compiled, line
-from .train import bench_config
 
 UPDATES_TO_TARGET = 30
-
-
-def add_args(p: argparse.ArgumentParser) -> None:
-    from ..cli.common import add_common_args
-
-    add_common_args(p, out_required=False)
-    p.set_defaults(preset="paper")
-    p.add_argument("--num-envs", type=int, default=None, help="N of the fused trainer (default: the preset's)")
-    p.add_argument("--rollout-steps", type=int, default=None, help="its R (default: the preset's)")
-    p.add_argument("--num-minibatches", type=int, default=None, help="minibatches (default: the preset's)")
-    p.add_argument("--host-envs", type=int, default=10, help="environments of the host loop (10)")
-    p.add_argument("--updates", type=int, default=2, help="timed updates of each trainer, the best kept (2)")
-    p.add_argument("--updates-to-target", type=int, default=UPDATES_TO_TARGET,
-                   help="updates to 0.9 on the paper preset (30: its committed learning curve)")
 
 
 def make_host_trainer(config):
@@ -98,53 +82,53 @@ def make_host_trainer(config):
     return trainer, collect, jax.jit(trainer.learn)
 
 
-def measure(args) -> dict:
-    """Both trainers' collect halves timed in turn (so the machine's load hits both alike); the
-    learn step, the same program on the same sample count in both, timed once."""
+def measure(config, *, host_envs: int = 10, updates: int = 2, updates_to_target: int = UPDATES_TO_TARGET,
+            seed: int = 0) -> dict:
+    """The fused trainer of `config` against the host loop on host_envs NumPy envs, at the same
+    samples per update: both trainers' collect halves timed in turn, best of `updates` (so the
+    machine's load hits both alike); the learn step, the same program on the same sample count in
+    both, timed once. Time to 0.9 is updates_to_target x each update's time."""
     import time
 
     import jax
 
     from ..agents.mappo import make_trainer
-    from ..cli.common import env_from_args
     from ..reference import NumpyBatchEnv
 
-    params, _ = env_from_args(args)
-    base = bench_config(args)
-    if base.batch_size % args.host_envs:
-        raise ValueError(f"--host-envs: {args.host_envs} must divide the samples per update {base.batch_size}")
-    host_cfg = dataclasses.replace(base, num_envs=args.host_envs, rollout_steps=base.batch_size // args.host_envs)
+    if config.batch_size % host_envs:
+        raise ValueError(f"host_envs: {host_envs} must divide the samples per update {config.batch_size}")
+    host_cfg = dataclasses.replace(config, num_envs=host_envs, rollout_steps=config.batch_size // host_envs)
     trainer, host_collect, _ = make_host_trainer(host_cfg)
-    fused = make_trainer(base)
-    rs_f = jax.jit(fused.init)(jax.random.PRNGKey(args.seed))
+    fused = make_trainer(config)
+    rs_f = jax.jit(fused.init)(jax.random.PRNGKey(seed))
     col_f, _ = compiled(lambda s: fused.collect(s)[:2], rs_f)
     rs_f, data = jax.block_until_ready(col_f(rs_f))
     learn, _ = compiled(fused.learn, rs_f, data)
-    rs_h = jax.jit(trainer.init)(jax.random.PRNGKey(args.seed))
-    env = NumpyBatchEnv(params, args.host_envs)
+    rs_h = jax.jit(trainer.init)(jax.random.PRNGKey(seed))
+    env = NumpyBatchEnv(config.env, host_envs)
     env.reset()
     state = env.reset_state()
     _, state = host_collect(rs_h, env, state, 0)  # warm-up: compiles the policy and GAE
     fused_s = host_s = float("inf")
-    for k in range(args.updates):
+    for k in range(updates):
         t0 = time.perf_counter()
         rs_f, data = jax.block_until_ready(col_f(rs_f))
         fused_s = min(fused_s, time.perf_counter() - t0)
         t0 = time.perf_counter()
         _, state = host_collect(rs_h, env, state, (k + 1) * host_cfg.rollout_steps)
         host_s = min(host_s, time.perf_counter() - t0)
-    learn_s, _ = best_time(learn, rs_f, data, repeats=args.updates)
-    u = args.updates_to_target
+    learn_s, _ = best_time(learn, rs_f, data, repeats=updates)
+    u = updates_to_target
     fu, hu = fused_s + learn_s, host_s + learn_s
-    res = {"samples_per_update": base.batch_size, "fused_envs": base.num_envs, "host_envs": args.host_envs,
+    res = {"samples_per_update": config.batch_size, "fused_envs": config.num_envs, "host_envs": host_envs,
            "fused_collect_s": fused_s, "host_collect_s": host_s, "learn_s": learn_s,
            "fused_update_s": fu, "host_update_s": hu,
-           "fused_env_steps_per_s": base.batch_size / fu, "host_env_steps_per_s": base.batch_size / hu,
+           "fused_env_steps_per_s": config.batch_size / fu, "host_env_steps_per_s": config.batch_size / hu,
            "host_collect_over_fused": host_s / fused_s,
            "updates_to_target": u, "fused_time_to_target_s": u * fu, "host_time_to_target_s": u * hu,
            "time_to_target_ratio": hu / fu}
-    print(f"bench hostloop: {base.batch_size} samples per update; fused {base.num_envs} envs x "
-          f"{base.rollout_steps} steps, host loop {args.host_envs} envs x {host_cfg.rollout_steps} steps; "
+    print(f"bench hostloop: {config.batch_size} samples per update; fused {config.num_envs} envs x "
+          f"{config.rollout_steps} steps, host loop {host_envs} envs x {host_cfg.rollout_steps} steps; "
           f"learn (the same in both) {learn_s:.2f} s")
     print(line("host-loop collect (rollout + GAE)", host_s, "s", "fused collect", fused_s, "s"))
     print(line("host-loop training env-steps/s", res["host_env_steps_per_s"], "st/s", "fused",

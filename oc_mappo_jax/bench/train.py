@@ -1,8 +1,9 @@
 """`oc-mappo bench train`: what one PPO update of the trainer costs, against the machine's matmul rate.
 
 Everything timed is the trainer's own code (`agents/mappo.py` `make_trainer`): its `update` and
-its `learn` half, each jitted and compiled apart (compile time apart), best of `--repeats` calls;
-collect (rollout + GAE) is the update's time less learn's. Default sizes: the preset's training config (paper: 128 envs x 60 steps).
+its `learn` half, each jitted and compiled apart (compile time apart), best of `repeats` calls;
+collect (rollout + GAE) is the update's time less learn's, at the sizes of the TrainConfig given
+(`default_config("paper")`: 128 envs x 60 steps).
 FLOPs per update come from XLA's cost analysis of the trainer's loop-free pieces, multiplied out:
     rollout: N x R x (actor forward + critic forward) + N critic forwards (the bootstrap value)
     learn:   epochs x minibatches x (actor loss fwd+bwd + critic loss fwd+bwd) on one minibatch
@@ -16,32 +17,7 @@ shows how much of learning is matmul and how much everything else.
 
 from __future__ import annotations
 
-import argparse
-
 from .common import best_time, compiled, cost, cost_of, line, matmul_rate
-
-
-def add_args(p: argparse.ArgumentParser) -> None:
-    from ..cli.common import add_common_args
-
-    add_common_args(p, out_required=False)
-    p.set_defaults(preset="paper")
-    p.add_argument("--num-envs", type=int, default=None, help="N (default: the preset's training config)")
-    p.add_argument("--rollout-steps", type=int, default=None, help="R (default: the preset's)")
-    p.add_argument("--num-minibatches", type=int, default=None, help="minibatches (default: the preset's)")
-    p.add_argument("--repeats", type=int, default=2, help="timed calls, the best kept (2)")
-    p.add_argument("--matmul-size", type=int, default=1024, help="n of the n x n f32 matmul yardstick (1024)")
-    p.add_argument("--no-layers", action="store_true", help="skip the per-layer table")
-
-
-def bench_config(args):
-    from ..agents.config import default_config
-    from ..cli.common import env_from_args
-
-    params, spread = env_from_args(args)
-    over = {k: v for k, v in (("num_envs", args.num_envs), ("rollout_steps", args.rollout_steps),
-                              ("num_minibatches", args.num_minibatches)) if v is not None}
-    return default_config(args.preset, env=params, target_spread=spread, **over)
 
 
 _DATA_INPUT_LAYERS = ("ego",)  # its input is an observation, not an activation
@@ -94,24 +70,25 @@ def layer_table(config, rs, repeats: int) -> list[dict]:
     return rows
 
 
-def measure(args) -> dict:
+def measure(config, *, repeats: int = 2, matmul_size: int = 1024, layers: bool = True, seed: int = 0) -> dict:
+    """The update of `make_trainer(config)` timed and costed; `layers` adds the per-layer table.
+    matmul_size is n of the n x n f32 matmul yardstick."""
     import jax
 
     from ..agents.config import HParams
     from ..agents.mappo import _state_of, make_trainer
 
-    config = bench_config(args)
     n, r = config.num_envs, config.rollout_steps
     mb = config.batch_size // config.num_minibatches
     trainer = make_trainer(config)
-    rs = jax.block_until_ready(jax.jit(trainer.init)(jax.random.PRNGKey(args.seed)))
-    rate_mm = matmul_rate(args.matmul_size)
+    rs = jax.block_until_ready(jax.jit(trainer.init)(jax.random.PRNGKey(seed)))
+    rate_mm = matmul_rate(matmul_size)
 
     upd, compile_s = compiled(trainer.update, rs)
-    update_s, (rs, _) = best_time(upd, rs, repeats=args.repeats, chain=True)
+    update_s, (rs, _) = best_time(upd, rs, repeats=repeats, chain=True)
     rs, data, _ = jax.jit(trainer.collect)(rs)
     lrn, _ = compiled(trainer.learn, rs, data)
-    learn_s, _ = best_time(lrn, rs, data, repeats=args.repeats)
+    learn_s, _ = best_time(lrn, rs, data, repeats=repeats)
     collect_s = max(update_s - learn_s, 0.0)  # the rest of the update: rollout + GAE (+ metrics)
 
     hp = HParams.from_config(config)
@@ -126,7 +103,7 @@ def measure(args) -> dict:
     update_flops = rollout_flops + learn_flops
     # the machine's rate again after the timed calls, the best kept: on a shared machine the load
     # swings, and the best rate seen is the conservative yardstick
-    rate_mm = max(rate_mm, matmul_rate(args.matmul_size))
+    rate_mm = max(rate_mm, matmul_rate(matmul_size))
     achieved = update_flops / update_s
     res = {
         "num_envs": n, "rollout_steps": r, "samples_per_update": config.batch_size, "minibatch": mb,
@@ -138,17 +115,17 @@ def measure(args) -> dict:
         "achieved_flop_per_s": achieved, "learn_flop_per_s": learn_flops / learn_s,
         "matmul_flop_per_s": rate_mm, "flops_share_of_matmul": achieved / rate_mm,
     }
-    print(f"bench train: preset {args.preset}, {n} envs x {r} steps, {config.update_epochs} epochs x "
+    print(f"bench train: preset {config.preset}, {n} envs x {r} steps, {config.update_epochs} epochs x "
           f"{config.num_minibatches} minibatches of {mb} (compile {compile_s:.1f} s)")
     print(f"  update {update_s:.3f} s = collect {collect_s:.3f} s + learn {learn_s:.3f} s; "
           f"{update_flops / config.batch_size / 1e6:.2f} MFLOP per env-step")
     print(line("training env-steps/s", res["env_steps_per_s"], "st/s", "collect alone", n * r / max(collect_s, 1e-9),
                "st/s"))
-    print(line("training FLOP/s", achieved, "FLOP/s", f"f32 {args.matmul_size}^2 matmul", rate_mm, "FLOP/s"))
+    print(line("training FLOP/s", achieved, "FLOP/s", f"f32 {matmul_size}^2 matmul", rate_mm, "FLOP/s"))
     print(line("learn-step FLOP/s", res["learn_flop_per_s"], "FLOP/s", "f32 matmul", rate_mm, "FLOP/s"))
-    if not args.no_layers:
-        rows = layer_table(config, rs, args.repeats)
-        rate_mm = res["layers_matmul_flop_per_s"] = max(rate_mm, matmul_rate(args.matmul_size))
+    if layers:
+        rows = layer_table(config, rs, repeats)
+        rate_mm = res["layers_matmul_flop_per_s"] = max(rate_mm, matmul_rate(matmul_size))
         res["layers"] = rows
         layers_s = sum(x["s"] for x in rows) * config.update_epochs * config.num_minibatches
         res["learn_dense_s"] = layers_s
