@@ -2,6 +2,7 @@
 rendered, never typed; the renderer says met / missed from the numbers; bad input is one line."""
 
 import copy
+import inspect
 import json
 from pathlib import Path
 
@@ -72,3 +73,35 @@ def test_the_command_refuses_what_is_not_a_bench_all_json_in_one_line(tmp_path, 
         assert main(["bench", "report", *argv]) == 2
         err = capsys.readouterr().err
         assert says in err and len(err.strip().splitlines()) == 1 and "Traceback" not in err, err
+
+
+def test_bench_all_calls_each_bench_at_its_defaults_and_writes_what_report_reads(res, tmp_path, monkeypatch, capsys):
+    """`bench all` wired to stand-ins that hand back the committed sections: it calls each bench
+    function on the paper preset with only the seed (and bench ga's three seeds), and its JSON
+    renders to the committed tables."""
+    from oc_mappo_jax.agents.config import default_config
+    from oc_mappo_jax.bench import env, ga, hostloop, mc, train
+    from oc_mappo_jax.cli.main import main
+    from oc_mappo_jax.env import get_preset
+
+    calls = {}
+
+    def stand_in(real, name, section):
+        def fn(subject, **kw):
+            calls[name] = (subject, kw)
+            return section
+        fn.__signature__ = inspect.signature(real)  # the parser reads the flags' defaults from it
+        return fn
+
+    for mod, name in ((env, "env"), (mc, "mc"), (train, "train"), (hostloop, "hostloop")):
+        monkeypatch.setattr(mod, "measure", stand_in(mod.measure, name, res[name]))
+    monkeypatch.setattr(ga, "run", stand_in(ga.run, "ga", {"rows": res["ga"]["rows"], "pygad_version": "3.9.2"}))
+    out = tmp_path / "all.json"
+    assert main(["bench", "all", "--seed", "4", "--json", str(out)]) == 0
+    paper, config = get_preset("paper").env, default_config("paper")
+    assert calls["env"] == calls["mc"] == (paper, {"seed": 4})
+    assert calls["train"] == calls["hostloop"] == (config, {"seed": 4})
+    assert calls["ga"][0] == paper and calls["ga"][1]["seeds"] == 3
+    written = json.loads(out.read_text())
+    assert {k: written[k] for k in res if k != "machine"} == {k: res[k] for k in res if k != "machine"}
+    assert report.table(written) in capsys.readouterr().out
