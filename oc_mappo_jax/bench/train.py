@@ -19,7 +19,6 @@ from __future__ import annotations
 
 from .common import best_time, compiled, cost, cost_of, line, matmul_rate
 
-
 _DATA_INPUT_LAYERS = ("ego",)  # its input is an observation, not an activation
 
 
