@@ -18,6 +18,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..env import get_preset, reset, step
+from .common import PRESET
 
 
 def _per_call_us(fn, n: int) -> float:
@@ -28,7 +29,7 @@ def _per_call_us(fn, n: int) -> float:
     return (time.perf_counter() - t) / n * 1e6
 
 
-def measure(preset: str = "paper", *, steps: int = 2000, num_envs: int = 1024, rollout: int = 60,
+def measure(preset: str = PRESET, *, steps: int = 2000, num_envs: int = 1024, rollout: int = 60,
             seed: int = 0) -> dict:
     """`steps` calls one env at a time of each of the three; then num_envs envs under vmap for
     `rollout` steps of lax.scan, native against JaxMARL. Needs the pettingzoo and jaxmarl extras."""
