@@ -12,7 +12,7 @@ _FAST_COMPILE = "--xla_backend_optimization_level=0 --xla_llvm_disable_expensive
 if "xla_backend_optimization_level" not in os.environ.get("XLA_FLAGS", ""):
     os.environ["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} {_FAST_COMPILE}".strip()
 
-sys.path.insert(0, str(Path(__file__).parent))  # tests import each other's small helpers
+sys.path.insert(0, str(Path(__file__).parent))  # tests import helpers.py (and crash_child.py runs from here)
 
 from oc_mappo_jax.training import compile_cache  # noqa: E402
 

@@ -17,7 +17,7 @@ import pytest
 from oc_mappo_jax.training import runs
 from oc_mappo_jax.cli.main import main
 
-from test_experiment import TINY_FLAGS
+from helpers import TINY_FLAGS
 
 HERE = Path(__file__).parent
 
@@ -28,7 +28,7 @@ import conftest, jax, numpy as np
 from oc_mappo_jax.agents import sharding
 from oc_mappo_jax.training.loop import train_run
 from oc_mappo_jax.training.programs import build_algorithm, initial_state, members
-from test_mappo import tiny_config
+from helpers import tiny_config
 
 out = sys.argv[2]
 config = tiny_config(num_updates=4, log_every=2, num_envs=6)

@@ -14,7 +14,7 @@ import pytest
 from oc_mappo_jax.training import runs
 from oc_mappo_jax.cli.main import main
 
-from test_experiment import TINY_FLAGS
+from helpers import TINY_FLAGS
 
 FLAGS = [*TINY_FLAGS, "--num-updates", "2", "--log-every", "1", "--seed", "4"]
 # the children compile into the tests' cache (conftest.py), so a second run finds their programs

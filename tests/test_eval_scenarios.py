@@ -14,7 +14,7 @@ from oc_mappo_jax.cli.main import main
 from oc_mappo_jax.env import EnvParams, detection_probability, rollout
 from oc_mappo_jax.evaluate import default_scenarios, mean_stderr, spread_starts
 
-from test_experiment import TINY_FLAGS
+from helpers import TINY_FLAGS
 
 # the tiny scenario alone (no training flags): 8x8, 2 UAVs, 8 steps
 ENV_FLAGS = TINY_FLAGS[:TINY_FLAGS.index("--num-envs")]

@@ -11,13 +11,7 @@ from oc_mappo_jax.agents.config import TrainConfig
 from oc_mappo_jax.cli.main import main
 from oc_mappo_jax.training.loop import train_run
 
-from test_mappo import tiny_config
-
-TINY_FLAGS = ["--height", "8", "--width", "8", "--num-uavs", "2", "--uav-starts", "0,0;0,2", "--uav-headings", "1,1",
-              "--target-start", "5,5", "--max-steps", "8", "--num-envs", "4", "--rollout-steps", "8",
-              "--num-minibatches", "2", "--conv-features", "8,8", "--conv-patches", "2,2", "--hidden", "16",
-              "--eval-envs", "2", "--eval-walks", "20", "--log-every", "1", "--no-progress"]
-
+from helpers import TINY_FLAGS, tiny_config
 
 def test_train_cli_writes_a_complete_run_directory(tmp_path, capsys):
     out = tmp_path / "run"

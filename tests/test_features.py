@@ -10,7 +10,7 @@ from oc_mappo_jax.agents.mappo import make_trainer
 from oc_mappo_jax.env import EnvParams, global_state, reset
 from oc_mappo_jax.env.dynamics import HEADING_DELTAS
 
-from test_mappo import TINY_ENV
+from helpers import TINY_ENV
 
 
 def test_every_heading_points_the_same_way_in_its_crop():

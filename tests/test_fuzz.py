@@ -20,8 +20,8 @@ from oc_mappo_jax.agents.config import TrainConfig
 from oc_mappo_jax.training.checkpoint import Checkpoints
 from oc_mappo_jax.cli.main import main
 
-from test_experiment import TINY_FLAGS
-from test_mappo import tiny_config
+from helpers import TINY_FLAGS
+from helpers import tiny_config
 
 FAST = settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 SLOW = settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])

@@ -9,7 +9,7 @@ from oc_mappo_jax.agents.config import TrainConfig
 from oc_mappo_jax.agents.gae import gae
 from oc_mappo_jax.agents.mappo import make_trainer
 
-from test_mappo import TINY_ENV
+from helpers import TINY_ENV
 
 
 def gae_reference(reward, value, last_value, done, gamma, lam):

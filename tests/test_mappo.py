@@ -5,22 +5,13 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from oc_mappo_jax.agents.config import TrainConfig, default_config
+from oc_mappo_jax.agents.config import default_config
 from oc_mappo_jax.agents.mappo import state_of, clipped_surrogate, make_train, make_trainer
-from oc_mappo_jax.env import EnvParams, available_actions
+from oc_mappo_jax.env import available_actions
 from oc_mappo_jax.evaluate import actor_policy, make_evaluator
 from oc_mappo_jax.planners.classic import get_policy
 
-TINY_ENV = EnvParams(height=8, width=8, num_uavs=2, max_steps=8, target_start=(5, 5), time_since_lost=1,
-                     uav_starts=((0, 0), (0, 2)), uav_headings=(1, 1))
-
-
-def tiny_config(**kw):
-    base = dict(env=TINY_ENV, preset="tiny", num_envs=6, rollout_steps=10, num_updates=2, num_minibatches=2,
-                conv_features=(8, 8), conv_patches=(2, 2), hidden=32, log_every=1, eval_envs=4, eval_walks=50)
-    base.update(kw)
-    return TrainConfig(**base)
-
+from helpers import TINY_ENV, tiny_config
 
 def test_joint_ratio_is_product_of_per_uav_ratios():
     rng = np.random.default_rng(1)

@@ -7,7 +7,6 @@ update exactly once, and the same final figures.
 
 import json
 import logging
-import os
 import signal
 import subprocess
 import sys
@@ -23,11 +22,11 @@ from oc_mappo_jax.training import guards, loop as experiment, programs, runs
 from oc_mappo_jax.training.checkpoint import Checkpoints
 from oc_mappo_jax.cli.main import main
 
-from test_experiment import TINY_FLAGS
+from helpers import RELIABILITY_FLAGS, RELIABILITY_UPDATES
 
 HERE = Path(__file__).parent
-UPDATES = 8
-FLAGS = [*TINY_FLAGS, "--num-updates", str(UPDATES), "--log-every", "2", "--seed", "3"]
+UPDATES = RELIABILITY_UPDATES
+FLAGS = RELIABILITY_FLAGS
 TIMING = {"wall_s", "env_steps_per_s"}
 FIGURES = ("detection_prob_predicted", "detection_prob_monte_carlo", "separation_violations", "per_seed")
 
@@ -165,7 +164,7 @@ def test_a_nonfinite_update_stops_the_run_naming_it_and_keeps_the_last_good_chec
 
 def test_a_batch_of_settings_reports_a_diverged_member_and_trains_on(tmp_path, monkeypatch, capsys):
     monkeypatch.setattr(programs, "build_algorithm", _poisoned(at_update=1))
-    from test_mappo import tiny_config
+    from helpers import tiny_config
 
     config = tiny_config(num_updates=2, log_every=2)
     summary = experiment.train_run(config, tmp_path / "run", progress=False, hparams=[{"ent_coef": 0.01}])
@@ -208,7 +207,7 @@ def test_extreme_but_valid_scenarios_keep_the_map_and_the_reward_finite(name):
 @pytest.mark.slow
 def test_training_on_a_map_that_lost_almost_all_its_mass_stays_finite():
     from oc_mappo_jax.agents.mappo import make_trainer
-    from test_mappo import tiny_config
+    from helpers import tiny_config
 
     env = _env(**{**EXTREME["absorb borders that lose almost all mass"], "height": 4, "width": 4,
                   "target_start": (1, 1), "max_steps": 6})

@@ -9,7 +9,7 @@ from oc_mappo_jax.agents.config import TrainConfig
 from oc_mappo_jax.agents.mappo import make_train, make_trainer, networks
 from oc_mappo_jax.agents.nets import orthogonal
 
-from test_mappo import TINY_ENV
+from helpers import TINY_ENV
 
 # the default widths (hidden 128, convs 16/32) on the 8x8 test grid
 WIDE = dict(env=TINY_ENV, preset="tiny", num_envs=4, rollout_steps=8, num_updates=2, num_minibatches=2,

@@ -14,7 +14,7 @@ import pytest
 
 from oc_mappo_jax.training import loop as experiment, programs
 
-from test_mappo import tiny_config
+from helpers import tiny_config
 
 ROUNDS = 4
 

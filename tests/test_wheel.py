@@ -15,7 +15,7 @@ from pathlib import Path
 import yaml
 
 import oc_mappo_jax
-from test_reliability import FLAGS  # the same trainer: a warm compile cache serves both tests
+from helpers import RELIABILITY_FLAGS as FLAGS  # the same trainer: a warm compile cache serves both tests
 
 ROOT = Path(__file__).resolve().parent.parent
 PACKAGE = "oc_mappo_jax"
