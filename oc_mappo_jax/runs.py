@@ -7,13 +7,16 @@ incomplete, whatever else it holds.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
-import tempfile
+import secrets
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable, TextIO
 
 import numpy as np
+
+from . import runlock
 
 
 def _default(o):
@@ -24,16 +27,32 @@ def _default(o):
     raise TypeError(f"not JSON serialisable: {type(o).__name__}")
 
 
-def write_json(path: str | os.PathLike, obj: Any) -> None:
-    """Atomic JSON write: readers see the old file or the new one, never half of one."""
+def write_atomic(path: str | os.PathLike, write: Callable[[TextIO], Any]) -> None:
+    """Write a text file atomically: `write(f)` fills a temporary file beside `path`, which is
+    synced and renamed over it, so readers see the old file or the new one, never half of one.
+    The file gets the mode a plain open gives (0666 less the umask): the temporary file is created
+    by os.open, not mkstemp, whose 0600 would hide the file from the rest of a team. A failed
+    write removes the temporary file and raises OSError naming `path`."""
     path = Path(path)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    with os.fdopen(fd, "w") as f:
-        json.dump(obj, f, indent=2, default=_default)
-        f.write("\n")
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
+    tmp = path.with_name(f".{path.name}.{secrets.token_hex(4)}.tmp")
+    try:
+        fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
+        with os.fdopen(fd, "w") as f:
+            write(f)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException as e:
+        with contextlib.suppress(OSError):
+            tmp.unlink(missing_ok=True)
+        if isinstance(e, OSError):
+            raise OSError(e.errno, e.strerror, str(path)) from None
+        raise
+
+
+def write_json(path: str | os.PathLike, obj: Any) -> None:
+    """Atomic JSON write (write_atomic)."""
+    write_atomic(path, lambda f: (json.dump(obj, f, indent=2, default=_default), f.write("\n")))
 
 
 def write_results(path: str | os.PathLike, obj: Any) -> None:
@@ -53,7 +72,7 @@ def prepare_out_dir(out: str | os.PathLike, *, flag: str = "--out") -> Path:
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise ValueError(f"{flag} {out}: exists and is not a directory")
-    if out.exists() and any(out.iterdir()):
+    if out.exists() and any(p.name != runlock.LOCK_FILE for p in out.iterdir()):  # (a lock left by a failed start)
         raise ValueError(f"{flag} {out}: directory exists and is not empty; choose a new one")
     for parent in out.absolute().parents:  # the nearest existing folder above must be a folder
         if parent.exists():
@@ -93,9 +112,12 @@ class MetricsLog:
         return SINKS.get(self.path.parent.resolve(), []) if SINKS else []
 
     def write(self, record: dict) -> None:
-        with open(self.path, "a") as f:
-            f.write(json.dumps(record, default=_default) + "\n")
-            f.flush()
+        try:
+            with open(self.path, "a") as f:
+                f.write(json.dumps(record, default=_default) + "\n")
+                f.flush()
+        except OSError as e:  # a full disk: name the file (a write's own error does not)
+            raise OSError(e.errno, e.strerror, str(self.path)) from None
         for sink in self._sinks():
             sink.write(record)
 
@@ -128,11 +150,7 @@ class MetricsLog:
     def truncate_after(self, update: int, key: str = "update") -> None:
         """Drop records logged after `update` (a resumed run re-logs what it redoes)."""
         kept = [r for r in self.read() if r.get(key, -1) <= update]
-        tmp = self.path.with_suffix(".jsonl.tmp")
-        with open(tmp, "w") as f:
-            for r in kept:
-                f.write(json.dumps(r, default=_default) + "\n")
-        os.replace(tmp, self.path)
+        write_atomic(self.path, lambda f: f.writelines(json.dumps(r, default=_default) + "\n" for r in kept))
         if kept and self._sinks():
             for sink in self._sinks():  # what follows is redone: the sinks drop it from here on
                 sink.restart(int(kept[-1].get("env_steps", kept[-1].get(key, 0))) + 1)
@@ -153,14 +171,8 @@ def write_plan(out_dir: str | os.PathLike, params, actions, detection_prob_predi
 def write_plans(out_dir: str | os.PathLike, lines: list[dict]) -> None:
     """plans.jsonl (one plan object a line, one per evaluated scenario, in order; written atomically)
     and plan.json, its first line."""
-    path = Path(out_dir) / "plans.jsonl"
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".plans.jsonl.", suffix=".tmp")
-    with os.fdopen(fd, "w") as f:
-        for line in lines:
-            f.write(json.dumps(line, default=_default) + "\n")
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
+    write_atomic(Path(out_dir) / "plans.jsonl",
+                 lambda f: f.writelines(json.dumps(line, default=_default) + "\n" for line in lines))
     write_json(Path(out_dir) / "plan.json", lines[0])
 
 

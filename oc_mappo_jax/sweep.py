@@ -67,7 +67,7 @@ from typing import Any
 
 import numpy as np
 
-from . import runs
+from . import runlock, runs
 from .agents.config import HPARAM_FIELDS, TrainConfig
 
 
@@ -414,9 +414,19 @@ def run_sweep(base: TrainConfig, out: str | os.PathLike, *, trials: int, batch: 
     crash would, after that many batches trained by this call, in the middle (update 1) of the
     next one (for tests). enqueue_base: the study's first trial is `base`'s own value of every
     searched parameter (the defaults, when base is a preset's), so its best is judged against them.
-    -> {"best": best trial's entry or None, "done": finished trials, "stopped": bool}."""
+    -> {"best": best trial's entry or None, "done": finished trials, "stopped": bool}.
+    One writer: the sweep holds DIR's lock (runlock) while it writes DIR, and each batch its run
+    directory's (experiment.train_run); another writer's is runlock.Busy."""
+    with contextlib.ExitStack() as held:
+        return _run_sweep(held, base, Path(out), trials=trials, batch=batch, seed=seed, space=space,
+                          storage=storage, study_name=study_name, sampler=sampler, resume=resume,
+                          progress=progress, stop_after=stop_after, enqueue_base=enqueue_base)
+
+
+def _run_sweep(held: contextlib.ExitStack, base: TrainConfig, out: Path, *, trials, batch, seed, space, storage,
+               study_name, sampler, resume, progress, stop_after, enqueue_base) -> dict:
+    """run_sweep, the lock taken into `held`."""
     optuna = _optuna()
-    out = Path(out)
     for name, v in (("--trials", trials), ("--batch", batch)):
         if isinstance(v, bool) or not isinstance(v, int) or v < 1:
             raise ValueError(f"{name}: must be a positive int, got {v!r}")
@@ -437,6 +447,7 @@ def run_sweep(base: TrainConfig, out: str | os.PathLike, *, trials: int, batch: 
     if resume:
         if not meta_path.is_file():
             raise ValueError(f"--resume {out}: no sweep.json there; not a sweep directory")
+        held.enter_context(runlock.hold(out))
         saved = runs.read_json(meta_path)
         diff = _spec_diff(saved["spec"], spec)
         if diff:
@@ -450,6 +461,9 @@ def run_sweep(base: TrainConfig, out: str | os.PathLike, *, trials: int, batch: 
             raise ValueError(f"--out {out}: holds a sweep already; add --resume to continue it")
         store = open_storage(storage, out) if storage is not None else None  # fail before making DIR
         runs.prepare_out_dir(out)
+        held.enter_context(runlock.hold(out))
+        if any(p.name != runlock.LOCK_FILE for p in out.iterdir()):  # a writer came and went meanwhile
+            raise ValueError(f"--out {out}: directory exists and is not empty; choose a new one")
         store = store or open_storage(None, out)
         sweep_id = uuid.uuid4().hex
         runs.write_json(meta_path, {"sweep_id": sweep_id, "spec": spec,
@@ -812,9 +826,7 @@ def _cell(v) -> str:
 
 
 def _write_text(path: Path, text: str) -> None:
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
+    runs.write_atomic(path, lambda f: f.write(text))
 
 
 def plot_objective(done: list[dict], path: Path) -> None:
