@@ -16,8 +16,11 @@ metadata and the commit.
 
 from __future__ import annotations
 
+import errno
 import gc
 import logging
+import os
+import re
 import sys
 from pathlib import Path
 
@@ -51,21 +54,56 @@ def digest(tree) -> jax.Array:
     return jnp.stack([_leaf_digest(x) for x in leaves]) if leaves else jnp.zeros(0, jnp.uint32)
 
 
+class SaveFailed(OSError):
+    """A step could not be written (a full disk, a read-only or vanished directory): errno,
+    strerror, filename (the checkpoint directory) and `step`, the step whose save failed."""
+
+    def __init__(self, code: int, directory: Path, step: int | None):
+        super().__init__(code, os.strerror(code), str(directory))
+        self.step = step
+
+
 class Checkpoints:
     def __init__(self, directory: str | Path, max_to_keep: int = 2):
         self.directory = Path(directory).absolute()
         self.max_to_keep = max_to_keep
         self.closed = False
+        self.pending: int | None = None  # the step of the save in flight (or last finished)
+        _install_filters()
         self.manager = ocp.CheckpointManager(
             self.directory,
             options=ocp.CheckpointManagerOptions(max_to_keep=max_to_keep, enable_async_checkpointing=True),
         )
 
     def save(self, step: int, state, meta: dict) -> None:
+        """Start saving `step` in the background. A save that fails (its own or the previous one,
+        still in flight) raises SaveFailed naming that step."""
         meta = {**meta, "digest": np.asarray(jax.device_get(digest(state))).tolist()}
-        self.manager.save(
-            step, args=ocp.args.Composite(state=ocp.args.StandardSave(state), meta=ocp.args.JsonSave(meta))
-        )
+        self._settle()  # Orbax waits for the previous save here anyway; its error is that step's
+        self.pending = step
+        try:
+            self.manager.save(
+                step, args=ocp.args.Composite(state=ocp.args.StandardSave(state), meta=ocp.args.JsonSave(meta))
+            )
+        except Exception as e:  # noqa: BLE001  (Orbax, TensorStore and file errors alike)
+            raise self._failed(e, step) from None
+
+    def _settle(self) -> None:
+        if self.pending is None:
+            return
+        try:
+            self.manager.wait_until_finished()
+        except Exception as e:  # noqa: BLE001
+            raise self._failed(e, self.pending) from None
+
+    def _failed(self, e: BaseException, step: int | None) -> BaseException:
+        """SaveFailed for a write failure (its threads' leftover reports silenced), else `e`."""
+        code = write_errno(e)
+        if code is None:
+            return e
+        _quiet_failed_reads(self.directory)  # a failed write leaves the same kind of work behind
+        _drop_failed_reads()
+        return SaveFailed(code, self.directory, step)
 
     def latest_step(self) -> int | None:
         return self.manager.latest_step()
@@ -115,11 +153,52 @@ class Checkpoints:
         return extra
 
     def close(self) -> None:
+        """Wait for the save in flight (SaveFailed if it fails) and release the manager."""
         if self.closed:
             return
         self.closed = True
-        self.manager.wait_until_finished()
-        self.manager.close()
+        try:
+            self._settle()
+        finally:
+            try:
+                self.manager.close()
+            except Exception as e:  # noqa: BLE001  (a failed save can fail its close too)
+                if write_errno(e) is None:
+                    raise
+
+
+def committed_steps(directory: str | Path) -> list[int]:
+    """The steps committed in a checkpoint directory, from its listing alone (Orbax renames a
+    step's temporary directory to its number once the step is whole), sorted."""
+    try:
+        return sorted(int(p.name) for p in Path(directory).iterdir() if p.name.isdigit() and p.is_dir())
+    except OSError:
+        return []
+
+
+# errors of a write that could not be done, as the file system or TensorStore words them
+_WRITE_ERRORS = {errno.ENOSPC: "No space left on device", errno.EDQUOT: "Disk quota exceeded",
+                 errno.EROFS: "Read-only file system", errno.EACCES: "Permission denied",
+                 errno.ENOENT: "No such file or directory", errno.EIO: "Input/output error"}
+
+
+def write_errno(e: BaseException | None) -> int | None:
+    """The errno of a failed write somewhere in `e`'s chain (an OSError's, or TensorStore's
+    os_error_code / message), or None if it is not one."""
+    seen = set()
+    while e is not None and id(e) not in seen:
+        seen.add(id(e))
+        if isinstance(e, OSError) and e.errno in _WRITE_ERRORS:
+            return e.errno
+        text = str(e)
+        code = re.search(r"os_error_code='(\d+)'", text)
+        if code and int(code.group(1)) in _WRITE_ERRORS:
+            return int(code.group(1))
+        for c, words in _WRITE_ERRORS.items():
+            if words in text and c != errno.ENOENT:
+                return c
+        e = e.__cause__ or e.__context__
+    return None
 
 
 def _root_line(e: BaseException) -> str:
@@ -168,6 +247,29 @@ class _FailedReadFilter(logging.Filter):
 _FAILED_READ_FILTER = _FailedReadFilter()
 
 
+class _FailedWriteFilter(logging.Filter):
+    """Orbax's own error reports (through absl) of a save that failed to write: its threads log each
+    failure with its traceback, in pages, before the save's error reaches the caller, which
+    reports it in one line (SaveFailed)."""
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        if record.levelno < logging.ERROR:
+            return True
+        exc = record.exc_info[1] if record.exc_info else None
+        if write_errno(exc) is None and write_errno(Exception(record.getMessage())) is None:
+            return True
+        _FAILED_SAVES.add(record.thread)  # its TensorStore callbacks come next (see except_hook)
+        return False
+
+
+# threads whose save failed to write, in this process: from then on TensorStore's late callbacks
+# (RuntimeError "Event loop is closed") are noise of it
+_FAILED_SAVES: set = set()
+
+
+_FAILED_WRITE_FILTER = _FailedWriteFilter()
+
+
 def _quiet_failed_reads(directory: Path) -> None:
     """A failed read leaves work behind that reports, in pages, what restore reports in one line:
     its asyncio tasks and futures (through the asyncio logger), Orbax's read coroutines finalised
@@ -176,7 +278,15 @@ def _quiet_failed_reads(directory: Path) -> None:
     if the read succeeds) and each of the three channels gets a filter that drops exactly those reports (once per channel; a hook that
     was replaced since, e.g. by pytest, gets it again); everything else passes on."""
     _READ_DIRS.add(str(directory))
+    _install_filters()
+
+
+def _install_filters() -> None:
+    """The filters of _quiet_failed_reads, on each channel once; they drop nothing until a read
+    (or a save) has failed. Also installed by every Checkpoints, as a failed save's threads report
+    before the save's error reaches the caller."""
     logging.getLogger("asyncio").addFilter(_FAILED_READ_FILTER)  # the same object: added once
+    logging.getLogger("absl").addFilter(_FAILED_WRITE_FILTER)
     if not getattr(sys.unraisablehook, "_oc_mappo", False):
         before_unraisable = sys.unraisablehook
 
@@ -190,7 +300,7 @@ def _quiet_failed_reads(directory: Path) -> None:
         before_except = sys.excepthook
 
         def except_hook(kind, value, tb):  # only the callbacks' error: never hide a real crash
-            if not (kind is RuntimeError and str(value) == "Event loop is closed" and _READ_DIRS):
+            if not (kind is RuntimeError and str(value) == "Event loop is closed" and (_READ_DIRS or _FAILED_SAVES)):
                 before_except(kind, value, tb)
 
         except_hook._oc_mappo = True

@@ -32,7 +32,9 @@ the run directory, and every process saves its part of the Orbax checkpoint.
 from __future__ import annotations
 
 import collections
+import contextlib
 import dataclasses
+import errno
 import json
 import os
 import signal
@@ -46,11 +48,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import runs
+from . import runlock, runs
 from .agents import sharding
 from .agents.config import HParams, TrainConfig
 from .agents.mappo import PER_ENV_FIELDS, make_trainer
-from .checkpoint import Checkpoints
+from .checkpoint import Checkpoints, SaveFailed, committed_steps
 from .evaluate import ActorMaker, default_scenarios, evaluate_to_dir, make_quick_eval, mean_stderr, public
 
 
@@ -221,6 +223,38 @@ class Interrupted(SystemExit):
     SystemExit (status 128 + the signal): the process ends without a traceback, through any caller."""
 
 
+class WriteFailed(ValueError):
+    """A run's file could not be written (OSError): one line naming what, where, why, and the update
+    `--resume` continues from (the newest committed checkpoint, which a failed save never touches)."""
+
+    @classmethod
+    def of(cls, e: OSError, out: Path) -> "WriteFailed":
+        if isinstance(e, SaveFailed):
+            what = f"saving update {e.step}" if e.step is not None else "saving a checkpoint"
+        elif e.filename:
+            what = f"writing {os.path.relpath(e.filename, out) if _inside(e.filename, out) else e.filename}"
+        else:
+            what = "writing"
+        why = {errno.ENOSPC: "disk full", errno.EDQUOT: "disk quota exceeded"}.get(e.errno)
+        fix = "free space" if why else "make it writable"
+        why = why or f"cannot write ({e.strerror or e})"
+        steps = committed_steps(out / "checkpoints")
+        if not (out / "config.json").is_file():
+            return cls(f"{why} while {what} in {out}: {fix}, then run the command again with a new --out "
+                       "(nothing was trained)")
+        where = f"continues from update {steps[-1]}" if steps else "starts it again from update 0"
+        return cls(f"{why} while {what} in {out}: {fix}, then `oc-mappo train --resume {out}` {where} "
+                   "(inside a sweep: rerun the sweep with --resume)")
+
+
+def _inside(path, out: Path) -> bool:
+    try:
+        Path(path).absolute().relative_to(out.absolute())
+        return True
+    except ValueError:
+        return False
+
+
 class NonFiniteError(ValueError):
     """An update produced NaN or inf; the run stopped with the checkpoint before it kept."""
 
@@ -352,9 +386,25 @@ def train_run(config: TrainConfig | None, out: str | Path, seed: int = 0, resume
     on_nonfinite: "stop" (raise NonFiniteError, the last good checkpoint kept) or "warn" (once per
     member; the default for a batch of hparams, whose sweep fails the diverged settings itself).
     Returns the summary dict (also in summary.json), or {} when stopped early (and on processes
-    other than 0). SIGINT / SIGTERM: saves at the block's end and raises Interrupted."""
+    other than 0). SIGINT / SIGTERM: saves at the block's end and raises Interrupted.
+    One writer: process 0 holds the directory's lock (runlock) from before it reads or writes
+    anything to the end; another writer's lock is runlock.Busy. A write that fails (a full disk, a
+    read-only directory) is WriteFailed, naming what and where and the update a resume starts from."""
     out = Path(out)
+    with contextlib.ExitStack() as held:
+        try:
+            return _train_run(held, config, out, seed, resume, progress, stop_after, extra, hparams, devices,
+                              on_nonfinite)
+        except OSError as e:
+            raise WriteFailed.of(e, out) from None
+
+
+def _train_run(held: contextlib.ExitStack, config, out: Path, seed, resume, progress, stop_after, extra, hparams,
+               devices, on_nonfinite) -> dict:
+    """train_run, the lock taken into `held`."""
     primary = jax.process_index() == 0
+    if resume and primary and (out / "config.json").is_file():  # (no lock file in what is no run)
+        held.enter_context(runlock.hold(out))
     if resume:  # config: None, a TrainConfig or a dict of changed options (see resume_settings)
         saved, config, applied = resume_settings(out, config, write=primary)
         seed, extra, hparams = saved["seed"], saved, saved.get("hparams")
@@ -369,6 +419,9 @@ def train_run(config: TrainConfig | None, out: str | Path, seed: int = 0, resume
     algo = programs.algo
     if not resume and primary:  # every check passed: only now is there a directory
         runs.prepare_out_dir(out)
+        held.enter_context(runlock.hold(out))
+        if any(p.name != runlock.LOCK_FILE for p in out.iterdir()):  # a writer came and went meanwhile
+            raise ValueError(f"--out {out}: directory exists and is not empty; choose a new one")
     keys, hp, labels = members(config, seed, hparams)
     keys = np.asarray(keys)  # host values: every process passes the same ones into the global program
     m_count = len(labels)
