@@ -4,9 +4,10 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+from pathlib import Path
 
 from ..agents.config import PAPER_SETTINGS, TRAIN_DEFAULTS, TrainConfig, default_config
-from .. import tracking
+from .. import runlock, tracking
 from .common import HelpFormatter, add_common_args, add_parallel_args, env_from_args, init_distributed, parse_ints
 
 # TrainConfig fields exposed as flags (env, preset, target_spread come from the scenario group).
@@ -124,8 +125,6 @@ def run(args) -> int:
 
 
 def _run(args) -> int:
-    from ..experiment import train_run
-
     if args.config:
         return run_config_file(args)
     if args.resume and args.out and args.out != args.resume:
@@ -133,6 +132,15 @@ def _run(args) -> int:
     if not args.resume and not args.out:
         raise ValueError("--out: required (the run directory to create)")
     config = None if args.resume else config_from_args(args)  # bad flags fail before any JAX set-up
+    if args.resume and args.coordinator is None and (Path(args.resume) / "config.json").is_file():
+        with runlock.hold(args.resume):  # before the trainer is imported: a second writer leaves at once
+            return _train(args, config)
+    return _train(args, config)  # (train_run takes the lock: of a new --out, or as process 0)
+
+
+def _train(args, config) -> int:
+    from ..experiment import train_run
+
     init_distributed(args)
     par = dict(progress=not args.no_progress, devices=args.devices)
     if args.resume:

@@ -1,0 +1,208 @@
+"""Runs that a second writer or a failed write cannot corrupt (issue 22): the run-directory lock
+(two `--resume`s at once, a stale lock, a sweep and a train on one directory), a full disk during a
+checkpoint and an unwritable `--out` (one line, a resumable run), and the modes of a run's files.
+
+The disk tests mount a small tmpfs (root, as in CI) and skip, saying why, where that is not
+allowed. Child processes are used only where two processes must meet: the lock's holders.
+"""
+
+import errno
+import json
+import logging
+import os
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from oc_mappo_jax import runlock, runs
+from oc_mappo_jax.checkpoint import Checkpoints, committed_steps
+from oc_mappo_jax.cli.main import main
+
+from test_reliability import FLAGS, records
+from test_sweep import SCENARIO, TINY
+
+HERE = Path(__file__).parent
+# children read the tests' compile cache (and inherit conftest's XLA_FLAGS)
+CHILD_ENV = {**os.environ, "OC_MAPPO_COMPILE_CACHE": os.environ.get("OC_MAPPO_TEST_CACHE",
+                                                                    str(HERE.parent / ".xla-cache-tests"))}
+
+# holds DIR's lock until its stdin closes (or it is killed)
+HOLDER = r"""
+import sys
+from oc_mappo_jax import runlock
+runlock.acquire(sys.argv[1])
+print("held", flush=True)
+sys.stdin.read()
+"""
+
+
+def cli(*argv) -> list[str]:
+    return [sys.executable, "-m", "oc_mappo_jax.cli.main", *argv]
+
+
+def error_line(err: str) -> str:
+    lines = err.strip().splitlines()
+    assert len(lines) == 1, err[-3000:]
+    return lines[0]
+
+
+def snapshot(d: Path) -> dict:
+    """Every file under d: (size, mtime, content) -- what "touching nothing" leaves unchanged."""
+    return {str(p.relative_to(d)): (p.stat().st_size, p.stat().st_mtime_ns, p.read_bytes())
+            for p in sorted(d.rglob("*")) if p.is_file()}
+
+
+def start_holder(run_dir: Path) -> subprocess.Popen:
+    proc = subprocess.Popen([sys.executable, "-c", HOLDER, str(run_dir)], stdin=subprocess.PIPE,
+                            stdout=subprocess.PIPE, text=True)
+    assert proc.stdout.readline().strip() == "held"
+    return proc
+
+
+def test_a_stale_lock_is_taken_over_with_a_line_and_a_live_one_is_refused_touching_nothing(tmp_path, capsys):
+    run_dir = tmp_path / "run"
+    run_dir.mkdir()
+    (run_dir / "config.json").write_text("{}")
+    holder = start_holder(run_dir)
+    record = runlock.holder(run_dir)
+    assert record["pid"] == holder.pid and record["host"] == socket.gethostname()
+    before = snapshot(run_dir)
+    assert main(["train", "--resume", str(run_dir)]) == 2
+    line = error_line(capsys.readouterr().err)
+    assert f"PID {holder.pid} on host {socket.gethostname()} since {record['since']}" in line, line
+    assert snapshot(run_dir) == before
+    holder.kill()  # dies holding it: the kernel drops the lock, the record stays behind
+    holder.wait()
+    assert runlock.holder(run_dir)["pid"] == holder.pid
+    with runlock.hold(run_dir):
+        err = capsys.readouterr().err
+        assert f"taking over the lock left by PID {holder.pid}" in err and "which has ended" in err, err
+        assert runlock.holder(run_dir)["pid"] == os.getpid()
+    assert runlock.holder(run_dir) == {}
+    with runlock.hold(run_dir):  # a cleanly released lock is taken without a word
+        assert capsys.readouterr().err == ""
+
+
+def test_a_sweep_and_a_train_on_one_directory(tmp_path, monkeypatch):
+    """While a sweep trains its batch, `train --resume` of the batch's run directory and a second
+    `sweep --resume` of the sweep are refused, naming the sweep's process; the sweep ends whole."""
+    out = tmp_path / "sweep"
+    space_file = tmp_path / "space.json"
+    space_file.write_text(json.dumps({**TINY, "actor_lr": {"type": "float", "low": 1e-4, "high": 1e-2, "log": True}}))
+    argv = ["sweep", *SCENARIO, "--num-updates", "2", "--space", str(space_file), "--out", str(out), "--no-progress",
+            "--trials", "2", "--batch", "2", "--sampler", "random"]  # test_sweep's batch of 2: its programs
+    real, seen = Checkpoints.save, []
+
+    def save(self, *a, **kw):
+        if not seen:  # the first save of the batch: the sweep holds its directory and the batch's
+            procs = [subprocess.Popen(cli(*c), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=CHILD_ENV)
+                     for c in (["train", "--resume", str(out / "rounds" / "0"), "--no-progress"], [*argv, "--resume"])]
+            seen.extend((p.communicate(timeout=240)[1], p.returncode)[::-1] for p in procs)
+        real(self, *a, **kw)
+
+    monkeypatch.setattr(Checkpoints, "save", save)
+    assert main(argv) == 0
+    for (rc, err), where in zip(seen, (out / "rounds" / "0", out)):
+        assert rc == 2, err[-2000:]
+        line = error_line(err)
+        assert f"{where}: another process is writing this run directory: PID {os.getpid()} " in line, line
+    assert [r["update"] for r in runs.MetricsLog(out / "rounds" / "0" / "metrics.jsonl").read()] == [0, 1]
+    assert [json.loads(s)["number"] for s in (out / "trials.jsonl").read_text().splitlines()] == [0, 1]
+
+
+@pytest.fixture
+def mount_tmpfs(tmp_path):
+    """mount(name, options) -> a fresh tmpfs at tmp_path/name; unmounted afterwards."""
+    mounted = []
+
+    def mount(name: str, options: str) -> Path:
+        where = tmp_path / name
+        where.mkdir()
+        proc = subprocess.run(["mount", "-t", "tmpfs", "-o", options, "tmpfs", str(where)], capture_output=True,
+                              text=True)
+        if proc.returncode != 0:
+            pytest.skip(f"cannot mount a tmpfs here (needs root, as in CI): {proc.stderr.strip() or proc.returncode}")
+        mounted.append(where)
+        return where
+
+    yield mount
+    for where in reversed(mounted):
+        subprocess.run(["umount", "-l", str(where)], check=False)
+
+
+def fill(disk: Path) -> None:
+    """Leave no free block on `disk`."""
+    with open(disk / "filler", "wb") as f:
+        try:
+            while True:
+                f.write(b"\0" * (1 << 16))
+                f.flush()
+        except OSError as e:
+            assert e.errno == errno.ENOSPC
+
+
+def test_a_full_disk_is_one_line_then_two_resumes_at_once_one_runs_and_every_update_is_logged_once(
+        mount_tmpfs, monkeypatch, capsys, caplog):
+    """A run of 4 updates fills its disk while saving update 4's checkpoint: one line, checkpoint 2 kept. Space
+    freed, it is resumed, and a second `--resume` comes while the first trains: it leaves with one
+    line naming the first, which trains to the end, no update logged twice. The run's files have
+    the umask's mode."""
+    disk = mount_tmpfs("disk", "size=3m")
+    out = disk / "run"
+    real, calls, second = Checkpoints.save, [], []
+
+    def save(self, step, *a, **kw):
+        calls.append(step)
+        if len(calls) == 2:  # the disk fills while update 4's checkpoint is written
+            self.manager.wait_until_finished()
+            fill(disk)
+        if len(calls) == 3:  # the resumed run, at its first save: another resume starts
+            proc = subprocess.Popen(cli("train", "--resume", str(out), "--no-progress"), stdout=subprocess.PIPE,
+                                    stderr=subprocess.PIPE, text=True, env=CHILD_ENV)
+            second.append((proc.communicate(timeout=240)[1], proc.returncode))
+        real(self, step, *a, **kw)
+
+    monkeypatch.setattr(Checkpoints, "save", save)
+    old_umask = os.umask(0o007)  # a team's umask: files rw for the group, where mkstemp gave 0600
+    try:
+        with caplog.at_level(logging.WARNING):
+            assert main(["train", *FLAGS, "--num-updates", "4", "--out", str(out)]) == 2
+        line = error_line(capsys.readouterr().err)
+        assert line == (f"oc-mappo train: error: disk full while saving update 4 in {out}: free space, then "
+                        f"`oc-mappo train --resume {out}` continues from update 2 (inside a sweep: rerun the sweep "
+                        "with --resume)"), line
+        assert not [r for r in caplog.records if r.levelno >= logging.ERROR]  # Orbax's threads said nothing
+        assert committed_steps(out / "checkpoints") == [2] and not runs.is_complete(out)
+        before = records(out)[:2]
+        (disk / "filler").unlink()
+        assert main(["train", "--resume", str(out), "--no-progress"]) == 0
+    finally:
+        os.umask(old_umask)
+    [(err, rc)] = second
+    assert rc == 2, err[-2000:]
+    line = error_line(err)
+    assert line.startswith(f"oc-mappo train: error: {out}: another process is writing this run directory: "
+                           f"PID {os.getpid()} on host {socket.gethostname()} since "), line
+    got = records(out)
+    assert [r["update"] for r in got] == [0, 1, 2, 3] and got[:2] == before  # every update once
+    assert runs.is_complete(out) and runlock.holder(out) == {}  # released cleanly: the record emptied
+    modes = {name: (out / name).stat().st_mode & 0o777
+             for name in ("metrics.jsonl", "config.json", "summary.json", "plans.jsonl", "plan.json")}
+    assert set(modes.values()) == {0o660}, modes
+
+
+def test_an_unwritable_out_or_resume_is_one_line(mount_tmpfs, capsys):
+    disk = mount_tmpfs("ro", "size=1m")
+    (disk / "run").mkdir()
+    (disk / "run" / "config.json").write_text("{}")
+    subprocess.run(["mount", "-o", "remount,ro", str(disk)], check=True)
+    assert main(["train", *FLAGS, "--out", str(disk / "new")]) == 2
+    assert error_line(capsys.readouterr().err) == (f"oc-mappo train: error: --out {disk / 'new'}: cannot write "
+                                                   "there (Read-only file system)")
+    assert main(["train", "--resume", str(disk / "run")]) == 2
+    line = error_line(capsys.readouterr().err)
+    assert line.startswith(f"oc-mappo train: error: {disk / 'run'}: cannot write there (Read-only file system)"), line
