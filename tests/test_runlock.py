@@ -1,6 +1,7 @@
 """Runs that a second writer or a failed write cannot corrupt (issue 22): the run-directory lock
-(two `--resume`s at once, a stale lock, a sweep and a train on one directory), a full disk during a
-checkpoint and an unwritable `--out` (one line, a resumable run), and the modes of a run's files.
+(a second `--resume` while one trains, a stale lock; a sweep and a train on one directory is in
+test_sweep.py), a full disk during a checkpoint and an unwritable `--out` (one line, a resumable
+run), and the modes of a run's files.
 
 The disk tests mount a small tmpfs (root, as in CI) and skip, saying why, where that is not
 allowed. Child processes are used only where two processes must meet: the lock's holders.
@@ -23,20 +24,20 @@ from oc_mappo_jax.checkpoint import Checkpoints, committed_steps
 from oc_mappo_jax.cli.main import main
 
 from test_reliability import FLAGS, records
-from test_sweep import SCENARIO, TINY
 
 HERE = Path(__file__).parent
 # children read the tests' compile cache (and inherit conftest's XLA_FLAGS)
 CHILD_ENV = {**os.environ, "OC_MAPPO_COMPILE_CACHE": os.environ.get("OC_MAPPO_TEST_CACHE",
                                                                     str(HERE.parent / ".xla-cache-tests"))}
 
-# holds DIR's lock until its stdin closes (or it is killed)
+# holds DIR's lock until its stdin closes (then releases it) or it is killed
 HOLDER = r"""
 import sys
 from oc_mappo_jax import runlock
 runlock.acquire(sys.argv[1])
 print("held", flush=True)
 sys.stdin.read()
+runlock.release(sys.argv[1])
 """
 
 
@@ -63,7 +64,7 @@ def start_holder(run_dir: Path) -> subprocess.Popen:
     return proc
 
 
-def test_a_stale_lock_is_taken_over_with_a_line_and_a_live_one_is_refused_touching_nothing(tmp_path, capsys):
+def test_a_live_lock_is_refused_touching_nothing_and_a_stale_one_taken_over_with_a_line(tmp_path, capsys):
     run_dir = tmp_path / "run"
     run_dir.mkdir()
     (run_dir / "config.json").write_text("{}")
@@ -85,33 +86,6 @@ def test_a_stale_lock_is_taken_over_with_a_line_and_a_live_one_is_refused_touchi
     assert runlock.holder(run_dir) == {}
     with runlock.hold(run_dir):  # a cleanly released lock is taken without a word
         assert capsys.readouterr().err == ""
-
-
-def test_a_sweep_and_a_train_on_one_directory(tmp_path, monkeypatch):
-    """While a sweep trains its batch, `train --resume` of the batch's run directory and a second
-    `sweep --resume` of the sweep are refused, naming the sweep's process; the sweep ends whole."""
-    out = tmp_path / "sweep"
-    space_file = tmp_path / "space.json"
-    space_file.write_text(json.dumps({**TINY, "actor_lr": {"type": "float", "low": 1e-4, "high": 1e-2, "log": True}}))
-    argv = ["sweep", *SCENARIO, "--num-updates", "2", "--space", str(space_file), "--out", str(out), "--no-progress",
-            "--trials", "2", "--batch", "2", "--sampler", "random"]  # test_sweep's batch of 2: its programs
-    real, seen = Checkpoints.save, []
-
-    def save(self, *a, **kw):
-        if not seen:  # the first save of the batch: the sweep holds its directory and the batch's
-            procs = [subprocess.Popen(cli(*c), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=CHILD_ENV)
-                     for c in (["train", "--resume", str(out / "rounds" / "0"), "--no-progress"], [*argv, "--resume"])]
-            seen.extend((p.communicate(timeout=240)[1], p.returncode)[::-1] for p in procs)
-        real(self, *a, **kw)
-
-    monkeypatch.setattr(Checkpoints, "save", save)
-    assert main(argv) == 0
-    for (rc, err), where in zip(seen, (out / "rounds" / "0", out)):
-        assert rc == 2, err[-2000:]
-        line = error_line(err)
-        assert f"{where}: another process is writing this run directory: PID {os.getpid()} " in line, line
-    assert [r["update"] for r in runs.MetricsLog(out / "rounds" / "0" / "metrics.jsonl").read()] == [0, 1]
-    assert [json.loads(s)["number"] for s in (out / "trials.jsonl").read_text().splitlines()] == [0, 1]
 
 
 @pytest.fixture

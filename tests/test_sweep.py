@@ -1,7 +1,8 @@
 """`oc-mappo sweep`: Optuna rounds over vmapped batches, on an 8x8 grid and 2 updates per trial.
 
 What is checked: the files a sweep writes; a sweep killed mid-round and resumed redoes no finished
-trial and continues the killed batch from its checkpoint; a diverging trial (lr 1e30 makes the
+trial and continues the killed batch from its checkpoint (and leaves it alone while another process
+writes it); a diverging trial (lr 1e30 makes the
 losses NaN) is FAIL and the sweep goes on; the best trial rerun alone with `train --config`
 reproduces its recorded objective; two processes on one SQLite study lose and repeat no trial;
 bad space files and storage URLs are one-line errors (exit 2)."""
@@ -69,6 +70,19 @@ def test_killed_sweep_resumes_fails_diverged_trials_and_its_best_reruns(tmp_path
     assert sorted(states.values())[-2:] == ["RUNNING", "RUNNING"] and states[2] == states[3] == "RUNNING"
     assert runs.is_complete(out / "rounds" / "0") and not runs.is_complete(out / "rounds" / "2")
     finished_summary = (out / "rounds" / "0" / "summary.json").stat().st_mtime_ns
+
+    # 1b. while a `train --resume` of the killed batch's run directory holds it, the sweep cannot
+    # resume: one line naming that process, the batch untouched, its trials still RUNNING
+    from test_runlock import error_line, snapshot, start_holder
+
+    batch = out / "rounds" / "2"
+    holder, before = start_holder(batch), snapshot(batch)
+    capsys.readouterr()
+    assert main([*argv, "--resume"]) == 2
+    line = error_line(capsys.readouterr().err)
+    assert f"{batch}: another process is writing this run directory: PID {holder.pid} " in line, line
+    assert snapshot(batch) == before and {t.number: t.state.name for t in _study(out).get_trials()} == states
+    holder.communicate()  # it ends, releasing the lock
 
     # 2. resumed from the command line: only the killed batch trains, from its checkpoint
     calls = []
