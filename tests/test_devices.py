@@ -1,5 +1,7 @@
 """Data-parallel training (`train --devices N`, agents/sharding.py): the environment batch split over
-a device mesh is the same computation as on one device, to float rounding.
+a device mesh is the same computation as on one device, to float rounding: the first update's
+metrics agree to 1e-5 relative (2.8e-6 measured on this tiny config), the next few to 1e-4; over
+many updates the difference grows as any change of summation order does (docs/howto/long-runs.md).
 
 Several CPU devices exist only if XLA_FLAGS says so before JAX starts, so the 2-device run is a
 child process with --xla_force_host_platform_device_count=2.
@@ -73,9 +75,10 @@ def test_two_devices_train_what_one_device_trains(tmp_path):
     one, two = (runs.MetricsLog(tmp_path / f"d{n}" / "metrics.jsonl").read() for n in (1, 2))
     assert [r["update"] for r in one] == [r["update"] for r in two] == [0, 1, 2, 3]
     for a, b in zip(one, two):
+        tol = dict(rtol=1e-5, atol=1e-8) if a["update"] == 0 else dict(rtol=1e-4, atol=1e-5)  # one update: tight
         for k in a:
             if k not in ("wall_s", "env_steps_per_s"):
-                np.testing.assert_allclose(b[k], a[k], rtol=1e-4, atol=1e-5, err_msg=f"update {a['update']} {k}")
+                np.testing.assert_allclose(b[k], a[k], **tol, err_msg=f"update {a['update']} {k}")
     s1, s2 = (runs.read_json(tmp_path / f"d{n}" / "summary.json") for n in (1, 2))
     for k in ("detection_prob_predicted", "detection_prob_monte_carlo"):
         assert s2[k] == pytest.approx(s1[k], abs=1e-5), k
