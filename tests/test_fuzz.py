@@ -123,7 +123,9 @@ def test_out_that_is_a_file_or_unwritable_and_a_full_disk_are_one_line_errors(tm
     with mock.patch.object(runs.MetricsLog, "write", write):
         assert main(["train", *TINY_FLAGS, "--num-updates", "2", "--out", str(out)]) == 2
     err = capsys.readouterr().err.strip()
-    assert "\n" not in err and "No space left on device" in err and "--resume" in err, err
+    assert "\n" not in err and err.endswith(f"disk full while writing metrics.jsonl in {out}: free space, then "
+                                            f"`oc-mappo train --resume {out}` continues from update 1 (inside a "
+                                            "sweep: rerun the sweep with --resume)"), err
     assert not runs.is_complete(out)
     assert main(["train", "--resume", str(out), "--no-progress"]) == 0
     assert [r["update"] for r in runs.MetricsLog(out / "metrics.jsonl").read()] == [0, 1]

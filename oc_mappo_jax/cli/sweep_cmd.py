@@ -71,9 +71,14 @@ def run(args) -> int:
         if v is not None and v < 1:
             raise ValueError(f"{flag}: must be a positive int, got {v}")
     space = read_space(args.space) if args.space else None
-    result = run_sweep(base_config(args), args.out, trials=args.trials, batch=args.batch, seed=args.seed,
-                       space=space, storage=args.storage, study_name=args.study_name, sampler=args.sampler,
-                       resume=args.resume, progress=not args.no_progress, enqueue_base=args.enqueue_base)
+    try:
+        result = run_sweep(base_config(args), args.out, trials=args.trials, batch=args.batch, seed=args.seed,
+                           space=space, storage=args.storage, study_name=args.study_name, sampler=args.sampler,
+                           resume=args.resume, progress=not args.no_progress, enqueue_base=args.enqueue_base)
+    except OSError as e:  # the sweep's own files (its batches' failures are train_run's one line)
+        where = f" {e.filename}" if getattr(e, "filename", None) else ""
+        raise ValueError(f"cannot write{where} ({e.strerror or e}): free space or make it writable, then run "
+                         "the same command with --resume") from None
     best = result["best"]
     if best is None:
         print(f"{result['done']} trials finished, none completed -> {args.out}")
