@@ -8,6 +8,8 @@ steps are listed, and a step that cannot be read back whole (corrupt, truncated,
 is a one-line ValueError naming it, never a partly restored state. A byte changed inside a data
 file can read back without any error from Orbax or TensorStore, so each save also stores a digest
 of every leaf's bits in its metadata, and a restore whose digest differs is refused the same way.
+A save that cannot be written (a full disk, a read-only directory) raises SaveFailed naming its
+step, and the pages Orbax's threads log about it are dropped; the committed steps stay as they were.
 
 With several processes (jax.distributed) every process calls save and restore on the same
 directory (a file system they share); Orbax writes each process's shards and process 0 the
