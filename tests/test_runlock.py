@@ -110,11 +110,10 @@ def mount_tmpfs(tmp_path):
 
 def fill(disk: Path) -> None:
     """Leave no free block on `disk`."""
-    with open(disk / "filler", "wb") as f:
+    with open(disk / "filler", "wb", buffering=0) as f:  # unbuffered: nothing left to fail at close
         try:
             while True:
                 f.write(b"\0" * (1 << 16))
-                f.flush()
         except OSError as e:
             assert e.errno == errno.ENOSPC
 
