@@ -107,8 +107,10 @@ def acquire(run_dir: str | os.PathLike) -> None:
 
 def fcntl_lock(fd: int) -> None:
     """Exclusive, non-blocking: BlockingIOError if another process holds it."""
-    import fcntl
-
+    try:
+        import fcntl
+    except ImportError:  # not POSIX (Windows): no lock, as the docs say
+        return
     try:
         fcntl.lockf(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
     except OSError as e:
