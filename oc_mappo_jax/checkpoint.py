@@ -164,7 +164,7 @@ class Checkpoints:
         finally:
             try:
                 self.manager.close()
-            except Exception as e:  # noqa: BLE001  (a failed save can fail its close too)
+            except Exception as e:  # a failed save can fail its close too
                 if write_errno(e) is None:
                     raise
 

@@ -228,7 +228,7 @@ class WriteFailed(ValueError):
     `--resume` continues from (the newest committed checkpoint, which a failed save never touches)."""
 
     @classmethod
-    def of(cls, e: OSError, out: Path) -> "WriteFailed":
+    def of(cls, e: OSError, out: Path) -> WriteFailed:
         if isinstance(e, SaveFailed):
             what = f"saving update {e.step}" if e.step is not None else "saving a checkpoint"
         elif e.filename:

@@ -75,7 +75,7 @@ def test_two_devices_train_what_one_device_trains(tmp_path):
     one, two = (runs.MetricsLog(tmp_path / f"d{n}" / "metrics.jsonl").read() for n in (1, 2))
     assert [r["update"] for r in one] == [r["update"] for r in two] == [0, 1, 2, 3]
     for a, b in zip(one, two):
-        tol = dict(rtol=1e-5, atol=1e-8) if a["update"] == 0 else dict(rtol=1e-4, atol=1e-5)  # one update: tight
+        tol = {"rtol": 1e-5, "atol": 1e-8} if a["update"] == 0 else {"rtol": 1e-4, "atol": 1e-5}  # one update: tight
         for k in a:
             if k not in ("wall_s", "env_steps_per_s"):
                 np.testing.assert_allclose(b[k], a[k], **tol, err_msg=f"update {a['update']} {k}")

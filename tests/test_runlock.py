@@ -8,13 +8,11 @@ allowed. Child processes are used only where two processes must meet: the lock's
 """
 
 import errno
-import json
 import logging
 import os
 import socket
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
@@ -96,8 +94,8 @@ def mount_tmpfs(tmp_path):
     def mount(name: str, options: str) -> Path:
         where = tmp_path / name
         where.mkdir()
-        proc = subprocess.run(["mount", "-t", "tmpfs", "-o", options, "tmpfs", str(where)], capture_output=True,
-                              text=True)
+        proc = subprocess.run(["mount", "-t", "tmpfs", "-o", options, "tmpfs", str(where)], check=False,
+                              capture_output=True, text=True)
         if proc.returncode != 0:
             pytest.skip(f"cannot mount a tmpfs here (needs root, as in CI): {proc.stderr.strip() or proc.returncode}")
         mounted.append(where)
