@@ -22,6 +22,7 @@ sys.path.insert(0, str(Path(__file__).parent))
 
 import conftest  # noqa: E402,F401  (the tests' compile cache)
 
+from oc_mappo_jax import files  # noqa: E402
 from oc_mappo_jax.training import runs  # noqa: E402
 from oc_mappo_jax.training.checkpoint import Checkpoints  # noqa: E402
 from oc_mappo_jax.cli.main import main  # noqa: E402
@@ -58,7 +59,7 @@ def install(mode: str, seed: int, last_step: int) -> None:
     def write(self, record):
         calls["write"] += 1
         if mode == "mid-metrics-write" and calls["write"] == 3:
-            line = runs.json.dumps(record, default=runs._default) + "\n"
+            line = files.json_line(record)
             with open(self.path, "a") as f:
                 f.write(line[: len(line) // 2])
             die()

@@ -22,17 +22,12 @@ from oc_mappo_jax.training import guards, loop as experiment, programs, runs
 from oc_mappo_jax.training.checkpoint import Checkpoints
 from oc_mappo_jax.cli.main import main
 
-from helpers import RELIABILITY_FLAGS, RELIABILITY_UPDATES
+from helpers import RELIABILITY_FLAGS, RELIABILITY_UPDATES, TIMING, records
 
 HERE = Path(__file__).parent
 UPDATES = RELIABILITY_UPDATES
 FLAGS = RELIABILITY_FLAGS
-TIMING = {"wall_s", "env_steps_per_s"}
 FIGURES = ("detection_prob_predicted", "detection_prob_monte_carlo", "separation_violations", "per_seed")
-
-
-def records(run_dir):
-    return [{k: v for k, v in r.items() if k not in TIMING} for r in runs.MetricsLog(run_dir / "metrics.jsonl").read()]
 
 
 def figures(run_dir):

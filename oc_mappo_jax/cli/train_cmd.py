@@ -4,70 +4,50 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+from pathlib import Path
 
 from ..agents.config import PAPER_SETTINGS, TRAIN_DEFAULTS, TrainConfig, default_config
-from ..training import tracking
+from ..training import runlock, tracking
 from .common import HelpFormatter, add_common_args, add_parallel_args, env_from_args, init_distributed, parse_ints
 
 # TrainConfig fields exposed as flags (env, preset, target_spread come from the scenario group).
 _HIDDEN = {"env", "preset", "target_spread"}
 
 
-def _bool(s: str) -> bool:
-    if s.lower() in ("1", "true", "yes", "on"):
-        return True
-    if s.lower() in ("0", "false", "no", "off"):
-        return False
-    raise argparse.ArgumentTypeError(f"expected true/false, got {s!r}")
+def _default_text(name: str, default) -> str:
+    """The default a flag falls back on: the preset's own where the presets differ (TRAIN_DEFAULTS)."""
+    show = lambda v: ",".join(map(str, v)) if isinstance(v, tuple) else str(v)  # noqa: E731
+    per = {preset: sizes.get(name, default) for preset, sizes in TRAIN_DEFAULTS.items()}
+    if len(set(per.values())) <= 1:
+        return f"(default: {show(default)})"
+    return "(default: the preset's: " + ", ".join(f"{k} {show(v)}" for k, v in per.items()) + ")"
 
 
-_HELP = {
-    "algo": "mappo (OC-MAPPO) or d3qn (the value-based baseline)",
-    "num_envs": "parallel environments",
-    "rollout_steps": "steps per environment per update (num_envs x rollout_steps samples)",
-    "num_updates": "PPO updates (iterations)",
-    "ratio": "joint (paper Eq. 14) or per_agent (standard MAPPO)",
-    "max_grad_norm": "global-norm gradient clipping, 0 = off (paper)",
-    "anneal_lr": "linear learning-rate decay to 0",
-    "target_kl": "skip the rest of an update's policy steps once approx KL > 1.5 x this, 0 = off (paper)",
-    "ego_radius": "actor's egocentric crop radius in cells (heading frame), 0 = none (paper)",
-    "critic_input": "global (summed UAV planes, paper) or per_uav (planes in ID order)",
-    "normalize_advantages": "normalise advantages per minibatch",
-    "conv_features": "channels of each patch-conv layer, e.g. 16,32",
-    "conv_patches": "patch size (= stride) of each conv layer, e.g. 4,2",
-    "num_seeds": "independent seeds trained in one compiled call",
-    "member_batching": "map (members one after another in the program: each as if alone, bit for bit) or "
-                       "vmap (one batched program, for an accelerator)",
-    "log_every": "updates per jitted block (metrics, progress, checkpoint between blocks)",
-    "eval_envs": "episodes per final evaluation, at least one per scenario (the +-target-spread square of "
-                 "starts, or the scenario alone): a deterministic policy plays each scenario once with "
-                 "ceil(N / scenarios) times the walks",
-    "eval_walks": "Monte Carlo target walks per evaluated episode",
-}
+def add_training_args(p) -> None:
+    """One flag per TrainConfig field, its help and choices read from the field (agents/config.py)."""
+    g = p.add_argument_group("training (the preset's run, then these overrides)")
+    for f in dataclasses.fields(TrainConfig):
+        if f.name in _HIDDEN:
+            continue
+        flag = "--" + f.name.replace("_", "-")
+        text = f"{f.metadata['help']} {_default_text(f.name, f.default)}"
+        if isinstance(f.default, bool):
+            g.add_argument(flag, action=argparse.BooleanOptionalAction, default=None, help=text)
+            continue
+        typ = parse_ints if isinstance(f.default, tuple) else type(f.default)
+        g.add_argument(flag, type=typ, default=None, choices=f.metadata["choices"] or None, help=text,
+                       metavar="INTS" if isinstance(f.default, tuple) else None)
+    g.add_argument("--lr", type=float, default=None, help="the same as --actor-lr")
+    g.add_argument("--paper-settings", action="store_true",
+                   help="the paper's own setting of every default that goes beyond it: "
+                   + ", ".join(f"{k}={v}" for k, v in PAPER_SETTINGS.items()))
 
 
 def register(sub) -> None:
     p = sub.add_parser("train", help="train a policy (OC-MAPPO by default)", description=__doc__,
                        formatter_class=HelpFormatter)
     add_common_args(p, out_required=False)
-    g = p.add_argument_group("training (defaults: paper Table 1; per-preset sizes: "
-                             + "; ".join(f"{k}: {v}" for k, v in TRAIN_DEFAULTS.items()) + ")")
-    for f in dataclasses.fields(TrainConfig):
-        if f.name in _HIDDEN:
-            continue
-        flag = "--" + f.name.replace("_", "-")
-        default = f.default
-        if isinstance(default, bool):
-            typ = _bool
-        elif isinstance(default, tuple):
-            typ = parse_ints
-        else:
-            typ = type(default)
-        g.add_argument(flag, type=typ, default=None, help=f"{_HELP.get(f.name, f.name)} (default: {default})")
-    g.add_argument("--lr", type=float, default=None, help="alias of --actor-lr")
-    g.add_argument("--paper-settings", action="store_true",
-                   help="the paper's own setting of every default that goes beyond it: "
-                   + ", ".join(f"{k}={v}" for k, v in PAPER_SETTINGS.items()))
+    add_training_args(p)
     p.add_argument("--config", metavar="FILE", default=None,
                    help="train the config in FILE, a sweep's best.json or a run's config.json, with its seed "
                         "(training flags given here override it; scenario flags are refused)")
@@ -124,8 +104,6 @@ def run(args) -> int:
 
 
 def _run(args) -> int:
-    from ..training.loop import train_run
-
     if args.config:
         return run_config_file(args)
     if args.resume and args.out and args.out != args.resume:
@@ -133,6 +111,15 @@ def _run(args) -> int:
     if not args.resume and not args.out:
         raise ValueError("--out: required (the run directory to create)")
     config = None if args.resume else config_from_args(args)  # bad flags fail before any JAX set-up
+    if args.resume and args.coordinator is None and (Path(args.resume) / "config.json").is_file():
+        with runlock.hold(args.resume):  # before the trainer is imported: a second writer leaves at once
+            return _train(args, config)
+    return _train(args, config)  # (train_run takes the lock: of a new --out, or as process 0)
+
+
+def _train(args, config) -> int:
+    from ..training.loop import train_run
+
     init_distributed(args)
     par = dict(progress=not args.no_progress, devices=args.devices)
     if args.resume:

@@ -47,6 +47,7 @@ DIR/rounds/<n>/config.json` reruns the whole batch bit for bit (best.json names 
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
 import math
@@ -62,7 +63,7 @@ from typing import Any
 import numpy as np
 
 from ..agents.config import HPARAM_FIELDS, TrainConfig
-from ..training import runs
+from ..training import runlock, runs
 from .report import best_trial, finished_trials, json_safe, write_outputs
 from .space import DEFAULT_SPACE, DEFAULT_STUDY, SAMPLERS, Space, optuna_module, parse_space
 from .storage import hide_password, open_storage
@@ -135,9 +136,19 @@ def run_sweep(base: TrainConfig, out: str | os.PathLike, *, trials: int, batch: 
     crash would, after that many batches trained by this call, in the middle (update 1) of the
     next one (for tests). enqueue_base: the study's first trial is `base`'s own value of every
     searched parameter (the defaults, when base is a preset's), so its best is judged against them.
-    -> {"best": best trial's entry or None, "done": finished trials, "stopped": bool}."""
+    -> {"best": best trial's entry or None, "done": finished trials, "stopped": bool}.
+    One writer: the sweep holds DIR's lock (runlock) while it writes DIR, and each batch its run
+    directory's (training.loop.train_run); another writer's is runlock.Busy."""
+    with contextlib.ExitStack() as held:
+        return _run_sweep(held, base, Path(out), trials=trials, batch=batch, seed=seed, space=space,
+                          storage=storage, study_name=study_name, sampler=sampler, resume=resume,
+                          progress=progress, stop_after=stop_after, enqueue_base=enqueue_base)
+
+
+def _run_sweep(held: contextlib.ExitStack, base: TrainConfig, out: Path, *, trials, batch, seed, space, storage,
+               study_name, sampler, resume, progress, stop_after, enqueue_base) -> dict:
+    """run_sweep, the lock taken into `held`."""
     optuna = optuna_module()
-    out = Path(out)
     for name, v in (("--trials", trials), ("--batch", batch)):
         if isinstance(v, bool) or not isinstance(v, int) or v < 1:
             raise ValueError(f"{name}: must be a positive int, got {v!r}")
@@ -158,6 +169,7 @@ def run_sweep(base: TrainConfig, out: str | os.PathLike, *, trials: int, batch: 
     if resume:
         if not meta_path.is_file():
             raise ValueError(f"--resume {out}: no sweep.json there; not a sweep directory")
+        held.enter_context(runlock.hold(out))
         saved = runs.read_json(meta_path)
         diff = _spec_diff(saved["spec"], spec)
         if diff:
@@ -171,6 +183,9 @@ def run_sweep(base: TrainConfig, out: str | os.PathLike, *, trials: int, batch: 
             raise ValueError(f"--out {out}: holds a sweep already; add --resume to continue it")
         store = open_storage(storage, out) if storage is not None else None  # fail before making DIR
         runs.prepare_out_dir(out)
+        held.enter_context(runlock.hold(out))
+        if any(p.name != runlock.LOCK_FILE for p in out.iterdir()):  # a writer came and went meanwhile
+            raise ValueError(f"--out {out}: directory exists and is not empty; choose a new one")
         store = store or open_storage(None, out)
         sweep_id = uuid.uuid4().hex
         runs.write_json(meta_path, {"sweep_id": sweep_id, "spec": spec,

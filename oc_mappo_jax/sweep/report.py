@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..training import runs
+from .. import files
 from .space import optuna_module
 
 def json_safe(x):
@@ -64,7 +64,7 @@ def write_outputs(study, out: str | os.PathLike, plots: bool = True) -> None:
     if best is not None and best["_config"]:
         # rerun alone, the trial is the same computation up to float rounding, which training
         # amplifies over many updates; its batch's config.json (batch_run) reruns it bit for bit
-        runs.write_json(out / "best.json", {**best["_config"], "sweep": {
+        files.write_json(out / "best.json", {**best["_config"], "sweep": {
             "trial": best["number"], "value": best["value"], "params": best["params"],
             "study": study.study_name,
             "objective": "mean over seeds of the last argmax policy's detection_prob_predicted",
@@ -103,9 +103,7 @@ def _cell(v) -> str:
 
 
 def _write_text(path: Path, text: str) -> None:
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
+    files.write_atomic(path, lambda f: f.write(text))
 
 
 def plot_objective(done: list[dict], path: Path) -> None:

@@ -4,19 +4,55 @@ that stopped exploring is named once."""
 
 from __future__ import annotations
 
+import errno
 import os
 import signal
 import sys
 import threading
+from pathlib import Path
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .checkpoint import SaveFailed, committed_steps
+
 
 class Interrupted(SystemExit):
     """SIGINT or SIGTERM stopped train_run at a block boundary, after saving its checkpoint. A
     SystemExit (status 128 + the signal): the process ends without a traceback, through any caller."""
+
+
+class WriteFailed(ValueError):
+    """A run's file could not be written (OSError): one line naming what, where, why, and the update
+    `--resume` continues from (the newest committed checkpoint, which a failed save never touches)."""
+
+    @classmethod
+    def of(cls, e: OSError, out: Path) -> WriteFailed:
+        if isinstance(e, SaveFailed):
+            what = f"saving update {e.step}" if e.step is not None else "saving a checkpoint"
+        elif e.filename:
+            what = f"writing {os.path.relpath(e.filename, out) if _inside(e.filename, out) else e.filename}"
+        else:
+            what = "writing"
+        why = {errno.ENOSPC: "disk full", errno.EDQUOT: "disk quota exceeded"}.get(e.errno)
+        fix = "free space" if why else "make it writable"
+        why = why or f"cannot write ({e.strerror or e})"
+        steps = committed_steps(out / "checkpoints")
+        if not (out / "config.json").is_file():
+            return cls(f"{why} while {what} in {out}: {fix}, then run the command again with a new --out "
+                       "(nothing was trained)")
+        where = f"continues from update {steps[-1]}" if steps else "starts it again from update 0"
+        return cls(f"{why} while {what} in {out}: {fix}, then `oc-mappo train --resume {out}` {where} "
+                   "(inside a sweep: rerun the sweep with --resume)")
+
+
+def _inside(path, out: Path) -> bool:
+    try:
+        Path(path).absolute().relative_to(out.absolute())
+        return True
+    except ValueError:
+        return False
 
 
 class NonFiniteError(ValueError):

@@ -31,6 +31,7 @@ the run directory, and every process saves its part of the Orbax checkpoint.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import signal
 import sys
@@ -40,11 +41,11 @@ from pathlib import Path
 import jax
 import numpy as np
 
-from . import programs, runs, sharding
+from . import programs, runlock, runs, sharding
 from ..agents.config import TrainConfig
 from .checkpoint import Checkpoints
-from .guards import (Interrupted, NonFiniteError, StopRequests, finite_flags, first_nonfinite,  # noqa: F401
-                     warn_if_deterministic, warn_nonfinite)
+from .guards import (Interrupted, NonFiniteError, StopRequests, WriteFailed, finite_flags,  # noqa: F401
+                     first_nonfinite, warn_if_deterministic, warn_nonfinite)
 from .programs import initial_state, keep_best, members, over_members, programs_for
 from .report import Progress, metric_records, progress_text, report
 
@@ -133,9 +134,25 @@ def train_run(config: TrainConfig | None, out: str | Path, seed: int = 0, resume
     on_nonfinite: "stop" (raise NonFiniteError, the last good checkpoint kept) or "warn" (once per
     member; the default for a batch of hparams, whose sweep fails the diverged settings itself).
     Returns the summary dict (also in summary.json), or {} when stopped early (and on processes
-    other than 0). SIGINT / SIGTERM: saves at the block's end and raises Interrupted."""
+    other than 0). SIGINT / SIGTERM: saves at the block's end and raises Interrupted.
+    One writer: process 0 holds the directory's lock (runlock) from before it reads or writes
+    anything to the end; another writer's lock is runlock.Busy. A write that fails (a full disk, a
+    read-only directory) is WriteFailed, naming what and where and the update a resume starts from."""
     out = Path(out)
+    with contextlib.ExitStack() as held:
+        try:
+            return _train_run(held, config, out, seed, resume, progress, stop_after, extra, hparams, devices,
+                              on_nonfinite)
+        except OSError as e:
+            raise WriteFailed.of(e, out) from None
+
+
+def _train_run(held: contextlib.ExitStack, config, out: Path, seed, resume, progress, stop_after, extra, hparams,
+               devices, on_nonfinite) -> dict:
+    """train_run, the lock taken into `held`."""
     primary = jax.process_index() == 0
+    if resume and primary and (out / "config.json").is_file():  # (no lock file in what is no run)
+        held.enter_context(runlock.hold(out))
     if resume:  # config: None, a TrainConfig or a dict of changed options (see resume_settings)
         saved, config, applied = resume_settings(out, config, write=primary)
         seed, extra, hparams = saved["seed"], saved, saved.get("hparams")
@@ -150,6 +167,9 @@ def train_run(config: TrainConfig | None, out: str | Path, seed: int = 0, resume
     algo = compiled.algo
     if not resume and primary:  # every check passed: only now is there a directory
         runs.prepare_out_dir(out)
+        held.enter_context(runlock.hold(out))
+        if any(p.name != runlock.LOCK_FILE for p in out.iterdir()):  # a writer came and went meanwhile
+            raise ValueError(f"--out {out}: directory exists and is not empty; choose a new one")
     keys, hp, labels = members(config, seed, hparams)
     keys = np.asarray(keys)  # host values: every process passes the same ones into the global program
     m_count = len(labels)

@@ -7,8 +7,9 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-from ..files import (SINKS, MetricsLog, read_json, read_plans, write_json, write_plan,  # noqa: F401
-                     write_plans, write_results)
+from . import runlock
+from ..files import (SINKS, MetricsLog, read_json, read_plans, write_atomic, write_json,  # noqa: F401
+                     write_plan, write_plans, write_results)
 
 
 def prepare_out_dir(out: str | os.PathLike, *, flag: str = "--out") -> Path:
@@ -16,7 +17,7 @@ def prepare_out_dir(out: str | os.PathLike, *, flag: str = "--out") -> Path:
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise ValueError(f"{flag} {out}: exists and is not a directory")
-    if out.exists() and any(out.iterdir()):
+    if out.exists() and any(p.name != runlock.LOCK_FILE for p in out.iterdir()):  # (a lock left by a failed start)
         raise ValueError(f"{flag} {out}: directory exists and is not empty; choose a new one")
     for parent in out.absolute().parents:  # the nearest existing folder above must be a folder
         if parent.exists():
