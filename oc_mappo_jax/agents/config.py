@@ -23,52 +23,62 @@ CRITIC_INPUTS = ("global", "per_uav")
 MEMBER_BATCHING = ("map", "vmap")
 
 
+def setting(default, help: str, choices: tuple = ()):
+    """A TrainConfig field with its help text (and, for a string setting, its choices) beside it:
+    the one source the CLI's flags and `--help` read."""
+    return dataclasses.field(default=default, metadata={"help": help, "choices": choices})
+
+
 @dataclasses.dataclass(frozen=True)
 class TrainConfig:
+    """Every setting of a training run. TrainConfig() is the quick preset's run, as
+    `default_config("quick")` builds it; the other presets change the sizes (TRAIN_DEFAULTS)."""
+
     env: EnvParams = dataclasses.field(default_factory=lambda: get_preset("quick").env)
     target_spread: int = 0  # training distribution of the target start (paper 5.3)
     preset: str = "quick"  # the name the env came from (informational)
-    algo: str = "mappo"
+    algo: str = setting("mappo", "the learner: OC-MAPPO, or the value-based D3QN baseline", ALGOS)
     # --- sampling: num_envs x rollout_steps env-steps per update (paper: 10 x 819 ~ 8192)
-    num_envs: int = 64
-    rollout_steps: int = 48
-    num_updates: int = 100
+    num_envs: int = setting(64, "environments stepped in parallel")
+    rollout_steps: int = setting(48, "steps per environment per update (num_envs x rollout_steps samples)")
+    num_updates: int = setting(60, "updates (rollout, advantages, PPO epochs) in the run")
     # --- PPO, Table 1
-    gamma: float = 0.99
-    gae_lambda: float = 0.95
-    update_epochs: int = 4
-    num_minibatches: int = 4  # our choice (Table 1 is silent)
-    clip_eps: float = 0.2
-    vf_coef: float = 0.05
-    ent_coef: float = 0.005
-    actor_lr: float = 3e-4
-    critic_lr: float = 1e-3
-    ratio: str = "joint"  # paper Eq. 14; "per_agent" = standard MAPPO
-    # --- options beyond the paper (paper setting: off)
-    # Defaults beyond the paper (why each: docs/design-choices.md); PAPER_SETTINGS undoes them all.
-    max_grad_norm: float = 0.5  # global-norm clipping; 0 = none (paper)
-    target_kl: float = 0.02  # stop an update's remaining policy steps once approx KL > 1.5 x this; 0 = never (paper)
-    anneal_lr: bool = False
-    normalize_advantages: bool = True  # paper Algorithm 1: "compute reward-to-go ... and normalize"
+    gamma: float = setting(0.99, "discount factor of the returns")
+    gae_lambda: float = setting(0.95, "GAE's lambda: 0 = one-step TD advantages, 1 = Monte Carlo returns")
+    update_epochs: int = setting(4, "passes of PPO over each update's samples")
+    num_minibatches: int = setting(4, "minibatches per pass (must divide num_envs x rollout_steps)")  # ours
+    clip_eps: float = setting(0.2, "PPO's clipping of the policy ratio to 1 +- this")
+    vf_coef: float = setting(0.05, "weight of the critic's squared error")
+    ent_coef: float = setting(0.005, "weight of the entropy bonus (exploration)")
+    actor_lr: float = setting(3e-4, "the actor's Adam learning rate")
+    critic_lr: float = setting(1e-3, "the critic's Adam learning rate")
+    ratio: str = setting("joint", "the policy ratio: joint (paper Eq. 14, the product over UAVs) or per_agent "
+                                  "(standard MAPPO)", RATIOS)
+    # --- options beyond the paper (why each: docs/design-choices.md); PAPER_SETTINGS undoes them all
+    max_grad_norm: float = setting(0.5, "global-norm gradient clipping; 0 = none (paper)")
+    target_kl: float = setting(0.02, "KL guard: skip the rest of an update's policy steps once approx KL passes "
+                                     "1.5 x this; 0 = never (paper)")
+    anneal_lr: bool = setting(False, "decay both learning rates linearly to 0 over the run")
+    normalize_advantages: bool = setting(True, "normalise the advantages per minibatch (paper Algorithm 1)")
     # --- networks (paper Fig. 4; conv sizes are ours: the paper leaves them open)
-    hidden: int = 128
-    conv_features: tuple[int, ...] = (16, 32)
-    conv_patches: tuple[int, ...] = (4, 2)
-    activation: str = "tanh"
+    hidden: int = setting(128, "width of the three dense layers")
+    conv_features: tuple[int, ...] = setting((16, 32), "channels of each patch-conv layer, e.g. 16,32")
+    conv_patches: tuple[int, ...] = setting((4, 2), "patch size (= stride) of each conv layer, e.g. 4,2")
+    activation: str = setting("tanh", "the networks' activation", ("tanh", "relu"))
     # --- network inputs beyond the paper (agents/features.py; paper setting: 0 and "global")
-    ego_radius: int = 5  # actor: egocentric crop of (2r+1)^2 cells in the heading frame; 0 = none (paper)
-    critic_input: str = "per_uav"  # "per_uav" (UAV planes in ID order) or "global" (summed, paper)
+    ego_radius: int = setting(5, "the actor's egocentric crop: (2r+1)^2 cells around each UAV in its heading "
+                                 "frame; 0 = none (paper)")
+    critic_input: str = setting("per_uav", "the critic's UAV planes: per_uav (in ID order) or global (summed, "
+                                           "paper)", CRITIC_INPUTS)
     # --- experiment mode
-    num_seeds: int = 1
-    # how the members (settings x seeds) of one run share its program: "map" trains them one after
-    # another inside it, so a member's numbers do not depend on which others share the run (a sweep's
-    # setting rerun alone is bit-identical) and, on CPU, costs the same as "vmap"; "vmap" batches them,
-    # for an accelerator that one member leaves idle (a member then differs from its solo run by float
-    # rounding, which training can amplify)
-    member_batching: str = "map"
-    log_every: int = 10  # updates per jitted block (metrics, progress, checkpoint between blocks)
-    eval_envs: int = 64
-    eval_walks: int = 200
+    num_seeds: int = setting(1, "seeds trained as members of one compiled program")
+    member_batching: str = setting("map", "how a run's members share its program: map (one after another, each "
+                                          "bit for bit as if alone) or vmap (one batched program, for an "
+                                          "accelerator that one member leaves idle)", MEMBER_BATCHING)
+    log_every: int = setting(10, "updates per jitted block (metrics, progress and a checkpoint between blocks)")
+    eval_envs: int = setting(64, "episodes of each evaluation, at least one per scenario (a deterministic policy "
+                                 "plays each scenario once, with the walks of the episodes it skips)")
+    eval_walks: int = setting(200, "Monte Carlo target walks per evaluated episode")
 
     def __post_init__(self):
         def bad(field, msg):

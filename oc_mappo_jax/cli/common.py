@@ -24,6 +24,7 @@ ENV_OVERRIDES = [
     ("--turn-steps", "turn_steps", int, "max turn alpha in units of 45 degrees"),
     ("--time-since-lost", "time_since_lost", int, "diffusion steps before the UAVs start"),
     ("--reward-scale", "reward_scale", float, "OC reward scale (paper: 10)"),
+    ("--init-sigma", "init_sigma", float, "width in cells of the initial map with --tpm-init gaussian"),
 ]
 
 

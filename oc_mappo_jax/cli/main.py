@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import re
 import sys
 
 from .. import __version__
@@ -12,21 +13,31 @@ from .. import __version__
 SUBCOMMANDS = ("train", "eval", "ga", "bench", "render", "plot", "sweep")
 
 
+class Parser(argparse.ArgumentParser):
+    """argparse with a one-line error: what is wrong and where to look, not the whole usage."""
+
+    def error(self, message: str):
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
+# a config's own error names its field; the user typed the flag
+_FIELD = re.compile(r"^(?:TrainConfig|EnvParams|D3QNConfig|GAConfig)\.(\w+): ")
+
+
+def flag_error(message: str) -> str:
+    """'TrainConfig.num_envs: must be ...' -> '--num-envs: must be ...'."""
+    return _FIELD.sub(lambda m: "--" + m.group(1).replace("_", "-") + ": ", message)
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = Parser(
         prog="oc-mappo",
         description="OC-MAPPO multi-UAV cooperative search in JAX: train, evaluate, plan, benchmark, draw.",
     )
     parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    for name in SUBCOMMANDS:
-        try:
-            mod = importlib.import_module(f"oc_mappo_jax.cli.{name}_cmd")
-        except ModuleNotFoundError as e:
-            if e.name != f"oc_mappo_jax.cli.{name}_cmd":
-                raise
-            continue
-        mod.register(sub)
+    for name in SUBCOMMANDS:  # a subcommand that cannot be imported is a broken install: let it raise
+        importlib.import_module(f"oc_mappo_jax.cli.{name}_cmd").register(sub)
     return parser
 
 
@@ -39,7 +50,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         rc = args.func(args)
     except ValueError as e:
-        print(f"oc-mappo {args.command}: error: {e}", file=sys.stderr)
+        print(f"oc-mappo {args.command}: error: {flag_error(str(e))}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:  # Ctrl-C outside a training block (those stop at the block's end themselves)
         print(f"\noc-mappo {args.command}: interrupted{_resume_hint(args)}", file=sys.stderr)
