@@ -72,7 +72,8 @@ def main(argv=None) -> int:
     l_wall, l_mean = np.asarray(curves["d3qn_long"]["wall_s"]), np.asarray(curves["d3qn_long"]["values"]).mean(1)
     m_wall, m_mean = np.asarray(curves["mappo"]["wall_s"]), np.asarray(curves["mappo"]["values"]).mean(1)
     if l_wall[-1] >= t_m:
-        t_eq, mappo_at, d3qn_at = t_m, float(m_mean[-1]), float(l_mean[l_wall <= t_m][-1]) if (l_wall <= t_m).any() else np.nan
+        d3qn_at = float(l_mean[l_wall <= t_m][-1]) if (l_wall <= t_m).any() else np.nan
+        t_eq, mappo_at = t_m, float(m_mean[-1])
     else:
         t_eq, d3qn_at = float(l_wall[-1]), float(l_mean[-1])
         mappo_at = float(m_mean[m_wall <= t_eq][-1]) if (m_wall <= t_eq).any() else np.nan

@@ -137,7 +137,7 @@ def main(argv=None) -> int:
         ],
     }
     fc.write(args.out_dir, FIGURE, fig, data, t0, argv)
-    print(f"mean P: " + ", ".join(f"{m} {v:.3f}" for m, v in means.items())
+    print("mean P: " + ", ".join(f"{m} {v:.3f}" for m, v in means.items())
           + f"; gain over GA once {gain_rel:+.1f} % (paper +{PAPER_GAIN} %)")
     return 0
 

@@ -107,7 +107,8 @@ def main(argv=None) -> int:
                     label="GA (median of seeds)" if i == 0 else None)
     ax.set_xticks(range(len(names)), [n.replace(" (", "\n(") for n in names], fontsize=8)
     ax.set_ylabel("Monte Carlo detection probability")
-    shown = [x for v in learned.values() for x in v["mc"]] + [x for r in planners.values() for x in [r["greedy"], *r["ga"]]]
+    shown = ([x for v in learned.values() for x in v["mc"]]
+             + [x for r in planners.values() for x in [r["greedy"], *r["ga"]]])
     ax.set_ylim(max(0.0, min(shown) - 0.04), min(1.0, max(shown) + 0.01))  # the bars differ by hundredths
     ax.set_title(f"Beyond the paper ({preset}, {seeds} seeds x {updates} updates each; dots: seeds)")
     ax.legend(fontsize=8, loc="upper left")
@@ -133,7 +134,8 @@ def main(argv=None) -> int:
         others = [f"GA median {np.median(g['ga']):.3f} ({len(g['ga'])} seeds)"] if g["ga"] else []
         others += [f"lawnmower {g['lawnmower']:.3f}"] if "lawnmower" in g else []
         claims.append(fc.claim(f"OC-MAPPO with {u} UAVs against the planners", "(3 UAVs only; no planners)",
-                               f"Monte Carlo P {mean(name):.3f} vs " + ", ".join([f"greedy {g['greedy']:.3f}", *others]),
+                               f"Monte Carlo P {mean(name):.3f} vs "
+                               + ", ".join([f"greedy {g['greedy']:.3f}", *others]),
                                None, f"{mean(name) - g['greedy']:+.3f} vs greedy"))
     data = {"scale": args.scale, "preset": preset, "seeds": list(range(seeds)), "updates": updates,
             "runs": runs, "configs": {k: fc.config(v) for k, v in runs.items()}, "learned": learned,

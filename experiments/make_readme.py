@@ -111,7 +111,8 @@ def page(results: Path) -> str:
         for c in d.get("claims", []):
             short = name.split("_")[0] if name[3:4].isdigit() else "extras"
             out.append(f"| [{short}](#{name}) | {_cell(c['claim'])} | {_cell(c['paper'])} | "
-                       f"{_cell(c['ours'])} | {_agree(c['agree'])} | {_cell(c['by'])} | `{_cell(d['command'].strip())}` |")
+                       f"{_cell(c['ours'])} | {_agree(c['agree'])} | {_cell(c['by'])} | "
+                       f"`{_cell(d['command'].strip())}` |")
     for name, (title, paper) in FIGURES.items():
         out += ["", f"<a id=\"{name}\"></a>", f"## {title}", "", f"Paper: {paper}", ""]
         d = data.get(name)

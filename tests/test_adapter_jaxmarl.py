@@ -121,7 +121,8 @@ def test_vmaps_and_draws_the_training_distribution():
     assert starts.shape == (64, 2) and len({tuple(s) for s in starts}) > 5
     assert np.all(np.abs(starts - np.array([9, 9])) <= 3)
     acts = {a: jnp.ones(64, jnp.int32) for a in env.agents}
-    obs, state, reward, done, info = jax.jit(jax.vmap(env.step))(jax.random.split(jax.random.PRNGKey(1), 64), state, acts)
+    keys = jax.random.split(jax.random.PRNGKey(1), 64)
+    obs, state, reward, done, info = jax.jit(jax.vmap(env.step))(keys, state, acts)
     assert reward["uav_0"].shape == (64,) and info["up"].shape == (64, 2)
 
 

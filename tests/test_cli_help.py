@@ -77,7 +77,8 @@ def test_bench_adapters_without_its_extra_is_a_one_line_error(monkeypatch, capsy
     from oc_mappo_jax.cli import bench_cmd
 
     find_spec = bench_cmd.importlib.util.find_spec
-    monkeypatch.setattr(bench_cmd.importlib.util, "find_spec", lambda n, *a: None if n == "jaxmarl" else find_spec(n, *a))
+    monkeypatch.setattr(bench_cmd.importlib.util, "find_spec",
+                        lambda n, *a: None if n == "jaxmarl" else find_spec(n, *a))
     assert main(["bench", "adapters"]) == 2
     err = capsys.readouterr().err.strip()
     assert "\n" not in err and "the jaxmarl extra" in err and ".[jaxmarl]" in err

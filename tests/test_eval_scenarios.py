@@ -159,7 +159,8 @@ def test_every_method_scores_the_same_list(tmp_path, two_file):
         s = runs.read_json(out / "summary.json")
         assert s["num_scenarios"] == 2
         if name != "random":  # one plan per scenario (random: 32 episodes each, the first one in the line)
-            assert s["detection_prob_predicted"] == pytest.approx(np.mean([x["detection_prob_predicted"] for x in lines]))
+            mean_p = np.mean([x["detection_prob_predicted"] for x in lines])
+            assert s["detection_prob_predicted"] == pytest.approx(mean_p)
         assert s["stderr"] >= s["stderr_walks"] > 0
     assert scen["ga"] == scen["lawnmower"] == scen["random"]
     ga = runs.read_json(tmp_path / "ga" / "summary.json")

@@ -49,7 +49,8 @@ def test_each_script_writes_its_figure_and_json(dirs):
         png, js = results / f"{name}.png", results / f"{name}.json"
         assert png.is_file() and png.read_bytes()[:4] == b"\x89PNG", name
         d = json.loads(js.read_text())
-        assert d["figure"] == name and d["scale"] == "smoke" and d["command"].startswith(f"python experiments/{name}.py")
+        assert d["figure"] == name and d["scale"] == "smoke"
+        assert d["command"].startswith(f"python experiments/{name}.py")
         assert d["claims"] and all({"claim", "paper", "ours", "agree", "by"} <= set(c) for c in d["claims"]), name
         assert any(k in d for k in ("configs", "agent_config")), name
     # Fig. 10's MAPPO is Fig. 6's run, and Figs. 8 and 9 share theirs at this scale: trained once

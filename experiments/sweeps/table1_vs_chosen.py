@@ -45,7 +45,8 @@ def main(argv=None) -> int:
     ap.add_argument("--results", default=str(_common.HERE / "table1_vs_chosen"),
                     help="where results.md, results.json, curves.png go (default: %(default)s)")
     ap.add_argument("--baseline", choices=("table1", "defaults"), default="table1",
-                    help="compare the chosen settings with Table 1's or with TrainConfig's defaults (default: %(default)s)")
+                    help="compare the chosen settings with Table 1's or with TrainConfig's defaults "
+                         "(default: %(default)s)")
     ap.add_argument("--preset", default=None,
                     help="train the chosen settings on this preset's scenario and sizes instead of the file's "
                          "(to check a setting chosen on one preset on another)")

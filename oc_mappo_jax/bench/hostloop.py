@@ -9,7 +9,8 @@ that an update holds as many samples as the fused trainer's (paper: 10 x 768 = 1
 both learn steps are the same program on the same number of samples.
 
 Timing: the two collect halves (rollout + GAE) in turn, so the machine's load hits both alike;
-the learn step, one program for both, once. Time to 0.9: both trainers run the same learning maths on the same samples per update, so they need
+the learn step, one program for both, once. Time to 0.9: both trainers run the same learning maths on the
+same samples per update, so they need
 the same number of updates; time to target = updates to target x time per update, and the ratio of
 the two is the ratio of their update times. The number of updates (`updates_to_target`, 30) is where the paper
 preset's committed learning curve (experiments/results/learning_paper_metrics.jsonl, mean of 3

@@ -26,7 +26,8 @@ def register(sub) -> None:
     p = sub.add_parser("eval", help="evaluate a trained run or a classic planner", description=__doc__,
                        formatter_class=HelpFormatter)
     src = p.add_mutually_exclusive_group(required=True)
-    src.add_argument("--run", metavar="TRAIN_DIR", help="training run directory (every member's last and best checkpoint)")
+    src.add_argument("--run", metavar="TRAIN_DIR",
+                     help="training run directory (every member's last and best checkpoint)")
     src.add_argument("--policy", choices=("random", "lawnmower", "greedy"), help="classic planner")
     add_common_args(p)
     p.set_defaults(seed=None)  # --run: the run's own seed, so the training summary's figures come back

@@ -11,7 +11,7 @@ import jax
 import jax.numpy as jnp
 
 from . import dynamics as dyn
-from .core import initial_tpm, rollout, sample_target
+from .core import initial_tpm, rollout
 from .params import EnvParams
 
 
