@@ -11,6 +11,7 @@ theme:
 
 nav:
   - Home: README.md
+  - Using oc-mappo: usage.md
   - The model: model.md
   - Architecture: architecture.md
   - Design choices beyond the paper: design-choices.md
@@ -19,7 +20,9 @@ nav:
   - API: api.md
   - API reference: reference.md
   - Adapters: adapters.md
+  - What a run costs: costs.md
   - Performance: performance.md
+  - Sweeps: sweeps.md
   - How-tos:
       - Run the paper's experiments: howto/run-the-paper.md
       - Use the environment from your own JAX code: howto/use-the-env.md

@@ -19,12 +19,12 @@ def res():
     return json.loads(COMMITTED.read_text())
 
 
-@pytest.mark.parametrize("doc,names", [("README.md", ["summary"]), ("docs/performance.md", ["summary", "layers"])])
+@pytest.mark.parametrize("doc,names", [("docs/costs.md", ["summary"]), ("docs/performance.md", ["summary", "layers"])])
 def test_the_docs_tables_are_the_committed_json_rendered(res, doc, names):
     for name in names:
         assert report.block_of(ROOT / doc, name) == report.RENDER[name](res), (
             f"{doc}'s {name} table is not docs/bench/bench_all_cpu2.json rendered: run "
-            "`oc-mappo bench report docs/bench/bench_all_cpu2.json --into README.md docs/performance.md`")
+            "`oc-mappo bench report docs/bench/bench_all_cpu2.json --into docs/costs.md docs/performance.md`")
 
 
 def test_every_goal_key_of_the_json_has_a_row(res):
@@ -68,7 +68,8 @@ def test_the_command_refuses_what_is_not_a_bench_all_json_in_one_line(tmp_path, 
     torn = tmp_path / "torn.json"
     torn.write_text('{"machine": {')
     for argv, says in (([str(bad)], "not a `bench all` JSON (no train, ga, mc, hostloop section"),
-                       ([str(torn)], "cannot be read as JSON"), ([str(tmp_path / "absent.json")], "cannot be read as JSON"),
+                       ([str(torn)], "cannot be read as JSON"),
+                       ([str(tmp_path / "absent.json")], "cannot be read as JSON"),
                        ([str(COMMITTED), "--into", str(tmp_path / "absent.md")], "no such file")):
         assert main(["bench", "report", *argv]) == 2
         err = capsys.readouterr().err

@@ -52,8 +52,8 @@ def test_python_examples_run_and_print_sensible_figures(page, tmp_path, monkeypa
         assert 0.0 <= float(value) <= 1.0, f"{page.name} prints a probability of {value}:\n{out}"
 
 
-def test_the_readme_example_prints_the_detection_probability(tmp_path, monkeypatch, capsys):
-    ns = run_page(ROOT / "README.md", tmp_path, monkeypatch)
+def test_the_usage_example_prints_the_detection_probability(tmp_path, monkeypatch, capsys):
+    ns = run_page(ROOT / "docs" / "usage.md", tmp_path, monkeypatch)
     out = capsys.readouterr().out
     for value in PROBABILITY.findall(out):
         assert 0.0 <= float(value) <= 1.0, out
@@ -145,7 +145,8 @@ def test_links_resolve_inside_the_repository(page):
 
 def test_readme_points_to_the_docs_and_nothing_outside():
     text = (ROOT / "README.md").read_text()
-    assert "(docs/model.md)" in text and "(docs/api.md)" in text
+    assert "(docs/model.md)" in text and "(docs/api.md)" in text and "(experiments/README.md)" in text
+    assert len(text.splitlines()) <= 150, "the README is the front door: at most 150 lines"
     assert "shared folder" not in text and "DESIGN.md" not in text and "API.md" not in text
     for img in re.findall(r"!\[[^\]]*\]\(([^)]+)\)", text):
         assert (ROOT / img).is_file() and (ROOT / img).stat().st_size < 1_000_000, img
@@ -181,3 +182,11 @@ def test_shell_examples_are_valid_commands():
                     env_from_args(args)
                 checked += 1
     assert checked > 20
+
+
+def test_ci_runs_exactly_the_readme_test_command():
+    """The README's second command is what CI runs (.ci/run's last line), word for word."""
+    first_block = re.search(r"```bash\n(.*?)```", (ROOT / "README.md").read_text(), re.S).group(1)
+    readme = first_block.splitlines()[1].split("#")[0].split()
+    ci = (ROOT / ".ci" / "run").read_text().strip().splitlines()[-1].split()
+    assert ci == readme, (readme, ci)

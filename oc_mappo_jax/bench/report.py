@@ -1,6 +1,6 @@
 """The bench figures as one Markdown table, rendered from `oc-mappo bench all --json FILE`'s JSON,
-and written into the README and docs between marker comments (`oc-mappo bench report FILE --into
-README.md docs/performance.md`), so the numbers in the docs are the JSON's and nothing is typed.
+and written into the docs between marker comments (`oc-mappo bench report FILE --into
+docs/costs.md docs/performance.md`), so the numbers in the docs are the JSON's and nothing is typed.
 
 Blocks: `summary`, one row per figure (the JSON key, the figure, what was measured beside it in the
 same run, their ratio, and the goal with whether this run met it); `layers`, bench train's
@@ -55,7 +55,8 @@ def rows(res: dict) -> list[tuple[str, str, str, str, str]]:
     tr = res.get("train")
     if tr:
         out.append(("`train.env_steps_per_s`",
-                    f"{_si(tr['env_steps_per_s'])} env-steps/s ({tr['update_s']:.2f} s/update, learn {tr['learn_s']:.2f} s)",
+                    f"{_si(tr['env_steps_per_s'])} env-steps/s "
+                    f"({tr['update_s']:.2f} s/update, learn {tr['learn_s']:.2f} s)",
                     f"its collect alone {_si(tr['samples_per_update'] / tr['collect_s'])}/s",
                     f"{tr['env_steps_per_s'] * tr['collect_s'] / tr['samples_per_update']:.2f}", ""))
         out.append(("`train.flops_share_of_matmul`",
@@ -74,9 +75,11 @@ def rows(res: dict) -> list[tuple[str, str, str, str, str]]:
     if ga and "table3_s" in ga:
         beside, ratio = "(PyGAD not installed)", ""
         if "pygad_batch_s" in ga:
-            beside = f"PyGAD {ga.get('pygad_version') or ''} batched, same budget and fitness: {ga['pygad_batch_s']:.1f} s"
+            beside = (f"PyGAD {ga.get('pygad_version') or ''} batched, same budget and fitness: "
+                      f"{ga['pygad_batch_s']:.1f} s")
             ratio = f"{ga['pygad_batch_over_jax']:.2g}x"
-        out.append(("`ga.table3_s`", f"{ga['table3_s']:.1f} s (median of 3 seeds, compile {ga['compile_s']:.1f} s apart)",
+        out.append(("`ga.table3_s`",
+                    f"{ga['table3_s']:.1f} s (median of 3 seeds, compile {ga['compile_s']:.1f} s apart)",
                     beside, ratio, _goal(ga["table3_s"] < 5, "< 5 s")))
     return out
 
@@ -96,7 +99,8 @@ def layers(res: dict) -> str:
     """The per-layer table of `bench train`: each Dense of both losses alone, forward + backward at
     one minibatch's shape, against the matmul rate of the same run."""
     tr = res["train"]
-    lines = ["| layer (fwd + bwd, one minibatch) | shape | MFLOP | MB | GFLOP/s | / matmul |", "|---|---|---|---|---|---|"]
+    lines = ["| layer (fwd + bwd, one minibatch) | shape | MFLOP | MB | GFLOP/s | / matmul |",
+             "|---|---|---|---|---|---|"]
     for r in tr["layers"]:
         lines.append(f"| {r['layer']} | {r['shape']} | {r['flops'] / 1e6:.0f} | {r['bytes'] / 1e6:.1f} | "
                      f"{r['flop_per_s'] / 1e9:.0f} | {r['flop_per_s'] / tr['layers_matmul_flop_per_s']:.2f} |")
