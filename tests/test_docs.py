@@ -153,35 +153,70 @@ def test_readme_points_to_the_docs_and_nothing_outside():
 
 
 SHELL_BLOCK = re.compile(r"^```bash\n(.*?)^```", re.S | re.M)
+INLINE = re.compile(r"(?<!`)`(oc-mappo [^`]+)`(?!`)")
+PLACEHOLDER = re.compile(r"^[A-Z]$")  # K, N, M, W, S in a span: a number
+
+
+def documented_commands():
+    """(page, command) for every `oc-mappo ...` line of a bash block and every inline span."""
+    for page in PAGES:
+        text = page.read_text()
+        for block in SHELL_BLOCK.findall(text):
+            for line in block.splitlines():
+                cmd = re.split(r"\s#", line)[0].strip()
+                if cmd.startswith("oc-mappo "):
+                    yield page, cmd, False
+        for span in INLINE.findall(SHELL_BLOCK.sub("", text)):
+            yield page, " ".join(span.split()), True
 
 
 def test_shell_examples_are_valid_commands():
-    """Every `oc-mappo ...` line of a bash block parses, and its scenario and training settings
-    validate (nothing is run): a renamed flag or an invalid combination fails here."""
+    """Every `oc-mappo ...` command of the README and docs, in a bash block or an inline span,
+    parses against the real parser, and its scenario and training settings validate (nothing is
+    run): a renamed flag, a missing --out or an invalid combination fails here. In an inline span a
+    one-letter capital stands for a number and --preset P for a preset."""
     import shlex
 
     from oc_mappo_jax.cli import train_cmd
     from oc_mappo_jax.cli.common import env_from_args
 
     parser = build_parser()
-    checked = 0
-    for page in PAGES:
-        for block in SHELL_BLOCK.findall(page.read_text()):
-            for line in block.splitlines():
-                cmd = re.split(r"\s#", line)[0].strip()
-                if not cmd.startswith("oc-mappo ") or "..." in cmd:
-                    continue
-                argv = shlex.split(cmd)[1:]
-                try:
-                    args = parser.parse_args(argv)
-                except SystemExit:
-                    pytest.fail(f"{page.relative_to(ROOT)}: `{cmd}` does not parse")
-                if args.command == "train" and not args.resume and not getattr(args, "config", None):
-                    train_cmd.config_from_args(args)  # raises ValueError naming a bad setting
-                elif hasattr(args, "preset") and args.command in ("eval", "ga", "sweep"):
-                    env_from_args(args)
-                checked += 1
-    assert checked > 20
+    checked, bad = 0, []
+    for page, cmd, inline in documented_commands():
+        if "..." in cmd or "[" in cmd or "|" in cmd:
+            continue  # a pattern (alternatives, optional parts), not a command
+        argv = shlex.split(cmd)[1:]
+        if "COMMAND" in argv:
+            continue
+        if inline and (not any(a.startswith("-") for a in argv) or argv[-1] in ("--help", "--version")):
+            try:  # names a command (or asks for its help): it must exist
+                parser.parse_args([a for a in argv if a not in ("--help", "--version")] + ["--help"])
+            except SystemExit as e:
+                if e.code != 0:
+                    bad.append(f"{page.relative_to(ROOT)}: `{cmd}` is no command")
+            continue
+        if inline:  # a mention in prose: its flags and values must parse; --out may be left out
+            argv = ["quick" if PLACEHOLDER.match(a) and i and argv[i - 1] == "--preset" else
+                    "2" if PLACEHOLDER.match(a) else a for i, a in enumerate(argv)]
+            if argv[0] in ("train", "eval", "ga", "sweep") and "--out" not in argv and "--resume" not in argv:
+                argv += ["--out", "runs/x"]
+        where = f"{page.relative_to(ROOT)}: `{cmd}`"
+        try:
+            args = parser.parse_args(argv)
+        except SystemExit:
+            bad.append(f"{where} does not parse")
+            continue
+        try:
+            if args.command == "train" and not args.resume and not getattr(args, "config", None):
+                assert args.out, "train needs --out"
+                train_cmd.config_from_args(args)  # raises ValueError naming a bad setting
+            elif hasattr(args, "preset") and args.command in ("eval", "ga", "sweep"):
+                env_from_args(args)
+        except (AssertionError, ValueError) as e:
+            bad.append(f"{where}: {e}")
+        checked += 1
+    assert not bad, "\n".join(bad)
+    assert checked > 40
 
 
 def test_ci_runs_exactly_the_readme_test_command():

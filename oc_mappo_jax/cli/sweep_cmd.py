@@ -1,5 +1,6 @@
 """`oc-mappo sweep`: search hyperparameters with Optuna, training each round's K trials as one
-vmapped program (one compile per static combination).
+compiled run (one compile per static combination; its members mapped, so each trial is bit for
+bit what it would be alone).
 
   oc-mappo sweep --preset quick --trials 8 --batch 4 --num-updates 20 --out DIR
   oc-mappo sweep ... --out DIR --resume                        # continue a killed sweep
@@ -35,7 +36,7 @@ def register(sub) -> None:
     add_common_args(p)
     g = p.add_argument_group("sweep")
     g.add_argument("--trials", type=int, default=16, help="trials in the study in all (over every process)")
-    g.add_argument("--batch", type=int, default=4, help="trials asked per round and trained as one vmapped run (K)")
+    g.add_argument("--batch", type=int, default=4, help="trials asked per round and trained as one run (K)")
     g.add_argument("--num-updates", type=int, default=None, help="PPO updates per trial (default: the preset's)")
     g.add_argument("--seeds", type=int, default=1, help="seeds per trial; the objective is their mean")
     g.add_argument("--space", metavar="FILE", default=None,

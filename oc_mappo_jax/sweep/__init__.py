@@ -1,4 +1,4 @@
-"""Hyperparameter sweeps: Optuna asks, the vmapped trainer trains a batch of trials at once.
+"""Hyperparameter sweeps: Optuna asks, and one training run trains a batch of its trials at once.
 
 space (what is searched) -> storage (where the study lives) -> loop (rounds of ask, train, tell)
 -> report (the files rewritten after every batch). `run_sweep` is the entry point."""

@@ -1,49 +1,14 @@
-"""Hyperparameter sweeps: Optuna searches, the vmapped trainer trains a batch of its trials at once.
+"""The sweep's rounds: ask Optuna for up to K trials, group them by their static settings (one
+compile each), train each group as one run of K settings x S seeds (`training.loop.train_run` with
+`hparams`, into DIR/rounds/<n>/), tell every trial its objective, and rewrite the outputs.
 
-Rounds. Each round asks Optuna (ask/tell interface) for up to K trials, groups them by their static
-settings (TrainConfig fields that shape the compiled program: num_envs, rollout_steps, network
-sizes, ...; one compile per distinct combination), trains each group as ONE vmapped run with
-`training.loop.train_run(config, hparams=[...])` into `DIR/rounds/<n>/` (n = the group's first trial
-number), and tells every trial its result. The continuous settings (`agents.config.HPARAM_FIELDS`:
-learning rates, ent_coef, clip_eps, ...) are traced leaves of the runner state, so K of them x S
-seeds train as one XLA program; every setting sees the same S seed keys, so a trial trained inside
-a batch is the same computation as the setting trained alone (up to float rounding, see below).
-
-Objective (maximised): the mean over the trial's S seeds of the final argmax policy's predicted
-detection probability on the run's evaluation scenarios, i.e. the mean of
-`summary.json["per_seed"][member]["detection_prob_predicted"]` over the trial's members. The
-best-checkpoint figure (the best evaluated policy's, `per_seed[...]["best"]`) and the Monte Carlo
-figures are recorded in the trial's metrics beside it, not optimised.
-
-Failure. A trial whose training diverges (a NaN or inf in any of its members' metrics or summary
-figures) is told FAIL and the sweep goes on; so is a trial whose static settings make an invalid
-TrainConfig (its error is recorded).
-
-Resume. The study lives in Optuna storage (default: DIR/study.db, SQLite). A killed sweep run
-again with `resume=True` first finishes its own trials still RUNNING in the study: a batch killed
-mid-training continues from its run directory's last checkpoint (`train_run(resume=True)`,
-bit-exact), a batch killed before its first checkpoint is trained again from the start. Finished
-trials are never redone, and the trial numbers stay the same.
-
-Many processes. `--trials N` is the total for the study. Any number of processes (machines) with
-the same sweep settings and one storage (`postgresql://...`, `mysql://...`, an SQLite file, or
-`journal:PATH`, Optuna's JournalStorage on a shared file) work on one study: each asks, trains and
-tells its own trials until the study holds N; trial numbers come from the storage, so none is given
-twice. Should two processes race past N, the extra trial is told PRUNED untrained (user attribute
-`over_budget`) and left out of every file.
-
-Files (rewritten from the study after every batch, so each DIR shows the whole study):
-`trials.jsonl` (one line per finished trial), `best.json` (the best trial's training config in the
-format of a run's config.json: `oc-mappo train --config DIR/best.json` reruns it alone),
-`results.md` / `results.csv`, `objective_vs_params.png`, `learning_curves.png`, and `sweep.json`
-(the sweep's own settings, for --resume).
-
-Reproducing a trial. Alone, a trial is the same computation as inside its batch up to float
-rounding (XLA sums in another order for another batch size). Over a few updates that is within
-float tolerance (tests/test_sweep.py); over many, training amplifies it (sampled actions flip) and
-the rerun is another draw of the same setting, as another seed would be. `oc-mappo train --config
-DIR/rounds/<n>/config.json` reruns the whole batch bit for bit (best.json names it: batch_run).
-"""
+The objective is the mean over a trial's seeds of the last argmax policy's predicted P on the run's
+evaluation scenarios. A diverged or invalid trial is FAIL and the sweep goes on. A killed sweep
+resumed finishes its own RUNNING trials first (from the batch's checkpoint), never redoes a
+finished one, and keeps the trial numbers; many processes may share one study through its storage.
+The members of a run are mapped one after another by default, so a trial rerun alone
+(`oc-mappo train --config DIR/best.json`) gives its recorded figure bit for bit. docs/sweeps.md
+has the files, the storages and the measurements."""
 
 from __future__ import annotations
 
@@ -328,7 +293,7 @@ def _has_checkpoint(run_dir: Path) -> bool:
 
 def _train_batch(sw: _Sweep, members: list, resumed: bool, name: str | None = None) -> bool:
     """Train one batch of trials (same static settings; members = [(index in the batch, trial)])
-    as one vmapped run, or continue it (resumed), and tell each trial.
+    as one run, or continue it (resumed), and tell each trial.
     -> True if stopped early (stop_after), False when every trial of the batch was told."""
     optuna = optuna_module()
     group = [t for _, t in members]

@@ -62,8 +62,8 @@ def write_outputs(study, out: str | os.PathLike, plots: bool = True) -> None:
     _write_text(out / "trials.jsonl", lines)
     best = best_trial(done)
     if best is not None and best["_config"]:
-        # rerun alone, the trial is the same computation up to float rounding, which training
-        # amplifies over many updates; its batch's config.json (batch_run) reruns it bit for bit
+        # rerun alone, the trial is its batch's computation bit for bit (members mapped, the
+        # default); its batch's config.json (batch_run) reruns the whole batch
         files.write_json(out / "best.json", {**best["_config"], "sweep": {
             "trial": best["number"], "value": best["value"], "params": best["params"],
             "study": study.study_name,
