@@ -3,7 +3,8 @@
 A training run logs one JSON object per update; every per-seed figure is a list with one value per
 seed. The curve of a run is the mean over its seeds, with a band from the lowest to the highest
 seed (one seed: the line alone), against env-steps (per seed) on the left and wall time on the
-right; several runs are overlaid, and reference lines (e.g. the greedy planner's P) are dashed.
+right; several runs are overlaid, and reference lines (e.g. the greedy planner's P, the best-known
+plan's) are dashed. A probability axis is zoomed to the curves and the references.
 """
 
 from __future__ import annotations
@@ -81,8 +82,11 @@ def plot_curves(runs: list, out: str | os.PathLike, *, labels: list[str] | None 
     axes[0].set_xlabel("env-steps (per seed)")
     axes[1].set_xlabel("wall time [s] (compile included)")
     axes[0].set_ylabel(LABELS.get(name, name))
-    if "detection_prob" in name:
-        axes[0].set_ylim(0.0, 1.0)
+    if "detection_prob" in name:  # zoomed to the curves and the references: their story is near the top
+        shown = np.concatenate([np.ravel(c["values"]) for c in curves] + [np.asarray(references, np.float64)])
+        low, high = float(np.nanmin(shown)), float(np.nanmax(shown))
+        pad = max(0.05 * (high - low), 0.005)
+        axes[0].set_ylim(max(0.0, low - pad), min(1.0, high + pad))
     for ax in axes:
         ax.grid(alpha=0.3)
     axes[0].legend(fontsize=8, loc="lower right")
