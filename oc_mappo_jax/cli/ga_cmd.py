@@ -10,6 +10,8 @@ own search with its own key."""
 
 from __future__ import annotations
 
+import dataclasses
+
 import time
 
 import jax
@@ -65,20 +67,8 @@ def run(args) -> int:
     if args.num_walks < 1:
         raise ValueError(f"--num-walks: must be >= 1, got {args.num_walks}")
     try:
-        config = GAConfig(
-            iterations=args.iterations,
-            population=args.population,
-            parents=args.parents,
-            elites=args.elites,
-            mutation_rate=args.mutation_rate,
-            crossover=args.crossover,
-            selection=args.selection,
-            tournament_size=args.tournament_size,
-            pairing=args.pairing,
-            mutation=args.mutation,
-            init_straight=args.init_straight,
-            repair=args.repair,
-        )
+        # every GAConfig field has its flag (register): the config is the flags' values
+        config = GAConfig(**{f.name: getattr(args, f.name) for f in dataclasses.fields(GAConfig)})
         if args.pygad_operators:
             config = pygad_operators(config)
     except ValueError as e:  # "GAConfig.mutation_rate: ..." -> "--mutation-rate (GAConfig.mutation_rate): ..."
