@@ -4,10 +4,12 @@
     python experiments/baselines_table.py --preset quick --out /tmp/b --train-updates 30   # a few minutes
 
 Runs (each into its own run directory under --out, via the `oc-mappo` CLI): the classic planners
-(random, lawnmower, greedy), the genetic algorithm (Table 3), and trained policies: OC-MAPPO, the
+(random, lawnmower, greedy), the beam search over joint actions (--beam-width, the best-known
+plan), the genetic algorithm (Table 3), and trained policies: OC-MAPPO, the
 sparse-reward MAPPO baseline and D3QN (--train-updates each; 0 skips training). Prints a markdown
 table of predicted and Monte Carlo detection probability (deterministic policies, first evaluated
-scenario set), separation violations and wall time, and writes it as table.json.
+scenario set), each method's distance to the beam's predicted P, separation violations and wall
+time, and writes it as table.json.
 """
 
 from __future__ import annotations
@@ -38,11 +40,14 @@ def main(argv=None) -> int:
     ap.add_argument("--out", required=True)
     ap.add_argument("--train-updates", type=int, default=0, help="updates for each trained baseline (0 = skip)")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--beam-width", type=int, default=64, help="the beam search's width (0 = skip it)")
     args = ap.parse_args(argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     common = ["--preset", args.preset, "--seed", str(args.seed)]
     rows = [run(p, ["eval", "--policy", p, *common], out) for p in ("random", "lawnmower", "greedy")]
+    if args.beam_width:
+        rows.append(run("beam", ["eval", "--policy", "beam", "--beam-width", str(args.beam_width), *common], out))
     rows.append(run("ga", ["ga", *common], out))
     if args.train_updates:
         t = ["--num-updates", str(args.train_updates), "--no-progress"]
@@ -50,10 +55,14 @@ def main(argv=None) -> int:
         rows.append(run("mappo-sparse", ["train", *common, "--reward-mode", "sparse", *t], out))
         rows.append(run("d3qn", ["train", *common, "--algo", "d3qn", *t], out))
     print(f"\n{args.preset} preset, deterministic policies\n")
-    print("| method | predicted P | Monte Carlo P (stderr) | violations / episode | wall s |")
-    print("|---|---|---|---|---|")
+    best = next((r["detection_prob_predicted"] for r in rows if r["name"] == "beam"), None)
     for r in rows:
-        print(f"| {r['name']} | {r['detection_prob_predicted']:.3f} | {r['detection_prob_monte_carlo']:.3f} "
+        r["below_beam"] = None if best is None else best - r["detection_prob_predicted"]
+    print("| method | predicted P | below the beam's | Monte Carlo P (stderr) | violations / episode | wall s |")
+    print("|---|---|---|---|---|---|")
+    for r in rows:
+        gap = "" if r["below_beam"] is None else f"{r['below_beam']:+.3f}"
+        print(f"| {r['name']} | {r['detection_prob_predicted']:.3f} | {gap} | {r['detection_prob_monte_carlo']:.3f} "
               f"({r['stderr']:.3f}) | {r['separation_violations']:.2f} | {r['wall_s']:.0f} |")
     (out / "table.json").write_text(json.dumps(rows, indent=2))
     return 0

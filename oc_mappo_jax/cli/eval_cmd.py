@@ -1,5 +1,6 @@
 """`oc-mappo eval`: evaluate a training run (--run DIR: every member's last and best checkpoint) or a
-classic planner (--policy random|lawnmower|greedy) on a list of scenarios.
+planner (--policy random|lawnmower|greedy, or beam: a beam search of --beam-width entries over joint
+actions, one offline plan per scenario) on a list of scenarios.
 
 The list: `--scenarios FILE` (a JSON list of EnvParams overrides, e.g.
 [{"target_start": [14, 25]}, {"target_start": [20, 20], "time_since_lost": 3}]), else every target
@@ -27,7 +28,8 @@ def register(sub) -> None:
                        formatter_class=HelpFormatter)
     src = p.add_mutually_exclusive_group(required=True)
     src.add_argument("--run", metavar="TRAIN_DIR", help="training run directory (every member's last and best checkpoint)")
-    src.add_argument("--policy", choices=("random", "lawnmower", "greedy"), help="classic planner")
+    src.add_argument("--policy", choices=("random", "lawnmower", "greedy", "beam"),
+                     help="planner: a classic closed-loop policy, or beam (the beam search's plan per scenario)")
     add_common_args(p)
     p.set_defaults(seed=None)  # --run: the run's own seed, so the training summary's figures come back
     p.add_argument("--scenarios", metavar="FILE", default=None,
@@ -39,7 +41,8 @@ def register(sub) -> None:
                         "(default: the run's eval_envs, or 64)")
     p.add_argument("--num-walks", type=int, default=None,
                    help="Monte Carlo target walks per episode (default: the run's eval_walks, or 1000)")
-    p.add_argument("--lookahead", type=int, default=3, help="greedy planner: steps looked ahead")
+    p.add_argument("--lookahead", type=int, default=None, help="greedy planner: steps looked ahead (default: 3)")
+    p.add_argument("--beam-width", type=int, default=64, help="beam planner: entries kept per step")
     p.add_argument("--member", type=int, default=0,
                    help="--run: the member (seed) whose plans are written and summarised at the top level; "
                         "every member is evaluated")
@@ -100,7 +103,9 @@ def _eval_policy(args):
 
     params, spread = env_from_args(args)
     scenarios, source = _scenarios(args, params, spread)
-    kw = {"k": args.lookahead} if args.policy == "greedy" else {}
+    if args.policy == "beam":
+        return _eval_beam(args, params, spread, scenarios, source)
+    kw = {"k": 3 if args.lookahead is None else args.lookahead} if args.policy == "greedy" else {}
     policy = get_policy(args.policy, params, **kw)
     episodes, walks = args.num_episodes or 64, args.num_walks or 1000
     seed = 0 if args.seed is None else args.seed
@@ -110,6 +115,35 @@ def _eval_policy(args):
     summary = evaluate_to_dir(out, scenarios, lambda a, det: policy, None, deterministic=args.policy != "random",
                               num_episodes=episodes, num_walks=walks, key=jax.random.PRNGKey(seed), title=title)
     return out, public(summary), what, _episode_steps(summary, params.max_steps), title
+
+
+def _eval_beam(args, params, spread, scenarios, source):
+    import jax.numpy as jnp
+
+    from ..evaluate import counts, public, score_plans, stack, write_evaluation
+    from ..planners.beam import beam_search_batch, check_width
+
+    width = check_width(args.beam_width)
+    episodes, walks = args.num_episodes or 64, args.num_walks or 1000
+    seed = 0 if args.seed is None else args.seed
+    what = {"policy": "beam", "beam_width": width}
+    out = _write_config(args, what, params, spread, source, episodes, walks, seed)
+    batch = stack(scenarios)
+    t0 = time.perf_counter()
+    search = beam_search_batch.lower(batch, width=width).compile()
+    compile_s = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    plans, found = jax.block_until_ready(search(batch))
+    search_s = time.perf_counter() - t0
+    # a plan is deterministic: played once, scored with every episode's walks (evaluate.counts)
+    ev = score_plans(scenarios, plans, jax.random.PRNGKey(seed), counts(len(scenarios), episodes, walks, True)[1])
+    title = f"beam search, width {width}"
+    write_evaluation(out, ev, title)
+    summary = public(ev.figures())
+    summary.update(beam_p_mean=float(jnp.mean(found)), search_s=search_s, compile_s=compile_s,
+                   search_s_per_scenario=search_s / len(scenarios))
+    steps = len(scenarios) * params.max_steps * width * 3 ** params.num_uavs  # children scored
+    return out, summary, what, steps, title
 
 
 def _write_config(args, what, params, spread, source, episodes, walks, seed):

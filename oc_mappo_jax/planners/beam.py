@@ -146,3 +146,12 @@ def beam_search(params: EnvParams, width: int = 64, merge: bool = True, pull: fl
     # the fewest unsafe steps first (0 wherever a safe plan was kept), then the least surviving mass
     best = jnp.argmin(jnp.where(beam["alive"], beam["surv"] + _UNSAFE * beam["unsafe"], jnp.inf))
     return beam["plan"][best], 1.0 - beam["surv"][best]
+
+
+@functools.partial(jax.jit, static_argnames=("width", "merge", "pull", "batch_size"))
+def beam_search_batch(params: EnvParams, width: int = 64, merge: bool = True, pull: float | None = None,
+                      batch_size: int = 8):
+    """`beam_search` of every scenario of params [S] (scenario leaves with a leading axis) -> plans
+    [S, T, U], P [S]: vmapped `batch_size` scenarios at a time (lax.map), since one search's
+    per-step children already fill the cores and a vmap of all S would hold S times their maps."""
+    return jax.lax.map(lambda p: beam_search(p, width, merge, pull), params, batch_size=batch_size)
