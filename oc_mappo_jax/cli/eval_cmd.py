@@ -41,7 +41,11 @@ def register(sub) -> None:
                         "(default: the run's eval_envs, or 64)")
     p.add_argument("--num-walks", type=int, default=None,
                    help="Monte Carlo target walks per episode (default: the run's eval_walks, or 1000)")
-    p.add_argument("--lookahead", type=int, default=None, help="greedy planner: steps looked ahead (default: 3)")
+    p.add_argument("--lookahead", type=int, default=None,
+                   help="greedy planner: steps looked ahead (default: 3); --run: fly the member's last policy with "
+                        "a lookahead of K steps over its critic at every decision (0 = its argmax)")
+    p.add_argument("--candidates", type=int, default=0,
+                   help="--run --lookahead: joint actions rolled per decision, the policy's likeliest (0 = all 3^U)")
     p.add_argument("--beam-width", type=int, default=64, help="beam planner: entries kept per step")
     p.add_argument("--member", type=int, default=0,
                    help="--run: the member (seed) whose plans are written and summarised at the top level; "
@@ -68,9 +72,9 @@ def _episode_steps(fig: dict, max_steps: int) -> int:
     return steps + (_episode_steps(fig["stochastic"], max_steps) if "stochastic" in fig else 0)
 
 
-def _eval_run(args):
+def _load_run(args):
     from ..evaluate import check_network_fields
-    from ..experiment import load_run, report
+    from ..experiment import load_run
 
     config, algo, (state, best), meta = load_run(args.run)
     params = dataclasses.replace(config.env, **env_overrides(args))
@@ -87,6 +91,16 @@ def _eval_run(args):
     seed = meta["seed"] + 2 if args.seed is None else args.seed  # train's report uses seed + 2
     what = {"run": str(args.run), "update": meta["update"], "algo": config.algo, "member": args.member,
             "checkpoint": args.checkpoint}
+    return config, algo, state, best, meta, params, spread, scenarios, source, episodes, walks, seed, what
+
+
+def _eval_run(args):
+    from ..experiment import report
+
+    if args.lookahead is not None:
+        return _eval_lookahead(args)
+    config, algo, state, best, meta, params, spread, scenarios, source, episodes, walks, seed, what = _load_run(args)
+    labels = meta["labels"]
     out = _write_config(args, what, params, spread, source, episodes, walks, seed)
     summary = report(config, algo, state, best, out, meta["seed"], labels, scenarios=scenarios,
                      num_episodes=episodes, num_walks=walks, key=jax.random.PRNGKey(seed),
@@ -95,6 +109,31 @@ def _eval_run(args):
                 for r in summary["per_seed"])
     title = f"{config.algo.upper()} from {args.run} (member {args.member}, {args.checkpoint}, argmax)"
     return out, summary, what, steps, title
+
+
+def _eval_lookahead(args):
+    from ..agents.mappo import make_policy_fns
+    from ..evaluate import evaluate_to_dir, public
+    from ..planners.lookahead import check_lookahead, lookahead_policy
+
+    config, algo, state, _, _, params, spread, scenarios, source, episodes, walks, seed, what = _load_run(args)
+    if config.algo != "mappo":
+        raise ValueError(f"--lookahead: needs a MAPPO run (the lookahead reads its critic); {args.run} is {config.algo}")
+    if args.checkpoint != "last":
+        raise ValueError("--lookahead --checkpoint best: a run keeps no critic of its best policy; the lookahead "
+                         "flies the last checkpoint's actor with its critic")
+    k, m = check_lookahead(args.lookahead, args.candidates, params.num_uavs)
+    _, _, logits_fn, value_fn = make_policy_fns(config)
+    i = args.member
+    policy_args = (jax.tree.map(lambda x: x[i], state.actor_params), jax.tree.map(lambda x: x[i], state.critic_params),
+                   state.hparams.gamma[i])
+    what.update(lookahead=k, candidates=m)
+    out = _write_config(args, what, params, spread, source, episodes, walks, seed)
+    title = f"MAPPO from {args.run} (member {i}, last) + lookahead {k}, {m} candidates"
+    summary = evaluate_to_dir(out, scenarios, lambda a, det: lookahead_policy(logits_fn, value_fn, a, k=k, candidates=m),
+                              policy_args, deterministic=True, num_episodes=episodes, num_walks=walks,
+                              key=jax.random.PRNGKey(seed), title=title)
+    return out, public(summary), what, _episode_steps(summary, params.max_steps), title
 
 
 def _eval_policy(args):
