@@ -35,6 +35,14 @@ def searched():
     return batch, beam_search_batch(batch, width=FULL, merge=False)
 
 
+@jax.jit
+def _rescore(params: EnvParams, plan):
+    """-> (P, separation violations) of a plan, by rollout."""
+    traj = rollout(params, plan)
+    return detection_probability(traj), jnp.sum(traj.violations)
+
+
+@jax.jit
 def _exhaustive(params: EnvParams):
     """Every plan's (unsafe steps, P) by rollout: a step is unsafe if a UAV's action was unavailable
     or the pair came closer than min_separation."""
@@ -44,21 +52,21 @@ def _exhaustive(params: EnvParams):
     avail = jax.vmap(jax.vmap(lambda p, h: dyn.available_actions(p, h, params)))(traj.pos[:, :-1], traj.heading[:, :-1])
     ok = jnp.all(jnp.take_along_axis(avail, plans[..., None], -1)[..., 0], -1)  # [N, T]
     unsafe = jnp.sum(~ok | (traj.violations > 0), -1)
-    return plans, np.asarray(unsafe), np.asarray(detection_probability(traj))
+    return plans, unsafe, detection_probability(traj)
 
 
 def test_unmerged_full_width_equals_exhaustive_and_rescores(searched):
     batch, (plans, found) = searched
     for s, params in enumerate(SCENARIOS):
-        all_plans, unsafe, p = _exhaustive(params)
+        all_plans, unsafe, p = (np.asarray(x) for x in _exhaustive(params))
         assert unsafe.min() == 0  # a safe plan exists, and the tie-break below is then moot
         best = p[unsafe == 0].max()
         assert float(found[s]) == pytest.approx(best, abs=1e-6)
         # the reported P is the plan's P re-scored by rollout, and the plan is safe
-        traj = rollout(params, plans[s])
-        assert float(detection_probability(traj)) == pytest.approx(float(found[s]), abs=1e-6)
-        i = int(np.flatnonzero((all_plans == plans[s]).all((1, 2)))[0])
-        assert unsafe[i] == 0 and int(traj.violations.sum()) == 0
+        p_plan, violations = _rescore(params, plans[s])
+        assert float(p_plan) == pytest.approx(float(found[s]), abs=1e-6)
+        i = int(np.flatnonzero((all_plans == np.asarray(plans[s])).all((1, 2)))[0])
+        assert unsafe[i] == 0 and int(violations) == 0
     assert not np.array_equal(np.asarray(plans[0]), np.asarray(plans[1]))  # each scenario its own search
 
 
@@ -73,9 +81,9 @@ def test_eval_cli_plans_rescore_keep_separation_and_stay_below_the_optimum(searc
     lines = runs.read_plans(out / "plans.jsonl")
     assert [EnvParams.from_dict(line["scenario"]) for line in lines] == SCENARIOS
     for s, line in enumerate(lines):
-        traj = rollout(SCENARIOS[s], jnp.asarray(line["actions"], jnp.int32))
-        assert int(traj.violations.sum()) == 0
-        assert float(detection_probability(traj)) == pytest.approx(line["detection_prob_predicted"], abs=1e-6)
+        p_plan, violations = _rescore(SCENARIOS[s], jnp.asarray(line["actions"], jnp.int32))
+        assert int(violations) == 0
+        assert float(p_plan) == pytest.approx(line["detection_prob_predicted"], abs=1e-6)
         assert line["detection_prob_predicted"] <= float(full[s]) + 1e-6
     assert runs.read_json(out / "summary.json")["beam_width"] == 4
 
