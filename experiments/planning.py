@@ -1,0 +1,124 @@
+"""Planning at the limit: the beam search's P against its width, and a trained policy's P with a
+lookahead over its critic against the lookahead's depth K and candidates M.
+
+    python experiments/planning.py --run /tmp/paper_run           # a trained paper run; ~15 min on 2 loaded cores
+    python experiments/planning.py --quick                         # a smoke run (small widths, no run)
+
+- Beam (planners/beam.py) on the paper and quick presets at widths 8 ... 512: P (re-scored by
+  rollout), compile seconds, and the search's wall seconds per scenario once compiled (one
+  scenario per call, the best of 2 timed calls). At width 64 also the weighted rankings
+  (surviving mass + pull * distance) the lexicographic one replaced, and greedy's P.
+- Lookahead (planners/lookahead.py) over the paper run's member 0, last checkpoint: P of the
+  paper scenario for each (K, M), and ms per decision step for a batch of 256 copies of it (one
+  vmapped episode each, 60 steps, so the batch is 256 independent searches; the best of 2 timed
+  calls / 60).
+
+Every entry records the load average when it was measured (others share the cores). Writes
+results/planning.json.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+from pathlib import Path
+
+import jax
+
+from oc_mappo_jax import runs
+from oc_mappo_jax.bench.common import best_time, machine
+from oc_mappo_jax.env import detection_probability, get_preset, rollout
+from oc_mappo_jax.evaluate import stack
+from oc_mappo_jax.planners import get_policy, run_policy
+from oc_mappo_jax.planners.beam import beam_search
+
+HERE = Path(__file__).resolve().parent
+WIDTHS = (8, 16, 32, 64, 128, 256, 512)
+LOOKAHEADS = ((0, 0), (1, 3), (2, 3), (3, 3), (5, 3), (8, 3), (3, 9), (1, 27))
+_rescore = jax.jit(lambda p, a: detection_probability(rollout(p, a)))
+
+
+def load() -> float:
+    return round(os.getloadavg()[0], 2)
+
+
+def beam_entry(params, width: int, pull=None) -> dict:
+    fn = jax.jit(lambda p: beam_search(p, width, True, pull))
+    t0 = time.perf_counter()
+    compiled = fn.lower(params).compile()
+    compile_s = time.perf_counter() - t0
+    wall, (plan, p) = best_time(compiled, params, repeats=2)
+    return {"width": width, "pull": pull, "p": float(p), "p_rescored": float(_rescore(params, plan)),
+            "compile_s": compile_s, "s_per_scenario": wall, "load_average": load()}
+
+
+def lookahead_entries(run_dir: str, specs, batch: int) -> dict:
+    from oc_mappo_jax.agents.mappo import make_policy_fns
+    from oc_mappo_jax.experiment import load_run
+    from oc_mappo_jax.planners.lookahead import lookahead_policy
+
+    config, _, (state, _), meta = load_run(run_dir)
+    _, _, logits_fn, value_fn = make_policy_fns(config)
+    first = lambda x: x[0]  # noqa: E731
+    args = (jax.tree.map(first, state.actor_params), jax.tree.map(first, state.critic_params), state.hparams.gamma[0])
+    params = config.env
+    scen = stack([params] * batch)
+    keys = jax.random.split(jax.random.PRNGKey(0), batch)
+    rows = []
+    for k, m in specs:
+        def play(a, sc, ks, k=k, m=m):
+            pol = lookahead_policy(logits_fn, value_fn, a, k=k, candidates=m)
+            return jax.vmap(lambda p, key: detection_probability(run_policy(pol, p, key)[1]))(sc, ks)
+
+        fn = jax.jit(play)
+        t0 = time.perf_counter()
+        compiled = fn.lower(args, scen, keys).compile()
+        compile_s = time.perf_counter() - t0
+        wall, p = best_time(compiled, args, scen, keys, repeats=2)
+        rows.append({"k": k, "candidates": m or 3**params.num_uavs, "p": float(p[0]), "p_spread": float(p.max() - p.min()),
+                     "compile_s": compile_s, "ms_per_step": 1000 * wall / params.max_steps, "batch": batch,
+                     "load_average": load()})
+        print(f"  lookahead K={k} M={rows[-1]['candidates']}: P {rows[-1]['p']:.4f}, "
+              f"{rows[-1]['ms_per_step']:.1f} ms/step for {batch} (load {rows[-1]['load_average']})", flush=True)
+    return {"run": str(run_dir), "preset": config.preset, "update": int(meta["update"][0]), "member": 0,
+            "checkpoint": "last", "gamma": float(args[2]), "entries": rows}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--run", default=None, help="a trained paper-preset MAPPO run directory (omit: no lookahead)")
+    ap.add_argument("--quick", action="store_true", help="smoke run: widths 8 and 16 on quick only")
+    ap.add_argument("--batch", type=int, default=256, help="scenarios per lookahead timing batch")
+    ap.add_argument("--out", default=str(HERE / "results" / "planning.json"))
+    args = ap.parse_args(argv)
+    t_start = time.perf_counter()
+    presets = ("quick",) if args.quick else ("paper", "quick")
+    widths = (8, 16) if args.quick else WIDTHS
+    res = {"command": "python experiments/planning.py " + " ".join(argv if argv is not None else sys.argv[1:]),
+           "machine": machine(), "beam": {}, "greedy": {}, "pull_at_64": {}}
+    for name in presets:
+        params = get_preset(name).env
+        greedy = get_policy("greedy", params)
+        res["greedy"][name] = float(detection_probability(run_policy(greedy, params, jax.random.PRNGKey(0))[1]))
+        res["beam"][name] = []
+        for w in widths:
+            res["beam"][name].append(beam_entry(params, w))
+            e = res["beam"][name][-1]
+            print(f"{name} beam W={w}: P {e['p']:.4f} (greedy {res['greedy'][name]:.4f}), {e['s_per_scenario']:.3f} s "
+                  f"per scenario, compile {e['compile_s']:.0f} s (load {e['load_average']})", flush=True)
+        if not args.quick:
+            res["pull_at_64"][name] = [beam_entry(params, 64, pull) for pull in (1e-4, 1e-3, 1e-2)]
+            print(f"{name} W=64 weighted pulls: " + ", ".join(f"{e['pull']:g} -> {e['p']:.4f}"
+                                                             for e in res["pull_at_64"][name]), flush=True)
+    if args.run:
+        res["lookahead"] = lookahead_entries(args.run, LOOKAHEADS, args.batch)
+    res["wall_s"] = time.perf_counter() - t_start
+    res["machine"]["load_average_end"] = list(os.getloadavg())
+    runs.write_results(args.out, res)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
