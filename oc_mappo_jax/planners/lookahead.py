@@ -29,7 +29,7 @@ from ..env import NUM_ACTIONS, step_state
 from ..env import dynamics as dyn
 from .beam import joint_actions
 
-_SAFE_FIRST = 1e6  # added to a safe candidate's order key: above any log-probability gap
+_UNSAFE = 1e6  # taken off an unsafe candidate's score: more than any return
 
 
 def check_lookahead(k, candidates, num_uavs: int) -> tuple[int, int]:
@@ -64,8 +64,7 @@ def lookahead_policy(logits_fn, value_fn, args, *, k: int, candidates: int = 0):
         pos, _ = jax.vmap(lambda a: dyn.move(state.pos, state.heading, a, params))(joint)
         safe = jnp.all(avail[uix, joint], -1)
         safe = safe & jax.vmap(lambda p: dyn.separation_violations(p, params.min_separation) == 0)(pos)
-        order = jnp.where(jnp.isfinite(jl), jl, -1e5) + _SAFE_FIRST * safe
-        _, idx = jax.lax.top_k(order, m)  # the likeliest first (top_k keeps the lower index on ties)
+        idx = jnp.lexsort((-jl, ~safe))[:m]  # safe first, then the likeliest (stable: ties keep index order)
         cand = joint[idx]
 
         def score(first):
@@ -80,7 +79,7 @@ def lookahead_policy(logits_fn, value_fn, args, *, k: int, candidates: int = 0):
                                                  jnp.arange(k))
             return total + jnp.where(live, gamma**k * value_fn(critic_params, s_k), 0.0)
 
-        value = jax.vmap(score)(cand) + jnp.where(safe[idx], 0.0, -_SAFE_FIRST)
+        value = jax.vmap(score)(cand) + jnp.where(safe[idx], 0.0, -_UNSAFE)
         return cand[jnp.argmax(value)]
 
     return policy
