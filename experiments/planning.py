@@ -10,8 +10,8 @@ lookahead over its critic against the lookahead's depth K and candidates M.
   (surviving mass + pull * distance) the lexicographic one replaced, and greedy's P.
 - Lookahead (planners/lookahead.py) over the paper run's member 0, last checkpoint: P of the
   paper scenario for each (K, M), and ms per decision step for a batch of 256 copies of it (one
-  vmapped episode each, 60 steps, so the batch is 256 independent searches; the best of 2 timed
-  calls / 60).
+  vmapped episode each, 60 steps, so the batch is 256 independent searches; one timed call after
+  a warm-up, / 60).
 
 Every entry records the load average when it was measured (others share the cores). Writes
 results/planning.json.
@@ -26,6 +26,7 @@ import time
 from pathlib import Path
 
 import jax
+import numpy as np
 
 from oc_mappo_jax import runs
 from oc_mappo_jax.bench.common import best_time, machine
@@ -76,13 +77,13 @@ def lookahead_entries(run_dir: str, specs, batch: int) -> dict:
         t0 = time.perf_counter()
         compiled = fn.lower(args, scen, keys).compile()
         compile_s = time.perf_counter() - t0
-        wall, p = best_time(compiled, args, scen, keys, repeats=2)
+        wall, p = best_time(compiled, args, scen, keys, repeats=1)
         rows.append({"k": k, "candidates": m or 3**params.num_uavs, "p": float(p[0]), "p_spread": float(p.max() - p.min()),
                      "compile_s": compile_s, "ms_per_step": 1000 * wall / params.max_steps, "batch": batch,
                      "load_average": load()})
         print(f"  lookahead K={k} M={rows[-1]['candidates']}: P {rows[-1]['p']:.4f}, "
               f"{rows[-1]['ms_per_step']:.1f} ms/step for {batch} (load {rows[-1]['load_average']})", flush=True)
-    return {"run": str(run_dir), "preset": config.preset, "update": int(meta["update"][0]), "member": 0,
+    return {"run": str(run_dir), "preset": config.preset, "update": int(np.max(meta["update"])), "member": 0,
             "checkpoint": "last", "gamma": float(args[2]), "entries": rows}
 
 
