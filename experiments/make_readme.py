@@ -36,8 +36,9 @@ FIGURES = {
                          "none of these choices."),
 }
 OTHERS = {
-    "baselines_table.py": "every baseline (random, lawnmower, greedy, GA, OC-MAPPO, sparse MAPPO, D3QN) on one "
-                          "preset through the same evaluation, as one table.",
+    "baselines_table.py": "every baseline (random, lawnmower, greedy, the beam search, GA, OC-MAPPO, sparse MAPPO, "
+                          "D3QN) on one preset through the same evaluation, as one table with each method's "
+                          "distance to the beam's best-known plan.",
     "bench_gpu.sh": "the bench suite at accelerator sizes on one NVIDIA GPU (prepared, not run yet: no GPU at hand; "
                     "docs/performance.md).",
     "learning_curves.py": "learning curves of the default trainer against `--paper-settings`, greedy as the "
