@@ -80,13 +80,14 @@ def _expand(tpm, off, pos, heading, params: EnvParams, joint):
     safe = jnp.all(avail[uix, joint], axis=-1)
     safe = safe & jax.vmap(lambda p: dyn.separation_violations(p, params.min_separation) == 0)(cpos)
     up = jax.vmap(lambda p: dyn.diffuse_and_scan(tpm, off, p, params)[2])(cpos)  # [J, U]
-    # nearest-UAV distance: the 3U one-UAV distance fields once, then per child a min of U of them
+    # nearest-UAV distance: the 3U one-UAV distance fields, their mins by broadcasting over the
+    # product of the UAVs' actions (joint_actions' order, UAV 0 the slowest), one mat-vec with the map
     diffused, _ = dyn.diffuse(tpm, params.boundary)
     fields = _cheb_to_cells(new_pos, params.height, params.width)  # [U, 3, H, W]
-    nearest = fields[0][joint[:, 0]]
+    nearest = fields[0]
     for u in range(1, u_n):
-        nearest = jnp.minimum(nearest, fields[u][joint[:, u]])
-    dist = jnp.sum(nearest * diffused, axis=(-2, -1)) / jnp.maximum(jnp.sum(diffused), 1e-30)
+        nearest = jnp.minimum(nearest[:, None], fields[u][None]).reshape((-1,) + fields.shape[2:])
+    dist = nearest.reshape(nearest.shape[0], -1) @ diffused.reshape(-1) / jnp.maximum(jnp.sum(diffused), 1e-30)
     return up, cpos, chead, safe, dist
 
 
