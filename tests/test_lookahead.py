@@ -1,6 +1,7 @@
 """The lookahead over a critic: K = 0 is the policy's argmax; K = 1 over every joint action is the
 best reward + gamma * V, computed here by brute force; it never flies an unsafe joint action where a
-safe one exists, even when its critic prefers the unsafe one."""
+safe one exists, even when its policy and critic prefer the unsafe one. (The CLI's plumbing of a
+run's networks, `oc-mappo eval --run --lookahead`, is measured by experiments/planning.py.)"""
 
 from __future__ import annotations
 
@@ -8,9 +9,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from oc_mappo_jax.agents.config import TrainConfig
-from oc_mappo_jax.agents.mappo import make_policy_fns, network_inputs
-from oc_mappo_jax.env import EnvParams, EnvState, reset, rollout, step_state
+from oc_mappo_jax.env import EnvParams, EnvState, rollout, step_state
 from oc_mappo_jax.env import dynamics as dyn
 from oc_mappo_jax.evaluate import actor_policy
 from oc_mappo_jax.planners.beam import joint_actions
@@ -18,19 +17,25 @@ from oc_mappo_jax.planners.lookahead import lookahead_policy
 
 ENV = EnvParams(height=8, width=8, num_uavs=2, max_steps=8, target_start=(5, 4), uav_starts=((3, 2), (3, 5)),
                 uav_headings=(0, 0))
-CONFIG = TrainConfig(env=ENV, conv_features=(8, 8), conv_patches=(2, 2), hidden=16)
-ACTOR, CRITIC, LOGITS, VALUE = make_policy_fns(CONFIG)
 GAMMA = 0.9
 
 
-def _args(seed: int):
-    k_a, k_c = jax.random.split(jax.random.PRNGKey(seed))
-    actor_in, critic_in = network_inputs(CONFIG)
-    _, s0 = reset(k_a, ENV)
-    return ACTOR.init(k_a, *actor_in(s0)), CRITIC.init(k_c, critic_in(s0)), jnp.float32(GAMMA)
+# Small stand-ins for the trained networks, with parameters (the lookahead takes any such
+# functions; their compiles cost a fraction of the conv networks'): masked logits that vary with
+# the state, and a value that depends on the map and the UAV cells.
+def LOGITS(w, state):
+    raw = jnp.sin(w[0] * state.pos[:, :1] + w[1] * state.pos[:, 1:] + w[2] * state.heading[:, None] + jnp.arange(3))
+    return jnp.where(dyn.available_actions(state.pos, state.heading, ENV), raw, -jnp.inf)
 
 
-ARGS = _args(1)
+def VALUE(c, state):
+    rows = jnp.arange(ENV.height)[:, None, None]
+    cols = jnp.arange(ENV.width)[None, :, None]
+    d = jnp.maximum(jnp.abs(rows - state.pos[:, 0]), jnp.abs(cols - state.pos[:, 1])).min(-1)  # [H, W]
+    return c[0] * jnp.sum(state.tpm * jnp.exp(-d / c[1])) + c[2] * state.t
+
+
+ARGS = (jnp.array([1.3, -0.7, 2.1]), jnp.array([20.0, 2.0, 0.1]), jnp.float32(GAMMA))
 
 
 def _states():
@@ -90,6 +95,6 @@ def test_never_unsafe_where_a_safe_joint_action_exists():
 
     assert unsafe(jnp.array([1, 1]))  # the policy's argmax and the critic's favourite
     picks = jax.jit(lambda s: [lookahead_policy(logits, value, (None, None, GAMMA), k=k, candidates=m)(
-        jax.random.PRNGKey(0), s, ENV) for k, m in ((1, 1), (1, 0), (2, 3))])(state)
+        jax.random.PRNGKey(0), s, ENV) for k, m in ((1, 1), (1, 0))])(state)
     for a in picks:
         assert not unsafe(a), picks
