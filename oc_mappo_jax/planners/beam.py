@@ -153,6 +153,6 @@ def beam_search(params: EnvParams, width: int = 64, merge: bool = True, pull: fl
 def beam_search_batch(params: EnvParams, width: int = 64, merge: bool = True, pull: float | None = None,
                       batch_size: int = 8):
     """`beam_search` of every scenario of params [S] (scenario leaves with a leading axis) -> plans
-    [S, T, U], P [S]: vmapped `batch_size` scenarios at a time (lax.map), since one search's
-    per-step children already fill the cores and a vmap of all S would hold S times their maps."""
+    [S, T, U], P [S]: vmapped `batch_size` scenarios at a time (lax.map), since a vmap of all S
+    would hold S times every step's children at once."""
     return jax.lax.map(lambda p: beam_search(p, width, merge, pull), params, batch_size=batch_size)
