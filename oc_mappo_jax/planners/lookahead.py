@@ -45,6 +45,7 @@ def check_lookahead(k, candidates, num_uavs: int) -> tuple[int, int]:
 def lookahead_policy(logits_fn, value_fn, args, *, k: int, candidates: int = 0):
     """The policy of the module docstring; args = (actor_params, critic_params, gamma)."""
     actor_params, critic_params, gamma = args
+    check_lookahead(k, 0, 1)
 
     def argmax(state):
         return jnp.argmax(logits_fn(actor_params, state), -1).astype(jnp.int32)
@@ -68,15 +69,15 @@ def lookahead_policy(logits_fn, value_fn, args, *, k: int, candidates: int = 0):
         cand = joint[idx]
 
         def score(first):
+            s1, r1, _, _, _ = step_state(key, state, first, oc)  # the policy is asked only while t < T
+
             def body(carry, i):
                 s, total, live = carry
-                a = jnp.where(i == 0, first, argmax(s))
-                s2, r, _, _, _ = step_state(key, s, a, oc)
+                s2, r, _, _, _ = step_state(key, s, argmax(s), oc)
                 total = total + jnp.where(live, gamma**i * r, 0.0)
                 return (s2, total, live & (s2.t < params.max_steps)), None
 
-            (s_k, total, live), _ = jax.lax.scan(body, (state, jnp.zeros(()), state.t < params.max_steps),
-                                                 jnp.arange(k))
+            (s_k, total, live), _ = jax.lax.scan(body, (s1, r1, s1.t < params.max_steps), jnp.arange(1, k))
             return total + jnp.where(live, gamma**k * value_fn(critic_params, s_k), 0.0)
 
         value = jax.vmap(score)(cand) + jnp.where(safe[idx], 0.0, -_UNSAFE)
