@@ -62,7 +62,7 @@ def lookahead_entries(run_dir: str, specs, batch: int) -> dict:
 
     config, _, (state, _), meta = load_run(run_dir)
     _, _, logits_fn, value_fn = make_policy_fns(config)
-    first = lambda x: x[0]  # noqa: E731
+    first = lambda x: x[0]
     args = (jax.tree.map(first, state.actor_params), jax.tree.map(first, state.critic_params), state.hparams.gamma[0])
     params = config.env
     scen = stack([params] * batch)
@@ -71,7 +71,7 @@ def lookahead_entries(run_dir: str, specs, batch: int) -> dict:
     for k, m in specs:
         def play(a, sc, ks, k=k, m=m):
             pol = lookahead_policy(logits_fn, value_fn, a, k=k, candidates=m)
-            return jax.vmap(lambda p, key: detection_probability(run_policy(pol, p, key)[1]))(sc, ks)
+            return jax.vmap(lambda one, key: detection_probability(run_policy(pol, one, key)[1]))(sc, ks)
 
         fn = jax.jit(play)
         t0 = time.perf_counter()

@@ -56,7 +56,7 @@ def _exhaustive(params: EnvParams):
 
 
 def test_unmerged_full_width_equals_exhaustive_and_rescores(searched):
-    batch, (plans, found) = searched
+    _, (plans, found) = searched
     for s, params in enumerate(SCENARIOS):
         all_plans, unsafe, p = (np.asarray(x) for x in _exhaustive(params))
         assert unsafe.min() == 0  # a safe plan exists, and the tie-break below is then moot

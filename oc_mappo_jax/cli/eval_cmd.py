@@ -116,7 +116,7 @@ def _eval_lookahead(args):
     from ..evaluate import evaluate_to_dir, public
     from ..planners.lookahead import check_lookahead, lookahead_policy
 
-    config, algo, state, _, _, params, spread, scenarios, source, episodes, walks, seed, what = _load_run(args)
+    config, _, state, _, _, params, spread, scenarios, source, episodes, walks, seed, what = _load_run(args)
     if config.algo != "mappo":
         raise ValueError(f"--lookahead: needs a MAPPO run (the lookahead reads its critic); {args.run} is {config.algo}")
     if args.checkpoint != "last":

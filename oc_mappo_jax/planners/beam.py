@@ -113,10 +113,10 @@ def beam_search(params: EnvParams, width: int = 64, merge: bool = True, pull: fl
     tpm0, off0 = initial_tpm(params)
     pos0 = jnp.asarray(params.uav_starts, jnp.int32).reshape(u_n, 2)
     head0 = jnp.asarray(params.uav_headings, jnp.int32).reshape(u_n)
-    rep = lambda x: jnp.broadcast_to(x, (width,) + x.shape)  # noqa: E731
-    beam = dict(tpm=rep(tpm0), off=rep(off0), pos=rep(pos0), heading=rep(head0),
-                surv=jnp.ones(width, jnp.float32), alive=jnp.arange(width) == 0, unsafe=jnp.zeros(width, jnp.int32),
-                plan=jnp.zeros((width, t_n, u_n), jnp.int32))
+    rep = lambda x: jnp.broadcast_to(x, (width,) + x.shape)
+    beam = {"tpm": rep(tpm0), "off": rep(off0), "pos": rep(pos0), "heading": rep(head0),
+            "surv": jnp.ones(width, jnp.float32), "alive": jnp.arange(width) == 0,
+            "unsafe": jnp.zeros(width, jnp.int32), "plan": jnp.zeros((width, t_n, u_n), jnp.int32)}
 
     def step(beam, t):
         up, cpos, chead, safe, dist = jax.vmap(lambda a, b, c, d: _expand(a, b, c, d, params, joint))(
@@ -138,9 +138,10 @@ def beam_search(params: EnvParams, width: int = 64, merge: bool = True, pull: fl
         pos, heading = cpos.reshape(-1, u_n, 2)[idx], chead.reshape(-1, u_n)[idx]
         tpm, off, up_kept = jax.vmap(lambda m, o, p: dyn.diffuse_and_scan(m, o, p, params))(
             beam["tpm"][parent], beam["off"][parent], pos)
-        new = dict(tpm=tpm, off=off, pos=pos, heading=heading,
-                   surv=beam["surv"][parent] * jnp.prod(1.0 - jnp.clip(up_kept, 0.0, 1.0), axis=-1),
-                   alive=jnp.isfinite(neg), unsafe=bad.reshape(-1)[idx], plan=beam["plan"][parent].at[:, t].set(a))
+        new = {"tpm": tpm, "off": off, "pos": pos, "heading": heading,
+               "surv": beam["surv"][parent] * jnp.prod(1.0 - jnp.clip(up_kept, 0.0, 1.0), axis=-1),
+               "alive": jnp.isfinite(neg), "unsafe": bad.reshape(-1)[idx],
+               "plan": beam["plan"][parent].at[:, t].set(a)}
         return new, None
 
     beam, _ = jax.lax.scan(step, beam, jnp.arange(t_n))
