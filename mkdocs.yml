@@ -17,6 +17,7 @@ nav:
   - Design choices beyond the paper: design-choices.md
   - How a policy is scored: evaluation.md
   - Learning: learning.md
+  - Planners at the limit: planners.md
   - API: api.md
   - API reference: reference.md
   - Adapters: adapters.md

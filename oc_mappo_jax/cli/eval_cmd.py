@@ -1,5 +1,6 @@
 """`oc-mappo eval`: evaluate a training run (--run DIR: every member's last and best checkpoint) or a
-classic planner (--policy random|lawnmower|greedy) on a list of scenarios.
+planner (--policy random|lawnmower|greedy, or beam: a beam search of --beam-width entries over joint
+actions, one offline plan per scenario) on a list of scenarios.
 
 The list: `--scenarios FILE` (a JSON list of EnvParams overrides, e.g.
 [{"target_start": [14, 25]}, {"target_start": [20, 20], "time_since_lost": 3}]), else every target
@@ -28,7 +29,8 @@ def register(sub) -> None:
     src = p.add_mutually_exclusive_group(required=True)
     src.add_argument("--run", metavar="TRAIN_DIR",
                      help="training run directory (every member's last and best checkpoint)")
-    src.add_argument("--policy", choices=("random", "lawnmower", "greedy"), help="classic planner")
+    src.add_argument("--policy", choices=("random", "lawnmower", "greedy", "beam"),
+                     help="planner: a classic closed-loop policy, or beam (the beam search's plan per scenario)")
     add_common_args(p)
     p.set_defaults(seed=None)  # --run: the run's own seed, so the training summary's figures come back
     p.add_argument("--scenarios", metavar="FILE", default=None,
@@ -40,7 +42,12 @@ def register(sub) -> None:
                         "(default: the run's eval_envs, or 64)")
     p.add_argument("--num-walks", type=int, default=None,
                    help="Monte Carlo target walks per episode (default: the run's eval_walks, or 1000)")
-    p.add_argument("--lookahead", type=int, default=3, help="greedy planner: steps looked ahead")
+    p.add_argument("--lookahead", type=int, default=None,
+                   help="greedy planner: steps looked ahead (default: 3); --run: fly the member's last policy with "
+                        "a lookahead of K steps over its critic at every decision (0 = its argmax)")
+    p.add_argument("--candidates", type=int, default=0,
+                   help="--run --lookahead: joint actions rolled per decision, the policy's likeliest (0 = all 3^U)")
+    p.add_argument("--beam-width", type=int, default=64, help="beam planner: entries kept per step")
     p.add_argument("--member", type=int, default=0,
                    help="--run: the member (seed) whose plans are written and summarised at the top level; "
                         "every member is evaluated")
@@ -66,9 +73,9 @@ def _episode_steps(fig: dict, max_steps: int) -> int:
     return steps + (_episode_steps(fig["stochastic"], max_steps) if "stochastic" in fig else 0)
 
 
-def _eval_run(args):
+def _load_run(args):
     from ..evaluate import check_network_fields
-    from ..training.loop import load_run, report
+    from ..training.loop import load_run
 
     config, algo, (state, best), meta = load_run(args.run)
     params = dataclasses.replace(config.env, **env_overrides(args))
@@ -85,6 +92,16 @@ def _eval_run(args):
     seed = meta["seed"] + 2 if args.seed is None else args.seed  # train's report uses seed + 2
     what = {"run": str(args.run), "update": meta["update"], "algo": config.algo, "member": args.member,
             "checkpoint": args.checkpoint}
+    return config, algo, state, best, meta, params, spread, scenarios, source, episodes, walks, seed, what
+
+
+def _eval_run(args):
+    from ..training.report import report
+
+    if args.lookahead is not None:
+        return _eval_lookahead(args)
+    config, algo, state, best, meta, params, spread, scenarios, source, episodes, walks, seed, what = _load_run(args)
+    labels = meta["labels"]
     out = _write_config(args, what, params, spread, source, episodes, walks, seed)
     summary = report(config, algo, state, best, out, meta["seed"], labels, scenarios=scenarios,
                      num_episodes=episodes, num_walks=walks, key=jax.random.PRNGKey(seed),
@@ -95,13 +112,45 @@ def _eval_run(args):
     return out, summary, what, steps, title
 
 
+def _eval_lookahead(args):
+    from ..agents.mappo import make_policy_fns
+    from ..evaluate import evaluate_to_dir, public
+    from ..planners.lookahead import check_lookahead, lookahead_policy
+
+    config, _, state, _, _, params, spread, scenarios, source, episodes, walks, seed, what = _load_run(args)
+    if config.algo != "mappo":
+        raise ValueError(f"--lookahead: needs a MAPPO run (the lookahead reads its critic); "
+                         f"{args.run} is {config.algo}")
+    if args.checkpoint != "last":
+        raise ValueError("--lookahead --checkpoint best: a run keeps no critic of its best policy; the lookahead "
+                         "flies the last checkpoint's actor with its critic")
+    k, m = check_lookahead(args.lookahead, args.candidates, params.num_uavs)
+    _, _, logits_fn, value_fn = make_policy_fns(config)
+    i = args.member
+    policy_args = (jax.tree.map(lambda x: x[i], state.actor_params), jax.tree.map(lambda x: x[i], state.critic_params),
+                   state.hparams.gamma[i])
+    what.update(lookahead=k, candidates=m)
+    out = _write_config(args, what, params, spread, source, episodes, walks, seed)
+    title = f"MAPPO from {args.run} (member {i}, last) + lookahead {k}, {m} candidates"
+
+    def make(a, det):
+        return lookahead_policy(logits_fn, value_fn, a, k=k, candidates=m)
+
+    summary = evaluate_to_dir(out, scenarios, make,
+                              policy_args, deterministic=True, num_episodes=episodes, num_walks=walks,
+                              key=jax.random.PRNGKey(seed), title=title)
+    return out, public(summary), what, _episode_steps(summary, params.max_steps), title
+
+
 def _eval_policy(args):
     from ..evaluate import evaluate_to_dir, public
     from ..planners.classic import get_policy
 
     params, spread = env_from_args(args)
     scenarios, source = _scenarios(args, params, spread)
-    kw = {"k": args.lookahead} if args.policy == "greedy" else {}
+    if args.policy == "beam":
+        return _eval_beam(args, params, spread, scenarios, source)
+    kw = {"k": 3 if args.lookahead is None else args.lookahead} if args.policy == "greedy" else {}
     policy = get_policy(args.policy, params, **kw)
     episodes, walks = args.num_episodes or 64, args.num_walks or 1000
     seed = 0 if args.seed is None else args.seed
@@ -111,6 +160,35 @@ def _eval_policy(args):
     summary = evaluate_to_dir(out, scenarios, lambda a, det: policy, None, deterministic=args.policy != "random",
                               num_episodes=episodes, num_walks=walks, key=jax.random.PRNGKey(seed), title=title)
     return out, public(summary), what, _episode_steps(summary, params.max_steps), title
+
+
+def _eval_beam(args, params, spread, scenarios, source):
+    import jax.numpy as jnp
+
+    from ..evaluate import counts, public, score_plans, stack, write_evaluation
+    from ..planners.beam import beam_search_batch, check_width
+
+    width = check_width(args.beam_width)
+    episodes, walks = args.num_episodes or 64, args.num_walks or 1000
+    seed = 0 if args.seed is None else args.seed
+    what = {"policy": "beam", "beam_width": width}
+    out = _write_config(args, what, params, spread, source, episodes, walks, seed)
+    batch = stack(scenarios)
+    t0 = time.perf_counter()
+    search = beam_search_batch.lower(batch, width=width).compile()
+    compile_s = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    plans, found = jax.block_until_ready(search(batch))
+    search_s = time.perf_counter() - t0
+    # a plan is deterministic: played once, scored with every episode's walks (evaluate.counts)
+    ev = score_plans(scenarios, plans, jax.random.PRNGKey(seed), counts(len(scenarios), episodes, walks, True)[1])
+    title = f"beam search, width {width}"
+    write_evaluation(out, ev, title)
+    summary = public(ev.figures())
+    summary.update(beam_p_mean=float(jnp.mean(found)), search_s=search_s, compile_s=compile_s,
+                   search_s_per_scenario=search_s / len(scenarios))
+    steps = len(scenarios) * params.max_steps * width * 3 ** params.num_uavs  # children scored
+    return out, summary, what, steps, title
 
 
 def _write_config(args, what, params, spread, source, episodes, walks, seed):
