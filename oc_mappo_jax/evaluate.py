@@ -6,9 +6,11 @@ The scenario list
 Every method (trained runs, the classic planners, the GA) is judged on the same list:
 - `--scenarios FILE`: a JSON list of EnvParams overrides, each applied to the evaluation's base
   scenario (the preset or the run's env, with the command-line overrides);
-- otherwise `default_scenarios(base, target_spread)`: for a spread s > 0, every target start in the
-  +-s square around the base start (169 at +-6), clipped to the grid and deduplicated, the nominal
-  start first, then row-major; for s = 0, the base scenario alone.
+- otherwise `default_scenarios(base, target_spread, space)`: for a scenario space with a committed
+  evaluation set (`generalist`: oc_mappo_jax/data/generalist_eval.json, 256 scenarios drawn from
+  it), that set; else, for a spread s > 0, every target start in the +-s square around the base
+  start (169 at +-6), clipped to the grid and deduplicated, the nominal start first, then
+  row-major; for s = 0, the base scenario alone.
 Only pytree-leaf fields (env/params.py SCENARIO_FIELDS: target start, time since lost, UAV starts
 and headings, p_detect, penalties, ...) may differ between scenarios, since the batch is one
 program; the static fields (grid, UAVs, horizon, modes) are the evaluation's, set by flags.
@@ -48,7 +50,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .env import EnvParams, detect_walks, detection_probability, rollout
+from .env import EnvParams, detect_walks, detection_probability, get_space, rollout, sample_scenario
 from .env.dynamics import LOG_GUARD
 from .env.params import SCENARIO_FIELDS
 from .planners.classic import run_policy
@@ -102,11 +104,32 @@ def spread_starts(params: EnvParams, target_spread: int) -> list[tuple[int, int]
     return [(r0, c0)] + sorted(cells)
 
 
-def default_scenarios(params: EnvParams, target_spread: int) -> list[EnvParams]:
-    """The evaluation set when none is given: every start of the +-spread square, or the base alone."""
+def space_eval_file(space: str) -> Path | None:
+    """The committed evaluation set of a scenario space (package data), or None."""
+    name = get_space(space).eval_file
+    return None if name is None else Path(__file__).parent / "data" / name
+
+
+def default_scenarios(params: EnvParams, target_spread: int, space: str = "spread") -> list[EnvParams]:
+    """The evaluation set when none is given: the space's committed set, every start of the
+    +-spread square, or the base alone."""
+    path = space_eval_file(space)
+    if path is not None:
+        return load_scenarios(path, params)
     if target_spread <= 0:
         return [params]
     return [params.replace(target_start=rc) for rc in spread_starts(params, target_spread)]
+
+
+def draw_scenarios(base: EnvParams, space: str, num: int, seed: int) -> list[dict]:
+    """`num` scenarios drawn from `space` around `base` by the trainer's own sampler, as the
+    `--scenarios FILE` overrides of the fields a space draws (the committed sets are these)."""
+    keys = jax.random.split(jax.random.PRNGKey(seed), num)
+    drawn = jax.jit(jax.vmap(lambda k: sample_scenario(k, base, 0, space)))(keys)
+    fields = ("target_start", "time_since_lost", "uav_starts", "uav_headings")
+    cols = {f: np.asarray(jnp.broadcast_to(jnp.asarray(getattr(drawn, f)), (num, *np.shape(getattr(base, f)))))
+            for f in fields}
+    return [{f: cols[f][i].tolist() for f in fields} for i in range(num)]
 
 
 def _flag(field: str) -> str:
@@ -160,13 +183,17 @@ def check_network_fields(trained: EnvParams, params: EnvParams) -> None:
 
 
 def scenario_set(base: EnvParams, target_spread: int, scenarios_file=None,
-                 spread_given: bool = False) -> tuple[list[EnvParams], dict]:
+                 spread_given: bool = False, space: str = "spread") -> tuple[list[EnvParams], dict]:
     """-> (scenarios, a JSON description of where they came from)."""
     if scenarios_file is not None:
         if spread_given:
             raise ValueError("--scenarios / --target-spread: give one of them (the file is the whole list)")
         scen = load_scenarios(scenarios_file, base)
         return scen, {"source": f"--scenarios {scenarios_file}", "num_scenarios": len(scen)}
+    path = space_eval_file(space)
+    if path is not None and not spread_given:
+        scen = load_scenarios(path, base)
+        return scen, {"source": f"the {space!r} space's evaluation set ({path.name})", "num_scenarios": len(scen)}
     scen = default_scenarios(base, target_spread)
     src = (f"every target start within +-{target_spread} of {list(np.asarray(base.target_start).tolist())}"
            if target_spread > 0 else "the base scenario")
@@ -348,11 +375,11 @@ def make_quick_eval(make: ActorMaker, scenarios: list[EnvParams]):
     return jax.jit(jax.vmap(lambda ap, k: jnp.mean(_episodes(make(ap, True), scen, k, 1, 1, False)["p"])))
 
 
-def make_evaluator(params: EnvParams, num_episodes: int, num_walks: int, target_spread: int):
+def make_evaluator(params: EnvParams, num_episodes: int, num_walks: int, target_spread: int, space: str = "spread"):
     """-> evaluate(policy, key, with_mc=True) -> (figures, actions, trajectory, scenario) of the first
     episode, traceable (for use inside the caller's jit), over the default scenario set; every
     scenario is played ceil(num_episodes / S) times, as for a stochastic policy."""
-    scenarios = default_scenarios(params, target_spread)
+    scenarios = default_scenarios(params, target_spread, space)
     scen = stack(scenarios)
     episodes, walks = counts(len(scenarios), num_episodes, num_walks, False)
 

@@ -16,6 +16,7 @@ from flax import struct
 
 from ..config_io import check_fields
 from ..env import EnvParams, get_preset
+from ..env.presets import SPACES, check_space
 
 RATIOS = ("joint", "per_agent")
 ALGOS = ("mappo", "d3qn")
@@ -27,6 +28,7 @@ MEMBER_BATCHING = ("map", "vmap")
 class TrainConfig:
     env: EnvParams = dataclasses.field(default_factory=lambda: get_preset("quick").env)
     target_spread: int = 0  # training distribution of the target start (paper 5.3)
+    scenario_space: str = "spread"  # what each reset draws (env/presets.py SPACES); the preset's
     preset: str = "quick"  # the name the env came from (informational)
     algo: str = "mappo"
     # --- sampling: num_envs x rollout_steps env-steps per update (paper: 10 x 819 ~ 8192)
@@ -112,6 +114,12 @@ class TrainConfig:
                 bad(f, f"must be >= 0, got {getattr(self, f)!r}")
         if self.target_spread < 0:
             bad("target_spread", f"must be >= 0, got {self.target_spread}")
+        if self.scenario_space not in SPACES:
+            bad("scenario_space", f"unknown {self.scenario_space!r}; choose one of {sorted(SPACES)}")
+        try:
+            check_space(self.env, self.scenario_space, self.target_spread)
+        except ValueError as e:
+            raise ValueError(f"TrainConfig: {e}") from None
         if self.ratio not in RATIOS:
             bad("ratio", f"unknown {self.ratio!r}; choose one of {RATIOS}")
         if self.algo not in ALGOS:
@@ -200,13 +208,15 @@ TRAIN_DEFAULTS: dict[str, dict[str, Any]] = {
     "quick": dict(num_envs=64, rollout_steps=48, num_updates=60, log_every=10),
     "paper": dict(num_envs=128, rollout_steps=60, num_updates=70, num_minibatches=8, log_every=10),
     "various": dict(num_envs=128, rollout_steps=60, num_updates=90, num_minibatches=8, log_every=10),
+    # as various (not measured apart yet)
+    "generalist": dict(num_envs=128, rollout_steps=60, num_updates=90, num_minibatches=8, log_every=10),
 }
 
 
 def default_config(preset: str, **overrides) -> TrainConfig:
     """The TrainConfig for a named preset, with its training defaults, then `overrides`."""
     p = get_preset(preset)
-    kw: dict[str, Any] = dict(env=p.env, target_spread=p.target_spread, preset=preset)
+    kw: dict[str, Any] = dict(env=p.env, target_spread=p.target_spread, scenario_space=p.space, preset=preset)
     kw.update(TRAIN_DEFAULTS.get(preset, {}))
     kw.update(overrides)
     return TrainConfig(**kw)

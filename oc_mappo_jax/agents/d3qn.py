@@ -277,7 +277,7 @@ def make_d3qn(config: TrainConfig, d3qn_config: D3QNConfig | None = None) -> D3Q
         return masked_logits(q_fn(params, state), available_actions(state, env))
 
     def fresh_env(key):
-        return reset_env(key, env, config.target_spread)
+        return reset_env(key, env, config.target_spread, config.scenario_space)
 
     def init(key) -> D3QNState:
         k_net, k_env, key = jax.random.split(key, 3)

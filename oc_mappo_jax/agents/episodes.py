@@ -12,10 +12,10 @@ from flax import struct
 from ..env import EnvParams, EnvState, reset, sample_scenario, step_state
 
 
-def reset_env(key: jax.Array, env: EnvParams, target_spread: int) -> EnvState:
-    """A reset into a scenario drawn from the training distribution (paper 5.3)."""
+def reset_env(key: jax.Array, env: EnvParams, target_spread: int, space: str = "spread") -> EnvState:
+    """A reset into a scenario drawn from the training distribution (paper 5.3; env/presets.py)."""
     k_scn, k_reset = jax.random.split(key)
-    _, state = reset(k_reset, sample_scenario(k_scn, env, target_spread))
+    _, state = reset(k_reset, sample_scenario(k_scn, env, target_spread, space))
     return state
 
 

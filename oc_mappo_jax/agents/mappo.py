@@ -186,7 +186,7 @@ def make_trainer(config: TrainConfig) -> Trainer:
     actor_tx = critic_tx = optax.scale_by_adam(eps=1e-5)  # the learning rates come from the hparams
 
     def fresh_env(key):
-        return reset_env(key, env, config.target_spread)
+        return reset_env(key, env, config.target_spread, config.scenario_space)
 
     def init(key, hparams: HParams | None = None) -> RunnerState:
         hparams = HParams.from_config(config) if hparams is None else hparams

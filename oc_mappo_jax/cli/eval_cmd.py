@@ -2,8 +2,9 @@
 classic planner (--policy random|lawnmower|greedy) on a list of scenarios.
 
 The list: `--scenarios FILE` (a JSON list of EnvParams overrides, e.g.
-[{"target_start": [14, 25]}, {"target_start": [20, 20], "time_since_lost": 3}]), else every target
-start within +-target_spread of the nominal one (169 on `various`), else the scenario alone. The
+[{"target_start": [14, 25]}, {"target_start": [20, 20], "time_since_lost": 3}]), else the
+scenario space's committed set (256 scenarios on `generalist`), else every target start within
++-target_spread of the nominal one (169 on `various`), else the scenario alone. The
 scenario flags (--target-start, --time-since-lost, --p-detect, ...) change the base that the list
 starts from; with --run the base is the run's own scenario (--preset is not read), and height,
 width and num_uavs cannot change (the trained networks' input shapes). Writes config.json,
@@ -19,6 +20,7 @@ import time
 import jax
 
 from ..training import runs
+from ..env import get_preset
 from .common import HelpFormatter, add_common_args, env_from_args, env_overrides
 
 
@@ -54,10 +56,10 @@ def _check_counts(args) -> None:
             raise ValueError(f"{flag}: must be >= 1, got {v}")
 
 
-def _scenarios(args, base, spread):
+def _scenarios(args, base, spread, space):
     from ..evaluate import scenario_set
 
-    return scenario_set(base, spread, args.scenarios, spread_given=args.target_spread is not None)
+    return scenario_set(base, spread, args.scenarios, spread_given=args.target_spread is not None, space=space)
 
 
 def _episode_steps(fig: dict, max_steps: int) -> int:
@@ -75,7 +77,7 @@ def _eval_run(args):
     spread = config.target_spread if args.target_spread is None else args.target_spread
     if spread < 0:
         raise ValueError(f"--target-spread: must be >= 0, got {spread}")
-    scenarios, source = _scenarios(args, params, spread)
+    scenarios, source = _scenarios(args, params, spread, config.scenario_space)
     labels = meta["labels"]
     if not 0 <= args.member < len(labels):
         raise ValueError(f"--member: the run has members 0..{len(labels) - 1}, got {args.member}")
@@ -99,7 +101,7 @@ def _eval_policy(args):
     from ..planners.classic import get_policy
 
     params, spread = env_from_args(args)
-    scenarios, source = _scenarios(args, params, spread)
+    scenarios, source = _scenarios(args, params, spread, get_preset(args.preset).space)
     kw = {"k": args.lookahead} if args.policy == "greedy" else {}
     policy = get_policy(args.policy, params, **kw)
     episodes, walks = args.num_episodes or 64, args.num_walks or 1000

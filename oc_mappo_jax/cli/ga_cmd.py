@@ -15,6 +15,7 @@ import time
 import jax
 import numpy as np
 
+from ..env import get_preset
 from ..evaluate import public, scenario_set, score_plans, stack, write_evaluation
 from ..planners.ga import CROSSOVERS, MUTATIONS, PAIRINGS, SELECTIONS, GAConfig, ga_env_steps, make_ga, pygad_operators
 from ..training.runs import MetricsLog, prepare_out_dir, write_json
@@ -85,7 +86,8 @@ def run(args) -> int:
         field, _, msg = str(e).partition(": ")
         name = field.removeprefix("GAConfig.")
         raise ValueError(f"--{name.replace('_', '-')} ({field}): {msg}") from None
-    scenarios, source = scenario_set(params, spread, args.scenarios, spread_given=args.target_spread is not None)
+    scenarios, source = scenario_set(params, spread, args.scenarios, spread_given=args.target_spread is not None,
+                                     space=get_preset(args.preset).space)
     n_scen = len(scenarios)
     out = prepare_out_dir(args.out)
     write_json(out / "config.json", {

@@ -9,8 +9,9 @@ from ..agents.config import PAPER_SETTINGS, TRAIN_DEFAULTS, TrainConfig, default
 from ..training import tracking
 from .common import HelpFormatter, add_common_args, add_parallel_args, env_from_args, init_distributed, parse_ints
 
-# TrainConfig fields exposed as flags (env, preset, target_spread come from the scenario group).
-_HIDDEN = {"env", "preset", "target_spread"}
+# TrainConfig fields exposed as flags (env, preset, target_spread come from the scenario group; the
+# scenario space from the preset).
+_HIDDEN = {"env", "preset", "target_spread", "scenario_space"}
 
 
 def _bool(s: str) -> bool:

@@ -23,7 +23,18 @@ from .montecarlo import (
 )
 from .observe import GLOBAL_CHANNELS, global_state, obs_channels, observe
 from .params import EnvParams, validate
-from .presets import PRESETS, Preset, get_preset, register_preset, sample_scenario
+from .presets import (
+    PRESETS,
+    SPACES,
+    Preset,
+    ScenarioSpace,
+    corner_formation,
+    get_preset,
+    get_space,
+    register_preset,
+    register_space,
+    sample_scenario,
+)
 
 # Every public name, submodules aside (docs/api.md documents each; tests/test_docs.py checks it).
 __all__ = [n for n, v in dict(globals()).items() if not n.startswith("_") and not isinstance(v, _types.ModuleType)]

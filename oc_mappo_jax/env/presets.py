@@ -1,7 +1,10 @@
 """Named scenarios, chosen by name everywhere (CLI, experiments, tests).
 
-A preset is an EnvParams plus its training distribution: how far (in cells, uniformly per axis)
-each environment's target start may deviate from the preset's at every reset (paper 5.3).
+A preset is an EnvParams plus its training distribution, the scenario space its resets draw from:
+- "spread" (paper 5.3): the target start moved uniformly within +-target_spread cells per axis;
+- "generalist": the target start anywhere at least `target_margin` cells from every border, the
+  time since lost uniform over 0..max_time_since_lost, and the UAV formation mirrored into any of
+  the four corners (docs/model.md, "Scenario spaces").
 """
 
 from __future__ import annotations
@@ -15,11 +18,51 @@ from .params import EnvParams
 
 
 @dataclasses.dataclass(frozen=True)
+class ScenarioSpace:
+    """What a reset may draw. `target_margin` None: the target start is the base's +- target_spread
+    (the "spread" space); an int: uniform over the cells at least that far from every border.
+    `max_time_since_lost` None keeps the base's; `corners` mirrors the base formation into a corner
+    drawn uniformly (the base formation must sit in the lower-left corner, headed into the grid).
+    `eval_file`: the committed evaluation set of the space (oc_mappo_jax/data/), scored by default."""
+
+    name: str
+    doc: str
+    target_margin: int | None = None
+    max_time_since_lost: int | None = None
+    corners: bool = False
+    eval_file: str | None = None
+
+
+SPACES: dict[str, ScenarioSpace] = {}
+
+
+def register_space(space: ScenarioSpace) -> ScenarioSpace:
+    if space.name in SPACES:
+        raise ValueError(f"scenario space {space.name!r} is already registered")
+    SPACES[space.name] = space
+    return space
+
+
+def get_space(name: str) -> ScenarioSpace:
+    try:
+        return SPACES[name]
+    except KeyError:
+        raise ValueError(f"scenario_space: unknown {name!r}; choose one of {sorted(SPACES)}") from None
+
+
+SPREAD = register_space(ScenarioSpace("spread", "the target start within +-target_spread cells of the base's"))
+GENERALIST = register_space(ScenarioSpace(
+    "generalist", "target start >= 4 cells from every border, time since lost 0..6, the formation in any corner",
+    target_margin=4, max_time_since_lost=6, corners=True, eval_file="generalist_eval.json"))
+
+
+@dataclasses.dataclass(frozen=True)
 class Preset:
     name: str
     env: EnvParams
-    target_spread: int  # 0 = fixed scenario
+    target_spread: int  # 0 = fixed scenario (the "spread" space)
     doc: str
+    space: str = "spread"  # the scenario space its training resets draw from (SPACES)
 
 
 PRESETS: dict[str, Preset] = {}
@@ -28,6 +71,7 @@ PRESETS: dict[str, Preset] = {}
 def register_preset(preset: Preset) -> Preset:
     if preset.name in PRESETS:
         raise ValueError(f"preset {preset.name!r} is already registered")
+    get_space(preset.space)
     PRESETS[preset.name] = preset
     return preset
 
@@ -39,9 +83,56 @@ def get_preset(name: str) -> Preset:
         raise ValueError(f"unknown preset {name!r}; choose one of {sorted(PRESETS)}") from None
 
 
-def sample_scenario(key: jax.Array, params: EnvParams, target_spread: int) -> EnvParams:
-    """Draw one training scenario: the target start moved uniformly within +-target_spread cells
-    on each axis (clipped to the grid). Jittable and vmappable over keys."""
+def check_space(params: EnvParams, space: str | ScenarioSpace, target_spread: int = 0) -> ScenarioSpace:
+    """The space, after checking that it can draw from `params` (one-line ValueError naming the field)."""
+    sp = get_space(space) if isinstance(space, str) else space
+    if sp.target_margin is not None:
+        if target_spread:
+            raise ValueError(f"target_spread: the {sp.name!r} space draws the target start itself; "
+                             f"give 0, got {target_spread}")
+        for name in ("height", "width"):
+            if getattr(params, name) <= 2 * sp.target_margin:
+                raise ValueError(f"EnvParams.{name}: the {sp.name!r} space needs more than "
+                                 f"{2 * sp.target_margin} (target start >= {sp.target_margin} from every border)")
+    return sp
+
+
+def corner_formation(params: EnvParams, corner: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """The base formation (uav_starts, uav_headings) mirrored into corner 0..3: bit 0 mirrors the
+    columns (col -> W-1-col, heading k -> 4-k), bit 1 the rows (row -> H-1-row, k -> -k), mod 8.
+    Corner 0 is the base itself (the paper's: lower left, headed north-east, toward the centre)."""
+    starts = jnp.asarray(params.uav_starts, jnp.int32).reshape(params.num_uavs, 2)
+    heads = jnp.asarray(params.uav_headings, jnp.int32).reshape(params.num_uavs)
+    flip_c, flip_r = (corner & 1) == 1, (corner & 2) == 2
+    rows = jnp.where(flip_r, params.height - 1 - starts[:, 0], starts[:, 0])
+    cols = jnp.where(flip_c, params.width - 1 - starts[:, 1], starts[:, 1])
+    heads = jnp.where(flip_c, 4 - heads, heads)
+    heads = jnp.mod(jnp.where(flip_r, -heads, heads), 8)
+    return jnp.stack([rows, cols], -1), heads
+
+
+def sample_scenario(key: jax.Array, params: EnvParams, target_spread: int,
+                    space: str | ScenarioSpace = "spread") -> EnvParams:
+    """Draw one training scenario from `space` around the base `params` (module docstring).
+    Jittable and vmappable over keys."""
+    sp = check_space(params, space, target_spread)
+    if sp.target_margin is None and sp.max_time_since_lost is None and not sp.corners:
+        return _spread(key, params, target_spread)
+    k_target, k_time, k_corner = jax.random.split(key, 3)
+    m = sp.target_margin
+    lo = jnp.array([m, m], jnp.int32)
+    hi = jnp.array([params.height - m, params.width - m], jnp.int32)  # exclusive
+    out = params.replace(target_start=jax.random.randint(k_target, (2,), lo, hi, jnp.int32))
+    if sp.max_time_since_lost is not None:
+        out = out.replace(time_since_lost=jax.random.randint(k_time, (), 0, sp.max_time_since_lost + 1, jnp.int32))
+    if sp.corners:
+        starts, heads = corner_formation(params, jax.random.randint(k_corner, (), 0, 4, jnp.int32))
+        out = out.replace(uav_starts=starts, uav_headings=heads)
+    return out
+
+
+def _spread(key: jax.Array, params: EnvParams, target_spread: int) -> EnvParams:
+    """The target start moved uniformly within +-target_spread cells on each axis (clipped to the grid)."""
     base = jnp.asarray(params.target_start, jnp.int32)
     if target_spread == 0:  # still an array, so the pytree has one structure whatever the spread
         return params.replace(target_start=base)
@@ -83,5 +174,15 @@ register_preset(
         0,
         "Small and fast (README default, tests): 16x16, 2 UAVs, target lost 2 steps before at (9, 9), "
         "24 steps.",
+    )
+)
+register_preset(
+    Preset(
+        "generalist",
+        EnvParams(),
+        0,
+        "The paper's grid, UAVs, sensor and horizon over the whole scenario space: target start >= 4 "
+        "cells from every border, lost 0-6 steps before, the formation in any corner headed inward.",
+        space="generalist",
     )
 )

@@ -30,7 +30,7 @@ DEFAULT_SPACE: dict[str, Any] = {
 
 # Fields a space may not set: the scenario and algorithm come from the command, the budget from
 # --num-updates and --seeds.
-NOT_IN_SPACE = ("env", "preset", "target_spread", "algo", "num_updates", "num_seeds")
+NOT_IN_SPACE = ("env", "preset", "target_spread", "scenario_space", "algo", "num_updates", "num_seeds")
 SAMPLERS = ("tpe", "random", "grid")
 DEFAULT_STUDY = "oc-mappo"
 _SPEC_KEYS = {"float": {"type", "low", "high", "log", "step"}, "int": {"type", "low", "high", "log", "step"},

@@ -123,7 +123,8 @@ def programs_for(config: TrainConfig, algo: Algorithm, n_dev: int) -> Programs:
     if key in _PROGRAMS:
         _PROGRAMS.move_to_end(key)
         return _PROGRAMS[key]
-    quick_eval = make_quick_eval(algo.make_policy, default_scenarios(config.env, config.target_spread))
+    quick_eval = make_quick_eval(algo.make_policy, default_scenarios(config.env, config.target_spread,
+                                                                         config.scenario_space))
     _PROGRAMS[key] = Programs(algo, quick_eval, sharding.make_mesh(n_dev), {}, {})
     while len(_PROGRAMS) > _KEEP_PROGRAMS:
         _PROGRAMS.popitem(last=False)

@@ -65,13 +65,14 @@ def report(config: TrainConfig, algo: Algorithm, state, best: dict, out: Path, s
            labels: list[dict], *, scenarios=None, num_episodes: int | None = None, num_walks: int | None = None,
            key=None, headline: tuple[int, str] = (0, "last")) -> dict:
     """Evaluate every member's last and best policy (argmax, and sampled where the algorithm has
-    one) on `scenarios` (default: evaluate.default_scenarios of the run's env and spread, the set the
+    one) on `scenarios` (default: evaluate.default_scenarios of the run's env, spread and space, the set the
     training loop kept its best policy by) with num_episodes / num_walks (default: the config's
     eval_envs / eval_walks) and the key PRNGKey(seed + 2) unless given. The headline policy
     (member, "last" | "best") writes plans.jsonl, plan.json and tracks.png and is the top level.
     -> summary figures: the headline at top level, every member under per_seed (its best policy
     under "best"), and the spread over members under over_seeds."""
-    scenarios = default_scenarios(config.env, config.target_spread) if scenarios is None else scenarios
+    scenarios = (default_scenarios(config.env, config.target_spread, config.scenario_space) if scenarios is None
+                 else scenarios)
     make = algo.make_policy
     common = dict(stochastic=algo.sampled_eval, num_episodes=num_episodes or config.eval_envs,
                   num_walks=num_walks or config.eval_walks,
