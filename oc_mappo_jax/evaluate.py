@@ -193,7 +193,8 @@ def scenario_set(base: EnvParams, target_spread: int, scenarios_file=None,
     path = space_eval_file(space)
     if path is not None and not spread_given:
         scen = load_scenarios(path, base)
-        return scen, {"source": f"the {space!r} space's evaluation set ({path.name})", "num_scenarios": len(scen)}
+        return scen, {"source": f"the {space!r} space's evaluation set ({path.name})",
+                      "num_scenarios": len(scen)}
     scen = default_scenarios(base, target_spread)
     src = (f"every target start within +-{target_spread} of {list(np.asarray(base.target_start).tolist())}"
            if target_spread > 0 else "the base scenario")
@@ -225,10 +226,13 @@ def episode_figures(up: jax.Array) -> dict:
 
 
 def _score(ep: EnvParams, actions: jax.Array, key: jax.Array, walks: int, with_mc: bool) -> dict:
-    """Plans actions [n, T, U] on scenarios ep [n] -> per-episode figures and the first trajectory."""
+    """Plans actions [n, T, U] on scenarios ep [n] -> per-episode figures (the actions as flown, after
+    any shield: what plans.jsonl records, so that `rollout` of it gives its P back) and the first
+    trajectory."""
     traj = jax.vmap(rollout)(ep, actions)
     fig = jax.vmap(episode_figures)(traj.up)
-    out = {"actions": actions, "p": fig["p"], "ttd": fig["ttd"], "violations": jnp.sum(traj.violations, -1),
+    out = {"actions": traj.actions, "p": fig["p"], "ttd": fig["ttd"], "violations": jnp.sum(traj.violations, -1),
+           "shielded": jnp.sum(traj.shielded, -1),
            "traj0": jax.tree.map(lambda x: x[0], traj)}
     if with_mc:
         n = actions.shape[0]
@@ -242,8 +246,13 @@ def _episodes(policy, scen: EnvParams, key: jax.Array, episodes: int, walks: int
     ep = jax.tree.map(lambda x: jnp.repeat(x, episodes, axis=0), scen) if episodes > 1 else scen
     n = ep.target_start.shape[0]
     k_play, k_mc = jax.random.split(key)
-    actions = jax.vmap(lambda p, k: run_policy(policy, p, k)[0])(ep, jax.random.split(k_play, n))
-    return _score(ep, actions, k_mc, walks, with_mc)
+    def play(p, k):
+        actions, traj = run_policy(policy, p, k)
+        return actions, traj.shielded
+
+    actions, shielded = jax.vmap(play)(ep, jax.random.split(k_play, n))
+    # the flown plan re-scored has nothing left to shield: the count is the play's
+    return {**_score(ep, actions, k_mc, walks, with_mc), "shielded": jnp.sum(shielded, -1)}
 
 
 # for planners and other module-level policy makers: one jit, keyed by the maker (a static argument)
@@ -291,6 +300,7 @@ class Evaluation:
     predicted: np.ndarray  # [n]
     ttd: np.ndarray  # [n]
     violations: np.ndarray  # [n]
+    shielded: np.ndarray  # [n] steps whose joint action the separation shield replaced
     monte_carlo: np.ndarray | None  # [n]
     traj0: object  # the first episode's Trajectory
 
@@ -298,7 +308,8 @@ class Evaluation:
     def from_device(cls, scenarios, episodes, walks, out: dict) -> "Evaluation":
         host = {k: np.asarray(v) for k, v in out.items() if k != "traj0"}
         return cls(scenarios, episodes, walks, host["actions"], host["p"].astype(np.float64), host["ttd"],
-                   host["violations"], host["mc"].astype(np.float64) if "mc" in host else None, out["traj0"])
+                   host["violations"], host["shielded"], host["mc"].astype(np.float64) if "mc" in host else None,
+                   out["traj0"])
 
     def walk_var(self) -> np.ndarray:
         m = self.monte_carlo
@@ -313,6 +324,7 @@ class Evaluation:
             "detection_prob_predicted_stderr": mean_stderr(self.predicted[None]),
             "mean_time_to_detection": float(self.ttd.mean()),
             "separation_violations": float(self.violations.mean()),
+            "shielded_steps": float(self.shielded.mean()),
         }
         per = {"predicted": self.predicted.tolist()}
         if self.monte_carlo is not None:
@@ -386,7 +398,8 @@ def make_evaluator(params: EnvParams, num_episodes: int, num_walks: int, target_
     def evaluate(policy, key, with_mc: bool = True):
         ep = _episodes(policy, scen, key, episodes, walks, with_mc)
         out = {"detection_prob_predicted": jnp.mean(ep["p"]), "mean_time_to_detection": jnp.mean(ep["ttd"]),
-               "separation_violations": jnp.mean(ep["violations"]), "per_episode_predicted": ep["p"]}
+               "separation_violations": jnp.mean(ep["violations"]), "shielded_steps": jnp.mean(ep["shielded"]),
+               "per_episode_predicted": ep["p"]}
         if with_mc:
             out["detection_prob_monte_carlo"] = jnp.mean(ep["mc"])
             out["per_episode_monte_carlo"] = ep["mc"]

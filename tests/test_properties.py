@@ -11,6 +11,7 @@ from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from oc_mappo_jax.env import EnvParams, move, reset, separation_violations, step_state
+from oc_mappo_jax.reference import np_available_actions, np_move, np_separation_violations
 
 H, W, U, T = 8, 9, 3, 15
 SETTINGS = settings(max_examples=25, deadline=None)
@@ -153,3 +154,39 @@ def test_certain_detection_stays_finite():
                        target_start=(2, 2), uav_starts=((2, 1),), uav_headings=(0,))
     tpm, _, _ = episode(params, jnp.ones((3, 1), jnp.int32))
     assert bool(jnp.all(jnp.isfinite(tpm)))
+
+
+# ---------------------------------------------------------------------------------- the shield
+SHIELD = static(min_separation=2, separation="shield")
+
+
+@jax.jit
+def _shielded_step(params, state_pos, state_heading, a):
+    _, s0 = reset(jax.random.PRNGKey(0), params)
+    s0 = s0.replace(pos=state_pos, heading=state_heading)
+    s1, _, _, _, info = step_state(jax.random.PRNGKey(0), s0, a, params)
+    return s1.pos, info["violations"], info["shielded"], info["actions"]
+
+
+@SETTINGS
+@given(scenarios(**SHIELD), st.lists(st.tuples(st.integers(0, H - 1), st.integers(0, W - 1)), min_size=U, max_size=U),
+       st.lists(st.integers(0, 7), min_size=U, max_size=U), st.lists(st.integers(0, 2), min_size=U, max_size=U))
+def test_shielded_step_never_breaks_separation_when_it_can_be_kept(params, pos, heads, a):
+    """From any UAV state (crowded ones included), a shielded step breaks separation only when every
+    joint action whose changed UAVs take available actions would (checked by brute force), and it
+    changes the proposal only where the proposal breaks it."""
+    pos, heads, a = (np.asarray(x) for x in (pos, heads, a))
+    _, violations, shielded, flown = _shielded_step(params, *(jnp.asarray(x, jnp.int32) for x in (pos, heads, a)))
+    avail = np_available_actions(pos, heads, params)
+    breaks = lambda b: np_separation_violations(np_move(pos, heads, b, params)[0], 2)  # noqa: E731
+    possible = any(breaks(b) == 0 for b in itertools.product(range(3), repeat=U)
+                   if all(b[u] == a[u] or avail[u, b[u]] for u in range(U)))
+    if possible:
+        assert int(violations) == 0
+    assert bool(shielded) == (breaks(a) > 0 and possible)
+    if not bool(shielded):
+        np.testing.assert_array_equal(flown, a)
+    else:  # the nearest: no safe allowed joint action changes fewer UAVs
+        n_changed = int(np.sum(np.asarray(flown) != a))
+        assert n_changed == min(int(np.sum(np.asarray(b) != a)) for b in itertools.product(range(3), repeat=U)
+                                if breaks(b) == 0 and all(b[u] == a[u] or avail[u, b[u]] for u in range(U)))

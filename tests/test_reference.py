@@ -164,3 +164,25 @@ def test_numpy_batch_env_gym_style():
             np.testing.assert_array_equal(avail[b], info["avail"])
             np.testing.assert_array_equal(env.state["pos"][b], refs[b]["pos"])
             np.testing.assert_allclose(env.state["tpm"][b], refs[b]["tpm"], atol=1e-5)
+
+
+@pytest.mark.parametrize("u", [2, 3])
+def test_shield_matches_reference(u):
+    """separation = "shield": plans drawn to crowd the UAVs (small grid, separation 2), rolled out by
+    the env and the reference; the flown actions, the shield flags, positions, breaches and rewards
+    (the penalty counts the proposal's breaches) agree exactly or to float32."""
+    rng = np.random.default_rng(20 + u)
+    cfg = random_static(rng, height=6, width=6, num_uavs=u, min_separation=2, separation="shield")
+    shielded = 0
+    for _ in range(SCENARIOS_PER_CONFIG):
+        params = EnvParams(**random_scenario(rng, cfg, separation_penalty=1.5))
+        actions = rng.integers(0, 3, (T, u))
+        ref = np_rollout(params, actions)
+        got = rollout_j(params, jnp.asarray(actions, jnp.int32))
+        tag = f"{params.to_dict()} actions={actions.tolist()}"
+        for k in ("actions", "shielded", "pos", "heading", "violations"):
+            np.testing.assert_array_equal(getattr(got, k), ref[k], err_msg=f"{k} {tag}")
+        close(got.reward, ref["reward"], "reward " + tag, atol=reward_atol(params, ref["up"]))
+        close(got.up, ref["up"], "up " + tag)
+        shielded += int(ref["shielded"].sum())
+    assert shielded > 0  # the draw did exercise the shield

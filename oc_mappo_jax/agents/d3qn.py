@@ -345,12 +345,12 @@ def make_d3qn(config: TrainConfig, d3qn_config: D3QNConfig | None = None) -> D3Q
         episodes, totals = ds.episodes.add(s.reward, s.log_miss, s.violations, done)
         ds = ds.replace(env_state=nxt, episodes=episodes, buffer=replay_add(ds.buffer, tr))
         ds, (loss, q_mean, learned) = learn(ds, k_learn)
-        return ds, (done, totals, loss, q_mean, learned)
+        return ds, (done, totals, loss, q_mean, learned, s.shielded)
 
     def update(ds: D3QNState):
         key, k_roll = jax.random.split(ds.key)
         eps = dq.epsilon(ds.update)
-        ds, (done, totals, loss, q_mean, learned) = jax.lax.scan(
+        ds, (done, totals, loss, q_mean, learned, shielded) = jax.lax.scan(
             env_step, ds.replace(key=key), jax.random.split(k_roll, t_roll))
         n_learn = jnp.maximum(learned.sum(), 1.0)
         metrics = dict(
@@ -359,6 +359,7 @@ def make_d3qn(config: TrainConfig, d3qn_config: D3QNConfig | None = None) -> D3Q
             epsilon=jnp.asarray(eps, jnp.float32),
             grad_steps=ds.grad_steps,
             buffer_size=ds.buffer.size,
+            shielded_per_step=jnp.mean(shielded),
             **episode_metrics(done, totals),
         )
         return ds.replace(update=ds.update + 1), metrics

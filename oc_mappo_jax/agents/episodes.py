@@ -35,6 +35,7 @@ class EnvStep(NamedTuple):
     truncated: jax.Array
     log_miss: jax.Array
     violations: jax.Array
+    shielded: jax.Array  # the separation shield replaced the joint action (the env flew another)
 
 
 def step_envs(keys: tuple[jax.Array, jax.Array, jax.Array], states: EnvState, act: Callable, env: EnvParams,
@@ -52,7 +53,7 @@ def step_envs(keys: tuple[jax.Array, jax.Array, jax.Array], states: EnvState, ac
         done = term | trunc
         go_on = reset_where(done, fresh_env(k_reset), nxt)
         return go_on, EnvStep(state, actions, policy_out, nxt, reward, term, trunc, info["log_miss"],
-                              info["violations"]), done
+                              info["violations"], info["shielded"]), done
 
     return jax.vmap(one)(states, k_act, k_step, k_reset)
 

@@ -86,6 +86,7 @@ class Rollout(NamedTuple):
     traj: Transition
     done: jax.Array
     totals: EpisodeStats
+    shielded: jax.Array  # [T, N] bool
 
 
 def clipped_surrogate(logp, logp_old, adv, clip_eps, ratio_mode):
@@ -216,7 +217,7 @@ def make_trainer(config: TrainConfig) -> Trainer:
         tr = Transition(s.state.tpm, s.state.pos, s.state.heading, s.state.t, s.actions, logp, v, s.reward,
                         s.terminated, s.truncated)
         episodes, totals = rs.episodes.add(s.reward, s.log_miss, s.violations, done)
-        return rs.replace(env_state=nxt, episodes=episodes), (tr, (done, totals))
+        return rs.replace(env_state=nxt, episodes=episodes), (tr, (done, totals, s.shielded))
 
     def loss_actor(actor_params, batch, adv, hp: HParams):
         lg = jax.vmap(logits_fn, (None, 0))(actor_params, state_of(batch))  # [B, U, 3]
@@ -241,13 +242,14 @@ def make_trainer(config: TrainConfig) -> Trainer:
     def collect(rs: RunnerState) -> tuple[RunnerState, Batch, Rollout]:
         """Rollout + GAE: the batch flattened to [T*N, ...], and the rollout as collected [T, N]."""
         key, k_roll = jax.random.split(rs.key)
-        rs, (traj, (done, totals)) = jax.lax.scan(env_step, rs.replace(key=key), jax.random.split(k_roll, t_roll))
+        rs, (traj, (done, totals, shielded)) = jax.lax.scan(env_step, rs.replace(key=key),
+                                                            jax.random.split(k_roll, t_roll))
         last_value = jax.vmap(value_fn, (None, 0))(rs.critic_params, rs.env_state)
         hp = rs.hparams
         adv, returns = gae(traj.reward, traj.value, last_value, traj.terminated | traj.truncated,
                            hp.gamma, hp.gae_lambda)
         flat = lambda x: x.reshape((t_roll * n,) + x.shape[2:])  # noqa: E731
-        return rs, Batch(jax.tree.map(flat, traj), flat(adv), flat(returns)), Rollout(traj, done, totals)
+        return rs, Batch(jax.tree.map(flat, traj), flat(adv), flat(returns)), Rollout(traj, done, totals, shielded)
 
     def learn(rs: RunnerState, batch: Batch):
         """update_epochs x num_minibatches PPO steps on the collected batch. -> (rs, aux [E, M])."""
@@ -302,7 +304,7 @@ def make_trainer(config: TrainConfig) -> Trainer:
         explained = 1.0 - jnp.var(batch.returns - values) / jnp.maximum(jnp.var(batch.returns), 1e-12)
         metrics.update(detection_rate_sampled=jnp.sum(found) / jnp.maximum(jnp.sum(rollout.done), 1),
                        value_mean=jnp.mean(traj.value), return_to_go_mean=jnp.mean(rtg),
-                       explained_variance=explained)
+                       explained_variance=explained, shielded_per_step=jnp.mean(rollout.shielded))
         return metrics
 
     def update(rs: RunnerState):

@@ -8,7 +8,7 @@ import argparse
 import dataclasses
 
 from ..env import EnvParams, get_preset
-from ..env.params import BAYES_MODES, BOUNDARIES, REWARD_MODES, TPM_INITS
+from ..env.params import BAYES_MODES, BOUNDARIES, REWARD_MODES, SEPARATIONS, TPM_INITS
 from ..env.presets import PRESETS
 
 # (flag, EnvParams field, type, help). Pairs of ints are given as "R,C"; lists as "R,C;R,C".
@@ -92,6 +92,9 @@ def add_scenario_args(p: argparse.ArgumentParser, *, preset: str = "quick", spre
     g.add_argument("--boundary", choices=BOUNDARIES, default=None, help="target motion at the border")
     g.add_argument("--reward-mode", choices=REWARD_MODES, default=None, help="oc objective or sparse detection reward")
     g.add_argument("--tpm-init", choices=TPM_INITS, default=None, help="initial TPM shape")
+    g.add_argument("--separation", choices=SEPARATIONS, default=None,
+                   help="penalty: a breaking pair costs --separation-penalty; shield: the env replaces a breaking "
+                        "joint action with the nearest safe one (the preset's)")
 
 
 def env_overrides(args: argparse.Namespace) -> dict:
@@ -101,7 +104,8 @@ def env_overrides(args: argparse.Namespace) -> dict:
         v = getattr(args, field, None)
         if v is not None:
             over[field] = v
-    for field in ("target_start", "uav_starts", "uav_headings", "bayes", "boundary", "reward_mode", "tpm_init"):
+    for field in ("target_start", "uav_starts", "uav_headings", "bayes", "boundary", "reward_mode", "tpm_init",
+                  "separation"):
         v = getattr(args, field, None)
         if v is not None:
             over[field] = v

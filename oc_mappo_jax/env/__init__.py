@@ -11,7 +11,9 @@ from .dynamics import (
     miss_likelihood,
     move,
     scan_update,
+    joint_actions,
     separation_violations,
+    shield,
     walk_target,
 )
 from .montecarlo import (

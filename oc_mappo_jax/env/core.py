@@ -35,6 +35,8 @@ class Trajectory:
     up: jax.Array  # [T, U]
     reward: jax.Array  # [T]
     violations: jax.Array  # [T]
+    actions: jax.Array  # [T, U] the plan as flown (the shield's joint action where it acted)
+    shielded: jax.Array  # [T] bool: the shield replaced the plan's joint action
 
 
 def initial_tpm(params: EnvParams) -> tuple[jax.Array, jax.Array]:
@@ -102,10 +104,17 @@ def step_state(key: jax.Array, state: EnvState, actions: jax.Array, params: EnvP
     The trainer uses this directly and builds observations only where it needs them.
     """
     actions = check_actions(actions, (params.num_uavs,), "step")
+    if params.separation == "shield":
+        actions, shielded, charged = dyn.shield(state.pos, state.heading, actions, params)
+    else:
+        shielded = jnp.zeros((), bool)
     pos, heading = dyn.move(state.pos, state.heading, actions, params)
     tpm, off, up = dyn.diffuse_and_scan(state.tpm, state.off_mass, pos, params)
     violations = dyn.separation_violations(pos, params.min_separation)
-    penalty = jnp.asarray(params.separation_penalty, jnp.float32) * violations
+    if params.separation != "shield":
+        charged = violations
+    # the shield's penalty is the proposal's: the learner is told what it would have broken
+    penalty = jnp.asarray(params.separation_penalty, jnp.float32) * charged
     log_miss = dyn.team_log_miss(up)
 
     if params.reward_mode == "sparse":
@@ -130,6 +139,8 @@ def step_state(key: jax.Array, state: EnvState, actions: jax.Array, params: EnvP
         "up": up,
         "violations": violations,
         "log_miss": log_miss,
+        "actions": actions,  # the joint action flown (the shield's, where it acted)
+        "shielded": shielded,
     }
     return new_state, reward, terminated, truncated, info
 
@@ -160,10 +171,11 @@ def rollout(params: EnvParams, actions: jax.Array, key: jax.Array | None = None)
 
     def body(state, a):
         state, reward, _, _, info = step_state(key, state, a, params)
-        out = (state.tpm, state.pos, state.heading, info["up"], reward, info["violations"])
+        out = (state.tpm, state.pos, state.heading, info["up"], reward, info["violations"], info["actions"],
+               info["shielded"])
         return state, out
 
-    _, (tpm, pos, heading, up, reward, violations) = jax.lax.scan(body, state0, actions)
+    _, (tpm, pos, heading, up, reward, violations, flown, shielded) = jax.lax.scan(body, state0, actions)
     cat = lambda first, rest: jnp.concatenate([first[None], rest])  # noqa: E731
     return Trajectory(
         tpm=cat(state0.tpm, tpm),
@@ -172,4 +184,6 @@ def rollout(params: EnvParams, actions: jax.Array, key: jax.Array | None = None)
         up=up,
         reward=reward,
         violations=violations,
+        actions=flown,
+        shielded=shielded,
     )

@@ -130,6 +130,35 @@ def separation_violations(pos: jax.Array, min_separation: int) -> jax.Array:
     return count
 
 
+def joint_actions(num_uavs: int) -> np.ndarray:
+    """int32 [3^U, U]: every joint action, in the shield's tie order: lexicographic in
+    (a_0, ..., a_{U-1}), UAV 0 most significant, actions 0 < 1 < 2."""
+    grids = np.meshgrid(*[np.arange(NUM_ACTIONS)] * num_uavs, indexing="ij")
+    return np.stack([g.ravel() for g in grids], -1).astype(np.int32)
+
+
+def shield(pos: jax.Array, heading: jax.Array, actions: jax.Array, params: EnvParams):
+    """The separation shield: -> (the joint action flown [U], shielded [], the proposal's breaches []).
+
+    A proposal whose move leaves some pair closer than min_separation is replaced by the nearest
+    safe joint action: the fewest UAVs changed, each changed UAV taking one of its available actions
+    (the shield never steers a UAV into the border clip); ties go to the first in `joint_actions`
+    order. With no such action the proposal is flown (and penalised as under "penalty"). All 3^U
+    joint actions are tried at once: 27 for the paper's 3 UAVs, cheap beside the scan update."""
+    cand = jnp.asarray(joint_actions(params.num_uavs))  # [J, U]
+    n = cand.shape[0]
+    proposed_breaches = separation_violations(move(pos, heading, actions, params)[0], params.min_separation)
+    dest = jax.vmap(lambda a: move(pos, heading, a, params)[0])(cand)  # [J, U, 2]
+    safe = jax.vmap(lambda p: separation_violations(p, params.min_separation))(dest) == 0
+    avail = available_actions(pos, heading, params)  # [U, 3]
+    changed = cand != actions[None, :]
+    allowed = jnp.all(~changed | jnp.take_along_axis(avail.T, cand, 0), -1)  # avail.T[a, u]: action a of UAV u
+    cost = jnp.sum(changed, -1) * n + jnp.arange(n)  # fewest changed, then the fixed order
+    best = jnp.argmin(jnp.where(safe & allowed, cost, n * (params.num_uavs + 2)))
+    shielded = (proposed_breaches > 0) & jnp.any(safe & allowed)
+    return jnp.where(shielded, cand[best], actions), shielded, proposed_breaches
+
+
 # --------------------------------------------------------------------------- scan update B
 def footprint_masks(pos: jax.Array, params: EnvParams) -> jax.Array:
     """float [U, H, W]: 1 on each UAV's square footprint of Chebyshev radius sensor_radius."""

@@ -1,6 +1,6 @@
 """EnvParams: every number that defines a search scenario, validated at construction.
 
-Shape-defining fields (grid size, number of UAVs, footprint radius, modes) are static
+Shape-defining fields (grid size, number of UAVs, footprint radius, modes, separation rule) are static
 (`pytree_node=False`): changing them means a new compile. Scenario fields (target start, time since
 lost, UAV starts and headings, p_detect, penalties) are pytree leaves, so a batch of *different*
 scenarios is one EnvParams whose leaves carry a leading batch axis, and `jax.vmap` maps over it.
@@ -22,6 +22,7 @@ BAYES_MODES = ("exact", "paper")
 BOUNDARIES = ("reflect", "absorb")
 REWARD_MODES = ("oc", "sparse")
 TPM_INITS = ("onehot", "gaussian")
+SEPARATIONS = ("penalty", "shield")
 
 # Fields that are pytree leaves: they may differ per environment inside one vmapped batch.
 SCENARIO_FIELDS = (
@@ -55,6 +56,7 @@ class EnvParams:
     boundary: str = struct.field(pytree_node=False, default="reflect")
     reward_mode: str = struct.field(pytree_node=False, default="oc")
     tpm_init: str = struct.field(pytree_node=False, default="onehot")
+    separation: str = struct.field(pytree_node=False, default="penalty")  # see dynamics.shield
     # --- scenario leaves ----------------------------------------------------------------------
     p_detect: Any = 0.9
     separation_penalty: Any = 1.0
@@ -142,6 +144,7 @@ def validate(p: EnvParams) -> None:
         ("boundary", BOUNDARIES),
         ("reward_mode", REWARD_MODES),
         ("tpm_init", TPM_INITS),
+        ("separation", SEPARATIONS),
     ):
         v = getattr(p, name)
         if v not in allowed:

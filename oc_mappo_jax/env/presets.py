@@ -179,10 +179,11 @@ register_preset(
 register_preset(
     Preset(
         "generalist",
-        EnvParams(),
+        EnvParams(separation="shield"),
         0,
         "The paper's grid, UAVs, sensor and horizon over the whole scenario space: target start >= 4 "
-        "cells from every border, lost 0-6 steps before, the formation in any corner headed inward.",
+        "cells from every border, lost 0-6 steps before, the formation in any corner headed inward; "
+        "separation shielded.",
         space="generalist",
     )
 )

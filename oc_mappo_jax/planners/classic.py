@@ -282,18 +282,21 @@ def _play(policy: Policy, params: EnvParams, key: jax.Array):
     def body(state, k):
         k_act, k_step = jax.random.split(k)
         a = policy(k_act, state, params)
-        state, _, _, _, _ = step_state(k_step, state, a, params)
-        return state, a
+        state, _, _, _, info = step_state(k_step, state, a, params)
+        return state, (info["actions"], info["shielded"])  # the actions flown: the shield's where it acted
 
-    _, actions = jax.lax.scan(body, state, jax.random.split(k_run, params.max_steps))
-    return actions, rollout(params, actions)
+    _, (actions, shielded) = jax.lax.scan(body, state, jax.random.split(k_run, params.max_steps))
+    # the re-scored flown plan needs no shield; say where the play had one
+    return actions, rollout(params, actions).replace(shielded=shielded)
 
 
 def run_policy(policy: Policy, params: EnvParams, key: jax.Array):
     """Play `policy` from reset for params.max_steps steps -> (actions [T, U], Trajectory).
+    The actions are those flown (after the separation shield, where params.separation is "shield").
 
     The trajectory is `rollout(params, actions)`, the executed plan re-scored (the OC reward is
-    deterministic given the actions). Jitted per policy object; vmappable over keys via
+    deterministic given the actions), with `shielded` the steps where the shield replaced the
+    policy's joint action. Jitted per policy object; vmappable over keys via
     `jax.vmap(lambda k: run_policy(policy, params, k))`.
     """
     return _play(policy, params, key)

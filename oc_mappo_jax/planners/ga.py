@@ -182,7 +182,7 @@ def make_repaired_fitness(params: EnvParams) -> Callable[[jax.Array], tuple[jax.
             state, avail = carry
             a = _fix(avail, a)
             state, reward, _, _, info = step_state(key, state, a, params)
-            return (state, info["avail"]), (a, reward)
+            return (state, info["avail"]), (info["actions"], reward)  # as flown, after any shield
 
         _, (fixed, reward) = jax.lax.scan(body, (state, available_actions(state, params)),
                                           actions.astype(jnp.int32))

@@ -16,6 +16,7 @@ from .numpy_env import (
     np_reset,
     np_rollout,
     np_separation_violations,
+    np_shield,
     np_step,
     random_scenario,
     random_static,

@@ -14,6 +14,7 @@ Conventions (docs/model.md):
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import numpy as np
@@ -160,6 +161,29 @@ def np_separation_violations(pos, min_separation: int) -> int:
     return n
 
 
+def np_shield(pos, heading, actions, params):
+    """The separation shield, by search: -> (actions flown, shielded). A proposal that leaves no
+    pair closer than min_separation is flown; otherwise the flown action is, of all joint actions
+    that leave none and change only UAVs to actions available to them, one with the fewest UAVs
+    changed, the first in itertools.product order; with none, the proposal."""
+    actions = [int(a) for a in actions]
+    if np_separation_violations(np_move(pos, heading, actions, params)[0], params.min_separation) == 0:
+        return np.array(actions), False
+    avail = np_available_actions(pos, heading, params)
+    best = None
+    for cand in itertools.product(range(3), repeat=params.num_uavs):
+        changed = [u for u in range(params.num_uavs) if cand[u] != actions[u]]
+        if any(not avail[u, cand[u]] for u in changed):
+            continue
+        if np_separation_violations(np_move(pos, heading, cand, params)[0], params.min_separation):
+            continue
+        if best is None or len(changed) < best[0]:
+            best = (len(changed), cand)
+    if best is None:
+        return np.array(actions), False
+    return np.array(best[1]), True
+
+
 def np_footprint(pos_u, params) -> list[tuple[int, int]]:
     """The in-grid cells within Chebyshev distance sensor_radius of one UAV's cell."""
     r0, c0 = int(pos_u[0]), int(pos_u[1])
@@ -205,30 +229,40 @@ def np_reset(params) -> dict:
 
 
 def np_step(state: dict, actions, params):
-    """One step (OC reward). -> (state, reward, info) with info keys up [U], violations, avail [U, 3]."""
+    """One step (OC reward). -> (state, reward, info) with info keys up [U], violations, avail [U, 3],
+    actions (flown) and shielded. Under the shield the penalty counts the proposal's breaches."""
     s = _scenario(params)
+    proposed = np.asarray(actions)
+    charged = np_separation_violations(np_move(state["pos"], state["heading"], proposed, params)[0],
+                                       params.min_separation)
+    shielded = False
+    if getattr(params, "separation", "penalty") == "shield":
+        actions, shielded = np_shield(state["pos"], state["heading"], proposed, params)
     pos, heading = np_move(state["pos"], state["heading"], np.asarray(actions), params)
     tpm, lost = np_diffuse(state["tpm"], params.boundary)
     tpm, off, up = _scan(tpm, state["off_mass"] + lost, pos, params, s["p"])
     violations = np_separation_violations(pos, params.min_separation)
     log_miss = sum(math.log(1.0 - min(max(x, 0.0), UP_MAX)) for x in up)
-    reward = -s["scale"] * log_miss - s["penalty"] * violations
+    reward = -s["scale"] * log_miss - s["penalty"] * charged
     new_state = dict(tpm=tpm, off_mass=off, pos=pos, heading=heading, t=state["t"] + 1)
-    info = dict(up=up, violations=violations, avail=np_available_actions(pos, heading, params))
+    info = dict(up=up, violations=violations, avail=np_available_actions(pos, heading, params),
+                actions=np.asarray(actions), shielded=shielded)
     return new_state, reward, info
 
 
 def np_rollout(params, actions) -> dict:
     """Play the plan actions [T, U] from reset. Same arrays as the JAX Trajectory (plus off_mass
-    [T+1] and avail [T, U, 3])."""
+    [T+1] and avail [T, U, 3]); `actions` there is the plan as flown."""
     actions = np.asarray(actions)
     state = np_reset(params)
     rec = {k: [state[k]] for k in ("tpm", "pos", "heading", "off_mass")}
-    up, reward, violations, avail = [], [], [], []
+    up, reward, violations, avail, flown, shielded = [], [], [], [], [], []
     for a in actions:
         state, r, info = np_step(state, a, params)
         for k in rec:
             rec[k].append(state[k])
+        flown.append(info["actions"])
+        shielded.append(info["shielded"])
         up.append(info["up"])
         reward.append(r)
         violations.append(info["violations"])
@@ -243,6 +277,8 @@ def np_rollout(params, actions) -> dict:
         reward=np.array(reward, dtype=np.float64),
         violations=np.array(violations, dtype=np.int64),
         avail=np.array(avail, dtype=bool).reshape(len(actions), u, 3),
+        actions=np.array(flown, dtype=np.int64).reshape(len(actions), u),
+        shielded=np.array(shielded, dtype=bool),
     )
 
 
