@@ -131,7 +131,9 @@ def run(args) -> int:
     runs.write_json(out / "summary.json", summary)
     print(f"{title}: predicted {summary['detection_prob_predicted']:.3f}, Monte Carlo "
           f"{summary['detection_prob_monte_carlo']:.3f} +- {summary['stderr']:.3f} over {summary['num_scenarios']} "
-          f"scenario(s), separation violations {summary['separation_violations']:.2f}, {wall:.1f} s -> {out}")
+          f"scenario(s), separation violations {summary['separation_violations']:.2f}"
+          + (f", shielded steps {summary['shielded_steps']:.2f}" if summary.get("shielded_steps") else "")
+          + f", {wall:.1f} s -> {out}")
     if "over_seeds" in summary and summary["over_seeds"]["num_members"] > 1:
         o = summary["over_seeds"]
         for which in ("last", "best"):
