@@ -24,7 +24,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))
 import psutil  # noqa: E402
 
 from oc_mappo_jax.training import loop as experiment, programs  # noqa: E402
-from test_mappo import tiny_config  # noqa: E402
+from helpers import tiny_config  # noqa: E402
 
 
 def rss_after_runs(configs) -> list[int]:

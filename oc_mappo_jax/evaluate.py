@@ -6,9 +6,11 @@ The scenario list
 Every method (trained runs, the classic planners, the GA) is judged on the same list:
 - `--scenarios FILE`: a JSON list of EnvParams overrides, each applied to the evaluation's base
   scenario (the preset or the run's env, with the command-line overrides);
-- otherwise `default_scenarios(base, target_spread)`: for a spread s > 0, every target start in the
-  +-s square around the base start (169 at +-6), clipped to the grid and deduplicated, the nominal
-  start first, then row-major; for s = 0, the base scenario alone.
+- otherwise `default_scenarios(base, target_spread, space)`: for a scenario space with a committed
+  evaluation set (`generalist`: oc_mappo_jax/data/generalist_eval.json, 256 scenarios drawn from
+  it), that set; else, for a spread s > 0, every target start in the +-s square around the base
+  start (169 at +-6), clipped to the grid and deduplicated, the nominal start first, then
+  row-major; for s = 0, the base scenario alone.
 Only pytree-leaf fields (env/params.py SCENARIO_FIELDS: target start, time since lost, UAV starts
 and headings, p_detect, penalties, ...) may differ between scenarios, since the batch is one
 program; the static fields (grid, UAVs, horizon, modes) are the evaluation's, set by flags.
@@ -48,7 +50,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .env import EnvParams, detect_walks, detection_probability, rollout
+from .env import EnvParams, detect_walks, detection_probability, get_space, rollout, sample_scenario
 from .env.dynamics import LOG_GUARD
 from .env.params import SCENARIO_FIELDS
 from .planners.classic import run_policy
@@ -102,11 +104,32 @@ def spread_starts(params: EnvParams, target_spread: int) -> list[tuple[int, int]
     return [(r0, c0)] + sorted(cells)
 
 
-def default_scenarios(params: EnvParams, target_spread: int) -> list[EnvParams]:
-    """The evaluation set when none is given: every start of the +-spread square, or the base alone."""
+def space_eval_file(space: str) -> Path | None:
+    """The committed evaluation set of a scenario space (package data), or None."""
+    name = get_space(space).eval_file
+    return None if name is None else Path(__file__).parent / "data" / name
+
+
+def default_scenarios(params: EnvParams, target_spread: int, space: str = "spread") -> list[EnvParams]:
+    """The evaluation set when none is given: the space's committed set, every start of the
+    +-spread square, or the base alone."""
+    path = space_eval_file(space)
+    if path is not None:
+        return load_scenarios(path, params)
     if target_spread <= 0:
         return [params]
     return [params.replace(target_start=rc) for rc in spread_starts(params, target_spread)]
+
+
+def draw_scenarios(base: EnvParams, space: str, num: int, seed: int) -> list[dict]:
+    """`num` scenarios drawn from `space` around `base` by the trainer's own sampler, as the
+    `--scenarios FILE` overrides of the fields a space draws (the committed sets are these)."""
+    keys = jax.random.split(jax.random.PRNGKey(seed), num)
+    drawn = jax.jit(jax.vmap(lambda k: sample_scenario(k, base, 0, space)))(keys)
+    fields = ("target_start", "time_since_lost", "uav_starts", "uav_headings")
+    cols = {f: np.asarray(jnp.broadcast_to(jnp.asarray(getattr(drawn, f)), (num, *np.shape(getattr(base, f)))))
+            for f in fields}
+    return [{f: cols[f][i].tolist() for f in fields} for i in range(num)]
 
 
 def _flag(field: str) -> str:
@@ -160,13 +183,18 @@ def check_network_fields(trained: EnvParams, params: EnvParams) -> None:
 
 
 def scenario_set(base: EnvParams, target_spread: int, scenarios_file=None,
-                 spread_given: bool = False) -> tuple[list[EnvParams], dict]:
+                 spread_given: bool = False, space: str = "spread") -> tuple[list[EnvParams], dict]:
     """-> (scenarios, a JSON description of where they came from)."""
     if scenarios_file is not None:
         if spread_given:
             raise ValueError("--scenarios / --target-spread: give one of them (the file is the whole list)")
         scen = load_scenarios(scenarios_file, base)
         return scen, {"source": f"--scenarios {scenarios_file}", "num_scenarios": len(scen)}
+    path = space_eval_file(space)
+    if path is not None and not spread_given:
+        scen = load_scenarios(path, base)
+        return scen, {"source": f"the {space!r} space's evaluation set ({path.name})",
+                      "num_scenarios": len(scen)}
     scen = default_scenarios(base, target_spread)
     src = (f"every target start within +-{target_spread} of {list(np.asarray(base.target_start).tolist())}"
            if target_spread > 0 else "the base scenario")
@@ -198,10 +226,13 @@ def episode_figures(up: jax.Array) -> dict:
 
 
 def _score(ep: EnvParams, actions: jax.Array, key: jax.Array, walks: int, with_mc: bool) -> dict:
-    """Plans actions [n, T, U] on scenarios ep [n] -> per-episode figures and the first trajectory."""
+    """Plans actions [n, T, U] on scenarios ep [n] -> per-episode figures (the actions as flown, after
+    any shield: what plans.jsonl records, so that `rollout` of it gives its P back) and the first
+    trajectory."""
     traj = jax.vmap(rollout)(ep, actions)
     fig = jax.vmap(episode_figures)(traj.up)
-    out = {"actions": actions, "p": fig["p"], "ttd": fig["ttd"], "violations": jnp.sum(traj.violations, -1),
+    out = {"actions": traj.actions, "p": fig["p"], "ttd": fig["ttd"], "violations": jnp.sum(traj.violations, -1),
+           "shielded": jnp.sum(traj.shielded, -1),
            "traj0": jax.tree.map(lambda x: x[0], traj)}
     if with_mc:
         n = actions.shape[0]
@@ -215,8 +246,13 @@ def _episodes(policy, scen: EnvParams, key: jax.Array, episodes: int, walks: int
     ep = jax.tree.map(lambda x: jnp.repeat(x, episodes, axis=0), scen) if episodes > 1 else scen
     n = ep.target_start.shape[0]
     k_play, k_mc = jax.random.split(key)
-    actions = jax.vmap(lambda p, k: run_policy(policy, p, k)[0])(ep, jax.random.split(k_play, n))
-    return _score(ep, actions, k_mc, walks, with_mc)
+    def play(p, k):
+        actions, traj = run_policy(policy, p, k)
+        return actions, traj.shielded
+
+    actions, shielded = jax.vmap(play)(ep, jax.random.split(k_play, n))
+    # the flown plan re-scored has nothing left to shield: the count is the play's
+    return {**_score(ep, actions, k_mc, walks, with_mc), "shielded": jnp.sum(shielded, -1)}
 
 
 # for planners and other module-level policy makers: one jit, keyed by the maker (a static argument)
@@ -264,6 +300,7 @@ class Evaluation:
     predicted: np.ndarray  # [n]
     ttd: np.ndarray  # [n]
     violations: np.ndarray  # [n]
+    shielded: np.ndarray  # [n] steps whose joint action the separation shield replaced
     monte_carlo: np.ndarray | None  # [n]
     traj0: object  # the first episode's Trajectory
 
@@ -271,7 +308,8 @@ class Evaluation:
     def from_device(cls, scenarios, episodes, walks, out: dict) -> "Evaluation":
         host = {k: np.asarray(v) for k, v in out.items() if k != "traj0"}
         return cls(scenarios, episodes, walks, host["actions"], host["p"].astype(np.float64), host["ttd"],
-                   host["violations"], host["mc"].astype(np.float64) if "mc" in host else None, out["traj0"])
+                   host["violations"], host["shielded"], host["mc"].astype(np.float64) if "mc" in host else None,
+                   out["traj0"])
 
     def walk_var(self) -> np.ndarray:
         m = self.monte_carlo
@@ -286,6 +324,7 @@ class Evaluation:
             "detection_prob_predicted_stderr": mean_stderr(self.predicted[None]),
             "mean_time_to_detection": float(self.ttd.mean()),
             "separation_violations": float(self.violations.mean()),
+            "shielded_steps": float(self.shielded.mean()),
         }
         per = {"predicted": self.predicted.tolist()}
         if self.monte_carlo is not None:
@@ -348,18 +387,19 @@ def make_quick_eval(make: ActorMaker, scenarios: list[EnvParams]):
     return jax.jit(jax.vmap(lambda ap, k: jnp.mean(_episodes(make(ap, True), scen, k, 1, 1, False)["p"])))
 
 
-def make_evaluator(params: EnvParams, num_episodes: int, num_walks: int, target_spread: int):
+def make_evaluator(params: EnvParams, num_episodes: int, num_walks: int, target_spread: int, space: str = "spread"):
     """-> evaluate(policy, key, with_mc=True) -> (figures, actions, trajectory, scenario) of the first
     episode, traceable (for use inside the caller's jit), over the default scenario set; every
     scenario is played ceil(num_episodes / S) times, as for a stochastic policy."""
-    scenarios = default_scenarios(params, target_spread)
+    scenarios = default_scenarios(params, target_spread, space)
     scen = stack(scenarios)
     episodes, walks = counts(len(scenarios), num_episodes, num_walks, False)
 
     def evaluate(policy, key, with_mc: bool = True):
         ep = _episodes(policy, scen, key, episodes, walks, with_mc)
         out = {"detection_prob_predicted": jnp.mean(ep["p"]), "mean_time_to_detection": jnp.mean(ep["ttd"]),
-               "separation_violations": jnp.mean(ep["violations"]), "per_episode_predicted": ep["p"]}
+               "separation_violations": jnp.mean(ep["violations"]), "shielded_steps": jnp.mean(ep["shielded"]),
+               "per_episode_predicted": ep["p"]}
         if with_mc:
             out["detection_prob_monte_carlo"] = jnp.mean(ep["mc"])
             out["per_episode_monte_carlo"] = ep["mc"]

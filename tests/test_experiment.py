@@ -46,11 +46,11 @@ def test_cli_errors_are_clear(tmp_path, capsys):
     assert "--num-envs" in capsys.readouterr().err
 
     assert main(["train", "--num-envs", "0", "--out", str(tmp_path / "x")]) == 2
-    assert "num_envs" in capsys.readouterr().err
+    assert "error: --num-envs: must be a positive int" in capsys.readouterr().err  # the flag, not the field
     assert main(["train", "--p-detect", "1.5", "--out", str(tmp_path / "x")]) == 2
-    assert "p_detect" in capsys.readouterr().err
+    assert "error: --p-detect:" in capsys.readouterr().err
     assert main(["train", "--num-minibatches", "7", "--out", str(tmp_path / "x")]) == 2
-    assert "num_minibatches" in capsys.readouterr().err
+    assert "error: --num-minibatches: must divide" in capsys.readouterr().err
     assert not (tmp_path / "x").exists()  # nothing half-written
 
     busy = tmp_path / "busy"
@@ -80,7 +80,7 @@ def test_help_documents_every_option(capsys):
         main(["train", "--help"])
     text = capsys.readouterr().out
     for f in dataclasses.fields(TrainConfig):
-        if f.name not in ("env", "preset", "target_spread"):
+        if f.name not in ("env", "preset", "target_spread", "scenario_space"):  # the preset's
             assert "--" + f.name.replace("_", "-") in text, f.name
     for flag in ("--preset", "--seed", "--out", "--resume", "--target-start", "--bayes"):
         assert flag in text

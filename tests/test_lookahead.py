@@ -12,7 +12,7 @@ import numpy as np
 from oc_mappo_jax.env import EnvParams, EnvState, rollout, step_state
 from oc_mappo_jax.env import dynamics as dyn
 from oc_mappo_jax.evaluate import actor_policy
-from oc_mappo_jax.planners.beam import joint_actions
+from oc_mappo_jax.env.dynamics import joint_actions
 from oc_mappo_jax.planners.lookahead import lookahead_policy
 
 ENV = EnvParams(height=8, width=8, num_uavs=2, max_steps=8, target_start=(5, 4), uav_starts=((3, 2), (3, 5)),

@@ -12,10 +12,10 @@ from flax import struct
 from ..env import EnvParams, EnvState, reset, sample_scenario, step_state
 
 
-def reset_env(key: jax.Array, env: EnvParams, target_spread: int) -> EnvState:
-    """A reset into a scenario drawn from the training distribution (paper 5.3)."""
+def reset_env(key: jax.Array, env: EnvParams, target_spread: int, space: str = "spread") -> EnvState:
+    """A reset into a scenario drawn from the training distribution (paper 5.3; env/presets.py)."""
     k_scn, k_reset = jax.random.split(key)
-    _, state = reset(k_reset, sample_scenario(k_scn, env, target_spread))
+    _, state = reset(k_reset, sample_scenario(k_scn, env, target_spread, space))
     return state
 
 
@@ -35,6 +35,7 @@ class EnvStep(NamedTuple):
     truncated: jax.Array
     log_miss: jax.Array
     violations: jax.Array
+    shielded: jax.Array  # the separation shield replaced the joint action (the env flew another)
 
 
 def step_envs(keys: tuple[jax.Array, jax.Array, jax.Array], states: EnvState, act: Callable, env: EnvParams,
@@ -52,7 +53,7 @@ def step_envs(keys: tuple[jax.Array, jax.Array, jax.Array], states: EnvState, ac
         done = term | trunc
         go_on = reset_where(done, fresh_env(k_reset), nxt)
         return go_on, EnvStep(state, actions, policy_out, nxt, reward, term, trunc, info["log_miss"],
-                              info["violations"]), done
+                              info["violations"], info["shielded"]), done
 
     return jax.vmap(one)(states, k_act, k_step, k_reset)
 

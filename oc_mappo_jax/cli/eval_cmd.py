@@ -3,8 +3,9 @@ planner (--policy random|lawnmower|greedy, or beam: a beam search of --beam-widt
 actions, one offline plan per scenario) on a list of scenarios.
 
 The list: `--scenarios FILE` (a JSON list of EnvParams overrides, e.g.
-[{"target_start": [14, 25]}, {"target_start": [20, 20], "time_since_lost": 3}]), else every target
-start within +-target_spread of the nominal one (169 on `various`), else the scenario alone. The
+[{"target_start": [14, 25]}, {"target_start": [20, 20], "time_since_lost": 3}]), else the
+scenario space's committed set (256 scenarios on `generalist`), else every target start within
++-target_spread of the nominal one (169 on `various`), else the scenario alone. The
 scenario flags (--target-start, --time-since-lost, --p-detect, ...) change the base that the list
 starts from; with --run the base is the run's own scenario (--preset is not read), and height,
 width and num_uavs cannot change (the trained networks' input shapes). Writes config.json,
@@ -20,6 +21,7 @@ import time
 import jax
 
 from ..training import runs
+from ..env import get_preset
 from .common import HelpFormatter, add_common_args, env_from_args, env_overrides
 
 
@@ -62,10 +64,10 @@ def _check_counts(args) -> None:
             raise ValueError(f"{flag}: must be >= 1, got {v}")
 
 
-def _scenarios(args, base, spread):
+def _scenarios(args, base, spread, space):
     from ..evaluate import scenario_set
 
-    return scenario_set(base, spread, args.scenarios, spread_given=args.target_spread is not None)
+    return scenario_set(base, spread, args.scenarios, spread_given=args.target_spread is not None, space=space)
 
 
 def _episode_steps(fig: dict, max_steps: int) -> int:
@@ -83,7 +85,7 @@ def _load_run(args):
     spread = config.target_spread if args.target_spread is None else args.target_spread
     if spread < 0:
         raise ValueError(f"--target-spread: must be >= 0, got {spread}")
-    scenarios, source = _scenarios(args, params, spread)
+    scenarios, source = _scenarios(args, params, spread, config.scenario_space)
     labels = meta["labels"]
     if not 0 <= args.member < len(labels):
         raise ValueError(f"--member: the run has members 0..{len(labels) - 1}, got {args.member}")
@@ -147,7 +149,7 @@ def _eval_policy(args):
     from ..planners.classic import get_policy
 
     params, spread = env_from_args(args)
-    scenarios, source = _scenarios(args, params, spread)
+    scenarios, source = _scenarios(args, params, spread, get_preset(args.preset).space)
     if args.policy == "beam":
         return _eval_beam(args, params, spread, scenarios, source)
     kw = {"k": 3 if args.lookahead is None else args.lookahead} if args.policy == "greedy" else {}
@@ -208,7 +210,9 @@ def run(args) -> int:
     runs.write_json(out / "summary.json", summary)
     print(f"{title}: predicted {summary['detection_prob_predicted']:.3f}, Monte Carlo "
           f"{summary['detection_prob_monte_carlo']:.3f} +- {summary['stderr']:.3f} over {summary['num_scenarios']} "
-          f"scenario(s), separation violations {summary['separation_violations']:.2f}, {wall:.1f} s -> {out}")
+          f"scenario(s), separation violations {summary['separation_violations']:.2f}"
+          + (f", shielded steps {summary['shielded_steps']:.2f}" if summary.get("shielded_steps") else "")
+          + f", {wall:.1f} s -> {out}")
     if "over_seeds" in summary and summary["over_seeds"]["num_members"] > 1:
         o = summary["over_seeds"]
         for which in ("last", "best"):

@@ -34,7 +34,6 @@ re-scored by `rollout` gives the same up values, and the reported P = 1 - prod(1
 from __future__ import annotations
 
 import functools
-import itertools
 
 import jax
 import jax.numpy as jnp
@@ -42,14 +41,10 @@ import numpy as np
 
 from ..env import NUM_ACTIONS, EnvParams, initial_tpm
 from ..env import dynamics as dyn
+from ..env.dynamics import joint_actions
 
 _UNSAFE = 1e3  # per unsafe step, added to a child's rank: more than any safe rank (<= 1 + pull * grid size)
 _DEAD = jnp.inf  # rank of a child of an empty beam slot
-
-
-def joint_actions(num_uavs: int) -> np.ndarray:
-    """int32 [3^U, U]: every joint action, UAV 0 the most significant digit."""
-    return np.array(list(itertools.product(range(NUM_ACTIONS), repeat=num_uavs)), np.int32).reshape(-1, num_uavs)
 
 
 def check_width(width) -> int:

@@ -27,7 +27,7 @@ import jax.numpy as jnp
 
 from ..env import NUM_ACTIONS, step_state
 from ..env import dynamics as dyn
-from .beam import joint_actions
+from ..env.dynamics import joint_actions
 
 _UNSAFE = 1e6  # taken off an unsafe candidate's score: more than any return
 
