@@ -73,27 +73,27 @@ def learned_rows() -> dict:
 
 
 def table(res: dict) -> str:
-    best = res["beam"]["p"]
-
-    def row(name, ps, breaches, source, spread=True):
-        ps = ps if isinstance(ps, list) else [ps]
-        mean = sum(ps) / len(ps)
-        sp = f"{min(ps):.3f}-{max(ps):.3f} ({len(ps)} seeds)" if spread and len(ps) > 1 else "one plan"
-        gap = mean - best
-        return f"| {name} | {mean:.3f} | {sp} | {breaches} | {gap:+.3f} | {source} |"
-
+    """The rows, best first; each method's distance to the best-known plan (the best mean of any row)."""
     ga, mappo, la = res["ga"], res["learned"]["mappo"], res["learned"]["lookahead"]
-    lines = ["| method | P | spread | breaches / episode | vs best-known | from |", "|---|---|---|---|---|---|",
-             row(f"beam search, width {res['beam']['width']} (best-known plan)", best, f"{res['beam']['breaches']:g}",
-                 "`python experiments/readme_results.py`"),
-             row(f"OC-MAPPO + lookahead K={la['k']}, M={la['candidates']} (seed 0)", la["p"], "0 (safe candidates)",
-                 f"`{la['source']}`"),
-             row(f"OC-MAPPO, argmax, {mappo['update']} updates", mappo["p"],
-                 f"{max(mappo['sampled_breaches']):.2f} (sampled, last update)", f"`{mappo['source']}`"),
-             row("greedy 3-step lookahead", res["greedy"]["p"], f"{res['greedy']['breaches']:g}",
-                 "`python experiments/readme_results.py`"),
-             row("genetic algorithm, Table 3 budget", ga["p"], f"{max(ga['breaches']):g}",
-                 "`python experiments/readme_results.py`")]
+    here = "`python experiments/readme_results.py`"
+    rows = [  # (name, P per seed or plan, breaches, source)
+        (f"beam search over joint actions, width {res['beam']['width']}", [res["beam"]["p"]],
+         f"{res['beam']['breaches']:g}", here),
+        (f"OC-MAPPO + lookahead K={la['k']}, M={la['candidates']} over its critic (seed 0)", [la["p"]],
+         "0 (safe candidates)", f"`{la['source']}`"),
+        (f"OC-MAPPO, argmax, {mappo['update']} updates", mappo["p"],
+         f"{max(mappo['sampled_breaches']):.2f} (sampled, last update)", f"`{mappo['source']}`"),
+        ("greedy 3-step lookahead", [res["greedy"]["p"]], f"{res['greedy']['breaches']:g}", here),
+        ("genetic algorithm, Table 3 budget", ga["p"], f"{max(ga['breaches']):g}", here),
+    ]
+    mean = lambda ps: sum(ps) / len(ps)  # noqa: E731
+    rows.sort(key=lambda r: -mean(r[1]))
+    best = mean(rows[0][1])
+    lines = ["| method | P | spread | breaches / episode | vs best-known | from |", "|---|---|---|---|---|---|"]
+    for i, (name, ps, breaches, source) in enumerate(rows):
+        spread = f"{min(ps):.3f}-{max(ps):.3f} ({len(ps)} seeds)" if len(ps) > 1 else "one plan"
+        label = f"**{name}** (best-known plan)" if i == 0 else name
+        lines.append(f"| {label} | {mean(ps):.3f} | {spread} | {breaches} | {mean(ps) - best:+.3f} | {source} |")
     cond = res["machine"]
     load = cond["load_average"][0]
     return "\n".join(lines) + (f"\n\nThe planners measured on {cond['cpu_count']} CPU cores (load {load:.1f}), "

@@ -225,3 +225,16 @@ def test_ci_runs_exactly_the_readme_test_command():
     readme = first_block.splitlines()[1].split("#")[0].split()
     ci = (ROOT / ".ci" / "run").read_text().strip().splitlines()[-1].split()
     assert ci == readme, (readme, ci)
+
+
+def test_the_readme_results_table_is_its_json_rendered():
+    """The README's results are generated from experiments/results/readme_results.json, never typed."""
+    import importlib.util
+    import json
+
+    spec = importlib.util.spec_from_file_location("readme_results", ROOT / "experiments" / "readme_results.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    res = json.loads(mod.OUT.read_text())
+    assert mod.block_of((ROOT / "README.md").read_text()) == mod.table(res).strip(), \
+        "README results block is stale: python experiments/readme_results.py --render"

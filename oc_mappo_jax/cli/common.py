@@ -63,7 +63,8 @@ class HelpFormatter(argparse.RawDescriptionHelpFormatter):
         text = action.help or ""
         if "(default" in text or not action.option_strings:
             return text
-        if action.default is None or action.default is False or action.default is argparse.SUPPRESS:
+        empty = action.default is None or action.default is False or action.default is argparse.SUPPRESS
+        if empty or (isinstance(action.default, (str, list, tuple)) and not action.default):
             return text
         return text + " (default: %(default)s)"
 

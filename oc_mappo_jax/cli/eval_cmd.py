@@ -35,6 +35,9 @@ def register(sub) -> None:
                      help="planner: a classic closed-loop policy, or beam (the beam search's plan per scenario)")
     add_common_args(p)
     p.set_defaults(seed=None)  # --run: the run's own seed, so the training summary's figures come back
+    next(a for a in p._actions if a.dest == "seed").help = (
+        "PRNG seed of the evaluation (default: with --run, the run's seed + 2, the key of train's own "
+        "summary, so its figures come back; else 0)")
     p.add_argument("--scenarios", metavar="FILE", default=None,
                    help="JSON list of EnvParams overrides, one scenario each (default: the +-target-spread "
                         "square of starts, or the scenario alone)")
