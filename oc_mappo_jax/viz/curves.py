@@ -79,6 +79,7 @@ def plot_curves(runs: list, out: str | os.PathLike, *, labels: list[str] | None 
         lab = reference_labels[i] if i < len(reference_labels) else f"reference {ref:g}"
         for ax in axes:
             ax.axhline(ref, color=f"C{len(runs) + i}", ls="--", lw=1.3, label=f"{lab} ({ref:g})")
+    axes[0].xaxis.set_major_formatter(plt.FuncFormatter(lambda v, _: f"{v / 1e3:g}k" if v else "0"))
     axes[0].set_xlabel("env-steps (per seed)")
     axes[1].set_xlabel("wall time [s] (compile included)")
     axes[0].set_ylabel(LABELS.get(name, name))
