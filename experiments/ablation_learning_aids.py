@@ -25,6 +25,8 @@ import sys
 import time
 from pathlib import Path
 
+import fig_common as fc
+
 HERE = Path(__file__).resolve().parent
 # name -> (static TrainConfig overrides: a run of its own, or None: a setting of the batched run)
 VARIANTS = {
@@ -60,15 +62,6 @@ def train(preset: str, seeds: int, updates: int | None, work: Path) -> dict[str,
         if name not in BATCHED:
             result[name] = run(name, PAPER_SETTINGS if over == "paper" else over)
     return result
-
-
-def greedy(preset: str, out: Path) -> float:
-    from oc_mappo_jax.training import runs
-    from oc_mappo_jax.cli.main import main
-
-    if not (out / "summary.json").is_file():
-        assert main(["eval", "--policy", "greedy", "--preset", preset, "--out", str(out)]) == 0
-    return float(runs.read_json(out / "summary.json")["detection_prob_predicted"])
 
 
 def plot(table: dict, p_greedy: float, title: str, png: Path) -> None:
@@ -114,7 +107,7 @@ def main(argv=None) -> int:
     work = Path(args.work) / args.preset
     t0 = time.time()
     members = train(args.preset, args.seeds, args.updates, work)
-    p_greedy = greedy(args.preset, work / "greedy")
+    p_greedy = fc.greedy_p(args.preset, work / "greedy")
 
     import numpy as np
 

@@ -133,6 +133,16 @@ def greedy(work, name: str, extra: list[str]) -> dict:
     return summary(cached(work, name, ["eval", "--policy", "greedy", *extra]))
 
 
+def greedy_p(preset: str, out: Path) -> float:
+    """The greedy planner's predicted P on a preset's evaluation scenarios, evaluated once into `out`."""
+    from oc_mappo_jax.files import read_json
+    from oc_mappo_jax.cli.main import main
+
+    if not (out / "summary.json").is_file():
+        assert main(["eval", "--policy", "greedy", "--preset", preset, "--out", str(out)]) == 0
+    return float(read_json(out / "summary.json")["detection_prob_predicted"])
+
+
 def last_and_best(run: Path) -> dict:
     s = summary(run)
     return {"last": [m["detection_prob_predicted"] for m in s["per_seed"]],

@@ -22,6 +22,8 @@ import sys
 import time
 from pathlib import Path
 
+import fig_common as fc
+
 HERE = Path(__file__).resolve().parent
 
 
@@ -34,15 +36,6 @@ def train(preset: str, seeds: int, out: Path, paper: bool, updates: int | None) 
         over["num_updates"] = updates
     train_run(default_config(preset, **over), out, seed=0)
     return out
-
-
-def greedy(preset: str, out: Path) -> float:
-    from oc_mappo_jax.training import runs
-    from oc_mappo_jax.cli.main import main
-
-    if not (out / "summary.json").is_file():
-        assert main(["eval", "--policy", "greedy", "--preset", preset, "--out", str(out)]) == 0
-    return float(runs.read_json(out / "summary.json")["detection_prob_predicted"])
 
 
 def record(run: Path) -> dict:
@@ -83,7 +76,7 @@ def main(argv=None) -> int:
     for name in ("default", "paper"):
         runs_[name] = Path(reuse[name]) if name in reuse else train(
             args.preset, args.seeds, work / name, name == "paper", args.updates)
-    p_greedy = greedy(args.preset, Path(reuse.get("greedy", work / "greedy")))
+    p_greedy = fc.greedy_p(args.preset, Path(reuse.get("greedy", work / "greedy")))
 
     from oc_mappo_jax.training import runs
     from oc_mappo_jax.viz.curves import plot_curves
