@@ -36,18 +36,28 @@ class ScenarioSpace:
 SPACES: dict[str, ScenarioSpace] = {}
 
 
+def _register(table: dict, item, kind: str):
+    """Add a named item (a scenario space, a preset) to its registry, refusing a name taken."""
+    if item.name in table:
+        raise ValueError(f"{kind} {item.name!r} is already registered")
+    table[item.name] = item
+    return item
+
+
+def _lookup(table: dict, name: str, unknown: str):
+    """The registered item called `name`, or a one-line error that lists the names there are."""
+    try:
+        return table[name]
+    except KeyError:
+        raise ValueError(f"{unknown} {name!r}; choose one of {sorted(table)}") from None
+
+
 def register_space(space: ScenarioSpace) -> ScenarioSpace:
-    if space.name in SPACES:
-        raise ValueError(f"scenario space {space.name!r} is already registered")
-    SPACES[space.name] = space
-    return space
+    return _register(SPACES, space, "scenario space")
 
 
 def get_space(name: str) -> ScenarioSpace:
-    try:
-        return SPACES[name]
-    except KeyError:
-        raise ValueError(f"scenario_space: unknown {name!r}; choose one of {sorted(SPACES)}") from None
+    return _lookup(SPACES, name, "scenario_space: unknown")
 
 
 SPREAD = register_space(ScenarioSpace("spread", "the target start within +-target_spread cells of the base's"))
@@ -69,18 +79,12 @@ PRESETS: dict[str, Preset] = {}
 
 
 def register_preset(preset: Preset) -> Preset:
-    if preset.name in PRESETS:
-        raise ValueError(f"preset {preset.name!r} is already registered")
     get_space(preset.space)
-    PRESETS[preset.name] = preset
-    return preset
+    return _register(PRESETS, preset, "preset")
 
 
 def get_preset(name: str) -> Preset:
-    try:
-        return PRESETS[name]
-    except KeyError:
-        raise ValueError(f"unknown preset {name!r}; choose one of {sorted(PRESETS)}") from None
+    return _lookup(PRESETS, name, "unknown preset")
 
 
 def check_space(params: EnvParams, space: str | ScenarioSpace, target_spread: int = 0) -> ScenarioSpace:
