@@ -12,6 +12,7 @@ from .dynamics import (
     move,
     scan_update,
     joint_actions,
+    joint_moves,
     separation_violations,
     shield,
     walk_target,

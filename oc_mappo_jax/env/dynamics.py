@@ -137,6 +137,21 @@ def joint_actions(num_uavs: int) -> np.ndarray:
     return np.stack([g.ravel() for g in grids], -1).astype(np.int32)
 
 
+def joint_moves(pos: jax.Array, heading: jax.Array, params: EnvParams):
+    """Every joint action's next step from (pos, heading), for the shield and the planners:
+    -> (joint actions [J, U] in `joint_actions` order, cells [J, U, 2], headings [J, U], each UAV's
+    action available [J, U], pairs closer than min_separation [J]). Each UAV's 3 moves are made
+    once and gathered: a UAV's move does not depend on the others'."""
+    u = jnp.arange(params.num_uavs)
+    joint = jnp.asarray(joint_actions(params.num_uavs))
+    acts = jnp.arange(NUM_ACTIONS, dtype=jnp.int32)
+    one = jax.vmap(lambda a: move(pos, heading, jnp.full((params.num_uavs,), a), params), out_axes=1)
+    cells, headings = (x[u, joint] for x in one(acts))  # [U, 3, ...] -> [J, U, ...]
+    avail = available_actions(pos, heading, params)[u, joint]
+    breaches = jax.vmap(lambda p: separation_violations(p, params.min_separation))(cells)
+    return joint, cells, headings, avail, breaches
+
+
 def shield(pos: jax.Array, heading: jax.Array, actions: jax.Array, params: EnvParams):
     """The separation shield: -> (the joint action flown [U], shielded [], the proposal's breaches []).
 
@@ -145,14 +160,12 @@ def shield(pos: jax.Array, heading: jax.Array, actions: jax.Array, params: EnvPa
     (the shield never steers a UAV into the border clip); ties go to the first in `joint_actions`
     order. With no such action the proposal is flown (and penalised as under "penalty"). All 3^U
     joint actions are tried at once: 27 for the paper's 3 UAVs, cheap beside the scan update."""
-    cand = jnp.asarray(joint_actions(params.num_uavs))  # [J, U]
+    cand, _, _, avail, breaches = joint_moves(pos, heading, params)
     n = cand.shape[0]
     proposed_breaches = separation_violations(move(pos, heading, actions, params)[0], params.min_separation)
-    dest = jax.vmap(lambda a: move(pos, heading, a, params)[0])(cand)  # [J, U, 2]
-    safe = jax.vmap(lambda p: separation_violations(p, params.min_separation))(dest) == 0
-    avail = available_actions(pos, heading, params)  # [U, 3]
+    safe = breaches == 0
     changed = cand != actions[None, :]
-    allowed = jnp.all(~changed | jnp.take_along_axis(avail.T, cand, 0), -1)  # avail.T[a, u]: action a of UAV u
+    allowed = jnp.all(~changed | avail, -1)
     cost = jnp.sum(changed, -1) * n + jnp.arange(n)  # fewest changed, then the fixed order
     best = jnp.argmin(jnp.where(safe & allowed, cost, n * (params.num_uavs + 2)))
     shielded = (proposed_breaches > 0) & jnp.any(safe & allowed)

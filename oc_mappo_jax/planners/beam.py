@@ -66,14 +66,10 @@ def _expand(tpm, off, pos, heading, params: EnvParams, joint):
     map is shared by the J children, and only `up` of each child's scan is read, so the compiled
     program builds no child's posterior."""
     u_n = params.num_uavs
-    avail = dyn.available_actions(pos, heading, params)  # [U, 3]
+    _, cpos, chead, avail, breaches = dyn.joint_moves(pos, heading, params)  # [J, U, ...]
+    safe = jnp.all(avail, axis=-1) & (breaches == 0)
     acts = jnp.arange(NUM_ACTIONS, dtype=jnp.int32)
-    new_pos, new_head = jax.vmap(lambda a: dyn.move(pos, heading, jnp.full((u_n,), a), params), out_axes=1)(acts)
-    uix = jnp.arange(u_n)
-    cpos = new_pos[uix, joint]  # [J, U, 2]
-    chead = new_head[uix, joint]
-    safe = jnp.all(avail[uix, joint], axis=-1)
-    safe = safe & jax.vmap(lambda p: dyn.separation_violations(p, params.min_separation) == 0)(cpos)
+    new_pos, _ = jax.vmap(lambda a: dyn.move(pos, heading, jnp.full((u_n,), a), params), out_axes=1)(acts)
     up = jax.vmap(lambda p: dyn.diffuse_and_scan(tpm, off, p, params)[2])(cpos)  # [J, U]
     # nearest-UAV distance: the 3U one-UAV distance fields, their mins by broadcasting over the
     # product of the UAVs' actions (joint_actions' order, UAV 0 the slowest), one mat-vec with the map

@@ -27,7 +27,6 @@ import jax.numpy as jnp
 
 from ..env import NUM_ACTIONS, step_state
 from ..env import dynamics as dyn
-from ..env.dynamics import joint_actions
 
 _UNSAFE = 1e6  # taken off an unsafe candidate's score: more than any return
 
@@ -56,15 +55,12 @@ def lookahead_policy(logits_fn, value_fn, args, *, k: int, candidates: int = 0):
     def policy(key, state, params):
         u_n = params.num_uavs
         _, m = check_lookahead(k, candidates, u_n)
-        joint = jnp.asarray(joint_actions(u_n))  # [J, U]
+        joint, _, _, avail, breaches = dyn.joint_moves(state.pos, state.heading, params)  # [J, U], ...
         oc = params.replace(reward_mode="oc") if params.reward_mode != "oc" else params
         logp = jax.nn.log_softmax(logits_fn(actor_params, state), -1)  # [U, 3], -inf where masked
         uix = jnp.arange(u_n)
         jl = jnp.sum(logp[uix, joint], -1)  # [J]
-        avail = dyn.available_actions(state.pos, state.heading, params)
-        pos, _ = jax.vmap(lambda a: dyn.move(state.pos, state.heading, a, params))(joint)
-        safe = jnp.all(avail[uix, joint], -1)
-        safe = safe & jax.vmap(lambda p: dyn.separation_violations(p, params.min_separation) == 0)(pos)
+        safe = jnp.all(avail, -1) & (breaches == 0)
         idx = jnp.lexsort((-jl, ~safe))[:m]  # safe first, then the likeliest (stable: ties keep index order)
         cand = joint[idx]
 
