@@ -47,15 +47,20 @@ def step_envs(keys: tuple[jax.Array, jax.Array, jax.Array], states: EnvState, ac
     -> (the states to go on from [N], the steps [N], done [N])."""
     k_act, k_step, k_reset = (jax.random.split(k, states.t.shape[0]) for k in keys)
 
-    def one(state, k_act, k_step, k_reset):
+    def one(state, k_act, k_step):
         actions, policy_out = act(state, k_act)
         nxt, reward, term, trunc, info = step_state(k_step, state, actions, env)
-        done = term | trunc
-        go_on = reset_where(done, fresh_env(k_reset), nxt)
-        return go_on, EnvStep(state, actions, policy_out, nxt, reward, term, trunc, info["log_miss"],
-                              info["violations"], info["shielded"]), done
+        return EnvStep(state, actions, policy_out, nxt, reward, term, trunc, info["log_miss"],
+                       info["violations"], info["shielded"]), term | trunc
 
-    return jax.vmap(one)(states, k_act, k_step, k_reset)
+    s, done = jax.vmap(one)(states, k_act, k_step)
+    # A reset costs several steps (a categorical draw over the map, up to time_since_lost diffusions).
+    # Under the OC reward every episode ends on the same step, so the reset is built only on the
+    # steps where one ended: outside vmap this cond branches; under a vmap over members it selects.
+    go_on = jax.lax.cond(jnp.any(done),
+                         lambda: jax.vmap(reset_where)(done, jax.vmap(fresh_env)(k_reset), s.next_state),
+                         lambda: s.next_state)
+    return go_on, s, done
 
 
 @struct.dataclass
