@@ -140,6 +140,34 @@ def test_train_summary_and_eval_run_agree(tmp_path, trained):
     assert s2["detection_prob_predicted"] == s2["per_seed"][1]["best"]["detection_prob_predicted"]
 
 
+def test_eval_run_lookahead_flies_the_argmax_at_k0_and_replans_safely_at_k2(tmp_path, capsys, trained):
+    """`eval --run --lookahead K`: K = 0 is the run's own argmax plan, scenario for scenario; K = 2 over
+    3 candidates writes plans that rollout re-scores and breaks no separation where the argmax does."""
+    base, k0, k2 = (tmp_path / n for n in ("argmax", "k0", "k2"))
+    assert main(["eval", "--run", str(trained), "--num-walks", "20", "--out", str(base)]) == 0
+    assert main(["eval", "--run", str(trained), "--lookahead", "0", "--num-walks", "20", "--out", str(k0)]) == 0
+    argmax = runs.read_plans(base / "plans.jsonl")
+    plans0 = runs.read_plans(k0 / "plans.jsonl")
+    assert [x["actions"] for x in plans0] == [x["actions"] for x in argmax] and len(plans0) == 9
+    assert main(["eval", "--run", str(trained), "--lookahead", "2", "--candidates", "3", "--num-walks", "20",
+                 "--out", str(k2)]) == 0
+    s = runs.read_json(k2 / "summary.json")
+    assert s["num_scenarios"] == 9
+    assert (s["lookahead"], s["candidates"]) == (2, 3) and s["separation_violations"] == 0
+    assert runs.read_json(base / "summary.json")["separation_violations"] > 0
+    plans2 = runs.read_plans(k2 / "plans.jsonl")
+    _rescore(plans2)
+    assert [x["scenario"] for x in plans2] == [x["scenario"] for x in argmax]
+    capsys.readouterr()
+    for argv, msg in ((["--lookahead", "-1"], "--lookahead: must be an int >= 0"),
+                      (["--lookahead", "1", "--candidates", "10"], "--candidates: must be 0 (all 9 joint actions)"),
+                      (["--lookahead", "1", "--checkpoint", "best"], "keeps no critic")):
+        assert main(["eval", "--run", str(trained), *argv, "--out", str(tmp_path / "bad")]) == 2
+        err = capsys.readouterr().err
+        assert msg in err and err.count("\n") == 1, err
+    assert not (tmp_path / "bad").exists()
+
+
 def test_every_method_scores_the_same_list(tmp_path, two_file):
     """--scenarios (two entries) on top of a global override, for the GA and the classic planners."""
     scen = {}
