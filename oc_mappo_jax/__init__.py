@@ -1,3 +1,11 @@
 """oc_mappo_jax: OC-MAPPO multi-UAV cooperative search (Wei et al., Drones 2024) in JAX."""
 
 __version__ = "0.1.0"  # the one version source: pyproject.toml reads it (tool.setuptools.dynamic)
+
+
+def load_policy(path, *, member: int = 0, checkpoint: str = "last"):
+    """A trained policy as a jittable `policy(key, state, params) -> actions [U]`: the argmax policy
+    of a run directory's member, e.g. `load_policy("pretrained/generalist")` (training/export.py)."""
+    from .training.export import load_policy as load
+
+    return load(path, member=member, checkpoint=checkpoint)

@@ -68,7 +68,8 @@ def _api_page() -> str:
 
 
 def _env_section(text: str) -> str:
-    return text[text.index("## `oc_mappo_jax.env`"): text.index("## The command line")]
+    start = text.index("## `oc_mappo_jax.env`")
+    return text[start: text.index("\n## ", start)]
 
 
 def test_api_page_names_every_public_env_name():
