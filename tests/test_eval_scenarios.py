@@ -5,6 +5,7 @@ stderr over members and scenarios, and resume with changed options."""
 import json
 import shutil
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -163,6 +164,41 @@ def test_eval_run_lookahead_flies_the_argmax_at_k0_and_replans_safely_at_k2(tmp_
                       (["--lookahead", "1", "--candidates", "10"], "--candidates: must be 0 (all 9 joint actions)"),
                       (["--lookahead", "1", "--checkpoint", "best"], "keeps no critic")):
         assert main(["eval", "--run", str(trained), *argv, "--out", str(tmp_path / "bad")]) == 2
+        err = capsys.readouterr().err
+        assert msg in err and err.count("\n") == 1, err
+    assert not (tmp_path / "bad").exists()
+
+
+def test_export_makes_one_member_a_run_that_eval_and_load_policy_read(tmp_path, capsys, trained):
+    """`oc-mappo export`: member 1 of the two-member run becomes a one-member run whose report is
+    that member's, `eval --run` of it is `eval --run --member 1` of the original, and
+    load_policy flies its plans."""
+    from oc_mappo_jax import load_policy
+    from oc_mappo_jax.planners import run_policy
+
+    out = tmp_path / "member1"
+    assert main(["export", "--run", str(trained), "--member", "1", "--out", str(out)]) == 0
+    assert runs.is_complete(out) and runs.read_json(out / "config.json")["train"]["num_seeds"] == 1
+    s, orig = runs.read_json(out / "summary.json"), runs.read_json(trained / "summary.json")["per_seed"][1]
+    for key in ("detection_prob_predicted", "detection_prob_monte_carlo", "separation_violations"):
+        assert s[key] == orig[key] and s["best"][key] == orig["best"][key], key
+    assert s["exported_from"]["member"] == 1 and len(runs.MetricsLog(out / "metrics.jsonl").read()) == 2
+    a, b = tmp_path / "a", tmp_path / "b"
+    assert main(["eval", "--run", str(out), "--num-walks", "20", "--out", str(a)]) == 0
+    assert main(["eval", "--run", str(trained), "--member", "1", "--num-walks", "20", "--out", str(b)]) == 0
+    plans = runs.read_plans(a / "plans.jsonl")
+    assert plans == runs.read_plans(b / "plans.jsonl") and len(plans) == 9
+    policy = load_policy(out)
+    for line in plans[:3]:
+        actions, _ = run_policy(policy, EnvParams.from_dict(line["scenario"]), jax.random.PRNGKey(0))
+        assert np.asarray(actions).tolist() == line["actions"]
+    capsys.readouterr()
+    for argv, msg in ((["--run", str(trained), "--member", "2"], "--member: the run has members 0..1, got 2"),
+                      (["--run", str(tmp_path / "nowhere")], "not a finished training run"),
+                      (["--run", str(a)], "an eval directory, not a training run"),
+                      (["--run", str(trained)], "exists and is not empty")):
+        target = out if "not empty" in msg else tmp_path / "bad"
+        assert main(["export", *argv, "--out", str(target)]) == 2
         err = capsys.readouterr().err
         assert msg in err and err.count("\n") == 1, err
     assert not (tmp_path / "bad").exists()
