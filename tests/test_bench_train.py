@@ -14,10 +14,13 @@ from oc_mappo_jax.bench.hostloop import make_host_trainer
 from oc_mappo_jax.cli.main import main
 from oc_mappo_jax.reference import NumpyBatchEnv
 
+from helpers import TINY_FLAGS
+
 
 def test_bench_train_tiny(tmp_path, capsys):
     out = tmp_path / "train.json"
-    rc = main(["bench", "train", "--preset", "quick", "--num-envs", "4", "--rollout-steps", "8",
+    env = TINY_FLAGS[:TINY_FLAGS.index("--num-envs")]  # the tests' 8x8 scenario: the smallest compile
+    rc = main(["bench", "train", "--preset", "quick", *env, "--num-envs", "4", "--rollout-steps", "8",
                "--num-minibatches", "2", "--repeats", "1", "--matmul-size", "64", "--compile-cache",
                "--json", str(out)])
     assert rc == 0

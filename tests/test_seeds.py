@@ -71,12 +71,14 @@ def test_a_setting_inside_a_vmapped_batch_equals_the_setting_alone():
     """Sweep settings are traced arguments (HParams in the runner state): K settings x S seeds are
     one program, and each member equals its setting trained alone with the same seed, within float
     rounding when members are vmapped. (Mapped members, the default, are equal bit for bit: the
-    sweep test reruns its best trial alone and gets its recorded figure exactly.)"""
+    sweep test reruns its best trial alone and gets its recorded figure exactly.) At the tests'
+    small width: what it checks is the settings' path, not the width's (the test above)."""
     how = "vmap"
     from oc_mappo_jax.agents.config import HParams
     from oc_mappo_jax.training.programs import over_members
 
-    config = TrainConfig(**{**WIDE, "max_grad_norm": 0.5})
+    small = {**WIDE, "conv_features": (8, 8), "hidden": 32, "max_grad_norm": 0.5}
+    config = TrainConfig(**small)
     trainer = make_trainer(config)
     settings = [dict(actor_lr=1e-3, ent_coef=0.0), dict(clip_eps=0.1, gae_lambda=0.8, max_grad_norm=0.0)]
     hp = jax.tree.map(lambda *x: jax.numpy.stack(x), *[HParams.from_config(config, **h) for h in settings])
@@ -85,7 +87,7 @@ def test_a_setting_inside_a_vmapped_batch_equals_the_setting_alone():
     run = jax.jit(over_members(how, lambda r: jax.lax.scan(lambda r, _: trainer.update(r), r, None, length=2)))
     _, m_batch = run(trainer.init_seeds(keys, hp))
     for i, h in enumerate(settings):
-        alone = make_trainer(TrainConfig(**{**WIDE, "max_grad_norm": 0.5, **h}))
+        alone = make_trainer(TrainConfig(**{**small, **h}))
         _, m_alone = jax.jit(over_members(how, lambda r: jax.lax.scan(lambda r, _: alone.update(r), r, None,
                                                                       length=2)))(alone.init_seeds(keys[:1]))
         for name in ("actor_loss", "critic_loss", "entropy", "approx_kl", "episode_return"):
