@@ -8,10 +8,10 @@ lookahead over its critic against the lookahead's depth K and candidates M.
   rollout), compile seconds, and the search's wall seconds per scenario once compiled (one
   scenario per call, the best of 2 timed calls). At width 64 also the weighted rankings
   (surviving mass + pull * distance) the lexicographic one replaced, and greedy's P.
-- Lookahead (planners/lookahead.py) over the paper run's member 0, last checkpoint: P of the
-  paper scenario for each (K, M), and ms per decision step for a batch of 256 copies of it (one
-  vmapped episode each, 60 steps, so the batch is 256 independent searches; one timed call after
-  a warm-up, / 60).
+- Lookahead (planners/lookahead.py) over every member of the paper run, last checkpoint: P of the
+  paper scenario for each (K, M), the mean over members with each member's, and ms per decision
+  step for a batch of 256 copies of it with member 0 (one vmapped episode each, 60 steps, so the
+  batch is 256 independent searches; one timed call after a warm-up, / 60).
 
 Every entry records the load average when it was measured (others share the cores). Writes
 results/planning.json.
@@ -55,6 +55,11 @@ def beam_entry(params, width: int, pull=None) -> dict:
             "compile_s": compile_s, "s_per_scenario": wall, "load_average": load()}
 
 
+def scored(traj):
+    """(predicted P, separation breaches) of one played episode."""
+    return detection_probability(traj), traj.violations.sum()
+
+
 def lookahead_entries(run_dir: str, specs, batch: int) -> dict:
     from oc_mappo_jax.agents.mappo import make_policy_fns
     from oc_mappo_jax.training.loop import load_run
@@ -62,8 +67,10 @@ def lookahead_entries(run_dir: str, specs, batch: int) -> dict:
 
     config, _, (state, _), meta = load_run(run_dir)
     _, _, logits_fn, value_fn = make_policy_fns(config)
-    first = lambda x: x[0]  # noqa: E731
-    args = (jax.tree.map(first, state.actor_params), jax.tree.map(first, state.critic_params), state.hparams.gamma[0])
+    n_members = state.hparams.gamma.shape[0]
+    member = lambda tree, i: jax.tree.map(lambda x: x[i], tree)  # noqa: E731
+    members = [(member(state.actor_params, i), member(state.critic_params, i), state.hparams.gamma[i])
+               for i in range(n_members)]
     params = config.env
     scen = stack([params] * batch)
     keys = jax.random.split(jax.random.PRNGKey(0), batch)
@@ -71,21 +78,28 @@ def lookahead_entries(run_dir: str, specs, batch: int) -> dict:
     for k, m in specs:
         def play(a, sc, ks, k=k, m=m):
             pol = lookahead_policy(logits_fn, value_fn, a, k=k, candidates=m)
-            return jax.vmap(lambda one, key: detection_probability(run_policy(pol, one, key)[1]))(sc, ks)
+            return jax.vmap(lambda one, key: scored(run_policy(pol, one, key)[1]))(sc, ks)
 
         fn = jax.jit(play)
         t0 = time.perf_counter()
-        compiled = fn.lower(args, scen, keys).compile()
+        compiled = fn.lower(members[0], scen, keys).compile()
         compile_s = time.perf_counter() - t0
-        wall, p = best_time(compiled, args, scen, keys, repeats=1)
-        rows.append({"k": k, "candidates": m or 3**params.num_uavs, "p": float(p[0]),
-                     "p_spread": float(p.max() - p.min()),
+        wall, (p, breaches) = best_time(compiled, members[0], scen, keys, repeats=1)
+        # the other members on the one scenario (a batch of 1: the timing is member 0's)
+        one = jax.jit(lambda a, k=k, m=m: scored(
+            run_policy(lookahead_policy(logits_fn, value_fn, a, k=k, candidates=m), params, keys[0])[1]))
+        figs = [(float(p[0]), float(breaches[0]))] + [tuple(map(float, one(a))) for a in members[1:]]
+        per_member = [f[0] for f in figs]
+        rows.append({"k": k, "candidates": m or 3**params.num_uavs, "p": float(np.mean(per_member)),
+                     "p_members": per_member, "p_min": min(per_member), "p_max": max(per_member),
+                     "breaches_members": [f[1] for f in figs],
                      "compile_s": compile_s, "ms_per_step": 1000 * wall / params.max_steps, "batch": batch,
                      "load_average": load()})
-        print(f"  lookahead K={k} M={rows[-1]['candidates']}: P {rows[-1]['p']:.4f}, "
-              f"{rows[-1]['ms_per_step']:.1f} ms/step for {batch} (load {rows[-1]['load_average']})", flush=True)
-    return {"run": str(run_dir), "preset": config.preset, "update": int(np.max(meta["update"])), "member": 0,
-            "checkpoint": "last", "gamma": float(args[2]), "entries": rows}
+        print(f"  lookahead K={k} M={rows[-1]['candidates']}: P {rows[-1]['p']:.4f} over {n_members} members "
+              f"({rows[-1]['p_min']:.4f}-{rows[-1]['p_max']:.4f}), {rows[-1]['ms_per_step']:.1f} ms/step for "
+              f"{batch} (load {rows[-1]['load_average']})", flush=True)
+    return {"run": str(run_dir), "preset": config.preset, "update": int(np.max(meta["update"])),
+            "members": n_members, "checkpoint": "last", "gamma": float(members[0][2]), "entries": rows}
 
 
 def main(argv=None) -> int:
@@ -93,13 +107,26 @@ def main(argv=None) -> int:
     ap.add_argument("--run", default=None, help="a trained paper-preset MAPPO run directory (omit: no lookahead)")
     ap.add_argument("--quick", action="store_true", help="smoke run: widths 8 and 16 on quick only")
     ap.add_argument("--batch", type=int, default=256, help="scenarios per lookahead timing batch")
+    ap.add_argument("--lookahead-only", action="store_true",
+                    help="with --run: measure the lookahead alone and replace that part of --out, keeping its beam "
+                         "entries (each part records its own command and machine)")
     ap.add_argument("--out", default=str(HERE / "results" / "planning.json"))
     args = ap.parse_args(argv)
     t_start = time.perf_counter()
+    command = "python experiments/planning.py " + " ".join(argv if argv is not None else sys.argv[1:])
+    if args.lookahead_only:
+        if not args.run:
+            ap.error("--lookahead-only: needs --run")
+        res = runs.read_json(args.out)
+        res["lookahead"] = {"command": command, "machine": machine(),
+                            **lookahead_entries(args.run, LOOKAHEADS, args.batch)}
+        res["lookahead"]["machine"]["load_average_end"] = list(os.getloadavg())
+        res["lookahead"]["wall_s"] = time.perf_counter() - t_start
+        runs.write_results(args.out, res)
+        return 0
     presets = ("quick",) if args.quick else ("paper", "quick")
     widths = (8, 16) if args.quick else WIDTHS
-    res = {"command": "python experiments/planning.py " + " ".join(argv if argv is not None else sys.argv[1:]),
-           "machine": machine(), "beam": {}, "greedy": {}, "pull_at_64": {}}
+    res = {"command": command, "machine": machine(), "beam": {}, "greedy": {}, "pull_at_64": {}}
     for name in presets:
         params = get_preset(name).env
         greedy = get_policy("greedy", params)
