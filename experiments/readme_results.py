@@ -2,12 +2,12 @@
 plan, with its spread and its separation breaches per episode.
 
     python experiments/readme_results.py            # measure the planners, write the JSON and the README block
-    python experiments/readme_results.py --render   # only rewrite the README block from the committed JSON
+    python experiments/readme_results.py --render   # re-read the learned rows, rewrite the README block
 
 The planners are measured here (greedy, the beam search at width 64, the GA at Table 3's budget
 over 3 seeds: each plan's P and breaches by `rollout`); the learned rows are read from the
-committed JSON of the scripts that trained them (the 3-seed paper learning curve, and
-experiments/planning.py's lookahead over its trained policy). The JSON is
+committed JSON of experiments/planning.py, which flies every member of a 3-seed paper run with and
+without its lookahead. The JSON is
 experiments/results/readme_results.json; tests/test_docs.py checks the README block against it.
 """
 
@@ -54,21 +54,20 @@ def measure_planners() -> dict:
 
 
 def learned_rows() -> dict:
-    """The trained policies' figures, from the committed JSON that recorded them."""
-    curve = [json.loads(line) for line in (HERE / "results" / "learning_paper_metrics.jsonl").read_text().splitlines()
-             if line.strip()]
-    last = [r for r in curve if "eval_detection_prob_predicted" in r][-1]
+    """The trained policies' figures, from the committed JSON that recorded them: experiments/planning.py's
+    lookahead entries over every member of a 3-seed paper run (K = 0 is the policy's own argmax)."""
     planning = json.loads((HERE / "results" / "planning.json").read_text())
-    entries = planning["lookahead"]["entries"]
+    la = planning["lookahead"]
+    entries = la["entries"]
     argmax = next(e for e in entries if e["k"] == 0)
     best = max((e for e in entries if e["k"] > 0), key=lambda e: e["p"])
+    source = "experiments/results/planning.json"
     return {
-        "mappo": {"p": last["eval_detection_prob_predicted"], "update": last["update"] + 1,
-                  "sampled_breaches": last["separation_violations"],
-                  "source": "experiments/results/learning_paper_metrics.jsonl"},
-        "lookahead": {"k": best["k"], "candidates": best["candidates"], "p": best["p"], "argmax_p": argmax["p"],
-                      "ms_per_step": best["ms_per_step"], "batch": best["batch"],
-                      "source": "experiments/results/planning.json"},
+        "mappo": {"p": argmax["p_members"], "breaches": argmax["breaches_members"], "update": la["update"],
+                  "source": source},
+        "lookahead": {"k": best["k"], "candidates": best["candidates"], "p": best["p_members"],
+                      "breaches": best["breaches_members"], "ms_per_step": best["ms_per_step"],
+                      "batch": best["batch"], "source": source},
     }
 
 
@@ -79,10 +78,10 @@ def table(res: dict) -> str:
     rows = [  # (name, P per seed or plan, breaches, source)
         (f"beam search over joint actions, width {res['beam']['width']}", [res["beam"]["p"]],
          f"{res['beam']['breaches']:g}", here),
-        (f"OC-MAPPO + lookahead K={la['k']}, M={la['candidates']} over its critic (seed 0)", [la["p"]],
-         "0 (safe candidates)", f"`{la['source']}`"),
-        (f"OC-MAPPO, argmax, {mappo['update']} updates", mappo["p"],
-         f"{max(mappo['sampled_breaches']):.2f} (sampled, last update)", f"`{mappo['source']}`"),
+        (f"OC-MAPPO + lookahead K={la['k']}, M={la['candidates']} over its critic", la["p"],
+         f"{max(la['breaches']):g}", f"`{la['source']}`"),
+        (f"OC-MAPPO, argmax, {mappo['update']} updates", mappo["p"], f"{max(mappo['breaches']):g}",
+         f"`{mappo['source']}`"),
         ("greedy 3-step lookahead", [res["greedy"]["p"]], f"{res['greedy']['breaches']:g}", here),
         ("genetic algorithm, Table 3 budget", ga["p"], f"{max(ga['breaches']):g}", here),
     ]
@@ -97,9 +96,9 @@ def table(res: dict) -> str:
     cond = res["machine"]
     load = cond["load_average"][0]
     return "\n".join(lines) + (f"\n\nThe planners measured on {cond['cpu_count']} CPU cores (load {load:.1f}), "
-                               f"jax {cond['jax']}, in {res['wall_s']:.0f} s. OC-MAPPO's breaches are those of its "
-                               "sampled training episodes at the last update (the worst seed); the lookahead flies "
-                               "only safe candidates. P is the plan's predicted P on the exact belief "
+                               f"jax {cond['jax']}, in {res['wall_s']:.0f} s; the OC-MAPPO rows are three seeds of "
+                               "`oc-mappo train --preset paper --num-seeds 3` (the worst seed's breaches shown). "
+                               "P is the plan's predicted P on the exact belief "
                                "([docs/evaluation.md](docs/evaluation.md)).")
 
 
@@ -116,7 +115,8 @@ def block_of(page: str) -> str:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--render", action="store_true", help="only rewrite the README block from the committed JSON")
+    ap.add_argument("--render", action="store_true",
+                    help="measure nothing: re-read the learned rows from planning.json and rewrite the README block")
     args = ap.parse_args(argv)
     if not args.render:
         import jax
@@ -131,6 +131,9 @@ def main(argv=None) -> int:
         OUT.write_text(json.dumps(res, indent=1) + "\n")
         print(f"wrote {OUT.relative_to(ROOT)}")
     res = json.loads(OUT.read_text())
+    if args.render:  # the learned rows are read again from planning.json, which may be newer
+        res["learned"] = learned_rows()
+        OUT.write_text(json.dumps(res, indent=1) + "\n")
     write_block(table(res))
     print(f"wrote the results block of {README.relative_to(ROOT)}")
     return 0
