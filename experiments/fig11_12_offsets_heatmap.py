@@ -11,7 +11,10 @@ probability with W target walks per plan (1100 walks: +-3 % at 95 % for any P):
   plan is the re-planned GA's for offset (0, 0));
 - the greedy 3-step lookahead planner, closed loop;
 - the GA re-planned for each scenario: an offline upper bound that knows the true start;
-- the lawnmower sweep, closed loop (a classic planner, beyond the paper).
+- the lawnmower sweep, closed loop (a classic planner, beyond the paper);
+- the beam search over joint actions per scenario (width 64): the best-known plan, the yardstick;
+- OC-MAPPO's policy with a lookahead of K steps over its critic at every decision (K=5, 3
+  candidates), closed loop.
 Heatmaps per method, and the mean gain of OC-MAPPO over the GA planned once, relative (the paper's
 +26.97 %) and in points.
 
@@ -32,14 +35,17 @@ from fig09_envs_various import various_agent
 
 FIGURE = "fig11_12_offsets_heatmap"
 PAPER_GAIN = 26.97  # %, paper Sec. 6.4
-SCALES = {"default": dict(radius=8, step=2, walks=1100, ga=[], flags=[]),
-          "paper": dict(radius=8, step=1, walks=1100, ga=[], flags=[]),
-          "smoke": dict(radius=8, step=8, walks=100, flags=fc.SMOKE_ENV,
+LOOKAHEAD = ["--lookahead", "5", "--candidates", "3"]
+SCALES = {"default": dict(radius=8, step=2, walks=1100, ga=[], flags=[], beam=64, lookahead=LOOKAHEAD),
+          "paper": dict(radius=8, step=1, walks=1100, ga=[], flags=[], beam=64, lookahead=LOOKAHEAD),
+          "smoke": dict(radius=8, step=8, walks=100, flags=fc.SMOKE_ENV, beam=8,
+                        lookahead=["--lookahead", "1", "--candidates", "2"],
                         ga=["--iterations", "3", "--population", "8", "--parents", "4", "--elites", "2"])}
-METHODS = ("mappo", "ga_once", "greedy", "ga_replanned", "lawnmower")
-TITLES = {"mappo": "OC-MAPPO (trained on various)", "ga_once": "GA planned once (unshifted)",
+METHODS = ("mappo", "lookahead", "ga_once", "greedy", "ga_replanned", "beam", "lawnmower")
+TITLES = {"mappo": "OC-MAPPO (trained on various)", "lookahead": "OC-MAPPO + lookahead over its critic",
+          "ga_once": "GA planned once (unshifted)",
           "greedy": "greedy lookahead (closed loop)", "ga_replanned": "GA re-planned per scenario (upper bound)",
-          "lawnmower": "lawnmower (closed loop)"}
+          "beam": "beam search per scenario (best-known plan)", "lawnmower": "lawnmower (closed loop)"}
 
 
 def offsets(base, radius: int, step: int):
@@ -82,6 +88,11 @@ def main(argv=None) -> int:
     common = ["--scenarios", str(scen_file), "--num-walks", walks]
     dirs = {
         "mappo": fc.cached(args.work, f"fig11_12/{args.scale}_mappo", ["eval", "--run", str(run), *common]),
+        "lookahead": fc.cached(args.work, f"fig11_12/{args.scale}_lookahead",
+                               ["eval", "--run", str(run), *sc["lookahead"], *common]),
+        "beam": fc.cached(args.work, f"fig11_12/{args.scale}_beam",
+                          ["eval", "--policy", "beam", "--beam-width", str(sc["beam"]), "--preset", preset,
+                           *sc["flags"], *common]),
         "greedy": fc.cached(args.work, f"fig11_12/{args.scale}_greedy",
                             ["eval", "--policy", "greedy", "--preset", preset, *sc["flags"], *common]),
         "lawnmower": fc.cached(args.work, f"fig11_12/{args.scale}_lawnmower",
@@ -116,10 +127,12 @@ def main(argv=None) -> int:
     members = fc.summary(dirs["mappo"])["per_seed"]
     member_means = [m["detection_prob_monte_carlo"] for m in members]
     means = {m: float(np.mean(v)) for m, v in p.items()}
+    breaches = {m: fc.summary(d).get("separation_violations", float("nan")) for m, d in dirs.items()}
     data = {
         "scale": args.scale, "agent": str(run), "agent_config": fc.config(run), "training_spread": spread,
         "offsets": axis, "cells": cells, "walks": sc["walks"], "runs": {m: str(d) for m, d in dirs.items()},
-        "per_scenario": {m: v.tolist() for m, v in p.items()}, "mean": means,
+        "per_scenario": {m: v.tolist() for m, v in p.items()}, "mean": means, "breaches_per_episode": breaches,
+        "vs_best_known": {m: float(np.mean(v - p["beam"])) for m, v in p.items()},
         "mappo_members_mean": member_means,
         "gain_over_ga_once_pct": gain_rel, "gain_of_means_pct": gain_of_means, "gain_over_ga_once_points": gain_pts,
         "claims": [
@@ -134,6 +147,12 @@ def main(argv=None) -> int:
             fc.claim("OC-MAPPO against the GA re-planned for each start (offline upper bound)", "(not in the paper)",
                      f"{means['mappo']:.3f} vs {means['ga_replanned']:.3f}", None,
                      f"{means['mappo'] - means['ga_replanned']:+.3f}"),
+            fc.claim("OC-MAPPO, and with its lookahead, against the best-known plan (beam search per start)",
+                     "(not in the paper)",
+                     f"{means['mappo']:.3f} and {means['lookahead']:.3f} vs beam {means['beam']:.3f}; "
+                     f"breaches per episode {breaches['mappo']:.2f}, {breaches['lookahead']:.2f} and "
+                     f"{breaches['beam']:.2f}", None,
+                     f"{means['mappo'] - means['beam']:+.3f} and {means['lookahead'] - means['beam']:+.3f}"),
         ],
     }
     fc.write(args.out_dir, FIGURE, fig, data, t0, argv)

@@ -57,7 +57,9 @@ def test_each_script_writes_its_figure_and_json(dirs):
     trained = [p.parent for p in work.glob("**/command.json") if json.loads(p.read_text())[0] == "train"]
     assert len(trained) == 4, trained  # OC (shared, also beyond_paper's default), sparse, D3QN short and long
     f11 = json.loads((results / "fig11_12_offsets_heatmap.json").read_text())
-    assert set(f11["per_scenario"]) == {"mappo", "ga_once", "greedy", "ga_replanned", "lawnmower"}
+    assert set(f11["per_scenario"]) == {"mappo", "lookahead", "ga_once", "greedy", "ga_replanned", "beam",
+                                        "lawnmower"}
+    assert f11["vs_best_known"]["beam"] == 0 and set(f11["breaches_per_episode"]) >= {"mappo", "lookahead", "beam"}
     assert all(len(v) == len(f11["cells"]) for v in f11["per_scenario"].values())
     i0 = [c[:2] for c in f11["cells"]].index([0, 0])
     # at the unshifted start the GA planned once is the re-planned GA's plan: the same P up to walk noise
