@@ -43,6 +43,8 @@ OTHERS = {
                     "docs/performance.md).",
     "learning_curves.py": "learning curves of the default trainer against `--paper-settings`, greedy as the "
                           "yardstick (`results/learning_*`).",
+    "scenarios/": "scenario lists for `oc-mappo eval --scenarios`: the script that drew the generalist space's "
+                  "evaluation set, and the three sets outside that space that `generalist.py` scores.",
     "sweeps/": "hyperparameter studies with `oc-mappo sweep` (the study that chose the learning defaults, Table 1 "
                "against the chosen settings, ent_coef x lr sensitivity); see `sweeps/README.md`.",
 }

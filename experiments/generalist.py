@@ -1,0 +1,203 @@
+"""The generalist against its yardsticks: one trained policy for any lost-target case, scored beside
+greedy, the best-known plan (the beam search) and the paper-trained specialist on the same scenarios.
+
+    python experiments/generalist.py --run runs/gen600 [--run runs/gen600_s1 ...]   # ~10 min on 2 cores
+    python experiments/generalist.py --run DIR --smoke                              # 8 scenarios per set
+
+Scenario sets, every one flown under the separation shield (the generalist preset's rule, the same
+for every method):
+- space: the generalist space's committed evaluation set (oc_mappo_jax/data/generalist_eval.json);
+- paper: the paper's own scenario;
+- outside: 32 scenarios of each kind the space never draws, made with a fixed seed from its draws
+  (experiments/scenarios/generalist_outside_*.json): the time since lost 10-12 ("late"), the target
+  1-3 cells from a border ("border"), and the formation starting at the middle of an edge, headed
+  inward ("mid_edge").
+
+Methods: every member of every --run (argmax), pretrained/paper (the specialist, trained on the
+paper's scenario alone), greedy (3-step lookahead) and the beam search at width 64 (the best-known
+plan). Per method and set: mean predicted P, the spread over members, breaches and shielded steps
+per episode, the distance to greedy and to the beam (mean, and the worst scenario). Writes
+results/generalist.json and results/generalist.png.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from oc_mappo_jax import files
+from oc_mappo_jax.bench.common import machine
+from oc_mappo_jax.env import EnvParams, detection_probability, get_preset, rollout
+from oc_mappo_jax.evaluate import draw_scenarios, evaluate_policy, load_scenarios, space_eval_file, stack
+from oc_mappo_jax.planners import get_policy
+from oc_mappo_jax.planners.beam import beam_search_batch
+
+HERE = Path(__file__).resolve().parent
+ROOT = HERE.parent
+BEAM_WIDTH = 64
+OUTSIDE_SEED = 2026
+SCENARIOS = HERE / "scenarios"
+BASE = get_preset("generalist").env  # the paper's grid, UAVs and sensor; shielded
+
+
+def mid_edge(edge: int, params: EnvParams) -> tuple[list, list]:
+    """The paper's three-UAV formation translated to the middle of edge 0..3 (bottom, top, left,
+    right: row 0 is the bottom), every UAV headed straight inward."""
+    h, w = params.height, params.width
+    m = w // 2 - 1
+    if edge == 0:
+        return [[0, m], [0, m + 2], [2, m]], [2, 2, 2]
+    if edge == 1:
+        return [[h - 1, m], [h - 1, m + 2], [h - 3, m]], [6, 6, 6]
+    m = h // 2 - 1
+    if edge == 2:
+        return [[m, 0], [m + 2, 0], [m, 2]], [0, 0, 0]
+    return [[m, w - 1], [m + 2, w - 1], [m, w - 3]], [4, 4, 4]
+
+
+def outside_sets(n: int) -> dict[str, list[dict]]:
+    """n scenarios of each kind outside the generalist space (module docstring), from its draws."""
+    rng = np.random.default_rng(OUTSIDE_SEED)
+    draws = draw_scenarios(BASE, "generalist", 3 * n, OUTSIDE_SEED)
+    h, w = BASE.height, BASE.width
+    late = [{**d, "time_since_lost": int(rng.integers(10, 13))} for d in draws[:n]]
+    border = []
+    for d in draws[n:2 * n]:
+        depth, side, along = int(rng.integers(1, 4)), int(rng.integers(4)), int(rng.integers(4, w - 4))
+        row = [depth, h - 1 - depth, along, along][side]
+        col = [along, along, depth, w - 1 - depth][side]
+        border.append({**d, "target_start": [row, col]})
+    edge = []
+    for i, d in enumerate(draws[2 * n:]):
+        starts, heads = mid_edge(i % 4, BASE)
+        edge.append({**d, "uav_starts": starts, "uav_headings": heads})
+    return {"late": late, "border": border, "mid_edge": edge}
+
+
+def scenario_sets(smoke: bool) -> dict[str, list[EnvParams]]:
+    """The sets of the module docstring; the outside ones are written once to experiments/scenarios/
+    (for `oc-mappo eval --scenarios`) and read from there."""
+    space = load_scenarios(space_eval_file("generalist"), BASE)
+    sets = {"space": space[:8] if smoke else space, "paper": [get_preset("paper").env.replace(separation="shield")]}
+    for name, entries in outside_sets(32).items():
+        path = SCENARIOS / f"generalist_outside_{name}.json"
+        if not path.is_file():
+            path.write_text("[\n" + ",\n".join(files.json_line(e).strip() for e in entries) + "\n]\n")
+        sets[name] = load_scenarios(path, BASE)[:8 if smoke else None]
+    return sets
+
+
+def score_policy(make, args, scenarios) -> dict:
+    ev = evaluate_policy(scenarios, make, args, num_episodes=1, num_walks=1, key=jax.random.PRNGKey(0),
+                         with_mc=False)
+    return {"p": ev.predicted.tolist(), "breaches": ev.violations.tolist(), "shielded": ev.shielded.tolist()}
+
+
+def score_beam(scenarios) -> dict:
+    batch = stack(scenarios)
+    plans, _ = jax.jit(lambda b: beam_search_batch(b, BEAM_WIDTH))(batch)
+    traj = jax.vmap(rollout)(batch, plans)
+    p = jax.vmap(detection_probability)(traj)
+    return {"p": np.asarray(p).tolist(), "breaches": np.asarray(jnp.sum(traj.violations, -1)).tolist(),
+            "shielded": np.asarray(jnp.sum(traj.shielded, -1)).tolist()}
+
+
+def learned(run: Path):
+    """-> [(label, make, params)] of every member of a run directory (argmax policies)."""
+    from oc_mappo_jax.training.loop import load_run
+    from oc_mappo_jax.training.report import take_member
+
+    config, algo, (state, _), meta = load_run(run)
+    params = algo.policy_params(state)
+    return config, [(f"{run.name}[{i}]", algo.make_policy, take_member(params, i)) for i in range(len(meta["labels"]))]
+
+
+def summarise(per: dict, greedy: dict, beam: dict) -> dict:
+    p, g, b = (np.asarray(x["p"]) for x in (per, greedy, beam))
+    return {"mean_p": float(p.mean()), "breaches_per_episode": float(np.mean(per["breaches"])),
+            "shielded_per_episode": float(np.mean(per["shielded"])), "vs_greedy": float((p - g).mean()),
+            "worst_vs_greedy": float((p - g).min()), "vs_beam": float((p - b).mean()),
+            "worst_vs_beam": float((p - b).min())}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--run", action="append", default=[], help="a generalist training run directory (repeatable)")
+    ap.add_argument("--specialist", default=str(ROOT / "pretrained" / "paper"),
+                    help="the paper-trained policy to compare (a run directory)")
+    ap.add_argument("--smoke", action="store_true", help="8 scenarios per set (a check that the script runs)")
+    ap.add_argument("--out", default=str(HERE / "results" / "generalist.json"))
+    args = ap.parse_args(argv)
+    if not args.run:
+        ap.error("--run: give at least one generalist training run")
+    t_start = time.perf_counter()
+    sets = scenario_sets(args.smoke)
+    res = {"command": "python experiments/generalist.py " + " ".join(argv if argv is not None else sys.argv[1:]),
+           "machine": machine(), "beam_width": BEAM_WIDTH, "outside_seed": OUTSIDE_SEED,
+           "sets": {k: len(v) for k, v in sets.items()}, "runs": {}, "per_scenario": {}, "summary": {}}
+    methods = []
+    for run in map(Path, args.run):
+        config, members = learned(run)
+        summary = files.read_json(run / "summary.json") if (run / "summary.json").is_file() else {}
+        res["runs"][run.name] = {"path": str(run), "preset": config.preset, "num_updates": config.num_updates,
+                                 "wall_s": summary.get("wall_s"), "env_steps_per_s": summary.get("env_steps_per_s")}
+        methods += [("generalist", *m) for m in members]
+    _, special = learned(Path(args.specialist))
+    methods.append(("specialist", "specialist (pretrained/paper)", *special[0][1:]))
+    for name, scen in sets.items():
+        t0 = time.perf_counter()
+        per = {"greedy": score_policy(lambda a, argmax: get_policy("greedy", BASE), None, scen),
+               "beam": score_beam(scen)}
+        for _, label, make, params in methods:
+            per[label] = score_policy(make, params, scen)
+        res["per_scenario"][name] = per
+        res["summary"][name] = {label: summarise(v, per["greedy"], per["beam"]) for label, v in per.items()}
+        gen = [label for kind, label, *_ in methods if kind == "generalist"]
+        means = [res["summary"][name][g]["mean_p"] for g in gen]
+        res["summary"][name]["generalist"] = {"members": len(gen), "mean_p": float(np.mean(means)),
+                                              "min_p": min(means), "max_p": max(means)}
+        s = res["summary"][name]
+        print(f"{name} ({len(scen)} scenarios, {time.perf_counter() - t0:.0f} s): generalist {np.mean(means):.4f} "
+              f"({min(means):.4f}-{max(means):.4f}), greedy {s['greedy']['mean_p']:.4f}, beam {s['beam']['mean_p']:.4f}"
+              f", specialist {s['specialist (pretrained/paper)']['mean_p']:.4f}", flush=True)
+    res["wall_s"] = time.perf_counter() - t_start
+    res["machine"]["load_average_end"] = list(os.getloadavg())
+    files.write_results(args.out, res)
+    plot(res, Path(args.out).with_suffix(".png"))
+    return 0
+
+
+def plot(res: dict, path: Path) -> None:
+    """Per set, each scenario's P of the first generalist member, greedy and the beam, against greedy's."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    names = list(res["per_scenario"])
+    fig, axes = plt.subplots(1, len(names), figsize=(3.2 * len(names), 3.4), squeeze=False)
+    for ax, name in zip(axes[0], names):
+        per = res["per_scenario"][name]
+        g = np.asarray(per["greedy"]["p"])
+        gen = next(k for k in per if k not in ("greedy", "beam") and not k.startswith("specialist"))
+        for label, marker in ((gen, "o"), ("beam", "x"), ("specialist (pretrained/paper)", ".")):
+            ax.scatter(g, np.asarray(per[label]["p"]) - g, s=12, marker=marker, label=label)
+        ax.axhline(0, color="k", lw=0.8)
+        ax.set_title(f"{name} ({len(g)})")
+        ax.set_xlabel("greedy's P")
+    axes[0][0].set_ylabel("P - greedy's P")
+    axes[0][0].legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
