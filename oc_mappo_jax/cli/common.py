@@ -8,25 +8,7 @@ import argparse
 import dataclasses
 
 from ..env import EnvParams, get_preset
-from ..env.params import BAYES_MODES, BOUNDARIES, REWARD_MODES, SEPARATIONS, TPM_INITS
 from ..env.presets import PRESETS
-
-# (flag, EnvParams field, type, help). Pairs of ints are given as "R,C"; lists as "R,C;R,C".
-ENV_OVERRIDES = [
-    ("--height", "height", int, "grid rows"),
-    ("--width", "width", int, "grid columns"),
-    ("--num-uavs", "num_uavs", int, "number of UAVs (give --uav-starts/--uav-headings to match)"),
-    ("--sensor-radius", "sensor_radius", int, "footprint Chebyshev radius (1 = 3x3)"),
-    ("--p-detect", "p_detect", float, "detection probability tp on a footprint cell, in (0, 1]"),
-    ("--min-separation", "min_separation", int, "min Chebyshev distance between UAVs"),
-    ("--separation-penalty", "separation_penalty", float, "penalty per breaking pair per step"),
-    ("--max-steps", "max_steps", int, "episode length T"),
-    ("--turn-steps", "turn_steps", int, "max turn alpha in units of 45 degrees"),
-    ("--time-since-lost", "time_since_lost", int, "diffusion steps before the UAVs start"),
-    ("--reward-scale", "reward_scale", float, "OC reward scale (paper: 10)"),
-    ("--init-sigma", "init_sigma", float, "width in cells of the initial map with --tpm-init gaussian"),
-]
-
 
 def _pair(s: str) -> tuple[int, int]:
     try:
@@ -69,6 +51,15 @@ class HelpFormatter(argparse.RawDescriptionHelpFormatter):
         return text + " (default: %(default)s)"
 
 
+# Pairs of ints are given as "R,C"; lists as "R,C;R,C". The other fields parse as their default's type.
+_PARSERS = {"target_start": _pair, "uav_starts": _pairs, "uav_headings": parse_ints}
+
+
+def env_fields() -> list[dataclasses.Field]:
+    """The EnvParams fields the command line overrides (every one: each has its help beside it)."""
+    return [f for f in dataclasses.fields(EnvParams) if "help" in f.metadata]
+
+
 def add_common_args(p: argparse.ArgumentParser, *, out_required: bool = True) -> None:
     add_scenario_args(p)
     p.add_argument("--seed", type=int, default=0, help="PRNG seed")
@@ -80,38 +71,23 @@ def add_scenario_args(p: argparse.ArgumentParser, *, preset: str = "quick", spre
     leaves out --target-spread for a command that never draws a training distribution."""
     g = p.add_argument_group("scenario (a preset, then overrides of its EnvParams fields)")
     g.add_argument("--preset", default=preset, choices=sorted(PRESETS), help="named scenario")
-    for flag, _field, typ, hlp in ENV_OVERRIDES:
-        g.add_argument(flag, type=typ, default=None, help=hlp)
-    g.add_argument("--target-start", type=_pair, default=None, help="target's last known cell 'ROW,COL'")
-    if spread:
-        g.add_argument("--target-spread", type=int, default=None,
-                       help="training distribution: target start uniform within +-N cells (preset's default)")
-    else:
-        p.set_defaults(target_spread=None)  # env_from_args reads it: the preset's
-    g.add_argument("--uav-starts", type=_pairs, default=None, help="UAV start cells 'R,C;R,C;...'")
-    g.add_argument("--uav-headings", type=parse_ints, default=None, help="UAV start headings 0..7 'K,K,...'")
-    g.add_argument("--bayes", choices=BAYES_MODES, default=None, help="scan update: exact posterior or paper Eq. 2")
-    g.add_argument("--boundary", choices=BOUNDARIES, default=None, help="target motion at the border")
-    g.add_argument("--reward-mode", choices=REWARD_MODES, default=None, help="oc objective or sparse detection reward")
-    g.add_argument("--tpm-init", choices=TPM_INITS, default=None, help="initial TPM shape")
-    g.add_argument("--separation", choices=SEPARATIONS, default=None,
-                   help="penalty: a breaking pair costs --separation-penalty; shield: the env replaces a breaking "
-                        "joint action with the nearest safe one (the preset's)")
+    for f in env_fields():
+        flag = "--" + f.name.replace("_", "-")
+        if f.metadata["choices"]:
+            g.add_argument(flag, choices=f.metadata["choices"], default=None, help=f.metadata["help"])
+        else:
+            g.add_argument(flag, type=_PARSERS.get(f.name, type(f.default)), default=None, help=f.metadata["help"])
+        if f.name == "target_start":
+            if spread:
+                g.add_argument("--target-spread", type=int, default=None,
+                               help="training distribution: target start uniform within +-N cells (preset's default)")
+            else:
+                p.set_defaults(target_spread=None)  # env_from_args reads it: the preset's
 
 
 def env_overrides(args: argparse.Namespace) -> dict:
     """The EnvParams fields given on the command line (field -> value), nothing else."""
-    over = {}
-    for _flag, field, _t, _h in ENV_OVERRIDES:
-        v = getattr(args, field, None)
-        if v is not None:
-            over[field] = v
-    for field in ("target_start", "uav_starts", "uav_headings", "bayes", "boundary", "reward_mode", "tpm_init",
-                  "separation"):
-        v = getattr(args, field, None)
-        if v is not None:
-            over[field] = v
-    return over
+    return {f.name: getattr(args, f.name) for f in env_fields() if getattr(args, f.name, None) is not None}
 
 
 def env_from_args(args: argparse.Namespace) -> tuple[EnvParams, int]:

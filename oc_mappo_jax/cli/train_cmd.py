@@ -144,7 +144,7 @@ def run_config_file(args) -> int:
     (its seed, its algorithm's settings, a sweep batch's "hparams"), training flags on top."""
     from ..training import runs
     from ..training.loop import train_run
-    from .common import ENV_OVERRIDES
+    from .common import env_fields
 
     if args.resume:
         raise ValueError("--config: not with --resume (a stopped run continues from its own config.json)")
@@ -156,8 +156,7 @@ def run_config_file(args) -> int:
         raise ValueError(f"--config {args.config}: cannot read it as JSON ({e})") from None
     if not isinstance(saved, dict) or not isinstance(saved.get("train"), dict):
         raise ValueError(f"--config {args.config}: not a run's config.json or a sweep's best.json (no 'train' object)")
-    scenario = [f for _flag, f, _t, _h in ENV_OVERRIDES] + ["target_start", "target_spread", "uav_starts",
-                                                            "uav_headings", "bayes", "boundary", "reward_mode"]
+    scenario = [f.name for f in env_fields()] + ["target_spread"]
     given = ["--" + f.replace("_", "-") for f in scenario if getattr(args, f, None) is not None]
     if given:
         raise ValueError(f"--config: the scenario is the file's; {', '.join(given)} cannot change it")

@@ -37,6 +37,16 @@ SCENARIO_FIELDS = (
 )
 
 
+def _static(default, *, help: str, choices: tuple = ()):
+    """A shape or mode field (a new value is a new compile), with the help and choices the CLI shows."""
+    return struct.field(pytree_node=False, default=default, metadata={"help": help, "choices": choices})
+
+
+def _leaf(default, *, help: str):
+    """A scenario leaf (batched under vmap), with the help the CLI shows."""
+    return dataclasses.field(default=default, metadata={"help": help, "choices": ()})
+
+
 @struct.dataclass
 class EnvParams:
     """One search scenario (or, with a leading batch axis on the scenario leaves, a batch of them).
@@ -45,27 +55,29 @@ class EnvParams:
     """
 
     # --- static: shapes and modes -------------------------------------------------------------
-    height: int = struct.field(pytree_node=False, default=32)
-    width: int = struct.field(pytree_node=False, default=32)
-    num_uavs: int = struct.field(pytree_node=False, default=3)
-    sensor_radius: int = struct.field(pytree_node=False, default=1)
-    min_separation: int = struct.field(pytree_node=False, default=2)
-    max_steps: int = struct.field(pytree_node=False, default=60)
-    turn_steps: int = struct.field(pytree_node=False, default=1)  # alpha / 45 degrees
-    bayes: str = struct.field(pytree_node=False, default="exact")
-    boundary: str = struct.field(pytree_node=False, default="reflect")
-    reward_mode: str = struct.field(pytree_node=False, default="oc")
-    tpm_init: str = struct.field(pytree_node=False, default="onehot")
-    separation: str = struct.field(pytree_node=False, default="penalty")  # see dynamics.shield
+    height: int = _static(32, help="grid rows")
+    width: int = _static(32, help="grid columns")
+    num_uavs: int = _static(3, help="number of UAVs (give --uav-starts/--uav-headings to match)")
+    sensor_radius: int = _static(1, help="footprint Chebyshev radius (1 = 3x3)")
+    min_separation: int = _static(2, help="min Chebyshev distance between UAVs")
+    max_steps: int = _static(60, help="episode length T")
+    turn_steps: int = _static(1, help="max turn alpha in units of 45 degrees")
+    bayes: str = _static("exact", help="scan update: exact posterior or paper Eq. 2", choices=BAYES_MODES)
+    boundary: str = _static("reflect", help="target motion at the border", choices=BOUNDARIES)
+    reward_mode: str = _static("oc", help="oc objective or sparse detection reward", choices=REWARD_MODES)
+    tpm_init: str = _static("onehot", help="initial TPM shape", choices=TPM_INITS)
+    separation: str = _static("penalty", help="penalty: a breaking pair costs --separation-penalty; shield: the "
+                                              "env replaces a breaking joint action with the nearest safe one (the "
+                                              "preset's)", choices=SEPARATIONS)  # see dynamics.shield
     # --- scenario leaves ----------------------------------------------------------------------
-    p_detect: Any = 0.9
-    separation_penalty: Any = 1.0
-    target_start: Any = (20, 20)
-    time_since_lost: Any = 0
-    uav_starts: Any = ((0, 0), (0, 2), (2, 0))
-    uav_headings: Any = (1, 1, 1)
-    reward_scale: Any = 10.0
-    init_sigma: Any = 1.0  # only read when tpm_init == "gaussian"
+    p_detect: Any = _leaf(0.9, help="detection probability tp on a footprint cell, in (0, 1]")
+    separation_penalty: Any = _leaf(1.0, help="penalty per breaking pair per step")
+    target_start: Any = _leaf((20, 20), help="target's last known cell 'ROW,COL'")
+    time_since_lost: Any = _leaf(0, help="diffusion steps before the UAVs start")
+    uav_starts: Any = _leaf(((0, 0), (0, 2), (2, 0)), help="UAV start cells 'R,C;R,C;...'")
+    uav_headings: Any = _leaf((1, 1, 1), help="UAV start headings 0..7 'K,K,...'")
+    reward_scale: Any = _leaf(10.0, help="OC reward scale (paper: 10)")
+    init_sigma: Any = _leaf(1.0, help="width in cells of the initial map with --tpm-init gaussian")
 
     def __post_init__(self):
         # flax re-runs __init__ when JAX unflattens the pytree (under jit/vmap the leaves are
