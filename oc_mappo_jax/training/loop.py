@@ -58,7 +58,7 @@ def load_run(run_dir: str | Path):
         raise ValueError(f"--run {run_dir}: no config.json; not a training run directory")
     saved = runs.read_json(run_dir / "config.json")
     if "train" not in saved:
-        kind = f"an {next(iter(saved))} directory" if saved and next(iter(saved)) in ("eval", "ga") else "not a run"
+        kind = {"eval": "an eval directory", "ga": "a ga directory"}.get(next(iter(saved), None), "not a run")
         raise ValueError(f"--run {run_dir}: {kind}, not a training run (its config.json has no train config)")
     config = TrainConfig.from_dict(saved["train"])
     # the kept programs' algorithm: the same logits_fn, so evaluations compiled before are found
