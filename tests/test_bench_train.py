@@ -19,7 +19,7 @@ from helpers import TINY_FLAGS
 
 def test_bench_train_tiny(tmp_path, capsys):
     out = tmp_path / "train.json"
-    env = TINY_FLAGS[:TINY_FLAGS.index("--num-envs")]  # the tests' 8x8 scenario: the smallest compile
+    env = TINY_FLAGS[:TINY_FLAGS.index("--num-envs")]  # the tests' 8x8 scenario: the shortest timed calls
     rc = main(["bench", "train", "--preset", "quick", *env, "--num-envs", "4", "--rollout-steps", "8",
                "--num-minibatches", "2", "--repeats", "1", "--matmul-size", "64", "--compile-cache",
                "--json", str(out)])
