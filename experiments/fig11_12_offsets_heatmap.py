@@ -127,7 +127,7 @@ def main(argv=None) -> int:
     members = fc.summary(dirs["mappo"])["per_seed"]
     member_means = [m["detection_prob_monte_carlo"] for m in members]
     means = {m: float(np.mean(v)) for m, v in p.items()}
-    breaches = {m: fc.summary(d).get("separation_violations", float("nan")) for m, d in dirs.items()}
+    breaches = {m: fc.summary(d)["separation_violations"] for m, d in dirs.items()}
     data = {
         "scale": args.scale, "agent": str(run), "agent_config": fc.config(run), "training_spread": spread,
         "offsets": axis, "cells": cells, "walks": sc["walks"], "runs": {m: str(d) for m, d in dirs.items()},
