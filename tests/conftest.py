@@ -6,9 +6,14 @@ import sys
 from pathlib import Path
 
 # Most of the suite's time is XLA compiling many small programs, none of which runs long enough for
-# LLVM's optimisations to pay: compile with them off (docs/performance.md, "The suite"). Set before
-# JAX starts, so child processes inherit it; flags given by the caller come first.
-_FAST_COMPILE = "--xla_backend_optimization_level=0 --xla_llvm_disable_expensive_passes=true"
+# LLVM's optimisations, the fusion emitters or the concurrency scheduler to pay: compile with them off
+# (docs/performance.md, "The suite"). Set before JAX starts, so child processes inherit it; flags
+# given by the caller come first.
+_FAST_COMPILE = " ".join([
+    "--xla_backend_optimization_level=0", "--xla_llvm_disable_expensive_passes=true",
+    "--xla_cpu_use_fusion_emitters=false", "--xla_cpu_enable_concurrency_optimized_scheduler=false",
+    "--xla_cpu_parallel_codegen_split_count=1",
+])
 if "xla_backend_optimization_level" not in os.environ.get("XLA_FLAGS", ""):
     os.environ["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} {_FAST_COMPILE}".strip()
 
