@@ -2,6 +2,9 @@
 
 import dataclasses
 import json
+import os
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -84,3 +87,17 @@ def test_help_documents_every_option(capsys):
             assert "--" + f.name.replace("_", "-") in text, f.name
     for flag in ("--preset", "--seed", "--out", "--resume", "--target-start", "--bayes"):
         assert flag in text
+
+
+def test_compile_cache_keeps_jax_own_threshold_when_it_is_set(tmp_path):
+    """compile_cache.enable stores programs slower than its min_compile_secs (1 s), unless JAX's own
+    JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS says otherwise (how the tests' children cache more)."""
+    code = ("import jax; from oc_mappo_jax.training import compile_cache; compile_cache.enable(); "
+            "print(jax.config.jax_compilation_cache_dir, jax.config.jax_persistent_cache_min_compile_time_secs)")
+    env = {k: v for k, v in os.environ.items() if k != "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"}
+    env["OC_MAPPO_COMPILE_CACHE"] = str(tmp_path / "xla")
+    run = lambda e: subprocess.run([sys.executable, "-c", code], env=e, capture_output=True, text=True,  # noqa: E731
+                                   check=True)
+    default, lowered = run(env), run({**env, "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS": "0.3"})
+    assert default.stdout.split() == [str(tmp_path / "xla"), "1.0"]
+    assert lowered.stdout.split() == [str(tmp_path / "xla"), "0.3"]

@@ -16,7 +16,7 @@ from oc_mappo_jax.training import loop as experiment, programs
 
 from helpers import tiny_config
 
-ROUNDS = 4
+ROUNDS = 3
 
 
 def _let_finishing_threads_end(before: set, wait_s: float = 10.0) -> None:

@@ -30,7 +30,9 @@ def plot_tracks(path: str | os.PathLike, params, traj, title: str = "") -> None:
     u_n = pos.shape[1]
     r = params.sensor_radius
     colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
-    fig, axes = plt.subplots(1, 2, figsize=(11, 5.2), constrained_layout=True)
+    # a fixed layout: constrained_layout costs half of this figure's time, and every run writes one
+    fig, axes = plt.subplots(1, 2, figsize=(11, 5.2))
+    fig.subplots_adjust(left=0.06, right=0.97, bottom=0.1, top=0.86, wspace=0.22)
     for ax, (label, m) in zip(axes, (("TPM at t = 0", tpm[0]), (f"TPM at t = {len(tpm) - 1}", tpm[-1]))):
         im = ax.imshow(m, origin="lower", cmap="viridis", interpolation="nearest",
                        extent=(-0.5, params.width - 0.5, -0.5, params.height - 0.5))
