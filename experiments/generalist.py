@@ -13,7 +13,8 @@ for every method):
   1-3 cells from a border ("border"), and the formation starting at the middle of an edge, headed
   inward ("mid_edge").
 
-Methods: every member of every --run (argmax), pretrained/paper (the specialist, trained on the
+Methods: every member of every --run (argmax, and with a lookahead of K = 8 steps over M = 3
+candidates and its own critic, planners/lookahead.py), pretrained/paper (the specialist, trained on the
 paper's scenario alone), greedy (3-step lookahead) and the beam search at width 64 (the best-known
 plan). Per method and set: mean predicted P, the spread over members, breaches and shielded steps
 per episode, the distance to greedy and to the beam (mean, and the worst scenario). Writes
@@ -119,6 +120,25 @@ def learned(run: Path):
     return config, [(f"{run.name}[{i}]", algo.make_policy, take_member(params, i)) for i in range(len(meta["labels"]))]
 
 
+def with_lookahead(run: Path, k: int, m: int):
+    """-> [(label, make, args)]: every member of a MAPPO run flown with the lookahead of K steps over
+    M candidates and its own critic (planners/lookahead.py), last checkpoint."""
+    from oc_mappo_jax.agents.mappo import make_policy_fns
+    from oc_mappo_jax.planners.lookahead import lookahead_policy
+    from oc_mappo_jax.training.loop import load_run
+    from oc_mappo_jax.training.report import take_member
+
+    config, _, (state, _), meta = load_run(run)
+    _, _, logits_fn, value_fn = make_policy_fns(config)
+
+    def make(args, argmax):
+        return lookahead_policy(logits_fn, value_fn, args, k=k, candidates=m)
+
+    return [(f"{run.name}[{i}] + lookahead K={k} M={m}", make,
+             (take_member(state.actor_params, i), take_member(state.critic_params, i), state.hparams.gamma[i]))
+            for i in range(len(meta["labels"]))]
+
+
 def summarise(per: dict, greedy: dict, beam: dict) -> dict:
     p, g, b = (np.asarray(x["p"]) for x in (per, greedy, beam))
     return {"mean_p": float(p.mean()), "breaches_per_episode": float(np.mean(per["breaches"])),
@@ -132,6 +152,9 @@ def main(argv=None) -> int:
     ap.add_argument("--run", action="append", default=[], help="a generalist training run directory (repeatable)")
     ap.add_argument("--specialist", default=str(ROOT / "pretrained" / "paper"),
                     help="the paper-trained policy to compare (a run directory)")
+    ap.add_argument("--lookahead", type=int, default=8, metavar="K",
+                    help="also fly every member with a lookahead of K steps over its critic (0: not)")
+    ap.add_argument("--candidates", type=int, default=3, metavar="M", help="--lookahead: joint actions rolled")
     ap.add_argument("--smoke", action="store_true", help="8 scenarios per set (a check that the script runs)")
     ap.add_argument("--out", default=str(HERE / "results" / "generalist.json"))
     args = ap.parse_args(argv)
@@ -149,23 +172,33 @@ def main(argv=None) -> int:
         res["runs"][run.name] = {"path": str(run), "preset": config.preset, "num_updates": config.num_updates,
                                  "wall_s": summary.get("wall_s"), "env_steps_per_s": summary.get("env_steps_per_s")}
         methods += [("generalist", *m) for m in members]
+        if args.lookahead:
+            methods += [("lookahead", *m) for m in with_lookahead(run, args.lookahead, args.candidates)]
     _, special = learned(Path(args.specialist))
     methods.append(("specialist", "specialist (pretrained/paper)", *special[0][1:]))
     for name, scen in sets.items():
         t0 = time.perf_counter()
         per = {"greedy": score_policy(lambda a, argmax: get_policy("greedy", BASE), None, scen),
                "beam": score_beam(scen)}
+        wall = {}
         for _, label, make, params in methods:
+            t1 = time.perf_counter()
             per[label] = score_policy(make, params, scen)
+            wall[label] = time.perf_counter() - t1
         res["per_scenario"][name] = per
+        res.setdefault("method_wall_s", {})[name] = wall  # each learned method's play, its compile included
         res["summary"][name] = {label: summarise(v, per["greedy"], per["beam"]) for label, v in per.items()}
-        gen = [label for kind, label, *_ in methods if kind == "generalist"]
-        means = [res["summary"][name][g]["mean_p"] for g in gen]
-        res["summary"][name]["generalist"] = {"members": len(gen), "mean_p": float(np.mean(means)),
-                                              "min_p": min(means), "max_p": max(means)}
         s = res["summary"][name]
-        print(f"{name} ({len(scen)} scenarios, {time.perf_counter() - t0:.0f} s): generalist {np.mean(means):.4f} "
-              f"({min(means):.4f}-{max(means):.4f}), greedy {s['greedy']['mean_p']:.4f}, beam {s['beam']['mean_p']:.4f}"
+        for kind in ("generalist", "lookahead"):
+            labels = [label for k, label, *_ in methods if k == kind]
+            if labels:
+                means, breaches = ([s[x][f] for x in labels] for f in ("mean_p", "breaches_per_episode"))
+                s[kind] = {"members": len(labels), "mean_p": float(np.mean(means)), "min_p": min(means),
+                           "max_p": max(means), "breaches_per_episode": float(np.mean(breaches))}
+        ahead = f", + lookahead {s['lookahead']['mean_p']:.4f}" if "lookahead" in s else ""
+        print(f"{name} ({len(scen)} scenarios, {time.perf_counter() - t0:.0f} s): generalist "
+              f"{s['generalist']['mean_p']:.4f} ({s['generalist']['min_p']:.4f}-{s['generalist']['max_p']:.4f})"
+              f"{ahead}, greedy {s['greedy']['mean_p']:.4f}, beam {s['beam']['mean_p']:.4f}"
               f", specialist {s['specialist (pretrained/paper)']['mean_p']:.4f}", flush=True)
     res["wall_s"] = time.perf_counter() - t_start
     res["machine"]["load_average_end"] = list(os.getloadavg())
