@@ -7,7 +7,7 @@ from pathlib import Path
 
 # Most of the suite's time is XLA compiling many small programs, none of which runs long enough for
 # LLVM's optimisations, the fusion emitters or the concurrency scheduler to pay: compile with them off
-# (docs/performance.md, "The suite"). Set before JAX starts, so child processes inherit it; flags
+# (docs/performance.md, "The test suite"). Set before JAX starts, so child processes inherit it; flags
 # given by the caller come first.
 _FAST_COMPILE = " ".join([
     "--xla_backend_optimization_level=0", "--xla_llvm_disable_expensive_passes=true",
