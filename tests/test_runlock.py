@@ -88,6 +88,26 @@ def fill(disk: Path) -> None:
             assert e.errno == errno.ENOSPC
 
 
+def test_eval_and_ga_refuse_an_out_that_another_process_writes(tmp_path, capsys):
+    """`eval` and `ga` hold --out's lock from its creation to their summary.json, as train does:
+    while another process holds it, they stop in one line naming it and write nothing."""
+    out = tmp_path / "out"
+    out.mkdir()
+    holder = start_holder(out)
+    try:
+        before = snapshot(out)
+        for argv in (["eval", "--preset", "quick", "--policy", "greedy"],
+                     ["ga", "--preset", "quick"]):
+            assert main([*argv, "--out", str(out)]) == 2, argv
+            line = error_line(capsys.readouterr().err)
+            assert f"another process is writing this run directory: PID {holder.pid} " in line, line
+            assert snapshot(out) == before, argv
+    finally:
+        holder.communicate()
+    assert main(["eval", "--preset", "quick", "--policy", "lawnmower", "--num-walks", "10", "--out", str(out)]) == 0
+    assert runs.is_complete(out) and runlock.holder(out) == {}  # released at the end
+
+
 def test_a_full_disk_is_one_line_then_two_resumes_at_once_one_runs_and_every_update_is_logged_once(
         mount_tmpfs, monkeypatch, capsys, caplog):
     """A run of 4 updates fills its disk while saving update 4's checkpoint: one line, checkpoint 2 kept. Space

@@ -15,6 +15,7 @@ line), tracks.png and summary.json.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import time
 
@@ -100,14 +101,14 @@ def _load_run(args):
     return config, algo, state, best, meta, params, spread, scenarios, source, episodes, walks, seed, what
 
 
-def _eval_run(args):
+def _eval_run(args, held):
     from ..training.report import report
 
     if args.lookahead is not None:
-        return _eval_lookahead(args)
+        return _eval_lookahead(args, held)
     config, algo, state, best, meta, params, spread, scenarios, source, episodes, walks, seed, what = _load_run(args)
     labels = meta["labels"]
-    out = _write_config(args, what, params, spread, source, episodes, walks, seed)
+    out = _write_config(args, held, what, params, spread, source, episodes, walks, seed)
     summary = report(config, algo, state, best, out, meta["seed"], labels, scenarios=scenarios,
                      num_episodes=episodes, num_walks=walks, key=jax.random.PRNGKey(seed),
                      headline=(args.member, args.checkpoint))
@@ -117,7 +118,7 @@ def _eval_run(args):
     return out, summary, what, steps, title
 
 
-def _eval_lookahead(args):
+def _eval_lookahead(args, held):
     from ..agents.mappo import make_policy_fns
     from ..evaluate import evaluate_to_dir, public
     from ..planners.lookahead import check_lookahead, lookahead_policy
@@ -135,7 +136,7 @@ def _eval_lookahead(args):
     policy_args = (jax.tree.map(lambda x: x[i], state.actor_params), jax.tree.map(lambda x: x[i], state.critic_params),
                    state.hparams.gamma[i])
     what.update(lookahead=k, candidates=m)
-    out = _write_config(args, what, params, spread, source, episodes, walks, seed)
+    out = _write_config(args, held, what, params, spread, source, episodes, walks, seed)
     title = f"MAPPO from {args.run} (member {i}, last) + lookahead {k}, {m} candidates"
 
     def make(a, det):
@@ -147,27 +148,27 @@ def _eval_lookahead(args):
     return out, public(summary), what, _episode_steps(summary, params.max_steps), title
 
 
-def _eval_policy(args):
+def _eval_policy(args, held):
     from ..evaluate import evaluate_to_dir, public
     from ..planners.classic import get_policy
 
     params, spread = env_from_args(args)
     scenarios, source = _scenarios(args, params, spread, get_preset(args.preset).space)
     if args.policy == "beam":
-        return _eval_beam(args, params, spread, scenarios, source)
+        return _eval_beam(args, held, params, spread, scenarios, source)
     kw = {"k": 3 if args.lookahead is None else args.lookahead} if args.policy == "greedy" else {}
     policy = get_policy(args.policy, params, **kw)
     episodes, walks = args.num_episodes or 64, args.num_walks or 1000
     seed = 0 if args.seed is None else args.seed
     what = {"policy": args.policy}
-    out = _write_config(args, what, params, spread, source, episodes, walks, seed)
+    out = _write_config(args, held, what, params, spread, source, episodes, walks, seed)
     title = f"{args.policy} planner"
     summary = evaluate_to_dir(out, scenarios, lambda a, det: policy, None, deterministic=args.policy != "random",
                               num_episodes=episodes, num_walks=walks, key=jax.random.PRNGKey(seed), title=title)
     return out, public(summary), what, _episode_steps(summary, params.max_steps), title
 
 
-def _eval_beam(args, params, spread, scenarios, source):
+def _eval_beam(args, held, params, spread, scenarios, source):
     import jax.numpy as jnp
 
     from ..evaluate import counts, public, score_plans, stack, write_evaluation
@@ -177,7 +178,7 @@ def _eval_beam(args, params, spread, scenarios, source):
     episodes, walks = args.num_episodes or 64, args.num_walks or 1000
     seed = 0 if args.seed is None else args.seed
     what = {"policy": "beam", "beam_width": width}
-    out = _write_config(args, what, params, spread, source, episodes, walks, seed)
+    out = _write_config(args, held, what, params, spread, source, episodes, walks, seed)
     batch = stack(scenarios)
     t0 = time.perf_counter()
     search = beam_search_batch.lower(batch, width=width).compile()
@@ -196,8 +197,9 @@ def _eval_beam(args, params, spread, scenarios, source):
     return out, summary, what, steps, title
 
 
-def _write_config(args, what, params, spread, source, episodes, walks, seed):
-    out = runs.prepare_out_dir(args.out)
+def _write_config(args, held, what, params, spread, source, episodes, walks, seed):
+    """--out created and locked (held to the end of the command, see run), with its config.json."""
+    out = held.enter_context(runs.claimed_out_dir(args.out))
     runs.write_json(out / "config.json", {"eval": what, "env": params.to_dict(), "target_spread": spread,
                                           "scenarios": source, "num_episodes": episodes, "num_walks": walks,
                                           "seed": seed})
@@ -207,10 +209,11 @@ def _write_config(args, what, params, spread, source, episodes, walks, seed):
 def run(args) -> int:
     _check_counts(args)
     t0 = time.perf_counter()
-    out, summary, what, env_steps, title = (_eval_run if args.run else _eval_policy)(args)
-    wall = time.perf_counter() - t0
-    summary.update(what, wall_s=wall, env_steps=env_steps, env_steps_per_s=env_steps / wall)
-    runs.write_json(out / "summary.json", summary)
+    with contextlib.ExitStack() as held:  # --out's lock, from its creation to its summary.json
+        out, summary, what, env_steps, title = (_eval_run if args.run else _eval_policy)(args, held)
+        wall = time.perf_counter() - t0
+        summary.update(what, wall_s=wall, env_steps=env_steps, env_steps_per_s=env_steps / wall)
+        runs.write_json(out / "summary.json", summary)
     print(f"{title}: predicted {summary['detection_prob_predicted']:.3f}, Monte Carlo "
           f"{summary['detection_prob_monte_carlo']:.3f} +- {summary['stderr']:.3f} over {summary['num_scenarios']} "
           f"scenario(s), separation violations {summary['separation_violations']:.2f}"

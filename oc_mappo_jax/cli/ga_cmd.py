@@ -20,7 +20,7 @@ import numpy as np
 from ..env import get_preset
 from ..evaluate import public, scenario_set, score_plans, stack, write_evaluation
 from ..planners.ga import CROSSOVERS, MUTATIONS, PAIRINGS, SELECTIONS, GAConfig, ga_env_steps, make_ga, pygad_operators
-from ..training.runs import MetricsLog, prepare_out_dir, write_json
+from ..training.runs import MetricsLog, claimed_out_dir, write_json
 from .common import add_common_args, env_from_args
 
 _DEFAULT = GAConfig()
@@ -78,8 +78,13 @@ def run(args) -> int:
         raise ValueError(f"--{name.replace('_', '-')} ({field}): {msg}") from None
     scenarios, source = scenario_set(params, spread, args.scenarios, spread_given=args.target_spread is not None,
                                      space=get_preset(args.preset).space)
+    with claimed_out_dir(args.out) as out:  # created and locked until its summary.json is written
+        return _search(args, params, spread, config, scenarios, source, out)
+
+
+def _search(args, params, spread, config, scenarios, source, out) -> int:
+    """The searches, one per scenario, and --out's files."""
     n_scen = len(scenarios)
-    out = prepare_out_dir(args.out)
     write_json(out / "config.json", {
         "command": "ga",
         "preset": args.preset,

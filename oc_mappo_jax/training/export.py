@@ -18,7 +18,7 @@ from pathlib import Path
 
 import jax
 
-from . import runlock, runs
+from . import runs
 from ..files import json_line
 from .checkpoint import Checkpoints
 from .loop import load_run
@@ -39,8 +39,7 @@ def export_member(run_dir, member: int, out) -> dict:
     if not 0 <= member < len(labels):
         raise ValueError(f"--member: the run has members 0..{len(labels) - 1}, got {member}")
     saved = runs.read_json(run_dir / "config.json")
-    out = runs.prepare_out_dir(out)
-    with runlock.hold(out):
+    with runs.claimed_out_dir(out) as out:
         one = dataclasses.replace(config, num_seeds=1)
         label = labels[member]
         conf = {"train": one.to_dict(), "seed": saved["seed"],

@@ -169,10 +169,7 @@ def _train_run(held: contextlib.ExitStack, config, out: Path, seed, resume, prog
     compiled = programs_for(config, algo, n_dev)
     algo = compiled.algo
     if not resume and primary:  # every check passed: only now is there a directory
-        runs.prepare_out_dir(out)
-        held.enter_context(runlock.hold(out))
-        if any(p.name != runlock.LOCK_FILE for p in out.iterdir()):  # a writer came and went meanwhile
-            raise ValueError(f"--out {out}: directory exists and is not empty; choose a new one")
+        held.enter_context(runs.claimed_out_dir(out))
     keys, hp, labels = members(config, seed, hparams)
     keys = np.asarray(keys)  # host values: every process passes the same ones into the global program
     m_count = len(labels)

@@ -1,5 +1,6 @@
 """One writer per run directory: an exclusive lock on DIR/writer.lock, held while a process writes
-DIR (`train`, `train --resume`, `sweep` and its rounds, process 0 of a multi-host run).
+DIR (`train`, `train --resume`, `sweep` and its rounds, process 0 of a multi-host run; `eval`, `ga`
+and `export` on their --out).
 
 The lock is a POSIX record lock (fcntl.lockf): the kernel releases it when its process ends, however
 it ends, and NFSv4 (and NFSv3 with its lock manager) carries it between hosts. The file records the

@@ -4,7 +4,9 @@ whatever else it holds). The file formats are in files.py."""
 
 from __future__ import annotations
 
+import contextlib
 import os
+from collections.abc import Iterator
 from pathlib import Path
 
 from . import runlock
@@ -32,6 +34,18 @@ def prepare_out_dir(out: str | os.PathLike, *, flag: str = "--out") -> Path:
     except OSError as e:
         raise ValueError(f"{flag} {out}: cannot write there ({e.strerror or e})") from None
     return out
+
+
+@contextlib.contextmanager
+def claimed_out_dir(out: str | os.PathLike, *, flag: str = "--out") -> Iterator[Path]:
+    """prepare_out_dir, then hold its lock (runlock) for the block: of two writers given the same new
+    directory, the second is refused in one line, and one that came and went between the check and
+    the lock left files that refuse this one."""
+    out = prepare_out_dir(out, flag=flag)
+    with runlock.hold(out):
+        if any(p.name != runlock.LOCK_FILE for p in out.iterdir()):
+            raise ValueError(f"{flag} {out}: directory exists and is not empty; choose a new one")
+        yield out
 
 
 def is_complete(run_dir: str | os.PathLike) -> bool:
