@@ -3,6 +3,7 @@ greedy, the best-known plan (the beam search) and the paper-trained specialist o
 
     python experiments/generalist.py --run runs/gen600 [--run runs/gen600_s1 ...]   # ~10 min on 2 cores
     python experiments/generalist.py --run DIR --smoke                              # 8 scenarios per set
+    python experiments/generalist.py --run A --run B --reuse results/generalist.json  # planners' scores kept
 
 Scenario sets, every one flown under the separation shield (the generalist preset's rule, the same
 for every method):
@@ -139,6 +140,19 @@ def with_lookahead(run: Path, k: int, m: int):
             for i in range(len(meta["labels"]))]
 
 
+def reused(path: str, res: dict, specialist: str) -> dict:
+    """The earlier results file, checked to score the same sets with the same beam and specialist."""
+    old = files.read_json(path)
+    same = (old.get("sets") == res["sets"] and old.get("beam_width") == res["beam_width"]
+            and old.get("outside_seed") == res["outside_seed"]
+            and Path(old.get("specialist", str(ROOT / "pretrained" / "paper"))).resolve() == Path(specialist).resolve())
+    if not same:
+        raise SystemExit(f"--reuse {path}: scores other sets, another beam width or another specialist; "
+                         "run without --reuse")
+    res["reused_from"] = {"path": str(path), "command": old["command"]}
+    return old
+
+
 def summarise(per: dict, greedy: dict, beam: dict) -> dict:
     p, g, b = (np.asarray(x["p"]) for x in (per, greedy, beam))
     return {"mean_p": float(p.mean()), "breaches_per_episode": float(np.mean(per["breaches"])),
@@ -156,6 +170,9 @@ def main(argv=None) -> int:
                     help="also fly every member with a lookahead of K steps over its critic (0: not)")
     ap.add_argument("--candidates", type=int, default=3, metavar="M", help="--lookahead: joint actions rolled")
     ap.add_argument("--smoke", action="store_true", help="8 scenarios per set (a check that the script runs)")
+    ap.add_argument("--reuse", metavar="JSON", default=None,
+                    help="take greedy's, the beam's and the specialist's scores from this earlier results file "
+                         "(same sets, beam width and specialist; they do not depend on --run): minutes saved")
     ap.add_argument("--out", default=str(HERE / "results" / "generalist.json"))
     args = ap.parse_args(argv)
     if not args.run:
@@ -174,12 +191,19 @@ def main(argv=None) -> int:
         methods += [("generalist", *m) for m in members]
         if args.lookahead:
             methods += [("lookahead", *m) for m in with_lookahead(run, args.lookahead, args.candidates)]
-    _, special = learned(Path(args.specialist))
-    methods.append(("specialist", "specialist (pretrained/paper)", *special[0][1:]))
+    special_label = "specialist (pretrained/paper)"
+    old = reused(args.reuse, res, args.specialist) if args.reuse else None
+    if old is None:
+        _, special = learned(Path(args.specialist))
+        methods.append(("specialist", special_label, *special[0][1:]))
+    res["specialist"] = str(args.specialist)
     for name, scen in sets.items():
         t0 = time.perf_counter()
-        per = {"greedy": score_policy(lambda a, argmax: get_policy("greedy", BASE), None, scen),
-               "beam": score_beam(scen)}
+        if old is None:
+            per = {"greedy": score_policy(lambda a, argmax: get_policy("greedy", BASE), None, scen),
+                   "beam": score_beam(scen)}
+        else:
+            per = {k: old["per_scenario"][name][k] for k in ("greedy", "beam", special_label)}
         wall = {}
         for _, label, make, params in methods:
             t1 = time.perf_counter()
