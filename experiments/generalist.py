@@ -232,7 +232,8 @@ def main(argv=None) -> int:
 
 
 def plot(res: dict, path: Path) -> None:
-    """Per set, each scenario's P of the first generalist member, greedy and the beam, against greedy's."""
+    """Per set, each scenario's P of the first generalist member (argmax, and with the lookahead), the
+    beam and the specialist, against greedy's."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -243,8 +244,11 @@ def plot(res: dict, path: Path) -> None:
     for ax, name in zip(axes[0], names):
         per = res["per_scenario"][name]
         g = np.asarray(per["greedy"]["p"])
-        gen = next(k for k in per if k not in ("greedy", "beam") and not k.startswith("specialist"))
-        for label, marker in ((gen, "o"), ("beam", "x"), ("specialist (pretrained/paper)", ".")):
+        learned = [k for k in per if k not in ("greedy", "beam") and not k.startswith("specialist")]
+        gen = learned[0]
+        ahead = [k for k in learned if k.startswith(gen + " + lookahead")]
+        for label, marker in ((gen, "o"), *((a, "^") for a in ahead[:1]), ("beam", "x"),
+                              ("specialist (pretrained/paper)", ".")):
             ax.scatter(g, np.asarray(per[label]["p"]) - g, s=12, marker=marker, label=label)
         ax.axhline(0, color="k", lw=0.8)
         ax.set_title(f"{name} ({len(g)})")
