@@ -17,7 +17,8 @@ for every method):
 Methods: every member of every --run (argmax, and with a lookahead of K = 8 steps over M = 3
 candidates and its own critic, planners/lookahead.py), pretrained/paper (the specialist, trained on the
 paper's scenario alone), greedy (3-step lookahead) and the beam search at width 64 (the best-known
-plan). Per method and set: mean predicted P, the spread over members, breaches and shielded steps
+plan). On the border targets, where greedy beats the beam, also the beam unmerged and 4x as wide.
+Per method and set: mean predicted P, the spread over members, breaches and shielded steps
 per episode, the distance to greedy and to the beam (mean, and the worst scenario). Writes
 results/generalist.json and results/generalist.png.
 """
@@ -102,9 +103,9 @@ def score_policy(make, args, scenarios) -> dict:
     return {"p": ev.predicted.tolist(), "breaches": ev.violations.tolist(), "shielded": ev.shielded.tolist()}
 
 
-def score_beam(scenarios) -> dict:
+def score_beam(scenarios, width: int = BEAM_WIDTH, merge: bool = True) -> dict:
     batch = stack(scenarios)
-    plans, _ = jax.jit(lambda b: beam_search_batch(b, BEAM_WIDTH))(batch)
+    plans, _ = beam_search_batch(batch, width, merge)
     traj = jax.vmap(rollout)(batch, plans)
     p = jax.vmap(detection_probability)(traj)
     return {"p": np.asarray(p).tolist(), "breaches": np.asarray(jnp.sum(traj.violations, -1)).tolist(),
@@ -149,7 +150,9 @@ def reused(path: str, res: dict, specialist: str) -> dict:
     if not same:
         raise SystemExit(f"--reuse {path}: scores other sets, another beam width or another specialist; "
                          "run without --reuse")
-    res["reused_from"] = {"path": str(path), "command": old["command"]}
+    # where the planners' scores were measured (an earlier --reuse run passes its own source on)
+    res["reused_from"] = old.get("reused_from") or {"path": str(path), "command": old["command"],
+                                                    "wall_s": old.get("wall_s"), "machine": old.get("machine")}
     return old
 
 
@@ -224,6 +227,11 @@ def main(argv=None) -> int:
               f"{s['generalist']['mean_p']:.4f} ({s['generalist']['min_p']:.4f}-{s['generalist']['max_p']:.4f})"
               f"{ahead}, greedy {s['greedy']['mean_p']:.4f}, beam {s['beam']['mean_p']:.4f}"
               f", specialist {s['specialist (pretrained/paper)']['mean_p']:.4f}", flush=True)
+    # where greedy beats the beam: is it the beam's merging of entries, or its width?
+    res["beam_variants"] = (old or {}).get("beam_variants") or {"border": {
+        f"width {w}{'' if merge else ', no merging'}": float(np.mean(score_beam(sets["border"], w, merge)["p"]))
+        for w, merge in ((BEAM_WIDTH, False), (4 * BEAM_WIDTH, True))}}
+    print(f"border targets, other beams: {res['beam_variants']['border']}", flush=True)
     res["wall_s"] = time.perf_counter() - t_start
     res["machine"]["load_average_end"] = list(os.getloadavg())
     files.write_results(args.out, res)
