@@ -1,7 +1,7 @@
 """The generalist against its yardsticks: one trained policy for any lost-target case, scored beside
 greedy, the best-known plan (the beam search) and the paper-trained specialist on the same scenarios.
 
-    python experiments/generalist.py --run runs/gen600 [--run runs/gen600_s1 ...]   # ~10 min on 2 cores
+    python experiments/generalist.py --run runs/gen600 [--run runs/gen600_s1 ...]   # ~3 min on 2 cores
     python experiments/generalist.py --run DIR --smoke                              # 8 scenarios per set
     python experiments/generalist.py --run A --run B --reuse results/generalist.json  # planners' scores kept
 
@@ -252,9 +252,9 @@ def plot(res: dict, path: Path) -> None:
     for ax, name in zip(axes[0], names):
         per = res["per_scenario"][name]
         g = np.asarray(per["greedy"]["p"])
-        learned = [k for k in per if k not in ("greedy", "beam") and not k.startswith("specialist")]
-        gen = learned[0]
-        ahead = [k for k in learned if k.startswith(gen + " + lookahead")]
+        members = [k for k in per if k not in ("greedy", "beam") and not k.startswith("specialist")]
+        gen = members[0]
+        ahead = [k for k in members if k.startswith(gen + " + lookahead")]
         for label, marker in ((gen, "o"), *((a, "^") for a in ahead[:1]), ("beam", "x"),
                               ("specialist (pretrained/paper)", ".")):
             ax.scatter(g, np.asarray(per[label]["p"]) - g, s=12, marker=marker, label=label)
