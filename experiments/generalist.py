@@ -112,33 +112,27 @@ def score_beam(scenarios, width: int = BEAM_WIDTH, merge: bool = True) -> dict:
             "shielded": np.asarray(jnp.sum(traj.shielded, -1)).tolist()}
 
 
-def learned(run: Path):
-    """-> [(label, make, params)] of every member of a run directory (argmax policies)."""
-    from oc_mappo_jax.training.loop import load_run
-    from oc_mappo_jax.training.report import take_member
-
-    config, algo, (state, _), meta = load_run(run)
-    params = algo.policy_params(state)
-    return config, [(f"{run.name}[{i}]", algo.make_policy, take_member(params, i)) for i in range(len(meta["labels"]))]
-
-
-def with_lookahead(run: Path, k: int, m: int):
-    """-> [(label, make, args)]: every member of a MAPPO run flown with the lookahead of K steps over
-    M candidates and its own critic (planners/lookahead.py), last checkpoint."""
+def learned(run: Path, lookahead: tuple[int, int] = (0, 0)):
+    """-> (config, [(label, make, params)] of every member of a run directory: its argmax policy and,
+    with lookahead = (K, M), K >= 1, also that policy flown with a lookahead of K steps over M
+    candidates and its own critic (planners/lookahead.py), last checkpoint)."""
     from oc_mappo_jax.agents.mappo import make_policy_fns
     from oc_mappo_jax.planners.lookahead import lookahead_policy
     from oc_mappo_jax.training.loop import load_run
-    from oc_mappo_jax.training.report import take_member
+    from oc_mappo_jax.training.report import lookahead_args, take_member
 
-    config, _, (state, _), meta = load_run(run)
-    _, _, logits_fn, value_fn = make_policy_fns(config)
+    config, algo, (state, _), meta = load_run(run)
+    params, n = algo.policy_params(state), len(meta["labels"])
+    out = [(f"{run.name}[{i}]", algo.make_policy, take_member(params, i)) for i in range(n)]
+    k, m = lookahead
+    if k:
+        _, _, logits_fn, value_fn = make_policy_fns(config)
 
-    def make(args, argmax):
-        return lookahead_policy(logits_fn, value_fn, args, k=k, candidates=m)
+        def make(args, argmax):
+            return lookahead_policy(logits_fn, value_fn, args, k=k, candidates=m)
 
-    return [(f"{run.name}[{i}] + lookahead K={k} M={m}", make,
-             (take_member(state.actor_params, i), take_member(state.critic_params, i), state.hparams.gamma[i]))
-            for i in range(len(meta["labels"]))]
+        out += [(f"{run.name}[{i}] + lookahead K={k} M={m}", make, lookahead_args(state, i)) for i in range(n)]
+    return config, out
 
 
 def reused(path: str, res: dict, specialist: str) -> dict:
@@ -187,13 +181,11 @@ def main(argv=None) -> int:
            "sets": {k: len(v) for k, v in sets.items()}, "runs": {}, "per_scenario": {}, "summary": {}}
     methods = []
     for run in map(Path, args.run):
-        config, members = learned(run)
+        config, members = learned(run, (args.lookahead, args.candidates))
         summary = files.read_json(run / "summary.json") if (run / "summary.json").is_file() else {}
         res["runs"][run.name] = {"path": str(run), "preset": config.preset, "num_updates": config.num_updates,
                                  "wall_s": summary.get("wall_s"), "env_steps_per_s": summary.get("env_steps_per_s")}
-        methods += [("generalist", *m) for m in members]
-        if args.lookahead:
-            methods += [("lookahead", *m) for m in with_lookahead(run, args.lookahead, args.candidates)]
+        methods += [("lookahead" if " + lookahead" in m[0] else "generalist", *m) for m in members]
     special_label = "specialist (pretrained/paper)"
     old = reused(args.reuse, res, args.specialist) if args.reuse else None
     if old is None:

@@ -63,14 +63,13 @@ def scored(traj):
 def lookahead_entries(run_dir: str, specs, batch: int) -> dict:
     from oc_mappo_jax.agents.mappo import make_policy_fns
     from oc_mappo_jax.training.loop import load_run
+    from oc_mappo_jax.training.report import lookahead_args
     from oc_mappo_jax.planners.lookahead import lookahead_policy
 
     config, _, (state, _), meta = load_run(run_dir)
     _, _, logits_fn, value_fn = make_policy_fns(config)
     n_members = state.hparams.gamma.shape[0]
-    member = lambda tree, i: jax.tree.map(lambda x: x[i], tree)  # noqa: E731
-    members = [(member(state.actor_params, i), member(state.critic_params, i), state.hparams.gamma[i])
-               for i in range(n_members)]
+    members = [lookahead_args(state, i) for i in range(n_members)]
     params = config.env
     scen = stack([params] * batch)
     keys = jax.random.split(jax.random.PRNGKey(0), batch)

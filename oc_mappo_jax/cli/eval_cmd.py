@@ -122,6 +122,7 @@ def _eval_lookahead(args, held):
     from ..agents.mappo import make_policy_fns
     from ..evaluate import evaluate_to_dir, public
     from ..planners.lookahead import check_lookahead, lookahead_policy
+    from ..training.report import lookahead_args
 
     config, _, state, _, _, params, spread, scenarios, source, episodes, walks, seed, what = _load_run(args)
     if config.algo != "mappo":
@@ -133,8 +134,7 @@ def _eval_lookahead(args, held):
     k, m = check_lookahead(args.lookahead, args.candidates, params.num_uavs)
     _, _, logits_fn, value_fn = make_policy_fns(config)
     i = args.member
-    policy_args = (jax.tree.map(lambda x: x[i], state.actor_params), jax.tree.map(lambda x: x[i], state.critic_params),
-                   state.hparams.gamma[i])
+    policy_args = lookahead_args(state, i)
     what.update(lookahead=k, candidates=m)
     out = _write_config(args, held, what, params, spread, source, episodes, walks, seed)
     title = f"MAPPO from {args.run} (member {i}, last) + lookahead {k}, {m} candidates"

@@ -61,6 +61,12 @@ def take_member(tree, i: int):
     return jax.tree.map(lambda x: x[i], tree)
 
 
+def lookahead_args(state, i: int) -> tuple:
+    """Member i's (actor params, critic params, gamma) of a MAPPO runner state: the args of
+    planners/lookahead.lookahead_policy."""
+    return take_member(state.actor_params, i), take_member(state.critic_params, i), state.hparams.gamma[i]
+
+
 def report(config: TrainConfig, algo: Algorithm, state, best: dict, out: Path, seed: int,
            labels: list[dict], *, scenarios=None, num_episodes: int | None = None, num_walks: int | None = None,
            key=None, headline: tuple[int, str] = (0, "last")) -> dict:
