@@ -9,7 +9,8 @@ episodes that found the target, and its mean episode return, so one sees it lear
 than being broken.
 
     python experiments/fig06_oc_vs_sparse.py                 # quick preset, 3 seeds, 30 updates
-    python experiments/fig06_oc_vs_sparse.py --scale paper   # paper preset, 30 seeds, 70 updates
+    python experiments/fig06_oc_vs_sparse.py --scale paper-cpu  # paper preset, 3 seeds, 70 updates
+    python experiments/fig06_oc_vs_sparse.py --scale paper      # paper preset, 30 seeds, 70 updates
 """
 
 from __future__ import annotations
@@ -23,15 +24,20 @@ import fig_common as fc
 
 FIGURE = "fig06_oc_vs_sparse"
 SCALES = {"default": dict(preset="quick", seeds=3, updates=30, log_every=3, extra=[]),
+          "paper-cpu": dict(preset="paper", seeds=3, updates=70, log_every=5, extra=[],
+                            expect="about 20 min on 2 idle CPU cores (2 runs of 3 seeds x 70 updates, 0.54 M "
+                                   "env-steps each)"),
           "paper": dict(preset="paper", seeds=30, updates=70, log_every=5, extra=[]),
           "smoke": dict(preset="quick", seeds=1, updates=2, log_every=1, extra=fc.SMOKE_TRAIN)}
 
 
 def main(argv=None) -> int:
-    ap = fc.parser(__doc__, "about 8 min on 2 shared CPU cores (2 runs of 3 seeds x 30 updates on quick)")
+    ap = fc.parser(__doc__, "about 8 min on 2 shared CPU cores (2 runs of 3 seeds x 30 updates on quick)", SCALES)
     args = ap.parse_args(argv)
     t0 = time.time()
     sc = dict(SCALES[args.scale])
+    if "expect" in sc:
+        fc.expect(sc["expect"])
     seeds, updates = args.seeds or sc["seeds"], args.updates or sc["updates"]
     fc.check_seeds(seeds)
     log = ["--log-every", str(min(sc["log_every"], updates)), *sc["extra"]]

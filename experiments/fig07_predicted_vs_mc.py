@@ -31,7 +31,8 @@ import fig_common as fc
 from fig09_envs_various import various_agent
 
 FIGURE = "fig07_predicted_vs_mc"
-SCALES = {"default": dict(episodes=200, walks=1000), "paper": dict(episodes=200, walks=1000),
+SCALES = {"default": dict(episodes=200, walks=1000), "paper-cpu": dict(episodes=200, walks=1000),
+          "paper": dict(episodes=200, walks=1000),
           "smoke": dict(episodes=12, walks=100)}
 
 
@@ -47,7 +48,8 @@ def scenarios(base, spread: int, n: int, seed: int = 0) -> list[dict]:
 
 
 def main(argv=None) -> int:
-    ap = fc.parser(__doc__, "about 2 min on 2 shared CPU cores once Fig. 9's agent is there (else + its training)")
+    ap = fc.parser(__doc__, "about 2 min on 2 shared CPU cores once Fig. 9's agent is there (else + its training)",
+                   SCALES)
     args = ap.parse_args(argv)
     t0 = time.time()
     sc = SCALES[args.scale]

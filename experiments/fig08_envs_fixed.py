@@ -6,8 +6,14 @@ second 400. Both get about the same env-step budget; each trains S seeds as one 
 Detection probability (argmax policy, predicted) against env-steps and against wall time (the
 vmapped run's, all seeds together), seed mean and min-max band, greedy dashed.
 
-    python experiments/fig08_envs_fixed.py                  # quick preset, 3 seeds, ~92 k env-steps each
-    python experiments/fig08_envs_fixed.py --scale paper    # paper preset, 10 seeds, ~2.3 M env-steps each
+    python experiments/fig08_envs_fixed.py                    # quick preset, 3 seeds, ~92 k env-steps each
+    python experiments/fig08_envs_fixed.py --scale paper-cpu  # paper preset, 3 seeds, ~0.55 M env-steps each
+    python experiments/fig08_envs_fixed.py --scale paper      # paper preset, 10 seeds, ~2.3 M env-steps each
+
+At paper-cpu a third learner equalises the gradient steps: 768 x 1 with 16 minibatches instead of
+8 makes 12 x 4 x 16 = 768 steps on minibatches of 2,880 samples, where 10 x 40 makes 23 x 4 x 8 =
+736 on minibatches of 3,000. Same data, same steps, same step size: what is left between the two is
+how fresh and how varied each update's sample is.
 
 `fig09_envs_various.py` is the same comparison on the varying-target distribution.
 """
@@ -22,9 +28,12 @@ import numpy as np
 import fig_common as fc
 
 FIGURE = "fig08_envs_fixed"
-# per scale: preset, seeds, (envs, rounds, updates) of the two learners
+# per scale: preset, seeds, (envs, rounds, updates) of the two learners, and where given the
+# minibatch count of a third, "large_eq": the large one with as many gradient steps as the small one
 SCALES = {
     "default": dict(preset="quick", seeds=3, large=(768, 1, 5), small=(10, 40, 10), extra=[]),
+    "paper-cpu": dict(preset="paper", seeds=3, large=(768, 1, 12), small=(10, 40, 23), extra=[], equalised=16,
+                      expect="about 35 min on 2 idle CPU cores (3 runs of 3 seeds, ~0.55 M env-steps each)"),
     "paper": dict(preset="paper", seeds=10, large=(768, 1, 50), small=(10, 40, 96), extra=[]),
     "smoke": dict(preset="quick", seeds=1, large=(8, 1, 2), small=(8, 1, 2), extra=fc.SMOKE_TRAIN),  # one run
 }
@@ -36,20 +45,32 @@ def max_steps(sc: dict) -> int:
     return 12 if sc["extra"] == fc.SMOKE_TRAIN else get_preset(sc["preset"]).env.max_steps
 
 
+def learners(sc: dict) -> tuple[str, ...]:
+    return ("large", "small", "large_eq") if sc.get("equalised") else ("large", "small")
+
+
 def train_pair(work, sub: str, sc: dict, seeds: int, scenario: list[str], updates_scale: float = 1.0,
-               which=("large", "small")) -> dict:
-    """The two learners of Figs. 8/9 -> {"large": run, "small": run}."""
+               which=None) -> dict:
+    """The learners of Figs. 8/9 -> {"large": run, "small": run[, "large_eq": run]}."""
     t = max_steps(sc)
     out = {}
-    for which in which:
-        envs, rounds, updates = sc[which]
+    for which in which or learners(sc):
+        envs, rounds, updates = sc["large" if which == "large_eq" else which]
         updates = max(1, round(updates * updates_scale))
         extra = [*sc["extra"], *scenario, "--num-envs", str(envs), "--rollout-steps", str(rounds * t),
                  "--log-every", str(max(1, updates // 5))]
+        minibatches = sc["equalised"] if which == "large_eq" else 8
         if "--num-minibatches" not in extra:
-            extra += ["--num-minibatches", "8"]
-        out[which] = fc.train(work, f"{sub}/{sc['preset']}_n{envs}x{rounds}", sc["preset"], seeds, updates, extra)
+            extra += ["--num-minibatches", str(minibatches)]
+        tag = f"_mb{minibatches}" if which == "large_eq" else ""
+        out[which] = fc.train(work, f"{sub}/{sc['preset']}_n{envs}x{rounds}{tag}", sc["preset"], seeds, updates,
+                              extra)
     return out
+
+
+def gradient_steps(run) -> int:
+    c = fc.config(run)["train"]
+    return c["num_updates"] * c["update_epochs"] * c["num_minibatches"]
 
 
 def figure(args, argv, figure_name: str, sc: dict, scenario: list[str], title: str, t0: float,
@@ -67,6 +88,8 @@ def figure(args, argv, figure_name: str, sc: dict, scenario: list[str], title: s
     for name, run in runs.items():
         c = fc.config(run)["train"]
         labels[name] = f"{c['num_envs']} envs x {c['rollout_steps']} steps"
+        if "large_eq" in runs:
+            labels[name] += f", {gradient_steps(run)} gradient steps"
 
     plt = fc.pyplot()
     fig, (a, b) = plt.subplots(1, 2, figsize=(11, 4))
@@ -95,6 +118,7 @@ def figure(args, argv, figure_name: str, sc: dict, scenario: list[str], title: s
                      f"{curves[big]['env_steps'][-1]:.0f} vs {curves[small]['env_steps'][-1]:.0f} env-steps)",
                      bool(final[big].mean() >= final[small].mean() - 0.01),
                      f"{final[big].mean() - final[small].mean():+.3f}"),
+            *([equalised_claim(labels, final, seeds)] if "large_eq" in runs else []),
             fc.claim("... and in less wall time", "768 x 1 much faster (on a GPU)",
                      f"{wall[big]:.0f} s vs {wall[small]:.0f} s for the whole vmapped run on "
                      f"{__import__('os').cpu_count()} shared CPU cores: not the paper's hardware, not comparable",
@@ -105,10 +129,22 @@ def figure(args, argv, figure_name: str, sc: dict, scenario: list[str], title: s
     return 0
 
 
+def equalised_claim(labels: dict, final: dict, seeds: int) -> dict:
+    """The experiment behind the first claim: the large learner given the small one's gradient steps."""
+    eq, small, big = final["large_eq"].mean(), final["small"].mean(), final["large"].mean()
+    return fc.claim(f"... with as many gradient steps ({labels['large_eq']})",
+                    "(the paper does not equalise them)",
+                    f"final P {eq:.3f} vs {small:.3f} ({seeds} seeds; {big:.3f} with its own step count)",
+                    bool(eq >= small - 0.01), f"{eq - small:+.3f}")
+
+
 def main(argv=None) -> int:
-    ap = fc.parser(__doc__, "about 10 min on 2 shared CPU cores (2 runs of 3 seeds, ~92 k env-steps each, quick)")
+    ap = fc.parser(__doc__, "about 10 min on 2 shared CPU cores (2 runs of 3 seeds, ~92 k env-steps each, quick)",
+                   SCALES)
     args = ap.parse_args(argv)
     sc = SCALES[args.scale]
+    if "expect" in sc:
+        fc.expect(sc["expect"])
     return figure(args, argv, FIGURE, sc, [], f"Fig. 8 ({sc['preset']}, fixed scenario)", time.time())
 
 

@@ -8,7 +8,8 @@ mean over seeds) is the "trained on various" agent that Figs. 11-12 (and Fig. 7)
 when its command is the same.
 
     python experiments/fig09_envs_various.py                # quick preset, starts within +-3, 3 seeds
-    python experiments/fig09_envs_various.py --scale paper  # the `various` preset (+-6), 10 seeds
+    python experiments/fig09_envs_various.py --scale paper-cpu  # the `various` preset (+-6), 3 seeds
+    python experiments/fig09_envs_various.py --scale paper      # the same, 10 seeds
 """
 
 from __future__ import annotations
@@ -23,18 +24,21 @@ from fig08_envs_fixed import SCALES as FIG8_SCALES
 from fig08_envs_fixed import figure, train_pair
 
 FIGURE = "fig09_envs_various"
-SPREAD = {"default": 3, "paper": 6, "smoke": 0}  # target start within +-SPREAD cells (smoke: Fig. 8's run)
-SCALES = {k: dict(v, preset="various" if k == "paper" else v["preset"]) for k, v in FIG8_SCALES.items()}
+SPREAD = {"default": 3, "paper-cpu": 6, "paper": 6, "smoke": 0}  # target start within +-SPREAD (smoke: Fig. 8's run)
+# Fig. 8's learners without its third (the equalised one answers the same question here, at 10 more minutes)
+SCALES = {k: dict(v, preset="various" if k.startswith("paper") else v["preset"], equalised=None) for k, v in
+          FIG8_SCALES.items()}
+SCALES["paper-cpu"]["expect"] = "about 20 min on 2 idle CPU cores (2 runs of 3 seeds, ~0.55 M env-steps each)"
 
 
 def scenario(scale: str) -> list[str]:
-    if scale == "paper" or SPREAD[scale] == 0:  # the various preset's own spread / the fixed scenario
+    if scale.startswith("paper") or SPREAD[scale] == 0:  # the various preset's own spread / the fixed scenario
         return []
     return ["--target-spread", str(SPREAD[scale])]
 
 
 def various_agent(work, scale: str):
-    """-> (run directory, target spread): the better of this figure's two learners (final argmax P,
+    """-> (run directory, target spread): the best of this figure's learners (final argmax P,
     mean over seeds) at its scale's default seeds and updates, trained here if not there yet."""
     sc = SCALES[scale]
     runs = train_pair(work, "fig09", sc, sc["seeds"], scenario(scale))
@@ -43,9 +47,12 @@ def various_agent(work, scale: str):
 
 
 def main(argv=None) -> int:
-    ap = fc.parser(__doc__, "about 10 min on 2 shared CPU cores (2 runs of 3 seeds, ~92 k env-steps each, quick)")
+    ap = fc.parser(__doc__, "about 10 min on 2 shared CPU cores (2 runs of 3 seeds, ~92 k env-steps each, quick)",
+                   SCALES)
     args = ap.parse_args(argv)
     sc = SCALES[args.scale]
+    if "expect" in sc:
+        fc.expect(sc["expect"])
     return figure(args, argv, FIGURE, sc, scenario(args.scale),
                   f"Fig. 9 ({sc['preset']}, target start within +-{SPREAD[args.scale]})", time.time(),
                   paper="with varying starts, 768 environments learn better than 10")

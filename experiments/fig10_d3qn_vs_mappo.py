@@ -25,6 +25,9 @@ FIGURE = "fig10_d3qn_vs_mappo"
 # long: D3QN's updates for the equal-wall-time run, about MAPPO's wall time at that scale (D3QN's
 # update is 3-4x cheaper on 2 CPU cores: 26 s against 75 s for 30 quick updates, idle)
 SCALES = {"default": dict(preset="quick", seeds=3, updates=30, log_every=3, extra=[], d3qn=[], long=200),
+          "paper-cpu": dict(preset="paper", seeds=3, updates=70, log_every=5, extra=[], d3qn=["--num-envs", "10"],
+                            long=250, expect="about 15 min on 2 idle CPU cores once Fig. 6's MAPPO run is there (the "
+                                             "two D3QN runs of 3 seeds)"),
           "paper": dict(preset="paper", seeds=10, updates=70, log_every=5, extra=[], d3qn=["--num-envs", "10"],
                         long=250),
           "smoke": dict(preset="quick", seeds=1, updates=2, log_every=1, extra=fc.SMOKE_TRAIN, d3qn=[], long=4)}
@@ -32,10 +35,12 @@ SCALES = {"default": dict(preset="quick", seeds=3, updates=30, log_every=3, extr
 
 def main(argv=None) -> int:
     ap = fc.parser(__doc__, "about 6 min on 2 idle CPU cores when Fig. 6's MAPPO run is there (the two D3QN "
-                            "runs), about 10 min without")
+                            "runs), about 10 min without", SCALES)
     args = ap.parse_args(argv)
     t0 = time.time()
     sc = SCALES[args.scale]
+    if "expect" in sc:
+        fc.expect(sc["expect"])
     seeds, updates = args.seeds or sc["seeds"], args.updates or sc["updates"]
     fc.check_seeds(seeds)
     log = ["--log-every", str(min(sc["log_every"], updates)), *sc["extra"]]

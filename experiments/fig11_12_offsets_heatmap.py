@@ -62,7 +62,8 @@ def mc_of(d) -> np.ndarray:
 
 
 def main(argv=None) -> int:
-    ap = fc.parser(__doc__, "about 6 min on 2 shared CPU cores once Fig. 9's agent is there (else + its training)")
+    ap = fc.parser(__doc__, "about 6 min on 2 shared CPU cores once Fig. 9's agent is there (else + its training)",
+                   SCALES)
     ap.add_argument("--radius", type=int, default=None, help="largest offset in cells, >= 8 (default 8)")
     args = ap.parse_args(argv)
     t0 = time.time()

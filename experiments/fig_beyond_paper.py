@@ -50,7 +50,7 @@ def mc(s: dict) -> tuple[list[float], list[float]]:
 
 def main(argv=None) -> int:
     ap = fc.parser(__doc__, "about 10 min on 2 idle CPU cores (4 new runs of 3 seeds x 30 updates on quick, "
-                            "planners and 6 GA runs)")
+                            "planners and 6 GA runs)", SCALES)
     args = ap.parse_args(argv)
     t0 = time.time()
     sc = dict(SCALES[args.scale])

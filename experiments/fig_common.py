@@ -24,12 +24,17 @@ RESULTS = HERE / "results"
 WORK = HERE / "runs" / "experiments"
 
 
-def parser(doc: str, default_wall: str) -> argparse.ArgumentParser:
+SCALE_HELP = {"default": "the quick preset on a budget for 2 CPU cores",
+              "paper-cpu": "the paper's scenario (32x32, 3 UAVs, 60 steps) at 3 seeds, on budgets that fit 2 CPU cores",
+              "paper": "the paper's sizes and seed counts (an accelerator)",
+              "smoke": "a tiny budget that only checks the script runs (CI)"}
+
+
+def parser(doc: str, default_wall: str, scales=("default", "paper-cpu", "paper", "smoke")) -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(description=doc, epilog=f"default budget: {default_wall}",
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--scale", choices=("default", "paper", "smoke"), default="default",
-                    help="default: a budget for 2 CPU cores; paper: the paper's sizes (an accelerator); "
-                         "smoke: a tiny budget that only checks the script runs (CI)")
+    ap.add_argument("--scale", choices=tuple(scales), default="default",
+                    help="; ".join(f"{k}: {SCALE_HELP[k]}" for k in scales))
     ap.add_argument("--seeds", type=int, default=None, help="seeds per learner, vmapped (default: the scale's)")
     ap.add_argument("--updates", type=int, default=None, help="training updates per run (default: the scale's)")
     ap.add_argument("--work", default=str(WORK), help="training and evaluation runs, reused when the command is "
@@ -80,7 +85,13 @@ def canonical(argv: list[str]) -> tuple:
         else:
             flags[argv[i]] = True
             i += 1
+    flags.pop("--no-progress", None)  # where the progress line goes changes nothing in the run
     return argv[0], sorted(flags.items())
+
+
+def expect(what: str) -> None:
+    """Say what a script is about to cost before it starts (the figures come from its runs' JSON)."""
+    print(f"expected: {what}", flush=True)
 
 
 def cached(work: str | Path, name: str, argv: list[str]) -> Path:
@@ -101,7 +112,7 @@ def cached(work: str | Path, name: str, argv: list[str]) -> Path:
 
 def train(work, name: str, preset: str, seeds: int, updates: int, extra: list[str] = ()) -> Path:
     return cached(work, name, ["train", "--preset", preset, "--num-seeds", str(seeds), "--num-updates", str(updates),
-                               "--no-progress", *extra])
+                               *extra])
 
 
 def summary(run: Path) -> dict:
