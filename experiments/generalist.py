@@ -31,20 +31,17 @@ import sys
 import time
 from pathlib import Path
 
-import jax
-import jax.numpy as jnp
 import numpy as np
 
 from oc_mappo_jax import files
 from oc_mappo_jax.bench.common import machine
-from oc_mappo_jax.env import EnvParams, detection_probability, get_preset, rollout
-from oc_mappo_jax.evaluate import draw_scenarios, evaluate_policy, load_scenarios, space_eval_file, stack
-from oc_mappo_jax.planners import get_policy
-from oc_mappo_jax.planners.beam import beam_search_batch
+from oc_mappo_jax.env import EnvParams, get_preset
+from oc_mappo_jax.evaluate import draw_scenarios, load_scenarios, space_eval_file
+
+from scoring import BEAM_WIDTH, learned, score_beam, score_planner, score_policy
 
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
-BEAM_WIDTH = 64
 OUTSIDE_SEED = 2026
 SCENARIOS = HERE / "scenarios"
 BASE = get_preset("generalist").env  # the paper's grid, UAVs and sensor; shielded
@@ -95,44 +92,6 @@ def scenario_sets(smoke: bool) -> dict[str, list[EnvParams]]:
             path.write_text("[\n" + ",\n".join(files.json_line(e).strip() for e in entries) + "\n]\n")
         sets[name] = load_scenarios(path, BASE)[:8 if smoke else None]
     return sets
-
-
-def score_policy(make, args, scenarios) -> dict:
-    ev = evaluate_policy(scenarios, make, args, num_episodes=1, num_walks=1, key=jax.random.PRNGKey(0),
-                         with_mc=False)
-    return {"p": ev.predicted.tolist(), "breaches": ev.violations.tolist(), "shielded": ev.shielded.tolist()}
-
-
-def score_beam(scenarios, width: int = BEAM_WIDTH, merge: bool = True) -> dict:
-    batch = stack(scenarios)
-    plans, _ = beam_search_batch(batch, width, merge)
-    traj = jax.vmap(rollout)(batch, plans)
-    p = jax.vmap(detection_probability)(traj)
-    return {"p": np.asarray(p).tolist(), "breaches": np.asarray(jnp.sum(traj.violations, -1)).tolist(),
-            "shielded": np.asarray(jnp.sum(traj.shielded, -1)).tolist()}
-
-
-def learned(run: Path, lookahead: tuple[int, int] = (0, 0)):
-    """-> (config, [(label, make, params)] of every member of a run directory: its argmax policy and,
-    with lookahead = (K, M), K >= 1, also that policy flown with a lookahead of K steps over M
-    candidates and its own critic (planners/lookahead.py), last checkpoint)."""
-    from oc_mappo_jax.agents.mappo import make_policy_fns
-    from oc_mappo_jax.planners.lookahead import lookahead_policy
-    from oc_mappo_jax.training.loop import load_run
-    from oc_mappo_jax.training.report import lookahead_args, take_member
-
-    config, algo, (state, _), meta = load_run(run)
-    params, n = algo.policy_params(state), len(meta["labels"])
-    out = [(f"{run.name}[{i}]", algo.make_policy, take_member(params, i)) for i in range(n)]
-    k, m = lookahead
-    if k:
-        _, _, logits_fn, value_fn = make_policy_fns(config)
-
-        def make(args, argmax):
-            return lookahead_policy(logits_fn, value_fn, args, k=k, candidates=m)
-
-        out += [(f"{run.name}[{i}] + lookahead K={k} M={m}", make, lookahead_args(state, i)) for i in range(n)]
-    return config, out
 
 
 def reused(path: str, res: dict, specialist: str) -> dict:
@@ -195,7 +154,7 @@ def main(argv=None) -> int:
     for name, scen in sets.items():
         t0 = time.perf_counter()
         if old is None:
-            per = {"greedy": score_policy(lambda a, argmax: get_policy("greedy", BASE), None, scen),
+            per = {"greedy": score_planner("greedy", scen),
                    "beam": score_beam(scen)}
         else:
             per = {k: old["per_scenario"][name][k] for k in ("greedy", "beam", special_label)}
