@@ -7,7 +7,7 @@ simulated target walks against each trajectory. The same agent is played twice: 
 single-target posterior (`--bayes exact`, the default) and with the paper's printed per-cell
 formula (`--bayes paper`). Each episode's predicted P = 1 - exp(-R/10) is set against its Monte Carlo
 estimate; the JSON has every pair, the mean gap and how many pairs lie within 2 Monte Carlo
-standard errors.
+standard errors. A third panel replays every flown plan and shows the map's mass at each step.
 
 Why they differ: in exact mode the map is the posterior of the one target given no detection, so
 prod_t prod_u (1 - up_u) is exactly the chance that the trajectory misses the simulated target
@@ -75,10 +75,13 @@ def main(argv=None) -> int:
                         "mean_gap": float(np.mean(pred - mc)), "mean_abs_gap": float(np.mean(np.abs(pred - mc))),
                         "max_abs_gap": float(np.max(np.abs(pred - mc))),
                         "within_2se": float(np.mean(np.abs(pred - mc) <= 2 * se + 1e-9)),
-                        "mean_predicted": float(pred.mean()), "mean_monte_carlo": float(mc.mean())}
+                        "mean_predicted": float(pred.mean()), "mean_monte_carlo": float(mc.mean()),
+                        "map_mass": map_mass(lines, bayes)}
 
     plt = fc.pyplot()
-    fig, axes = plt.subplots(1, 2, figsize=(10, 4.6), sharex=True, sharey=True)
+    fig, axes = plt.subplots(1, 3, figsize=(15, 4.6))
+    axes[1].sharex(axes[0])
+    axes[1].sharey(axes[0])
     lo = min(min(m["predicted"] + m["monte_carlo"]) for m in modes.values())
     for ax, (bayes, m) in zip(axes, modes.items()):
         ax.plot([lo, 1], [lo, 1], "k--", lw=1, label="predicted = Monte Carlo")
@@ -87,9 +90,19 @@ def main(argv=None) -> int:
         ax.set_xlabel(f"Monte Carlo P ({sc['walks']} walks)")
         ax.legend(fontsize=8, loc="upper left")
     axes[0].set_ylabel("predicted P = 1 - exp(-R/10)")
+    for bayes, m in modes.items():
+        mass = m["map_mass"]
+        steps = np.arange(len(mass["mean"]))
+        line, = axes[2].plot(steps, mass["mean"], label=f"bayes={bayes} (mean over episodes)")
+        axes[2].fill_between(steps, mass["min"], mass["max"], color=line.get_color(), alpha=0.2)
+    axes[2].set_xlabel("step")
+    axes[2].set_ylabel("mass of the map (sum of its cells)")
+    axes[2].set_title("what the map holds: the target's whole probability, or less", fontsize=10)
+    axes[2].legend(fontsize=8)
     fig.suptitle(f"Fig. 7: {len(scen)} episodes of the various-trained agent", fontsize=10)
 
     ex, pa = modes["exact"], modes["paper"]
+    lost = 1 - pa["map_mass"]["mean"][-1]
     direction = "under" if pa["mean_gap"] < 0 else "over"
     notes = (f"Why: in exact mode the map is the one target's posterior given no detection, so the predicted P is "
              f"the trajectory's true detection probability and differs from Monte Carlo by walk noise only "
@@ -111,10 +124,30 @@ def main(argv=None) -> int:
                      f"mean gap {pa['mean_gap']:+.4f}, mean |gap| {pa['mean_abs_gap']:.4f}, "
                      f"{100 * pa['within_2se']:.0f}% within 2 s.e.",
                      bool(pa["within_2se"] >= 0.9), f"{pa['mean_abs_gap']:.4f} mean |gap|"),
+            fc.claim("... because Eq. 2 loses the map's mass: what it holds after the last step",
+                     "(the paper's map is a distribution)",
+                     f"{pa['map_mass']['mean'][-1]:.3f} on average ({pa['map_mass']['min'][-1]:.3f}-"
+                     f"{pa['map_mass']['max'][-1]:.3f}) against exact Bayes' {ex['map_mass']['mean'][-1]:.3f}",
+                     None, f"{100 * lost:.1f} % lost"),
         ],
     }
     fc.write(args.out_dir, FIGURE, fig, data, t0, argv)
     return 0
+
+
+def map_mass(lines: list[dict], bayes: str) -> dict:
+    """The map's total mass (the sum of its cells: with reflecting borders nothing leaves the grid)
+    at every step of each episode's flown plan, replayed under `bayes` -> {"mean", "min", "max"}
+    over the episodes, per step."""
+    import jax
+
+    from oc_mappo_jax.env import EnvParams, rollout
+    from oc_mappo_jax.evaluate import stack
+
+    batch = stack([EnvParams.from_dict(x["scenario"]).replace(bayes=bayes) for x in lines])
+    traj = jax.vmap(rollout)(batch, np.asarray([x["actions"] for x in lines], np.int32))
+    mass = np.asarray(traj.tpm.sum((-2, -1)), np.float64)
+    return {"mean": mass.mean(0).tolist(), "min": mass.min(0).tolist(), "max": mass.max(0).tolist()}
 
 
 if __name__ == "__main__":
