@@ -2,7 +2,8 @@
 step the hidden target is found), detection probability against training update.
 
 Both learners train S seeds as one vmapped run each (`oc-mappo train --num-seeds S`, the second with
-`--reward-mode sparse`); the greedy 3-step lookahead planner on the same scenario is the yardstick.
+`--reward-mode sparse`); the greedy 3-step lookahead planner and the beam search (the best-known
+plan) on the same scenario are the yardsticks.
 Left: predicted P of the argmax policy (the evaluation every block of updates), seed mean and
 min-max band. Right: the sparse learner judged by its own reward: the share of its training
 episodes that found the target, and its mean episode return, so one sees it learning slowly rather
@@ -31,6 +32,15 @@ SCALES = {"default": dict(preset="quick", seeds=3, updates=30, log_every=3, extr
           "smoke": dict(preset="quick", seeds=1, updates=2, log_every=1, extra=fc.SMOKE_TRAIN)}
 
 
+def oc_agent(work, scale: str, seeds: int | None = None, updates: int | None = None):
+    """OC-MAPPO trained on the scale's fixed scenario (the specialist of Figs. 10 and 11-12), trained
+    here if not there yet."""
+    sc = SCALES[scale]
+    seeds, updates = seeds or sc["seeds"], updates or sc["updates"]
+    log = ["--log-every", str(min(sc["log_every"], updates)), *sc["extra"]]
+    return fc.train(work, f"fig06/{sc['preset']}_oc", sc["preset"], seeds, updates, log)
+
+
 def main(argv=None) -> int:
     ap = fc.parser(__doc__, "about 8 min on 2 shared CPU cores (2 runs of 3 seeds x 30 updates on quick)", SCALES)
     args = ap.parse_args(argv)
@@ -41,11 +51,10 @@ def main(argv=None) -> int:
     seeds, updates = args.seeds or sc["seeds"], args.updates or sc["updates"]
     fc.check_seeds(seeds)
     log = ["--log-every", str(min(sc["log_every"], updates)), *sc["extra"]]
-    oc_run = fc.train(args.work, f"fig06/{sc['preset']}_oc", sc["preset"], seeds, updates, log)
+    oc_run = oc_agent(args.work, args.scale, seeds, updates)
     sp_run = fc.train(args.work, f"fig06/{sc['preset']}_sparse", sc["preset"], seeds, updates,
                       [*log, "--reward-mode", "sparse"])
-    g = fc.greedy(args.work, f"fig06/{sc['preset']}_greedy", ["--preset", sc["preset"], *fc.scenario_flags(sc)])
-    p_greedy = g["detection_prob_predicted"]
+    y = fc.yardsticks(args.work, "fig06", sc["preset"], fc.scenario_flags(sc))
 
     curves = {name: fc.curve(run) for name, run in (("oc", oc_run), ("sparse", sp_run))}
     own = {m: fc.curve(sp_run, m) for m in ("detection_rate_sampled", "episode_return")}
@@ -56,7 +65,7 @@ def main(argv=None) -> int:
     for name, label, color in (("oc", "OC reward (OC-MAPPO)", "C0"), ("sparse", "sparse reward", "C1")):
         c = curves[name]
         fc.band(a, c["update"], c["values"], label, color=color)
-    a.axhline(p_greedy, ls="--", color="k", label=f"greedy 3-step lookahead {p_greedy:.3f}")
+    fc.draw_yardsticks(a, y)
     a.set_xlabel("update")
     a.set_ylabel("predicted detection probability (argmax policy)")
     a.set_title(f"Fig. 6 ({sc['preset']}): OC vs sparse reward")
@@ -77,7 +86,7 @@ def main(argv=None) -> int:
         "scale": args.scale, "preset": sc["preset"], "seeds": list(range(seeds)), "updates": updates,
         "runs": {"oc": str(oc_run), "sparse": str(sp_run)},
         "configs": {"oc": fc.config(oc_run), "sparse": fc.config(sp_run)},
-        "greedy": p_greedy, "curves": curves, "sparse_own_reward": own, "oc_own": oc_own,
+        "greedy": y["greedy"], "yardsticks": y, "curves": curves, "sparse_own_reward": own, "oc_own": oc_own,
         "final": {n: v.tolist() for n, v in final.items()},
         "first": {n: v.tolist() for n, v in first.items()},
         "sparse_rate_first_last": [float(sp_rate[0].mean()), float(sp_rate[-1].mean())],
@@ -92,9 +101,9 @@ def main(argv=None) -> int:
                      "(not claimed; issue 8)",
                      f"share of training episodes finding the target {sp_rate[0].mean():.3f} -> "
                      f"{sp_rate[-1].mean():.3f}", bool(sp_rate[-1].mean() > sp_rate[0].mean()), ""),
-            fc.claim("OC-MAPPO against the greedy planner on the same scenario", "(no greedy in the paper)",
-                     f"final {final['oc'].mean():.3f} vs greedy {p_greedy:.3f}", None,
-                     f"{final['oc'].mean() - p_greedy:+.3f}"),
+            fc.claim("OC-MAPPO against the planners on the same scenario", "(no planner in the paper)",
+                     f"final {final['oc'].mean():.3f} vs {fc.against(final['oc'].mean(), y)}", None,
+                     f"{final['oc'].mean() - y['best_known']:+.3f} from the best-known plan"),
         ],
     }
     fc.write(args.out_dir, FIGURE, fig, data, t0, argv)

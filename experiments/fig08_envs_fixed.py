@@ -4,7 +4,8 @@ A round is one episode's worth of steps per environment (`--rollout-steps` = max
 environments, 40 x max_steps for 10), so an update of the first samples 768 episodes and one of the
 second 400. Both get about the same env-step budget; each trains S seeds as one vmapped run.
 Detection probability (argmax policy, predicted) against env-steps and against wall time (the
-vmapped run's, all seeds together), seed mean and min-max band, greedy dashed.
+vmapped run's, all seeds together), seed mean and min-max band; greedy and the beam search (the
+best-known plan) on the same scenarios as the yardsticks.
 
     python experiments/fig08_envs_fixed.py                    # quick preset, 3 seeds, ~92 k env-steps each
     python experiments/fig08_envs_fixed.py --scale paper-cpu  # paper preset, 3 seeds, ~0.55 M env-steps each
@@ -80,9 +81,7 @@ def figure(args, argv, figure_name: str, sc: dict, scenario: list[str], title: s
     scale = (args.updates / sc["large"][2]) if args.updates else 1.0  # --updates sets the 768-env run's count
     sub = figure_name.split("_")[0]
     runs = train_pair(args.work, sub, sc, seeds, scenario, scale)
-    g = fc.greedy(args.work, f"{sub}/{sc['preset']}_greedy", ["--preset", sc["preset"], *fc.scenario_flags(sc),
-                                                             *scenario])
-    p_greedy = g["detection_prob_predicted"]
+    y = fc.yardsticks(args.work, sub, sc["preset"], [*fc.scenario_flags(sc), *scenario])
     curves = {name: fc.curve(run) for name, run in runs.items()}
     labels = {}
     for name, run in runs.items():
@@ -97,7 +96,7 @@ def figure(args, argv, figure_name: str, sc: dict, scenario: list[str], title: s
         fc.band(a, c["env_steps"], c["values"], labels[name])
         fc.band(b, c["wall_s"], c["values"], labels[name])
     for ax, xl in ((a, "env-steps per seed"), (b, f"wall time of the vmapped run, s ({seeds} seeds)")):
-        ax.axhline(p_greedy, ls="--", color="k", label=f"greedy {p_greedy:.3f}")
+        fc.draw_yardsticks(ax, y)
         ax.set_xlabel(xl)
         ax.set_ylabel("predicted P (argmax policy)")
         ax.legend(fontsize=8)
@@ -110,7 +109,9 @@ def figure(args, argv, figure_name: str, sc: dict, scenario: list[str], title: s
     data = {
         "scale": args.scale, "preset": sc["preset"], "scenario_flags": scenario, "seeds": list(range(seeds)),
         "runs": {n: str(r) for n, r in runs.items()}, "configs": {n: fc.config(r) for n, r in runs.items()},
-        "greedy": p_greedy, "curves": curves, "final": {n: v.tolist() for n, v in final.items()}, "wall_s_runs": wall,
+        "greedy": y["greedy"], "yardsticks": y, "curves": curves, "final": {n: v.tolist() for n, v in final.items()},
+        "wall_s_runs": wall, "gradient_steps": {n: gradient_steps(r) for n, r in runs.items()},
+        "notes": equalised_notes(runs, final) if "large_eq" in runs else "",
         "claims": [
             fc.claim(f"{labels[big]} learns at least as well per env-step as {labels[small]}",
                      paper,
@@ -123,6 +124,11 @@ def figure(args, argv, figure_name: str, sc: dict, scenario: list[str], title: s
                      f"{wall[big]:.0f} s vs {wall[small]:.0f} s for the whole vmapped run on "
                      f"{__import__('os').cpu_count()} shared CPU cores: not the paper's hardware, not comparable",
                      None, f"{wall[small] / max(wall[big], 1e-9):.2f}x"),
+            fc.claim("the learners against the planners on the same scenarios", "(no planner in the paper)",
+                     "; ".join(f"{labels[n]} {v.mean():.3f}" for n, v in final.items())
+                     + f" vs greedy {y['greedy']:.3f}, beam {y['beam']:.3f}", None,
+                     f"{max(v.mean() for v in final.values()) - y['best_known']:+.3f} from the best-known plan "
+                     "(the best learner)"),
         ],
     }
     fc.write(args.out_dir, figure_name, fig, data, t0, argv)
@@ -136,6 +142,23 @@ def equalised_claim(labels: dict, final: dict, seeds: int) -> dict:
                     "(the paper does not equalise them)",
                     f"final P {eq:.3f} vs {small:.3f} ({seeds} seeds; {big:.3f} with its own step count)",
                     bool(eq >= small - 0.01), f"{eq - small:+.3f}")
+
+
+def equalised_notes(runs: dict, final: dict) -> str:
+    """What the equalised learner says about the first claim, in the numbers of this run."""
+    steps = {n: gradient_steps(r) for n, r in runs.items()}
+    p = {n: float(v.mean()) for n, v in final.items()}
+    text = (f"Why the large learner trails at equal env-steps: an update makes 4 epochs x its minibatches of "
+            f"gradient steps whatever its batch, so 768 x 1 makes {steps['large']} steps where 10 x 40 makes "
+            f"{steps['small']}. With 16 minibatches, {steps['large_eq']} steps on the same data, it scores "
+            f"{p['large_eq']:.3f} against 10 x 40's {p['small']:.3f} (and {p['large']:.3f} with its own steps)")
+    if abs(p["large_eq"] - p["small"]) <= 0.01:
+        return text + (": the gradient steps explain the gap. The paper's claim holds at equal gradient steps, "
+                       "which 768 x 1 round for fewer updates does not give.")
+    gap = p["small"] - p["large"]
+    share = (p["large_eq"] - p["large"]) / gap if abs(gap) > 1e-9 else 1.0
+    return text + (f": the gradient steps explain {100 * share:.0f} % of the gap; the rest is what else differs, "
+                   "how fresh each update's sample is (10 x 40 updates twice as often per env-step).")
 
 
 def main(argv=None) -> int:

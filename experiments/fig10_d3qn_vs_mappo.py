@@ -50,8 +50,8 @@ def main(argv=None) -> int:
     long_log = ["--log-every", str(min(sc["log_every"], sc["long"])), *sc["extra"]]
     runs["d3qn_long"] = fc.train(args.work, f"fig10/{sc['preset']}_d3qn_long", sc["preset"], seeds, sc["long"],
                                  [*long_log, "--algo", "d3qn", *sc["d3qn"]])
-    g = fc.greedy(args.work, f"fig06/{sc['preset']}_greedy", ["--preset", sc["preset"], *fc.scenario_flags(sc)])
-    p_greedy = g["detection_prob_predicted"]
+    y = fc.yardsticks(args.work, "fig06", sc["preset"], fc.scenario_flags(sc))
+    p_greedy = y["greedy"]
     curves = {n: fc.curve(r) for n, r in runs.items()}
 
     plt = fc.pyplot()
@@ -62,7 +62,7 @@ def main(argv=None) -> int:
         line = fc.band(ax, c["wall_s"], c["values"], f"{label}, mean", ls="-" if n != "d3qn_long" else "-.")
         v = np.asarray(c["values"])
         ax.plot(c["wall_s"], v[:, int(np.argmax(v[-1]))], color=line.get_color(), ls=":", label=f"{label}, best seed")
-    ax.axhline(p_greedy, ls="--", color="k", label=f"greedy {p_greedy:.3f}")
+    fc.draw_yardsticks(ax, y)
     ax.set_xlabel(f"wall time of the vmapped training run, s ({seeds} seeds)")
     ax.set_ylabel("predicted P (argmax / greedy-Q policy)")
     ax.set_title(f"Fig. 10 ({sc['preset']}): D3QN vs OC-MAPPO")
@@ -86,13 +86,14 @@ def main(argv=None) -> int:
     data = {
         "scale": args.scale, "preset": sc["preset"], "seeds": list(range(seeds)), "updates": updates,
         "runs": {n: str(r) for n, r in runs.items()}, "configs": {n: fc.config(r) for n, r in runs.items()},
-        "greedy": p_greedy, "curves": curves, "final": {n: v.tolist() for n, v in fin.items()},
+        "greedy": p_greedy, "yardsticks": y, "curves": curves, "final": {n: v.tolist() for n, v in fin.items()},
         "best_any_eval": best, "wall_s_runs": wall,
         "claims": [
             fc.claim("OC-MAPPO above D3QN, mean and best (Fig. 10)", "MAPPO's mean and best above D3QN's",
                      f"final mean P {fin['mappo'].mean():.3f} vs {fin['d3qn'].mean():.3f}; best evaluation "
                      f"{best['mappo']:.3f} vs {best['d3qn']:.3f}; {updates} updates each "
-                     f"({wall['mappo']:.0f} s vs {wall['d3qn']:.0f} s wall); greedy {p_greedy:.3f}",
+                     f"({wall['mappo']:.0f} s vs {wall['d3qn']:.0f} s wall); greedy {p_greedy:.3f}, "
+                     f"beam {y['beam']:.3f}",
                      bool(fin["mappo"].mean() > fin["d3qn"].mean() and best["mappo"] >= best["d3qn"]),
                      f"{fin['mappo'].mean() - fin['d3qn'].mean():+.3f} mean"),
             fc.claim("... at equal wall time", "MAPPO above D3QN at every wall time",

@@ -1,25 +1,32 @@
 """Figs. 11-12, the paper's headline: detection probability when the target starts away from the
 training start, for OC-MAPPO trained on the varying-start distribution against the genetic
-algorithm, with the greedy planner and a re-planned GA beside them.
+algorithm, with the planners and the other learned policies beside them.
 
-A grid of target-start offsets (dr, dc), each within +-R cells (R >= 8) of the nominal start,
-offsets that leave the grid skipped. On every scenario of the grid, Monte Carlo detection
-probability with W target walks per plan (1100 walks: +-3 % at 95 % for any P):
-- OC-MAPPO trained on `various` (the better of Fig. 9's two runs, member 0, last checkpoint; the
-  other members' means over the grid are in the JSON), argmax policy, closed loop;
+Scenarios: a grid of target-start offsets (dr, dc) within +-R cells (R >= 8) of the nominal start,
+offsets that leave the grid skipped, at the scenario's own time since lost (the heatmaps); and,
+where the scale gives times, the offsets of a coarser grid (step 8: the centre, the edges and the
+corners of the square) at every time since lost in the list (the time panel). On every scenario,
+the predicted P of the exact belief: the trajectory's true detection probability, no walk noise
+(Fig. 7 shows Monte Carlo agreeing with it), so methods compare scenario by scenario.
+
+Methods, each under its own run's or preset's separation rule, breaches per episode beside P:
+- OC-MAPPO trained on `various` (the best of Fig. 9's learners), every member, argmax, and with a
+  lookahead of K steps over M candidates and its own critic (planners/lookahead.py);
+- the specialist: OC-MAPPO trained on the fixed scenario (Fig. 6's run), every member;
+- with --generalist RUN (default at paper-cpu and paper: pretrained/generalist): the generalist's
+  members, argmax and with the same lookahead;
 - the GA planned once for the unshifted scenario and flown unchanged (the paper's comparison; the
   plan is the re-planned GA's for offset (0, 0));
-- the greedy 3-step lookahead planner, closed loop;
-- the GA re-planned for each scenario: an offline upper bound that knows the true start;
-- the lawnmower sweep, closed loop (a classic planner, beyond the paper);
-- the beam search over joint actions per scenario (width 64): the best-known plan, the yardstick;
-- OC-MAPPO's policy with a lookahead of K steps over its critic at every decision (K=5, 3
-  candidates), closed loop.
-Heatmaps per method, and the mean gain of OC-MAPPO over the GA planned once, relative (the paper's
-+26.97 %) and in points.
+- the greedy 3-step lookahead planner and the lawnmower sweep, closed loop;
+- the GA re-planned for each scenario and the beam search per scenario (width 64), offline plans
+  that know the true start; the best-known plan is the best of greedy, the beam and the re-planned
+  GA per scenario.
+A learned method's P per scenario is its members' mean; its spread is the min-max of the members'
+means. Heatmaps per method, the time panel, and the paper's +26.97 % claim set against each opponent.
 
-    python experiments/fig11_12_offsets_heatmap.py                # quick, offsets +-8 step 2
-    python experiments/fig11_12_offsets_heatmap.py --scale paper  # various preset, +-8 step 1
+    python experiments/fig11_12_offsets_heatmap.py                    # quick, offsets +-8 step 2
+    python experiments/fig11_12_offsets_heatmap.py --scale paper-cpu  # paper, +-8 step 2, lost 0-10
+    python experiments/fig11_12_offsets_heatmap.py --scale paper      # paper, +-8 step 1, lost 0-10
 """
 
 from __future__ import annotations
@@ -27,25 +34,35 @@ from __future__ import annotations
 import json
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 
 import fig_common as fc
+from fig06_oc_vs_sparse import oc_agent
 from fig09_envs_various import various_agent
 
 FIGURE = "fig11_12_offsets_heatmap"
 PAPER_GAIN = 26.97  # %, paper Sec. 6.4
-LOOKAHEAD = ["--lookahead", "5", "--candidates", "3"]
-SCALES = {"default": dict(radius=8, step=2, walks=1100, ga=[], flags=[], beam=64, lookahead=LOOKAHEAD),
-          "paper": dict(radius=8, step=1, walks=1100, ga=[], flags=[], beam=64, lookahead=LOOKAHEAD),
-          "smoke": dict(radius=8, step=8, walks=100, flags=fc.SMOKE_ENV, beam=8,
-                        lookahead=["--lookahead", "1", "--candidates", "2"],
+GENERALIST = str(fc.HERE.parent / "pretrained" / "generalist")
+TIMES = (0, 2, 4, 6, 8, 10)
+SCALES = {"default": dict(radius=8, step=2, ga=[], flags=[], beam=64, lookahead=(5, 3), times=(), generalist=[]),
+          "paper-cpu": dict(radius=8, step=2, ga=[], flags=[], beam=64, lookahead=(8, 3), times=TIMES,
+                            generalist=[GENERALIST],
+                            expect="about 20 min on 2 idle CPU cores once Figs. 6 and 9's agents are there: "
+                                   "the GA re-planned for 126 scenarios is most of it"),
+          "paper": dict(radius=8, step=1, ga=[], flags=[], beam=64, lookahead=(8, 3), times=TIMES,
+                        generalist=[GENERALIST]),
+          "smoke": dict(radius=8, step=8, flags=fc.SMOKE_ENV, beam=8, lookahead=(1, 2), times=(0, 4), generalist=[],
                         ga=["--iterations", "3", "--population", "8", "--parents", "4", "--elites", "2"])}
-METHODS = ("mappo", "lookahead", "ga_once", "greedy", "ga_replanned", "beam", "lawnmower")
+TIME_STEP = 8  # the time panel's offsets: every 8 cells of the +-R square
+PLANNERS = ("ga_once", "greedy", "ga_replanned", "beam", "lawnmower")
 TITLES = {"mappo": "OC-MAPPO (trained on various)", "lookahead": "OC-MAPPO + lookahead over its critic",
-          "ga_once": "GA planned once (unshifted)",
-          "greedy": "greedy lookahead (closed loop)", "ga_replanned": "GA re-planned per scenario (upper bound)",
-          "beam": "beam search per scenario (best-known plan)", "lawnmower": "lawnmower (closed loop)"}
+          "specialist": "OC-MAPPO (trained on the fixed scenario)", "generalist": "the generalist",
+          "generalist_lookahead": "the generalist + lookahead", "ga_once": "GA planned once (unshifted)",
+          "greedy": "greedy lookahead (closed loop)", "ga_replanned": "GA re-planned per scenario",
+          "beam": "beam search per scenario", "lawnmower": "lawnmower (closed loop)",
+          "best_known": "best-known plan (best of greedy, beam, GA re-planned)"}
 
 
 def offsets(base, radius: int, step: int):
@@ -57,14 +74,89 @@ def offsets(base, radius: int, step: int):
     return ax, cells
 
 
-def mc_of(d) -> np.ndarray:
-    return np.array([json.loads(x)["detection_prob_monte_carlo"] for x in (d / "plans.jsonl").read_text().splitlines()])
+def scenario_lists(base, sc: dict) -> tuple[list, list, list[dict]]:
+    """-> (axis, heat cells [(dr, dc, row, col)], every scenario as overrides: the heat cells at the
+    base's time since lost, then the time panel's starts at each other time of the scale)."""
+    axis, heat = offsets(base, sc["radius"], sc["step"])
+    entries = [{"target_start": [r, c]} for _, _, r, c in heat]
+    if sc["times"]:
+        _, starts = offsets(base, sc["radius"], TIME_STEP)
+        entries += [{"target_start": [r, c], "time_since_lost": t} for t in sc["times"]
+                    if t != base.time_since_lost for _, _, r, c in starts]
+    return axis, heat, entries
+
+
+def time_panel(base, sc: dict, heat: list, entries: list[dict]) -> dict:
+    """-> {time since lost: [scenario index] of the time panel's starts} (the base's time: heat cells)."""
+    _, starts = offsets(base, sc["radius"], TIME_STEP)
+    keys = [tuple(e["target_start"]) + (e.get("time_since_lost", base.time_since_lost),) for e in entries]
+    return {t: [keys.index((r, c, t)) for _, _, r, c in starts] for t in sc["times"]}
+
+
+def score_learned(runs: dict, entries: list[dict], lookahead: tuple[int, int]) -> dict:
+    """{method: [run dir]} -> {method: {"members": {label: scores}}} on every scenario, each run under
+    its own config's scenario base (so its own separation rule); "<method>_lookahead" (and "lookahead"
+    for "mappo") with the lookahead."""
+    from oc_mappo_jax.env import EnvParams
+    from oc_mappo_jax.evaluate import apply_overrides
+
+    from scoring import learned, score_policy
+
+    out = {}
+    for method, dirs in runs.items():
+        ahead = "lookahead" if method == "mappo" else f"{method}_lookahead"
+        for run in dirs:
+            base = EnvParams.from_dict(fc.config(run)["train"]["env"])
+            scen = [apply_overrides(base, e, f"scenario {i}") for i, e in enumerate(entries)]
+            _, members = learned(Path(run), lookahead if method != "specialist" else (0, 0))
+            for label, make, params in members:
+                name = ahead if " + lookahead" in label else method
+                out.setdefault(name, {"members": {}})["members"][label] = score_policy(make, params, scen)
+    return out
+
+
+def score_planners(args, sc: dict, base, preset: str, entries: list[dict], scen_file: Path) -> dict:
+    from oc_mappo_jax.evaluate import apply_overrides
+
+    from scoring import score_beam, score_planner, score_plans
+
+    scen = [apply_overrides(base, e, f"scenario {i}") for i, e in enumerate(entries)]
+    out = {name: score_planner(name, scen) for name in ("greedy", "lawnmower")}
+    out["beam"] = score_beam(scen, sc["beam"])
+    ga = fc.cached(args.work, f"fig11_12/{args.scale}_ga_replanned",
+                   ["ga", "--preset", preset, *sc["flags"], *sc["ga"], "--scenarios", str(scen_file)])
+    plans = [json.loads(x)["actions"] for x in (ga / "plans.jsonl").read_text().splitlines()]
+    out["ga_replanned"] = score_plans(scen, plans)
+    # the GA planned once: its plan for the unshifted start, flown unchanged everywhere
+    i0 = entries.index({"target_start": list(base.target_start)})
+    out["ga_once"] = score_plans(scen, [plans[i0]] * len(scen))
+    return {k: {"members": {k: v}} for k, v in out.items()}, ga
+
+
+def summarise(scores: dict, idx: list[int], best: np.ndarray, greedy: np.ndarray) -> dict:
+    """One method on the scenarios idx: P (members' mean per scenario, then over scenarios), the
+    spread of the members' means, breaches per episode, the distance to greedy and the best-known."""
+    p = np.array([np.asarray(m["p"])[idx] for m in scores["members"].values()])
+    br = np.array([np.mean(np.asarray(m["breaches"])[idx]) for m in scores["members"].values()])
+    per = p.mean(0)
+    return {"mean_p": float(per.mean()), "min_p": float(p.mean(1).min()), "max_p": float(p.mean(1).max()),
+            "members": len(p), "breaches_per_episode": float(br.mean()), "breaches_min": float(br.min()),
+            "breaches_max": float(br.max()), "vs_greedy": float((per - greedy[idx]).mean()),
+            "worst_vs_greedy": float((per - greedy[idx]).min()), "vs_best_known": float((per - best[idx]).mean())}
+
+
+def gains(p: np.ndarray, q: np.ndarray) -> dict:
+    """The gain of p over q: the paper's relative (mean of per-scenario ratios, %), and in points."""
+    return {"pct": float(100 * np.mean((p - q) / np.maximum(q, 1e-9))), "points": float(np.mean(p - q))}
 
 
 def main(argv=None) -> int:
-    ap = fc.parser(__doc__, "about 6 min on 2 shared CPU cores once Fig. 9's agent is there (else + its training)",
-                   SCALES)
+    ap = fc.parser(__doc__, "about 6 min on 2 shared CPU cores once Figs. 6 and 9's agents are there "
+                            "(else + their training)", SCALES)
     ap.add_argument("--radius", type=int, default=None, help="largest offset in cells, >= 8 (default 8)")
+    ap.add_argument("--generalist", action="append", default=None, metavar="RUN",
+                    help="a generalist run directory to score too (repeatable; default at paper-cpu and paper: "
+                         "pretrained/generalist)")
     args = ap.parse_args(argv)
     t0 = time.time()
     sc = dict(SCALES[args.scale])
@@ -74,109 +166,116 @@ def main(argv=None) -> int:
         sc["radius"] = args.radius
     if sc["radius"] % sc["step"]:
         raise SystemExit(f"--radius: must be a multiple of the grid step {sc['step']}, got {sc['radius']}")
+    generalists = sc["generalist"] if args.generalist is None else args.generalist
+    for g in generalists:
+        if not (Path(g) / "summary.json").is_file():
+            raise SystemExit(f"--generalist {g}: not a finished run directory (no summary.json)")
+    if "expect" in sc:
+        fc.expect(sc["expect"])
     run, spread = various_agent(args.work, args.scale)
+    specialist = oc_agent(args.work, args.scale)
     cfg = fc.config(run)["train"]
     from oc_mappo_jax.env import EnvParams
 
     base = EnvParams.from_dict(cfg["env"])
-    preset = cfg["preset"]
-    axis, cells = offsets(base, sc["radius"], sc["step"])
-    work = fc.Path(args.work) / "fig11_12"
+    axis, heat, entries = scenario_lists(base, sc)
+    work = Path(args.work) / "fig11_12"
     work.mkdir(parents=True, exist_ok=True)
     scen_file = work / f"scenarios_{args.scale}.json"
-    scen_file.write_text(json.dumps([{"target_start": [r, c]} for _, _, r, c in cells]))
-    n, walks = len(cells), str(sc["walks"])
-    common = ["--scenarios", str(scen_file), "--num-walks", walks]
-    dirs = {
-        "mappo": fc.cached(args.work, f"fig11_12/{args.scale}_mappo", ["eval", "--run", str(run), *common]),
-        "lookahead": fc.cached(args.work, f"fig11_12/{args.scale}_lookahead",
-                               ["eval", "--run", str(run), *sc["lookahead"], *common]),
-        "beam": fc.cached(args.work, f"fig11_12/{args.scale}_beam",
-                          ["eval", "--policy", "beam", "--beam-width", str(sc["beam"]), "--preset", preset,
-                           *sc["flags"], *common]),
-        "greedy": fc.cached(args.work, f"fig11_12/{args.scale}_greedy",
-                            ["eval", "--policy", "greedy", "--preset", preset, *sc["flags"], *common]),
-        "lawnmower": fc.cached(args.work, f"fig11_12/{args.scale}_lawnmower",
-                               ["eval", "--policy", "lawnmower", "--preset", preset, *sc["flags"], *common]),
-        "ga_replanned": fc.cached(args.work, f"fig11_12/{args.scale}_ga_replanned",
-                                  ["ga", "--preset", preset, *sc["flags"], *sc["ga"], *common]),
-    }
-    p = {m: mc_of(d) for m, d in dirs.items()}
-    # the GA planned once: its search for the unshifted start (offset (0, 0) of the grid), flown everywhere
-    p["ga_once"] = ga_once_scores(dirs["ga_replanned"], cells.index(next(c for c in cells if c[:2] == (0, 0))),
-                                  base, scen_file, sc["walks"])
+    scen_file.write_text(json.dumps(entries))
+    learned_runs = {"mappo": [run], "specialist": [specialist]}
+    if generalists:
+        learned_runs["generalist"] = list(generalists)
+    t1 = time.time()
+    scores = score_learned(learned_runs, entries, sc["lookahead"])
+    t2 = time.time()
+    planned, ga_dir = score_planners(args, sc, base, cfg["preset"], entries, scen_file)
+    scores.update(planned)
+    wall = {"learned_s": t2 - t1, "planners_s": time.time() - t2}
+    per = {m: np.mean([v["p"] for v in s["members"].values()], 0) for m, s in scores.items()}
+    best = np.max([per[m] for m in ("greedy", "beam", "ga_replanned")], 0)
+    scores["best_known"] = {"members": {"best_known": {"p": best.tolist(), "breaches": [0] * len(best)}}}
+    per["best_known"] = best
+    methods = [m for m in TITLES if m in scores]
+    sets = {"offsets": list(range(len(heat)))}
+    panel = time_panel(base, sc, heat, entries) if sc["times"] else {}
+    if panel:
+        sets["times"] = sorted(i for v in panel.values() for i in v)
+    summary = {name: {m: summarise(scores[m], idx, best, per["greedy"]) for m in methods}
+               for name, idx in sets.items()}
+    for name, idx in sets.items():  # the best-known plan's breaches are its plan's, whichever planner gave it
+        which = np.argmax([per[m][idx] for m in ("greedy", "beam", "ga_replanned")], 0)
+        br = np.array([np.asarray(scores[m]["members"][m]["breaches"])[idx] for m in ("greedy", "beam",
+                                                                                    "ga_replanned")])
+        summary[name]["best_known"]["breaches_per_episode"] = float(br[which, np.arange(len(idx))].mean())
 
-    grid = {m: np.full((len(axis), len(axis)), np.nan) for m in METHODS}
-    for i, (dr, dc, _, _) in enumerate(cells):
-        for m in METHODS:
-            grid[m][axis.index(dr), axis.index(dc)] = p[m][i]
     plt = fc.pyplot()
-    fig, axes = plt.subplots(1, len(METHODS), figsize=(4 * len(METHODS), 4), constrained_layout=True)
+    cols = 4 if panel else 6
+    rows = -(-(len(methods) + bool(panel)) // cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(3.6 * cols, 3.4 * rows), squeeze=False, constrained_layout=True)
+    axes = axes.ravel()
     ext = [axis[0] - sc["step"] / 2, axis[-1] + sc["step"] / 2] * 2
-    for ax, m in zip(axes, METHODS):
-        im = ax.imshow(grid[m], origin="lower", extent=ext, vmin=0, vmax=1, cmap="viridis")
-        ax.set_title(f"{TITLES[m]}\nmean {np.mean(p[m]):.3f}", fontsize=9)
-        ax.set_xlabel("column offset of the target start")
+    for ax, m in zip(axes, methods):
+        grid = np.full((len(axis), len(axis)), np.nan)
+        for i, (dr, dc, _, _) in enumerate(heat):
+            grid[axis.index(dr), axis.index(dc)] = per[m][i]
+        im = ax.imshow(grid, origin="lower", extent=ext, vmin=0, vmax=1, cmap="viridis")
+        s_ = summary["offsets"][m]
+        ax.set_title(f"{TITLES[m]}\nmean {s_['mean_p']:.3f}, breaches {s_['breaches_per_episode']:.2f}", fontsize=8)
+        ax.set_xlabel("column offset of the target start", fontsize=8)
         ax.add_patch(plt.Rectangle((-spread - 0.5, -spread - 0.5), 2 * spread + 1, 2 * spread + 1, fill=False,
                                    ec="w", ls="--", lw=1))
     axes[0].set_ylabel("row offset")
-    fig.colorbar(im, ax=axes, shrink=0.8, label=f"Monte Carlo P ({walks} walks)")
+    fig.colorbar(im, ax=list(axes[:len(methods)]), shrink=0.6, label="predicted P (exact belief)")
+    if panel:
+        ax = axes[len(methods)]
+        times = sorted(panel)
+        for m in methods:
+            members = np.array([[np.mean(np.asarray(v["p"])[panel[t]]) for t in times]
+                                for v in scores[m]["members"].values()])
+            fc.band(ax, times, members.T, TITLES[m], lw=1)
+        ax.set_xlabel("time since lost (steps)", fontsize=8)
+        ax.set_ylabel(f"mean P over {len(panel[times[0]])} starts", fontsize=8)
+        ax.legend(fontsize=5)
+    for ax in axes[len(methods) + bool(panel):]:
+        ax.axis("off")
 
-    gain_rel = float(100 * np.mean((p["mappo"] - p["ga_once"]) / np.maximum(p["ga_once"], 1e-9)))
-    gain_of_means = float(100 * (np.mean(p["mappo"]) / max(np.mean(p["ga_once"]), 1e-9) - 1))
-    gain_pts = float(np.mean(p["mappo"] - p["ga_once"]))
-    members = fc.summary(dirs["mappo"])["per_seed"]
-    member_means = [m["detection_prob_monte_carlo"] for m in members]
-    means = {m: float(np.mean(v)) for m, v in p.items()}
-    breaches = {m: fc.summary(d)["separation_violations"] for m, d in dirs.items()}
+    heat_idx = sets["offsets"]
+    against = {o: {m: gains(per[m][heat_idx], per[o][heat_idx]) for m in methods if m not in PLANNERS + ("best_known",)}
+               for o in ("ga_once", "greedy", "ga_replanned", "best_known")}
+    s = summary["offsets"]
+    g_once = against["ga_once"]["mappo"]
+    claims = [
+        fc.claim("OC-MAPPO beats the GA planned once when the target start deviates (Figs. 11-12)",
+                 f"+{PAPER_GAIN} % success rate",
+                 f"{g_once['pct']:+.1f} % ({g_once['points']:+.3f} points) over {len(heat)} starts within "
+                 f"+-{sc['radius']}", bool(g_once["pct"] > 0),
+                 f"{g_once['pct'] - PAPER_GAIN:+.1f} points of % from the paper's figure"),
+    ]
+    for o, name in (("greedy", "the greedy planner (closed loop)"), ("ga_replanned", "the GA re-planned per start"),
+                    ("best_known", "the best-known plan per start")):
+        ours = "; ".join(f"{m} {against[o][m]['pct']:+.1f} %" for m in against[o])
+        claims.append(fc.claim(f"... and against {name}", "(not in the paper)", ours,
+                               bool(against[o]["mappo"]["pct"] > 0), f"{against[o]['mappo']['points']:+.3f} points"))
+    claims.append(fc.claim("breaches per episode over the starts", "(not reported)",
+                           ", ".join(f"{m} {s[m]['breaches_per_episode']:.2f}" for m in methods), None, ""))
     data = {
         "scale": args.scale, "agent": str(run), "agent_config": fc.config(run), "training_spread": spread,
-        "offsets": axis, "cells": cells, "walks": sc["walks"], "runs": {m: str(d) for m, d in dirs.items()},
-        "per_scenario": {m: v.tolist() for m, v in p.items()}, "mean": means, "breaches_per_episode": breaches,
-        "vs_best_known": {m: float(np.mean(v - p["beam"])) for m, v in p.items()},
-        "mappo_members_mean": member_means,
-        "gain_over_ga_once_pct": gain_rel, "gain_of_means_pct": gain_of_means, "gain_over_ga_once_points": gain_pts,
-        "claims": [
-            fc.claim("OC-MAPPO beats the GA planned once when the target start deviates (Figs. 11-12)",
-                     f"+{PAPER_GAIN} % success rate",
-                     f"{gain_rel:+.1f} % (mean of per-scenario ratios; ratio of means {gain_of_means:+.1f} %, "
-                     f"{gain_pts:+.3f} points) over {n} starts within +-{sc['radius']}",
-                     bool(gain_rel > 0), f"{gain_rel - PAPER_GAIN:+.1f} points of % from the paper's figure"),
-            fc.claim("OC-MAPPO against the greedy planner on the same starts", "(no greedy in the paper)",
-                     f"{means['mappo']:.3f} vs greedy {means['greedy']:.3f}", None,
-                     f"{means['mappo'] - means['greedy']:+.3f}"),
-            fc.claim("OC-MAPPO against the GA re-planned for each start (offline upper bound)", "(not in the paper)",
-                     f"{means['mappo']:.3f} vs {means['ga_replanned']:.3f}", None,
-                     f"{means['mappo'] - means['ga_replanned']:+.3f}"),
-            fc.claim("OC-MAPPO, and with its lookahead, against the best-known plan (beam search per start)",
-                     "(not in the paper)",
-                     f"{means['mappo']:.3f} and {means['lookahead']:.3f} vs beam {means['beam']:.3f}; "
-                     f"breaches per episode {breaches['mappo']:.2f}, {breaches['lookahead']:.2f} and "
-                     f"{breaches['beam']:.2f}", None,
-                     f"{means['mappo'] - means['beam']:+.3f} and {means['lookahead'] - means['beam']:+.3f}"),
-        ],
+        "specialist": str(specialist), "generalists": [str(g) for g in generalists],
+        "lookahead": {"k": sc["lookahead"][0], "candidates": sc["lookahead"][1]}, "beam_width": sc["beam"],
+        "offsets": axis, "cells": heat, "scenarios": entries, "sets": sets,
+        "time_panel": {str(t): v for t, v in panel.items()}, "ga_run": str(ga_dir),
+        "per_scenario": {m: per[m].tolist() for m in methods},
+        "per_member": {m: {k: v["p"] for k, v in scores[m]["members"].items()} for m in methods},
+        "summary": summary, "mean": {m: s[m]["mean_p"] for m in methods},
+        "breaches_per_episode": {m: s[m]["breaches_per_episode"] for m in methods},
+        "vs_best_known": {m: s[m]["vs_best_known"] for m in methods}, "gains": against, "method_wall_s": wall,
+        "claims": claims,
     }
     fc.write(args.out_dir, FIGURE, fig, data, t0, argv)
-    print("mean P: " + ", ".join(f"{m} {v:.3f}" for m, v in means.items())
-          + f"; gain over GA once {gain_rel:+.1f} % (paper +{PAPER_GAIN} %)")
+    print("mean P over the offsets: " + ", ".join(f"{m} {v:.3f}" for m, v in data["mean"].items())
+          + f"; gain over GA once {g_once['pct']:+.1f} % (paper +{PAPER_GAIN} %)")
     return 0
-
-
-def ga_once_scores(ga_dir, i0: int, base, scen_file, walks: int) -> np.ndarray:
-    """Monte Carlo P of the GA's plan for scenario i0 (the unshifted start) flown unchanged on every
-    scenario of the file."""
-    import jax
-    import jax.numpy as jnp
-
-    from oc_mappo_jax.evaluate import load_scenarios, score_plans
-
-    line = json.loads((ga_dir / "plans.jsonl").read_text().splitlines()[i0])
-    if tuple(line["scenario"]["target_start"]) != tuple(base.target_start):
-        raise SystemExit(f"{ga_dir}: plan {i0} is not the unshifted scenario's")
-    plan = jnp.asarray(line["actions"], jnp.int32)
-    scen = load_scenarios(scen_file, base)
-    ev = score_plans(scen, jnp.broadcast_to(plan, (len(scen), *plan.shape)), jax.random.PRNGKey(7), walks)
-    return np.asarray(ev.monte_carlo)
 
 
 if __name__ == "__main__":

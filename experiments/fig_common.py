@@ -144,6 +144,29 @@ def greedy(work, name: str, extra: list[str]) -> dict:
     return summary(cached(work, name, ["eval", "--policy", "greedy", *extra]))
 
 
+BEAM_WIDTH = 64
+
+
+def yardsticks(work, sub: str, preset: str, extra: list[str]) -> dict:
+    """The planners' predicted P on a learner's evaluation scenarios (`eval --preset PRESET EXTRA`):
+    greedy (3-step lookahead, closed loop) and the beam search at width 64 per scenario, the
+    best-known plan -> {"greedy", "beam", "best_known"} (best-known: the better of the two)."""
+    out = {name: summary(cached(work, f"{sub}/{preset}_{name}", ["eval", "--policy", name, *flags, "--preset", preset,
+                                                                 *extra]))["detection_prob_predicted"]
+           for name, flags in (("greedy", []), ("beam", ["--beam-width", str(BEAM_WIDTH)]))}
+    return {**out, "best_known": max(out.values())}
+
+
+def draw_yardsticks(ax, y: dict) -> None:
+    ax.axhline(y["greedy"], ls="--", color="k", lw=1, label=f"greedy {y['greedy']:.3f}")
+    ax.axhline(y["beam"], ls=":", color="k", lw=1, label=f"beam search (best-known plan) {y['beam']:.3f}")
+
+
+def against(p: float, y: dict) -> str:
+    """A learner's P beside the yardsticks, for a claim's text."""
+    return f"greedy {y['greedy']:.3f}, beam {y['beam']:.3f}: {p - y['greedy']:+.3f} and {p - y['beam']:+.3f}"
+
+
 def greedy_p(preset: str, out: Path) -> float:
     """The greedy planner's predicted P on a preset's evaluation scenarios, evaluated once into `out`."""
     from oc_mappo_jax.files import read_json
@@ -185,7 +208,8 @@ def write(out_dir, figure: str, fig, data: dict, t0: float, argv) -> Path:
     data = {"figure": figure, "command": " ".join(["python", f"experiments/{figure}.py", *(argv or sys.argv[1:])]),
             "wall_s": time.time() - t0, "load_average": os.getloadavg(), "cpu_count": os.cpu_count(),
             # what the runs took when they were made (this invocation may have reused them)
-            "runs_wall_s": {k: summary(v).get("wall_s") for k, v in runs.items()}, **data}
+            "runs_wall_s": {k: summary(v).get("wall_s") for k, v in runs.items()},
+            "runs_env_steps": {k: summary(v).get("env_steps") for k, v in runs.items()}, **data}
     (out_dir / f"{figure}.json").write_text(json.dumps(data, indent=1) + "\n")
     print(f"wrote {png} and {figure}.json ({data['wall_s']:.0f} s)")
     return png

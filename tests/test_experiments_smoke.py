@@ -9,7 +9,10 @@ import json
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
+
+from oc_mappo_jax.env import get_preset
 
 EXPERIMENTS = Path(__file__).resolve().parent.parent / "experiments"
 sys.path.insert(0, str(EXPERIMENTS))
@@ -57,13 +60,21 @@ def test_each_script_writes_its_figure_and_json(dirs):
     trained = [p.parent for p in work.glob("**/command.json") if json.loads(p.read_text())[0] == "train"]
     assert len(trained) == 4, trained  # OC (shared, also beyond_paper's default), sparse, D3QN short and long
     f11 = json.loads((results / "fig11_12_offsets_heatmap.json").read_text())
-    assert set(f11["per_scenario"]) == {"mappo", "lookahead", "ga_once", "greedy", "ga_replanned", "beam",
-                                        "lawnmower"}
-    assert f11["vs_best_known"]["beam"] == 0 and set(f11["breaches_per_episode"]) >= {"mappo", "lookahead", "beam"}
-    assert all(len(v) == len(f11["cells"]) for v in f11["per_scenario"].values())
-    i0 = [c[:2] for c in f11["cells"]].index([0, 0])
-    # at the unshifted start the GA planned once is the re-planned GA's plan: the same P up to walk noise
-    assert abs(f11["per_scenario"]["ga_once"][i0] - f11["per_scenario"]["ga_replanned"][i0]) < 0.25
+    assert set(f11["per_scenario"]) == {"mappo", "lookahead", "specialist", "ga_once", "greedy", "ga_replanned",
+                                        "beam", "lawnmower", "best_known"}
+    assert set(f11["breaches_per_episode"]) == set(f11["per_scenario"])
+    assert all(len(v) == len(f11["scenarios"]) for v in f11["per_scenario"].values())
+    # the best-known plan is the best planner's, scenario by scenario
+    best = np.max([f11["per_scenario"][m] for m in ("greedy", "beam", "ga_replanned")], 0)
+    assert f11["per_scenario"]["best_known"] == best.tolist() and f11["vs_best_known"]["best_known"] == 0
+    assert all(f11["vs_best_known"][m] <= 0 for m in ("greedy", "beam", "ga_replanned", "lawnmower", "ga_once"))
+    # the time panel: the scale's times, each on the same starts
+    panel = f11["time_panel"]
+    assert sorted(map(int, panel)) == [0, 4] and len({len(v) for v in panel.values()}) == 1
+    assert all(f11["scenarios"][i]["time_since_lost"] == int(t) for t, idx in panel.items() for i in idx)
+    i0 = f11["scenarios"].index({"target_start": list(get_preset("quick").env.target_start)})
+    # at the unshifted start the GA planned once flies the re-planned GA's own plan: the same P
+    assert f11["per_scenario"]["ga_once"][i0] == f11["per_scenario"]["ga_replanned"][i0]
 
     import make_readme
 
