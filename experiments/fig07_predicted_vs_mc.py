@@ -53,6 +53,8 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     t0 = time.time()
     sc = SCALES[args.scale]
+    if args.scale == "paper-cpu":
+        fc.expect("about 3 min on 2 idle CPU cores once Fig. 9's agent is there (else + its 35 min)")
     run, spread = various_agent(args.work, args.scale)
     from oc_mappo_jax.env import EnvParams
 

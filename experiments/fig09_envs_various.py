@@ -1,13 +1,14 @@
 """Fig. 9: 10 against 768 environments when the target start varies (the `various` distribution:
 each environment draws its own target start at every reset, paper 5.3).
 
-The same two learners as Fig. 8 (`fig08_envs_fixed.py`: 768 envs x 1 round, 10 envs x 40 rounds,
-about the same env-steps, S seeds vmapped each), trained on the varying-start distribution and
-evaluated, like greedy, on every target start of its square. The better of the two (final P,
-mean over seeds) is the "trained on various" agent that Figs. 11-12 (and Fig. 7) evaluate, reused
-when its command is the same.
+The same learners as Fig. 8 (`fig08_envs_fixed.py`: 768 envs x 1 round, 10 envs x 40 rounds,
+about the same env-steps, S seeds vmapped each, and at paper-cpu the 768 x 1 with equalised
+gradient steps), trained on the varying-start distribution and evaluated, like greedy and the
+beam, on every target start of its square. The best of them (final P, mean over seeds) is the
+"trained on various" agent that Figs. 11-12 (and Fig. 7) evaluate, reused when its command is the
+same.
 
-    python experiments/fig09_envs_various.py                # quick preset, starts within +-3, 3 seeds
+    python experiments/fig09_envs_various.py                    # quick preset, starts within +-3, 3 seeds
     python experiments/fig09_envs_various.py --scale paper-cpu  # the `various` preset (+-6), 3 seeds
     python experiments/fig09_envs_various.py --scale paper      # the same, 10 seeds
 """
@@ -25,10 +26,7 @@ from fig08_envs_fixed import figure, train_pair
 
 FIGURE = "fig09_envs_various"
 SPREAD = {"default": 3, "paper-cpu": 6, "paper": 6, "smoke": 0}  # target start within +-SPREAD (smoke: Fig. 8's run)
-# Fig. 8's learners without its third (the equalised one answers the same question here, at 10 more minutes)
-SCALES = {k: dict(v, preset="various" if k.startswith("paper") else v["preset"], equalised=None) for k, v in
-          FIG8_SCALES.items()}
-SCALES["paper-cpu"]["expect"] = "about 20 min on 2 idle CPU cores (2 runs of 3 seeds, ~0.55 M env-steps each)"
+SCALES = {k: dict(v, preset="various" if k.startswith("paper") else v["preset"]) for k, v in FIG8_SCALES.items()}
 
 
 def scenario(scale: str) -> list[str]:
