@@ -1,0 +1,104 @@
+"""The figure scripts' scales and run cache (experiments/fig_common.py) without training: the
+paper-cpu scale is the paper's scenario, a cached run is found by its settings whatever their
+order, and Figs. 11-12's scenario lists hold what their panels read."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from oc_mappo_jax.env import get_preset
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "experiments"))
+
+import fig_common as fc  # noqa: E402
+
+
+def test_canonical_ignores_order_and_where_the_progress_goes():
+    a = ["train", "--preset", "paper", "--num-seeds", "3", "--no-progress", "--log-every", "5"]
+    b = ["train", "--log-every", "5", "--num-seeds", "3", "--preset", "paper"]
+    assert fc.canonical(a) == fc.canonical(b)
+    assert fc.canonical(b) != fc.canonical([*b, "--reward-mode", "sparse"])
+    assert fc.canonical([*b, "--log-every", "7"]) == fc.canonical(["train", "--log-every", "7", "--num-seeds", "3",
+                                                                   "--preset", "paper"])  # the last value counts
+
+
+def test_cached_reuses_a_finished_run_of_the_same_settings_and_never_a_half_written_one(tmp_path, monkeypatch):
+    calls = []
+
+    def fake_oc(argv):
+        out = Path(argv[argv.index("--out") + 1])
+        out.mkdir(parents=True)
+        (out / "summary.json").write_text("{}")
+        calls.append(argv)
+
+    monkeypatch.setattr(fc, "oc", fake_oc)
+    first = fc.cached(tmp_path, "a", ["eval", "--policy", "greedy", "--preset", "paper"])
+    assert fc.cached(tmp_path, "b", ["eval", "--preset", "paper", "--policy", "greedy", "--no-progress"]) == first
+    assert len(calls) == 1
+    half = tmp_path / "c"
+    half.mkdir()
+    (half / "command.json").write_text('["eval", "--policy", "beam", "--preset", "paper"]')  # no summary.json
+    assert fc.cached(tmp_path, "d", ["eval", "--policy", "beam", "--preset", "paper"]) == tmp_path / "d"
+    assert len(calls) == 2
+
+
+@pytest.mark.parametrize("name", ["fig06_oc_vs_sparse", "fig08_envs_fixed", "fig09_envs_various",
+                                  "fig10_d3qn_vs_mappo"])
+def test_paper_cpu_is_the_papers_scenario_at_three_seeds(name):
+    import importlib
+
+    sc = importlib.import_module(name).SCALES["paper-cpu"]
+    env = get_preset(sc["preset"]).env
+    assert (env.height, env.width, env.num_uavs, env.max_steps) == (32, 32, 3, 60)
+    assert sc["seeds"] == 3 and sc["expect"]
+
+
+def test_a_script_without_the_scale_refuses_it_in_one_line(capsys):
+    import fig_beyond_paper
+
+    with pytest.raises(SystemExit) as e:
+        fig_beyond_paper.main(["--scale", "paper-cpu"])
+    assert e.value.code == 2 and "invalid choice: 'paper-cpu'" in capsys.readouterr().err
+
+
+def test_fig8_equalised_learner_has_the_small_learners_gradient_steps_on_the_same_data():
+    import fig08_envs_fixed as f8
+
+    sc = f8.SCALES["paper-cpu"]
+    assert f8.learners(sc) == ("large", "small", "large_eq")
+    (envs_l, rounds_l, upd_l), (envs_s, rounds_s, upd_s) = sc["large"], sc["small"]
+    t = get_preset("paper").env.max_steps
+    assert abs(envs_l * rounds_l * upd_l - envs_s * rounds_s * upd_s) / (envs_s * rounds_s * upd_s) < 0.01  # env-steps
+    steps_eq, steps_small = upd_l * 4 * sc["equalised"], upd_s * 4 * 8
+    assert abs(steps_eq - steps_small) / steps_small < 0.05
+    # minibatches of about the same size
+    mb_eq, mb_small = envs_l * rounds_l * t / sc["equalised"], envs_s * rounds_s * t / 8
+    assert abs(mb_eq - mb_small) / mb_small < 0.05
+
+
+def test_fig11_12_scenario_lists_hold_the_heatmap_then_the_time_panel():
+    import fig11_12_offsets_heatmap as f11
+
+    base = get_preset("various").env
+    sc = f11.SCALES["paper-cpu"]
+    axis, heat, entries = f11.scenario_lists(base, sc)
+    assert axis == list(range(-8, 9, 2)) and len(heat) == 81  # (20, 20) +-8 stays on the 32x32 grid
+    assert entries[:81] == [{"target_start": [r, c]} for _, _, r, c in heat]
+    panel = f11.time_panel(base, sc, heat, entries)
+    assert sorted(panel) == list(sc["times"]) and len(entries) == 81 + 9 * (len(sc["times"]) - 1)
+    for t, idx in panel.items():
+        starts = {tuple(entries[i]["target_start"]) for i in idx}
+        assert len(idx) == 9 and starts == {(20 + dr, 20 + dc) for dr in (-8, 0, 8) for dc in (-8, 0, 8)}
+        assert all(entries[i].get("time_since_lost", base.time_since_lost) == t for i in idx)
+    assert len(set(map(str, entries))) == len(entries)  # no scenario twice
+
+
+def test_fig11_12_gain_is_the_mean_of_per_scenario_ratios():
+    import fig11_12_offsets_heatmap as f11
+
+    g = f11.gains(np.array([0.9, 0.6]), np.array([0.6, 0.6]))
+    assert g["pct"] == pytest.approx(25.0) and g["points"] == pytest.approx(0.15)
