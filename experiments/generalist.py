@@ -15,7 +15,8 @@ for every method):
   inward ("mid_edge").
 
 Methods: every member of every --run (argmax, and with a lookahead of K = 8 steps over M = 3
-candidates and its own critic, planners/lookahead.py), pretrained/paper (the specialist, trained on the
+candidates and its own critic, planners/lookahead.py; with --propose greedy, also that lookahead with
+greedy's joint action as one more candidate), pretrained/paper (the specialist, trained on the
 paper's scenario alone), greedy (3-step lookahead) and the beam search at width 64 (the best-known
 plan). On the border targets, where greedy beats the beam, also the beam unmerged and 4x as wide.
 Per method and set: mean predicted P, the spread over members, breaches and shielded steps
@@ -94,6 +95,13 @@ def scenario_sets(smoke: bool) -> dict[str, list[EnvParams]]:
     return sets
 
 
+def kind_of(label: str, propose: str | None) -> str:
+    """A member's method: its argmax, with the lookahead, or with the lookahead and the proposals."""
+    if " + lookahead" not in label:
+        return "generalist"
+    return "lookahead_propose" if propose and label.endswith(f" + {propose}") else "lookahead"
+
+
 def reused(path: str, res: dict, specialist: str) -> dict:
     """The earlier results file, checked to score the same sets with the same beam and specialist."""
     old = files.read_json(path)
@@ -125,6 +133,9 @@ def main(argv=None) -> int:
     ap.add_argument("--lookahead", type=int, default=8, metavar="K",
                     help="also fly every member with a lookahead of K steps over its critic (0: not)")
     ap.add_argument("--candidates", type=int, default=3, metavar="M", help="--lookahead: joint actions rolled")
+    ap.add_argument("--propose", choices=("greedy", "lawnmower"), default=None,
+                    help="--lookahead: also fly every member's lookahead with this planner's joint action as one "
+                         "more candidate")
     ap.add_argument("--smoke", action="store_true", help="8 scenarios per set (a check that the script runs)")
     ap.add_argument("--reuse", metavar="JSON", default=None,
                     help="take greedy's, the beam's and the specialist's scores from this earlier results file "
@@ -140,11 +151,11 @@ def main(argv=None) -> int:
            "sets": {k: len(v) for k, v in sets.items()}, "runs": {}, "per_scenario": {}, "summary": {}}
     methods = []
     for run in map(Path, args.run):
-        config, members = learned(run, (args.lookahead, args.candidates))
+        config, members = learned(run, (args.lookahead, args.candidates), args.propose)
         summary = files.read_json(run / "summary.json") if (run / "summary.json").is_file() else {}
         res["runs"][run.name] = {"path": str(run), "preset": config.preset, "num_updates": config.num_updates,
                                  "wall_s": summary.get("wall_s"), "env_steps_per_s": summary.get("env_steps_per_s")}
-        methods += [("lookahead" if " + lookahead" in m[0] else "generalist", *m) for m in members]
+        methods += [(kind_of(m[0], args.propose), *m) for m in members]
     special_label = "specialist (pretrained/paper)"
     old = reused(args.reuse, res, args.specialist) if args.reuse else None
     if old is None:
@@ -167,13 +178,15 @@ def main(argv=None) -> int:
         res.setdefault("method_wall_s", {})[name] = wall  # each learned method's play, its compile included
         res["summary"][name] = {label: summarise(v, per["greedy"], per["beam"]) for label, v in per.items()}
         s = res["summary"][name]
-        for kind in ("generalist", "lookahead"):
+        for kind in ("generalist", "lookahead", "lookahead_propose"):
             labels = [label for k, label, *_ in methods if k == kind]
             if labels:
                 means, breaches = ([s[x][f] for x in labels] for f in ("mean_p", "breaches_per_episode"))
                 s[kind] = {"members": len(labels), "mean_p": float(np.mean(means)), "min_p": min(means),
                            "max_p": max(means), "breaches_per_episode": float(np.mean(breaches))}
         ahead = f", + lookahead {s['lookahead']['mean_p']:.4f}" if "lookahead" in s else ""
+        ahead += (f", + lookahead + {args.propose} {s['lookahead_propose']['mean_p']:.4f}"
+                  if "lookahead_propose" in s else "")
         print(f"{name} ({len(scen)} scenarios, {time.perf_counter() - t0:.0f} s): generalist "
               f"{s['generalist']['mean_p']:.4f} ({s['generalist']['min_p']:.4f}-{s['generalist']['max_p']:.4f})"
               f"{ahead}, greedy {s['greedy']['mean_p']:.4f}, beam {s['beam']['mean_p']:.4f}"
@@ -206,7 +219,7 @@ def plot(res: dict, path: Path) -> None:
         members = [k for k in per if k not in ("greedy", "beam") and not k.startswith("specialist")]
         gen = members[0]
         ahead = [k for k in members if k.startswith(gen + " + lookahead")]
-        for label, marker in ((gen, "o"), *((a, "^") for a in ahead[:1]), ("beam", "x"),
+        for label, marker in ((gen, "o"), *zip(ahead, "^v"), ("beam", "x"),
                               ("specialist (pretrained/paper)", ".")):
             ax.scatter(g, np.asarray(per[label]["p"]) - g, s=12, marker=marker, label=label)
         ax.axhline(0, color="k", lw=0.8)

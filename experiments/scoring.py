@@ -54,10 +54,12 @@ def _flown(batch: EnvParams, plans: jax.Array) -> dict:
             "shielded": np.asarray(jnp.sum(traj.shielded, -1)).tolist()}
 
 
-def learned(run: Path, lookahead: tuple[int, int] = (0, 0)):
+def learned(run: Path, lookahead: tuple[int, int] = (0, 0), propose: str | None = None):
     """-> (config, [(label, make, params)] of every member of a run directory: its argmax policy and,
     with lookahead = (K, M), K >= 1, also that policy flown with a lookahead of K steps over M
-    candidates and its own critic (planners/lookahead.py), last checkpoint)."""
+    candidates and its own critic (planners/lookahead.py), last checkpoint; with `propose`, a
+    classic planner by name, also that lookahead with the planner's joint action as one more
+    candidate)."""
     from oc_mappo_jax.agents.mappo import make_policy_fns
     from oc_mappo_jax.planners.lookahead import lookahead_policy
     from oc_mappo_jax.training.loop import load_run
@@ -70,8 +72,11 @@ def learned(run: Path, lookahead: tuple[int, int] = (0, 0)):
     if k:
         _, _, logits_fn, value_fn = make_policy_fns(config)
 
-        def make(args, argmax):
-            return lookahead_policy(logits_fn, value_fn, args, k=k, candidates=m)
+        for extra in (None, propose) if propose else (None,):
+            def make(args, argmax, extra=get_policy(extra, config.env) if extra else None):
+                return lookahead_policy(logits_fn, value_fn, args, k=k, candidates=m, propose=extra)
 
-        out += [(f"{run.name}[{i}] + lookahead K={k} M={m}", make, lookahead_args(state, i)) for i in range(n)]
+            tag = f" + {extra}" if extra else ""
+            out += [(f"{run.name}[{i}] + lookahead K={k} M={m}{tag}", make, lookahead_args(state, i))
+                    for i in range(n)]
     return config, out

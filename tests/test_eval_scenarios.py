@@ -159,8 +159,16 @@ def test_eval_run_lookahead_flies_the_argmax_at_k0_and_replans_safely_at_k2(tmp_
     plans2 = runs.read_plans(k2 / "plans.jsonl")
     _rescore(plans2)
     assert [x["scenario"] for x in plans2] == [x["scenario"] for x in argmax]
+    # greedy's joint action as one more candidate: its plans re-score too, and break nothing
+    kp = tmp_path / "kp"
+    assert main(["eval", "--run", str(trained), "--lookahead", "2", "--candidates", "1", "--propose", "greedy",
+                 "--num-walks", "20", "--out", str(kp)]) == 0
+    sp = runs.read_json(kp / "summary.json")
+    assert sp["propose"] == "greedy" and sp["separation_violations"] == 0
+    _rescore(runs.read_plans(kp / "plans.jsonl"))
     capsys.readouterr()
     for argv, msg in ((["--lookahead", "-1"], "--lookahead: must be an int >= 0"),
+                      (["--propose", "greedy"], "--propose: only with --run and --lookahead K"),
                       (["--lookahead", "1", "--candidates", "10"], "--candidates: must be 0 (all 9 joint actions)"),
                       (["--lookahead", "1", "--checkpoint", "best"], "keeps no critic")):
         assert main(["eval", "--run", str(trained), *argv, "--out", str(tmp_path / "bad")]) == 2

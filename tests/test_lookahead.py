@@ -98,3 +98,28 @@ def test_never_unsafe_where_a_safe_joint_action_exists():
         jax.random.PRNGKey(0), s, ENV) for k, m in ((1, 1), (1, 0))])(state)
     for a in picks:
         assert not unsafe(a), picks
+
+
+def test_a_proposed_joint_action_is_one_more_candidate_flown_only_where_it_scores_higher():
+    key = jax.random.PRNGKey(0)
+
+    def proposer(_, s, params):  # any policy will do: a joint action that changes along the states
+        return jnp.stack([s.t % 3, (s.t + 1) % 3]).astype(jnp.int32)
+
+    def score(state, a):
+        nxt, r, _, _, _ = step_state(key, state, a, ENV)
+        v = jnp.where(nxt.t < ENV.max_steps, VALUE(ARGS[1], nxt), 0.0)
+        ok = jnp.all(dyn.available_actions(state.pos, state.heading, ENV)[jnp.arange(2), a])
+        ok = ok & (dyn.separation_violations(nxt.pos, ENV.min_separation) == 0)
+        return jnp.where(ok, r + GAMMA * v, -jnp.inf)
+
+    def decide(state):
+        own = lookahead_policy(LOGITS, VALUE, ARGS, k=1, candidates=1)(key, state, ENV)  # its one candidate
+        both = lookahead_policy(LOGITS, VALUE, ARGS, k=1, candidates=1, propose=proposer)(key, state, ENV)
+        b = proposer(key, state, ENV)
+        return own, both, b, score(state, own), score(state, b)
+
+    own, both, b, s_own, s_b = (np.asarray(x) for x in jax.jit(jax.vmap(decide))(_states()))
+    want = np.where((s_b > s_own)[:, None], b, own)  # ties: the policy's
+    np.testing.assert_array_equal(both, want)
+    assert (s_b > s_own).any() and (s_b <= s_own).any()  # both kinds of decision happen here

@@ -53,6 +53,9 @@ def register(sub) -> None:
                         "a lookahead of K steps over its critic at every decision (0 = its argmax)")
     p.add_argument("--candidates", type=int, default=0,
                    help="--run --lookahead: joint actions rolled per decision, the policy's likeliest (0 = all 3^U)")
+    p.add_argument("--propose", choices=("greedy", "lawnmower"), default=None,
+                   help="--run --lookahead: a classic planner whose joint action joins the candidates at every "
+                        "decision (the critic decides between them)")
     p.add_argument("--beam-width", type=int, default=64, help="beam planner: entries kept per step")
     p.add_argument("--member", type=int, default=0,
                    help="--run: the member (seed) whose plans are written and summarised at the top level; "
@@ -66,6 +69,8 @@ def _check_counts(args) -> None:
     for flag, v in (("--num-episodes", args.num_episodes), ("--num-walks", args.num_walks)):
         if v is not None and v < 1:
             raise ValueError(f"{flag}: must be >= 1, got {v}")
+    if args.propose and (not args.run or args.lookahead is None):
+        raise ValueError("--propose: only with --run and --lookahead K (it adds a candidate to the lookahead)")
 
 
 def _scenarios(args, base, spread, space):
@@ -121,6 +126,7 @@ def _eval_run(args, held):
 def _eval_lookahead(args, held):
     from ..agents.mappo import make_policy_fns
     from ..evaluate import evaluate_to_dir, public
+    from ..planners.classic import get_policy
     from ..planners.lookahead import check_lookahead, lookahead_policy
     from ..training.report import lookahead_args
 
@@ -135,12 +141,14 @@ def _eval_lookahead(args, held):
     _, _, logits_fn, value_fn = make_policy_fns(config)
     i = args.member
     policy_args = lookahead_args(state, i)
-    what.update(lookahead=k, candidates=m)
+    what.update(lookahead=k, candidates=m, propose=args.propose)
+    propose = get_policy(args.propose, params) if args.propose else None
     out = _write_config(args, held, what, params, spread, source, episodes, walks, seed)
-    title = f"MAPPO from {args.run} (member {i}, last) + lookahead {k}, {m} candidates"
+    title = (f"MAPPO from {args.run} (member {i}, last) + lookahead {k}, {m} candidates"
+             + (f" + {args.propose}'s" if args.propose else ""))
 
     def make(a, det):
-        return lookahead_policy(logits_fn, value_fn, a, k=k, candidates=m)
+        return lookahead_policy(logits_fn, value_fn, a, k=k, candidates=m, propose=propose)
 
     summary = evaluate_to_dir(out, scenarios, make,
                               policy_args, deterministic=True, num_episodes=episodes, num_walks=walks,

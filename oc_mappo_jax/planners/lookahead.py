@@ -11,7 +11,8 @@ At each step, with K = k >= 1:
 - the candidates: the M = `candidates` likeliest joint actions under the policy (the per-UAV
   logits are independent, so a joint action's log-probability is the sum of its UAVs'), all 3^U
   with M = 0. Safe joint actions (every UAV's action available, the new cells keep min_separation)
-  come before unsafe ones, so the candidates hold a safe one whenever one exists;
+  come before unsafe ones, so the candidates hold a safe one whenever one exists; with `propose`,
+  another policy (e.g. the greedy planner), its joint action joins them as candidate M + 1;
 - each candidate is rolled on the exact model for K steps: the candidate first, then the policy's
   argmax, and scored by its OC rewards (separation penalties included) discounted by gamma, plus
   gamma^K times the critic's value of the state reached (0 once the episode's last step is done:
@@ -41,8 +42,9 @@ def check_lookahead(k, candidates, num_uavs: int) -> tuple[int, int]:
     return k, candidates or j
 
 
-def lookahead_policy(logits_fn, value_fn, args, *, k: int, candidates: int = 0):
-    """The policy of the module docstring; args = (actor_params, critic_params, gamma)."""
+def lookahead_policy(logits_fn, value_fn, args, *, k: int, candidates: int = 0, propose=None):
+    """The policy of the module docstring; args = (actor_params, critic_params, gamma); `propose`:
+    a policy(key, state, params) -> actions [U] whose joint action is one more candidate."""
     actor_params, critic_params, gamma = args
     check_lookahead(k, 0, 1)
 
@@ -62,6 +64,9 @@ def lookahead_policy(logits_fn, value_fn, args, *, k: int, candidates: int = 0):
         jl = jnp.sum(logp[uix, joint], -1)  # [J]
         safe = jnp.all(avail, -1) & (breaches == 0)
         idx = jnp.lexsort((-jl, ~safe))[:m]  # safe first, then the likeliest (stable: ties keep index order)
+        if propose is not None:
+            proposed = propose(key, state, params)
+            idx = jnp.append(idx, jnp.argmax(jnp.all(joint == proposed, -1)))  # last: ties go to the policy's
         cand = joint[idx]
 
         def score(first):
