@@ -4,12 +4,13 @@ Both learn the OC reward on the same scenario, S seeds as one vmapped run each (
 --algo d3qn` / the default MAPPO), and are evaluated the same way (argmax / greedy-Q policy,
 predicted P, every block of updates). Plotted against the wall time of the vmapped run: the mean
 over seeds with its min-max band, and the best seed's curve (the paper plots the best and the mean
-detection probability). Greedy dashed. The MAPPO run is the one of Fig. 6 when the command is the
-same (reused, not retrained).
+detection probability). Greedy dashed, the beam search (the best-known plan) dotted. The MAPPO run
+is the one of Fig. 6 when the command is the same (reused, not retrained).
 
-    python experiments/fig10_d3qn_vs_mappo.py                # quick preset, 3 seeds, 30 updates each,
-                                                             # and D3QN on for 200 updates (past MAPPO's wall time)
-    python experiments/fig10_d3qn_vs_mappo.py --scale paper  # paper preset, 10 seeds, D3QN on 10 envs
+    python experiments/fig10_d3qn_vs_mappo.py                    # quick preset, 3 seeds, 30 updates each,
+                                                                 # and D3QN on for 200 updates (past MAPPO's)
+    python experiments/fig10_d3qn_vs_mappo.py --scale paper-cpu  # paper preset, 3 seeds, D3QN on 10 envs, 250
+    python experiments/fig10_d3qn_vs_mappo.py --scale paper      # paper preset, 10 seeds, D3QN on 10 envs
 """
 
 from __future__ import annotations
