@@ -125,7 +125,14 @@ def score_planners(args, sc: dict, base, preset: str, entries: list[dict], scen_
     out["beam"] = score_beam(scen, sc["beam"])
     ga = fc.cached(args.work, f"fig11_12/{args.scale}_ga_replanned",
                    ["ga", "--preset", preset, *sc["flags"], *sc["ga"], "--scenarios", str(scen_file)])
-    plans = [json.loads(x)["actions"] for x in (ga / "plans.jsonl").read_text().splitlines()]
+    lines = [json.loads(x) for x in (ga / "plans.jsonl").read_text().splitlines()]
+    def key(target_start, time_since_lost):
+        return list(target_start), int(time_since_lost)
+
+    if ([key(x["scenario"]["target_start"], x["scenario"]["time_since_lost"]) for x in lines]
+            != [key(s.target_start, s.time_since_lost) for s in scen]):
+        raise SystemExit(f"{ga}: its plans are for other scenarios than {scen_file}'s; remove it and rerun")
+    plans = [x["actions"] for x in lines]
     out["ga_replanned"] = score_plans(scen, plans)
     # the GA planned once: its plan for the unshifted start, flown unchanged everywhere
     i0 = entries.index({"target_start": list(base.target_start)})
@@ -181,7 +188,7 @@ def main(argv=None) -> int:
     axis, heat, entries = scenario_lists(base, sc)
     work = Path(args.work) / "fig11_12"
     work.mkdir(parents=True, exist_ok=True)
-    scen_file = work / f"scenarios_{args.scale}.json"
+    scen_file = work / f"scenarios_{args.scale}_r{sc['radius']}.json"  # the GA's cached run is found by this name
     scen_file.write_text(json.dumps(entries))
     learned_runs = {"mappo": [run], "specialist": [specialist]}
     if generalists:
