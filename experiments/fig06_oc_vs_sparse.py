@@ -102,7 +102,7 @@ def main(argv=None) -> int:
                      f"share of training episodes finding the target {sp_rate[0].mean():.3f} -> "
                      f"{sp_rate[-1].mean():.3f}", bool(sp_rate[-1].mean() > sp_rate[0].mean()), ""),
             fc.claim("OC-MAPPO against the planners on the same scenario", "(no planner in the paper)",
-                     f"final {final['oc'].mean():.3f} vs {fc.against(final['oc'].mean(), y)}", None,
+                     f"final {fc.spread(final['oc'])} vs {fc.against(final['oc'].mean(), y)}", None,
                      f"{final['oc'].mean() - y['best_known']:+.3f} from the best-known plan"),
         ],
     }

@@ -115,7 +115,7 @@ def figure(args, argv, figure_name: str, sc: dict, scenario: list[str], title: s
         "claims": [
             fc.claim(f"{labels[big]} learns at least as well per env-step as {labels[small]}",
                      paper,
-                     f"final P {final[big].mean():.3f} vs {final[small].mean():.3f} ({seeds} seeds, "
+                     f"final P {fc.spread(final[big])} vs {fc.spread(final[small])} ({seeds} seeds, "
                      f"{curves[big]['env_steps'][-1]:.0f} vs {curves[small]['env_steps'][-1]:.0f} env-steps)",
                      bool(final[big].mean() >= final[small].mean() - 0.01),
                      f"{final[big].mean() - final[small].mean():+.3f}"),
@@ -125,7 +125,7 @@ def figure(args, argv, figure_name: str, sc: dict, scenario: list[str], title: s
                      f"{__import__('os').cpu_count()} shared CPU cores: not the paper's hardware, not comparable",
                      None, f"{wall[small] / max(wall[big], 1e-9):.2f}x"),
             fc.claim("the learners against the planners on the same scenarios", "(no planner in the paper)",
-                     "; ".join(f"{labels[n]} {v.mean():.3f}" for n, v in final.items())
+                     "; ".join(f"{labels[n]} {fc.spread(v)}" for n, v in final.items())
                      + f" vs greedy {y['greedy']:.3f}, beam {y['beam']:.3f}", None,
                      f"{max(v.mean() for v in final.values()) - y['best_known']:+.3f} from the best-known plan "
                      "(the best learner)"),
@@ -140,7 +140,8 @@ def equalised_claim(labels: dict, final: dict, seeds: int) -> dict:
     eq, small, big = final["large_eq"].mean(), final["small"].mean(), final["large"].mean()
     return fc.claim(f"... with as many gradient steps ({labels['large_eq']})",
                     "(the paper does not equalise them)",
-                    f"final P {eq:.3f} vs {small:.3f} ({seeds} seeds; {big:.3f} with its own step count)",
+                    f"final P {fc.spread(final['large_eq'])} vs {fc.spread(final['small'])} ({seeds} seeds; "
+                    f"{big:.3f} with its own step count)",
                     bool(eq >= small - 0.01), f"{eq - small:+.3f}")
 
 

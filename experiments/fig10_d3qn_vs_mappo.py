@@ -91,7 +91,7 @@ def main(argv=None) -> int:
         "best_any_eval": best, "wall_s_runs": wall,
         "claims": [
             fc.claim("OC-MAPPO above D3QN, mean and best (Fig. 10)", "MAPPO's mean and best above D3QN's",
-                     f"final mean P {fin['mappo'].mean():.3f} vs {fin['d3qn'].mean():.3f}; best evaluation "
+                     f"final P {fc.spread(fin['mappo'])} vs {fc.spread(fin['d3qn'])}; best evaluation "
                      f"{best['mappo']:.3f} vs {best['d3qn']:.3f}; {updates} updates each "
                      f"({wall['mappo']:.0f} s vs {wall['d3qn']:.0f} s wall); greedy {p_greedy:.3f}, "
                      f"beam {y['beam']:.3f}",

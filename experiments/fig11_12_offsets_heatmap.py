@@ -153,8 +153,10 @@ def summarise(scores: dict, idx: list[int], best: np.ndarray, greedy: np.ndarray
 
 
 def gains(p: np.ndarray, q: np.ndarray) -> dict:
-    """The gain of p over q: the paper's relative (mean of per-scenario ratios, %), and in points."""
-    return {"pct": float(100 * np.mean((p - q) / np.maximum(q, 1e-9))), "points": float(np.mean(p - q))}
+    """The gain of p over q: relative as the paper gives it (the ratio of the means, %), the mean of
+    the per-scenario ratios (%, which a few scenarios where q is near 0 can swing), and in points."""
+    return {"pct": float(100 * (np.mean(p) / max(float(np.mean(q)), 1e-9) - 1)),
+            "pct_per_scenario": float(100 * np.mean((p - q) / np.maximum(q, 1e-9))), "points": float(np.mean(p - q))}
 
 
 def main(argv=None) -> int:
@@ -255,8 +257,10 @@ def main(argv=None) -> int:
     claims = [
         fc.claim("OC-MAPPO beats the GA planned once when the target start deviates (Figs. 11-12)",
                  f"+{PAPER_GAIN} % success rate",
-                 f"{g_once['pct']:+.1f} % ({g_once['points']:+.3f} points) over {len(heat)} starts within "
-                 f"+-{sc['radius']}", bool(g_once["pct"] > 0),
+                 f"{g_once['pct']:+.1f} % (ratio of the means; {g_once['points']:+.3f} points; the mean of the "
+                 f"per-scenario ratios {g_once['pct_per_scenario']:+.1f} %) over {len(heat)} starts within "
+                 f"+-{sc['radius']}: P {s['mappo']['mean_p']:.3f} vs {s['ga_once']['mean_p']:.3f}",
+                 bool(g_once["pct"] > 0),
                  f"{g_once['pct'] - PAPER_GAIN:+.1f} points of % from the paper's figure"),
     ]
     for o, name in (("greedy", "the greedy planner (closed loop)"), ("ga_replanned", "the GA re-planned per start"),
@@ -264,8 +268,17 @@ def main(argv=None) -> int:
         ours = "; ".join(f"{m} {against[o][m]['pct']:+.1f} %" for m in against[o])
         claims.append(fc.claim(f"... and against {name}", "(not in the paper)", ours,
                                bool(against[o]["mappo"]["pct"] > 0), f"{against[o]['mappo']['points']:+.3f} points"))
-    claims.append(fc.claim("breaches per episode over the starts", "(not reported)",
-                           ", ".join(f"{m} {s[m]['breaches_per_episode']:.2f}" for m in methods), None, ""))
+    claims.append(fc.claim("P over the starts (min-max over a learner's seeds) and breaches per episode",
+                           "(breaches not reported)", "; ".join(
+                               f"{m} {s[m]['mean_p']:.3f}" + (f" ({s[m]['min_p']:.3f}-{s[m]['max_p']:.3f})"
+                                                              if s[m]["members"] > 1 else "")
+                               + f", {s[m]['breaches_per_episode']:.2f}" for m in methods), None, ""))
+    if panel:
+        t_lo, t_hi = min(panel), max(panel)
+        at = {m: [float(per[m][panel[t]].mean()) for t in (t_lo, t_hi)] for m in methods}
+        claims.append(fc.claim(f"P as the time since lost grows from {t_lo} to {t_hi} (the time panel's "
+                               f"{len(panel[t_lo])} starts)", "(not in the paper)",
+                               "; ".join(f"{m} {a:.3f} -> {b:.3f}" for m, (a, b) in at.items()), None, ""))
     data = {
         "scale": args.scale, "agent": str(run), "agent_config": fc.config(run), "training_spread": spread,
         "specialist": str(specialist), "generalists": [str(g) for g in generalists],

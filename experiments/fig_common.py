@@ -184,6 +184,12 @@ def last_and_best(run: Path) -> dict:
             "wall_s": s["wall_s"], "env_steps": s["env_steps"]}
 
 
+def spread(v) -> str:
+    """A figure over seeds: its mean and min-max, as the claims write it."""
+    v = np.atleast_1d(np.asarray(v, float))
+    return f"{v.mean():.3f} ({v.min():.3f}-{v.max():.3f})" if v.size > 1 else f"{v.mean():.3f}"
+
+
 def claim(what: str, paper: str, ours: str, agree: bool | None, by: str = "") -> dict:
     """One row of the results page: agree None = not comparable (say why in `by`)."""
     return {"claim": what, "paper": paper, "ours": ours, "agree": agree, "by": by}

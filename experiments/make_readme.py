@@ -29,7 +29,8 @@ FIGURES = {
                            "with varying starts, 768 environments learn better than 10."),
     "fig10_d3qn_vs_mappo": ("Fig. 10: D3QN against OC-MAPPO by wall time",
                             "OC-MAPPO's best and mean P are above D3QN's."),
-    "fig11_12_offsets_heatmap": ("Figs. 11-12: target start offsets, OC-MAPPO against the GA",
+    "fig11_12_offsets_heatmap": ("Figs. 11-12: target start offsets and time since lost, OC-MAPPO against the "
+                                 "GA, the planners, the specialist and the generalist",
                                  "OC-MAPPO trained on various beats the GA by +26.97 % when the start deviates."),
     "fig_beyond_paper": ("Beyond the paper: the joint ratio, the Bayes model trained on, 2, 3 and 5 UAVs",
                          "the paper fixes the joint ratio (Eq. 14), trains on its Eq. 2 and flies 3 UAVs; it compares "

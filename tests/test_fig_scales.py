@@ -97,8 +97,10 @@ def test_fig11_12_scenario_lists_hold_the_heatmap_then_the_time_panel():
     assert len(set(map(str, entries))) == len(entries)  # no scenario twice
 
 
-def test_fig11_12_gain_is_the_mean_of_per_scenario_ratios():
+def test_fig11_12_gain_is_the_ratio_of_the_means_beside_the_per_scenario_ratios():
     import fig11_12_offsets_heatmap as f11
 
     g = f11.gains(np.array([0.9, 0.6]), np.array([0.6, 0.6]))
     assert g["pct"] == pytest.approx(25.0) and g["points"] == pytest.approx(0.15)
+    g = f11.gains(np.array([0.5, 0.1]), np.array([0.6, 0.01]))  # one near-zero denominator swings the other
+    assert g["pct"] < 0 < g["pct_per_scenario"]
