@@ -11,18 +11,23 @@ best-known plan) on the same scenarios as the yardsticks.
     python experiments/fig08_envs_fixed.py --scale paper-cpu  # paper preset, 3 seeds, ~0.55 M env-steps each
     python experiments/fig08_envs_fixed.py --scale paper      # paper preset, 10 seeds, ~2.3 M env-steps each
 
-At paper-cpu a third learner equalises the gradient steps: 768 x 1 with 16 minibatches instead of
-8 makes 12 x 4 x 16 = 768 steps on minibatches of 2,880 samples, where 10 x 40 makes 23 x 4 x 8 =
-736 on minibatches of 3,000. Same data, same steps, same step size: what is left between the two is
-how fresh and how varied each update's sample is.
+At paper-cpu two more learners take the paper's claim apart:
+- "large_eq" equalises the gradient steps: 768 x 1 with 16 minibatches instead of 8 makes
+  12 x 4 x 16 = 768 steps on minibatches of 2,880 samples, where 10 x 40 makes 23 x 4 x 8 = 736 on
+  minibatches of 3,000. Same data, same steps, same step size: what is left between the two is
+  how many times the policy that collects the data is renewed (12 against 23 updates);
+- "large_upd" equalises the updates: the 768 x 1 run continued (`train --resume --num-updates 23`)
+  to 10 x 40's 23 updates, and so its gradient steps, on twice the env-steps.
 
 `fig09_envs_various.py` is the same comparison on the varying-target distribution.
 """
 
 from __future__ import annotations
 
+import shutil
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -30,11 +35,13 @@ import fig_common as fc
 
 FIGURE = "fig08_envs_fixed"
 # per scale: preset, seeds, (envs, rounds, updates) of the two learners, and where given the
-# minibatch count of a third, "large_eq": the large one with as many gradient steps as the small one
+# minibatch count of "large_eq" (the large one with as many gradient steps as the small one; with it
+# comes "large_upd", the large one continued to the small one's updates)
 SCALES = {
     "default": dict(preset="quick", seeds=3, large=(768, 1, 5), small=(10, 40, 10), extra=[]),
     "paper-cpu": dict(preset="paper", seeds=3, large=(768, 1, 12), small=(10, 40, 23), extra=[], equalised=16,
-                      expect="about 35 min on 2 idle CPU cores (3 runs of 3 seeds, ~0.55 M env-steps each)"),
+                      expect="about 40 min on 2 idle CPU cores (3 runs of 3 seeds, ~0.55 M env-steps each, and "
+                             "one continued for ~0.5 M more)"),
     "paper": dict(preset="paper", seeds=10, large=(768, 1, 50), small=(10, 40, 96), extra=[]),
     "smoke": dict(preset="quick", seeds=1, large=(8, 1, 2), small=(8, 1, 2), extra=fc.SMOKE_TRAIN),  # one run
 }
@@ -47,15 +54,20 @@ def max_steps(sc: dict) -> int:
 
 
 def learners(sc: dict) -> tuple[str, ...]:
-    return ("large", "small", "large_eq") if sc.get("equalised") else ("large", "small")
+    return ("large", "small", "large_eq", "large_upd") if sc.get("equalised") else ("large", "small")
 
 
 def train_pair(work, sub: str, sc: dict, seeds: int, scenario: list[str], updates_scale: float = 1.0,
                which=None) -> dict:
-    """The learners of Figs. 8/9 -> {"large": run, "small": run[, "large_eq": run]}."""
+    """The learners of Figs. 8/9 -> {"large": run, "small": run[, "large_eq": run, "large_upd": run]}."""
     t = max_steps(sc)
     out = {}
     for which in which or learners(sc):
+        if which == "large_upd":
+            out[which] = continued(out.get("large") or train_pair(work, sub, sc, seeds, scenario, updates_scale,
+                                                                  ("large",))["large"],
+                                   max(1, round(sc["small"][2] * updates_scale)))
+            continue
         envs, rounds, updates = sc["large" if which == "large_eq" else which]
         updates = max(1, round(updates * updates_scale))
         extra = [*sc["extra"], *scenario, "--num-envs", str(envs), "--rollout-steps", str(rounds * t),
@@ -66,6 +78,21 @@ def train_pair(work, sub: str, sc: dict, seeds: int, scenario: list[str], update
         tag = f"_mb{minibatches}" if which == "large_eq" else ""
         out[which] = fc.train(work, f"{sub}/{sc['preset']}_n{envs}x{rounds}{tag}", sc["preset"], seeds, updates,
                               extra)
+    return out
+
+
+def continued(run, updates: int):
+    """A copy of the finished `run` trained on to `updates` in all (`train --resume`, bit for bit the
+    run's own continuation), next to it as <run>_to<updates>; reused when it is there and finished."""
+    out = Path(f"{run}_to{updates}")
+    if (out / "summary.json").is_file() and fc.config(out)["train"]["num_updates"] == updates:
+        print(f"= reusing {out}", flush=True)
+        return out
+    if out.exists():
+        shutil.rmtree(out)
+    shutil.copytree(run, out, ignore=shutil.ignore_patterns("writer.lock", "command.json"))
+    (out / "summary.json").unlink()  # unfinished until the resumed run writes its own
+    fc.oc(["train", "--resume", str(out), "--num-updates", str(updates)])
     return out
 
 
@@ -88,13 +115,14 @@ def figure(args, argv, figure_name: str, sc: dict, scenario: list[str], title: s
         c = fc.config(run)["train"]
         labels[name] = f"{c['num_envs']} envs x {c['rollout_steps']} steps"
         if "large_eq" in runs:
-            labels[name] += f", {gradient_steps(run)} gradient steps"
+            labels[name] += f", {c['num_updates']} updates, {gradient_steps(run)} gradient steps"
 
     plt = fc.pyplot()
     fig, (a, b) = plt.subplots(1, 2, figsize=(11, 4))
     for name, c in curves.items():
         fc.band(a, c["env_steps"], c["values"], labels[name])
-        fc.band(b, c["wall_s"], c["values"], labels[name])
+        if name != "large_upd":  # a continued run's clock restarts with its resume
+            fc.band(b, c["wall_s"], c["values"], labels[name])
     for ax, xl in ((a, "env-steps per seed"), (b, f"wall time of the vmapped run, s ({seeds} seeds)")):
         fc.draw_yardsticks(ax, y)
         ax.set_xlabel(xl)
@@ -119,7 +147,7 @@ def figure(args, argv, figure_name: str, sc: dict, scenario: list[str], title: s
                      f"{curves[big]['env_steps'][-1]:.0f} vs {curves[small]['env_steps'][-1]:.0f} env-steps)",
                      bool(final[big].mean() >= final[small].mean() - 0.01),
                      f"{final[big].mean() - final[small].mean():+.3f}"),
-            *([equalised_claim(labels, final, seeds)] if "large_eq" in runs else []),
+            *(equalised_claims(labels, final, seeds) if "large_eq" in runs else []),
             fc.claim("... and in less wall time", "768 x 1 much faster (on a GPU)",
                      f"{wall[big]:.0f} s vs {wall[small]:.0f} s for the whole vmapped run on "
                      f"{__import__('os').cpu_count()} shared CPU cores: not the paper's hardware, not comparable",
@@ -135,31 +163,41 @@ def figure(args, argv, figure_name: str, sc: dict, scenario: list[str], title: s
     return 0
 
 
-def equalised_claim(labels: dict, final: dict, seeds: int) -> dict:
-    """The experiment behind the first claim: the large learner given the small one's gradient steps."""
-    eq, small, big = final["large_eq"].mean(), final["small"].mean(), final["large"].mean()
-    return fc.claim(f"... with as many gradient steps ({labels['large_eq']})",
-                    "(the paper does not equalise them)",
-                    f"final P {fc.spread(final['large_eq'])} vs {fc.spread(final['small'])} ({seeds} seeds; "
-                    f"{big:.3f} with its own step count)",
-                    bool(eq >= small - 0.01), f"{eq - small:+.3f}")
+def equalised_claims(labels: dict, final: dict, seeds: int) -> list[dict]:
+    """The experiments behind the first claim: the large learner given the small one's gradient
+    steps, and its updates."""
+    small, big = final["small"].mean(), final["large"].mean()
+    out = []
+    for name, what, extra in (("large_eq", "as many gradient steps", "the same env-steps"),
+                              ("large_upd", "as many updates", "twice the env-steps")):
+        v = final[name].mean()
+        out.append(fc.claim(f"... with {what} ({labels[name]}; {extra})", "(the paper does not equalise them)",
+                            f"final P {fc.spread(final[name])} vs {fc.spread(final['small'])} ({seeds} seeds; "
+                            f"{big:.3f} with its own)", bool(v >= small - 0.01), f"{v - small:+.3f}"))
+    return out
 
 
 def equalised_notes(runs: dict, final: dict) -> str:
-    """What the equalised learner says about the first claim, in the numbers of this run."""
+    """What the two equalised learners say about the first claim, in the numbers of this run."""
     steps = {n: gradient_steps(r) for n, r in runs.items()}
     p = {n: float(v.mean()) for n, v in final.items()}
-    text = (f"Why the large learner trails at equal env-steps: an update makes 4 epochs x its minibatches of "
-            f"gradient steps whatever its batch, so 768 x 1 makes {steps['large']} steps where 10 x 40 makes "
-            f"{steps['small']}. With 16 minibatches, {steps['large_eq']} steps on the same data, it scores "
-            f"{p['large_eq']:.3f} against 10 x 40's {p['small']:.3f} (and {p['large']:.3f} with its own steps)")
-    if abs(p["large_eq"] - p["small"]) <= 0.01:
-        return text + (": the gradient steps explain the gap. The paper's claim holds at equal gradient steps, "
-                       "which 768 x 1 round for fewer updates does not give.")
     gap = p["small"] - p["large"]
-    share = (p["large_eq"] - p["large"]) / gap if abs(gap) > 1e-9 else 1.0
-    return text + (f": the gradient steps explain {100 * share:.0f} % of the gap; the rest is what else differs, "
-                   "how fresh each update's sample is (10 x 40 updates twice as often per env-step).")
+
+    def share(name):
+        return f"{100 * (p[name] - p['large']) / gap:.0f} %" if abs(gap) > 1e-9 else "all"
+
+    text = (f"Why the large learner trails at equal env-steps: an update makes 4 epochs x its minibatches of "
+            f"gradient steps whatever its batch, so 768 x 1 makes {steps['large']} steps in its "
+            f"{fc.config(runs['large'])['train']['num_updates']} updates where 10 x 40 makes {steps['small']} in "
+            f"{fc.config(runs['small'])['train']['num_updates']}. With 16 minibatches ({steps['large_eq']} steps on "
+            f"the same data) it scores {p['large_eq']:.3f}, {share('large_eq')} of the gap to 10 x 40's "
+            f"{p['small']:.3f}; continued to as many updates ({steps['large_upd']} steps, twice the env-steps) "
+            f"{p['large_upd']:.3f}, {share('large_upd')} of it. ")
+    if p["large_upd"] >= p["small"] - 0.01:
+        return text + ("So what 768 x 1 lacks is updates, not samples: the paper's claim holds per update (768 x 1 "
+                       "reaches 10 x 40's P in as many updates, on a batch 1.9 times larger), not per env-step.")
+    return text + ("Neither steps nor updates make up the whole gap here, so the paper's claim does not hold at this "
+                   "budget on either count.")
 
 
 def main(argv=None) -> int:

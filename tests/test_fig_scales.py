@@ -69,7 +69,7 @@ def test_fig8_equalised_learner_has_the_small_learners_gradient_steps_on_the_sam
     import fig08_envs_fixed as f8
 
     sc = f8.SCALES["paper-cpu"]
-    assert f8.learners(sc) == ("large", "small", "large_eq")
+    assert f8.learners(sc) == ("large", "small", "large_eq", "large_upd")
     (envs_l, rounds_l, upd_l), (envs_s, rounds_s, upd_s) = sc["large"], sc["small"]
     t = get_preset("paper").env.max_steps
     assert abs(envs_l * rounds_l * upd_l - envs_s * rounds_s * upd_s) / (envs_s * rounds_s * upd_s) < 0.01  # env-steps
@@ -104,3 +104,32 @@ def test_fig11_12_gain_is_the_ratio_of_the_means_beside_the_per_scenario_ratios(
     assert g["pct"] == pytest.approx(25.0) and g["points"] == pytest.approx(0.15)
     g = f11.gains(np.array([0.5, 0.1]), np.array([0.6, 0.01]))  # one near-zero denominator swings the other
     assert g["pct"] < 0 < g["pct_per_scenario"]
+
+
+def test_fig8_continued_learner_is_a_copy_resumed_to_more_updates_and_reused(tmp_path, monkeypatch):
+    import json
+
+    import fig08_envs_fixed as f8
+
+    run = tmp_path / "paper_n768x1"
+    (run / "checkpoints").mkdir(parents=True)
+    for name, text in (("config.json", '{"train": {"num_updates": 12}}'), ("summary.json", "{}"),
+                       ("writer.lock", "1"), ("command.json", '["train"]'), ("checkpoints/12", "weights")):
+        (run / name).write_text(text)
+    calls = []
+
+    def fake_oc(argv):  # what `train --resume DIR --num-updates N` leaves: its config, then summary.json
+        out = Path(argv[argv.index("--resume") + 1])
+        assert not (out / "summary.json").exists() and not (out / "writer.lock").exists()
+        assert (out / "checkpoints" / "12").read_text() == "weights"
+        (out / "config.json").write_text(json.dumps({"train": {"num_updates": int(argv[-1])}}))
+        (out / "summary.json").write_text("{}")
+        calls.append(argv)
+
+    monkeypatch.setattr(fc, "oc", fake_oc)
+    out = f8.continued(run, 23)
+    assert out == tmp_path / "paper_n768x1_to23" and calls == [["train", "--resume", str(out), "--num-updates", "23"]]
+    assert not (out / "command.json").exists()  # not a cached run of its own command
+    assert f8.continued(run, 23) == out and len(calls) == 1  # finished: reused
+    (out / "summary.json").unlink()  # a half-written continuation is made again
+    assert f8.continued(run, 23) == out and len(calls) == 2
