@@ -120,9 +120,12 @@ def figure(args, argv, figure_name: str, sc: dict, scenario: list[str], title: s
     plt = fc.pyplot()
     fig, (a, b) = plt.subplots(1, 2, figsize=(11, 4))
     for name, c in curves.items():
+        if name == "large_upd":  # the large run's own curve up to its end, so drawn from there on, dashed
+            k = len(curves["large"]["update"]) - 1
+            fc.band(a, c["env_steps"][k:], c["values"][k:], labels[name] + ", continued", ls="--")
+            continue  # and not against wall time: a continued run's clock restarts with its resume
         fc.band(a, c["env_steps"], c["values"], labels[name])
-        if name != "large_upd":  # a continued run's clock restarts with its resume
-            fc.band(b, c["wall_s"], c["values"], labels[name])
+        fc.band(b, c["wall_s"], c["values"], labels[name])
     for ax, xl in ((a, "env-steps per seed"), (b, f"wall time of the vmapped run, s ({seeds} seeds)")):
         fc.draw_yardsticks(ax, y)
         ax.set_xlabel(xl)
