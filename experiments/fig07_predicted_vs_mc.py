@@ -1,6 +1,6 @@
 """Fig. 7: predicted against Monte Carlo detection probability, in `exact` and `paper` Bayes modes.
 
-The agent trained on the varying-start distribution (the better of Fig. 9's two runs, member 0, last
+The agent trained on the varying-start distribution (the best of Fig. 9's learners on equal env-steps, member 0, last
 checkpoint; trained there or here) plays N episodes, one on each of N distinct scenarios drawn
 from that distribution (target start within the training square, time since lost 0-4), with 1000
 simulated target walks against each trajectory. The same agent is played twice: with the exact

@@ -36,10 +36,11 @@ def scenario(scale: str) -> list[str]:
 
 
 def various_agent(work, scale: str):
-    """-> (run directory, target spread): the best of this figure's learners (final argmax P,
+    """-> (run directory, target spread): the best of this figure's learners on equal env-steps (final argmax P,
     mean over seeds) at its scale's default seeds and updates, trained here if not there yet."""
     sc = SCALES[scale]
     runs = train_pair(work, "fig09", sc, sc["seeds"], scenario(scale))
+    runs.pop("large_upd", None)  # twice the others' env-steps: the agent is the best on equal budgets
     final = {k: np.mean(fc.curve(r)["values"][-1]) for k, r in runs.items()}
     return runs[max(final, key=final.get)], SPREAD[scale]
 

@@ -10,7 +10,7 @@ the predicted P of the exact belief: the trajectory's true detection probability
 (Fig. 7 shows Monte Carlo agreeing with it), so methods compare scenario by scenario.
 
 Methods, each under its own run's or preset's separation rule, breaches per episode beside P:
-- OC-MAPPO trained on `various` (the best of Fig. 9's learners), every member, argmax, and with a
+- OC-MAPPO trained on `various` (the best of Fig. 9's learners on equal env-steps), every member, argmax, and with a
   lookahead of K steps over M candidates and its own critic (planners/lookahead.py);
 - the specialist: OC-MAPPO trained on the fixed scenario (Fig. 6's run), every member;
 - with --generalist RUN (default at paper-cpu and paper: pretrained/generalist): the generalist's
@@ -224,18 +224,21 @@ def main(argv=None) -> int:
     fig, axes = plt.subplots(rows, cols, figsize=(3.6 * cols, 3.4 * rows), squeeze=False, constrained_layout=True)
     axes = axes.ravel()
     ext = [axis[0] - sc["step"] / 2, axis[-1] + sc["step"] / 2] * 2
+    # where most methods find most of the mass, a colour scale from 0 would hide their differences
+    vmin = 0.75 if np.median([per[m][sets["offsets"]] for m in methods]) >= 0.85 else 0
     for ax, m in zip(axes, methods):
         grid = np.full((len(axis), len(axis)), np.nan)
         for i, (dr, dc, _, _) in enumerate(heat):
             grid[axis.index(dr), axis.index(dc)] = per[m][i]
-        im = ax.imshow(grid, origin="lower", extent=ext, vmin=0, vmax=1, cmap="viridis")
+        im = ax.imshow(grid, origin="lower", extent=ext, vmin=vmin, vmax=1, cmap="viridis")
         s_ = summary["offsets"][m]
         ax.set_title(f"{TITLES[m]}\nmean {s_['mean_p']:.3f}, breaches {s_['breaches_per_episode']:.2f}", fontsize=8)
         ax.set_xlabel("column offset of the target start", fontsize=8)
         ax.add_patch(plt.Rectangle((-spread - 0.5, -spread - 0.5), 2 * spread + 1, 2 * spread + 1, fill=False,
                                    ec="w", ls="--", lw=1))
     axes[0].set_ylabel("row offset")
-    fig.colorbar(im, ax=list(axes[:len(methods)]), shrink=0.6, label="predicted P (exact belief)")
+    fig.colorbar(im, ax=list(axes[:len(methods)]), shrink=0.6,
+                 label="predicted P (exact belief)" + (f"; {vmin} and below: the darkest" if vmin else ""))
     if panel:
         ax = axes[len(methods)]
         times = sorted(panel)
@@ -266,8 +269,8 @@ def main(argv=None) -> int:
     for o, name in (("greedy", "the greedy planner (closed loop)"), ("ga_replanned", "the GA re-planned per start"),
                     ("best_known", "the best-known plan per start")):
         ours = "; ".join(f"{m} {against[o][m]['pct']:+.1f} %" for m in against[o])
-        claims.append(fc.claim(f"... and against {name}", "(not in the paper)", ours,
-                               bool(against[o]["mappo"]["pct"] > 0), f"{against[o]['mappo']['points']:+.3f} points"))
+        claims.append(fc.claim(f"... and against {name}", "(not in the paper)", ours, None,
+                               f"OC-MAPPO {against[o]['mappo']['points']:+.3f} points"))
     claims.append(fc.claim("P over the starts (min-max over a learner's seeds) and breaches per episode",
                            "(breaches not reported)", "; ".join(
                                f"{m} {s[m]['mean_p']:.3f}" + (f" ({s[m]['min_p']:.3f}-{s[m]['max_p']:.3f})"
@@ -285,6 +288,8 @@ def main(argv=None) -> int:
         "lookahead": {"k": sc["lookahead"][0], "candidates": sc["lookahead"][1]}, "beam_width": sc["beam"],
         "offsets": axis, "cells": heat, "scenarios": entries, "sets": sets,
         "time_panel": {str(t): v for t, v in panel.items()}, "ga_run": str(ga_dir),
+        # what it evaluates, and the GA's search, with what each took when made (the results page's cost)
+        "runs": {"agent": str(run), "specialist": str(specialist), "ga_replanned": str(ga_dir)},
         "per_scenario": {m: per[m].tolist() for m in methods},
         "per_member": {m: {k: v["p"] for k, v in scores[m]["members"].items()} for m in methods},
         "summary": summary, "mean": {m: s[m]["mean_p"] for m in methods},
