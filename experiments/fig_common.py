@@ -140,10 +140,6 @@ def band(ax, x, values, label, **kw):
     return line
 
 
-def greedy(work, name: str, extra: list[str]) -> dict:
-    return summary(cached(work, name, ["eval", "--policy", "greedy", *extra]))
-
-
 BEAM_WIDTH = 64
 
 
