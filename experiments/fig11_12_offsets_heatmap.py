@@ -202,8 +202,12 @@ def main(argv=None) -> int:
     scores.update(planned)
     wall = {"learned_s": t2 - t1, "planners_s": time.time() - t2}
     per = {m: np.mean([v["p"] for v in s["members"].values()], 0) for m, s in scores.items()}
-    best = np.max([per[m] for m in ("greedy", "beam", "ga_replanned")], 0)
-    scores["best_known"] = {"members": {"best_known": {"p": best.tolist(), "breaches": [0] * len(best)}}}
+    # the best-known plan per scenario is the best planner's, and so are its breaches
+    best_of = ("greedy", "beam", "ga_replanned")
+    which = np.argmax([per[m] for m in best_of], 0)
+    best = np.max([per[m] for m in best_of], 0)
+    breaches = np.array([scores[m]["members"][m]["breaches"] for m in best_of])[which, np.arange(len(best))]
+    scores["best_known"] = {"members": {"best_known": {"p": best.tolist(), "breaches": breaches.tolist()}}}
     per["best_known"] = best
     methods = [m for m in TITLES if m in scores]
     sets = {"offsets": list(range(len(heat)))}
@@ -212,11 +216,6 @@ def main(argv=None) -> int:
         sets["times"] = sorted(i for v in panel.values() for i in v)
     summary = {name: {m: summarise(scores[m], idx, best, per["greedy"]) for m in methods}
                for name, idx in sets.items()}
-    for name, idx in sets.items():  # the best-known plan's breaches are its plan's, whichever planner gave it
-        which = np.argmax([per[m][idx] for m in ("greedy", "beam", "ga_replanned")], 0)
-        br = np.array([np.asarray(scores[m]["members"][m]["breaches"])[idx] for m in ("greedy", "beam",
-                                                                                    "ga_replanned")])
-        summary[name]["best_known"]["breaches_per_episode"] = float(br[which, np.arange(len(idx))].mean())
 
     plt = fc.pyplot()
     cols = 4 if panel else 6

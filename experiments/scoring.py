@@ -9,6 +9,7 @@ shielded steps of the episode.
 
 from __future__ import annotations
 
+import functools
 from pathlib import Path
 
 import jax
@@ -61,7 +62,6 @@ def learned(run: Path, lookahead: tuple[int, int] = (0, 0), propose: str | None 
     classic planner by name, also that lookahead with the planner's joint action as one more
     candidate)."""
     from oc_mappo_jax.agents.mappo import make_policy_fns
-    from oc_mappo_jax.planners.lookahead import lookahead_policy
     from oc_mappo_jax.training.loop import load_run
     from oc_mappo_jax.training.report import lookahead_args, take_member
 
@@ -72,11 +72,17 @@ def learned(run: Path, lookahead: tuple[int, int] = (0, 0), propose: str | None 
     if k:
         _, _, logits_fn, value_fn = make_policy_fns(config)
 
-        for extra in (None, propose) if propose else (None,):
-            def make(args, argmax, extra=get_policy(extra, config.env) if extra else None):
-                return lookahead_policy(logits_fn, value_fn, args, k=k, candidates=m, propose=extra)
-
+        for extra in [None] + ([propose] if propose else []):
+            proposer = get_policy(extra, config.env) if extra else None
+            make = functools.partial(_lookahead_make, logits_fn, value_fn, k, m, proposer)
             tag = f" + {extra}" if extra else ""
             out += [(f"{run.name}[{i}] + lookahead K={k} M={m}{tag}", make, lookahead_args(state, i))
                     for i in range(n)]
     return config, out
+
+
+def _lookahead_make(logits_fn, value_fn, k, m, proposer, args, argmax):
+    """make(args, argmax) of a lookahead member (argmax is moot: the lookahead is deterministic)."""
+    from oc_mappo_jax.planners.lookahead import lookahead_policy
+
+    return lookahead_policy(logits_fn, value_fn, args, k=k, candidates=m, propose=proposer)

@@ -65,7 +65,7 @@ def register(sub) -> None:
     p.set_defaults(func=run)
 
 
-def _check_counts(args) -> None:
+def _check_args(args) -> None:
     for flag, v in (("--num-episodes", args.num_episodes), ("--num-walks", args.num_walks)):
         if v is not None and v < 1:
             raise ValueError(f"{flag}: must be >= 1, got {v}")
@@ -215,7 +215,7 @@ def _write_config(args, held, what, params, spread, source, episodes, walks, see
 
 
 def run(args) -> int:
-    _check_counts(args)
+    _check_args(args)
     t0 = time.perf_counter()
     with contextlib.ExitStack() as held:  # --out's lock, from its creation to its summary.json
         out, summary, what, env_steps, title = (_eval_run if args.run else _eval_policy)(args, held)
