@@ -166,6 +166,12 @@ def test_eval_run_lookahead_flies_the_argmax_at_k0_and_replans_safely_at_k2(tmp_
     sp = runs.read_json(kp / "summary.json")
     assert sp["propose"] == "greedy" and sp["separation_violations"] == 0
     _rescore(runs.read_plans(kp / "plans.jsonl"))
+    # the rollout to the end over every joint action: no critic, and it still breaks nothing
+    ke = tmp_path / "ke"
+    assert main(["eval", "--run", str(trained), "--lookahead", "end", "--num-walks", "20", "--out", str(ke)]) == 0
+    se = runs.read_json(ke / "summary.json")
+    assert (se["lookahead"], se["candidates"], se["separation_violations"]) == ("end", 9, 0)
+    _rescore(runs.read_plans(ke / "plans.jsonl"))
     capsys.readouterr()
     for argv, msg in ((["--lookahead", "-1"], "--lookahead: must be an int >= 0"),
                       (["--propose", "greedy"], "--propose: only with --run and --lookahead K"),
@@ -174,6 +180,10 @@ def test_eval_run_lookahead_flies_the_argmax_at_k0_and_replans_safely_at_k2(tmp_
         assert main(["eval", "--run", str(trained), *argv, "--out", str(tmp_path / "bad")]) == 2
         err = capsys.readouterr().err
         assert msg in err and err.count("\n") == 1, err
+    with pytest.raises(SystemExit) as stop:  # argparse's own check of the value
+        main(["eval", "--run", str(trained), "--lookahead", "far", "--out", str(tmp_path / "bad")])
+    err = capsys.readouterr().err
+    assert stop.value.code == 2 and "--lookahead: must be an int or 'end', got 'far'" in err and err.count("\n") == 1
     assert not (tmp_path / "bad").exists()
 
 

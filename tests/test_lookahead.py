@@ -1,7 +1,9 @@
 """The lookahead over a critic: K = 0 is the policy's argmax; K = 1 over every joint action is the
 best reward + gamma * V, computed here by brute force; it never flies an unsafe joint action where a
-safe one exists, even when its policy and critic prefer the unsafe one. (The CLI's plumbing of a
-run's networks, `oc-mappo eval --run --lookahead`, is measured by experiments/planning.py.)"""
+safe one exists, even when its policy and critic prefer the unsafe one. K = "end", the rollout
+algorithm, never scores below its policy's argmax, nor below any first joint action followed by
+it. (The CLI's plumbing of a run's networks, `oc-mappo eval --run --lookahead`, is measured by
+experiments/planning.py.)"""
 
 from __future__ import annotations
 
@@ -9,7 +11,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from oc_mappo_jax.env import EnvParams, EnvState, rollout, step_state
+from oc_mappo_jax.env import EnvParams, EnvState, detection_probability, reset, rollout, step_state
 from oc_mappo_jax.env import dynamics as dyn
 from oc_mappo_jax.evaluate import actor_policy
 from oc_mappo_jax.env.dynamics import joint_actions
@@ -123,3 +125,51 @@ def test_a_proposed_joint_action_is_one_more_candidate_flown_only_where_it_score
     want = np.where((s_b > s_own)[:, None], b, own)  # ties: the policy's
     np.testing.assert_array_equal(both, want)
     assert (s_b > s_own).any() and (s_b <= s_own).any()  # both kinds of decision happen here
+
+
+
+def _episode_objective(policy, params, first=None):
+    """(the objective the rollout maximises, -scale * log(1 - P) less the breaches' penalties; the
+    breaches) of one closed-loop episode of `policy`, its first joint action replaced by `first`,
+    re-scored from the joint actions flown."""
+    key = jax.random.PRNGKey(0)
+    _, state = reset(key, params)
+
+    def body(s, _):
+        a = policy(key, s, params)
+        if first is not None:
+            a = jnp.where(s.t == 0, first, a)
+        s2, _, _, _, info = step_state(key, s, a, params)
+        return s2, info["actions"]
+
+    _, flown = jax.lax.scan(body, state, None, params.max_steps)
+    traj = rollout(params, flown)
+    breaches = jnp.sum(traj.violations)
+    objective = -params.reward_scale * jnp.log1p(-detection_probability(traj)) - params.separation_penalty * breaches
+    return objective, breaches
+
+
+def test_the_rollout_to_the_end_never_scores_below_its_policy():
+    # against the policy's own episodes that keep separation throughout: the lookahead flies a
+    # breaking joint action only where none is safe, so a continuation through a breach is not its to take
+    joint = jnp.asarray(joint_actions(2))
+    argmax = lookahead_policy(LOGITS, VALUE, ARGS, k=0)
+    ahead = lookahead_policy(LOGITS, None, ARGS, k="end", candidates=0)
+
+    def one(target, separation):
+        params = ENV.replace(target_start=target, separation=separation)
+        base = _episode_objective(argmax, params)
+        firsts = jax.vmap(lambda a: _episode_objective(argmax, params, a))(joint)  # every first move, then the argmax
+        return _episode_objective(ahead, params), base, firsts
+
+    compared = 0
+    for separation in ("penalty", "shield"):
+        targets = jnp.array([[5, 4], [2, 6], [6, 1], [4, 4], [1, 1], [7, 7]])
+        (got, got_br), base, firsts = jax.tree.map(np.asarray, jax.jit(jax.vmap(lambda t: one(t, separation)))(targets))
+        assert (got_br == 0).all()
+        others = np.concatenate([base[0][:, None], firsts[0]], 1)  # [scenario, episode]
+        kept = np.concatenate([base[1][:, None], firsts[1]], 1) == 0
+        assert (got[:, None] >= others - 1e-5 * np.abs(others))[kept].all(), (separation, got, others)
+        assert (got > base[0] + 0.1).any(), separation  # and it does improve on the policy somewhere
+        compared += kept.sum()
+    assert compared >= 60  # most of the 120 episodes keep separation

@@ -15,6 +15,7 @@ line), tracks.png and summary.json.
 
 from __future__ import annotations
 
+import argparse
 import contextlib
 import dataclasses
 import time
@@ -48,9 +49,10 @@ def register(sub) -> None:
                         "(default: the run's eval_envs, or 64)")
     p.add_argument("--num-walks", type=int, default=None,
                    help="Monte Carlo target walks per episode (default: the run's eval_walks, or 1000)")
-    p.add_argument("--lookahead", type=int, default=None,
+    p.add_argument("--lookahead", type=_steps_or_end, default=None, metavar="K",
                    help="greedy planner: steps looked ahead (default: 3); --run: fly the member's last policy with "
-                        "a lookahead of K steps over its critic at every decision (0 = its argmax)")
+                        "a lookahead of K steps over its critic at every decision (0 = its argmax; 'end': every "
+                        "candidate rolled to the episode's end by the policy and scored by its P, no critic)")
     p.add_argument("--candidates", type=int, default=0,
                    help="--run --lookahead: joint actions rolled per decision, the policy's likeliest (0 = all 3^U)")
     p.add_argument("--propose", choices=("greedy", "lawnmower"), default=None,
@@ -65,10 +67,22 @@ def register(sub) -> None:
     p.set_defaults(func=run)
 
 
+def _steps_or_end(text: str):
+    """--lookahead's value: 'end' or an int (its range is checked where it is used)."""
+    if text == "end":
+        return text
+    try:
+        return int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be an int or 'end', got {text!r}") from None
+
+
 def _check_args(args) -> None:
     for flag, v in (("--num-episodes", args.num_episodes), ("--num-walks", args.num_walks)):
         if v is not None and v < 1:
             raise ValueError(f"{flag}: must be >= 1, got {v}")
+    if args.policy == "greedy" and args.lookahead == "end":
+        raise ValueError("--lookahead end: only with --run (the greedy planner looks ahead an int K steps)")
     if args.propose and (not args.run or args.lookahead is None):
         raise ValueError("--propose: only with --run and --lookahead K (it adds a candidate to the lookahead)")
 
@@ -144,7 +158,8 @@ def _eval_lookahead(args, held):
     what.update(lookahead=k, candidates=m, propose=args.propose)
     propose = get_policy(args.propose, params) if args.propose else None
     out = _write_config(args, held, what, params, spread, source, episodes, walks, seed)
-    title = (f"MAPPO from {args.run} (member {i}, last) + lookahead {k}, {m} candidates"
+    ahead = "a rollout to the end" if k == "end" else f"lookahead {k}"
+    title = (f"MAPPO from {args.run} (member {i}, last) + {ahead}, {m} candidates"
              + (f" + {args.propose}'s" if args.propose else ""))
 
     def make(a, det):
