@@ -16,7 +16,8 @@ for every method):
 
 Methods: every member of every --run (argmax, and with a lookahead of K = 8 steps over M = 3
 candidates and its own critic, planners/lookahead.py; with --propose greedy, also that lookahead with
-greedy's joint action as one more candidate), pretrained/paper (the specialist, trained on the
+greedy's joint action as one more candidate; with --to-end, also the rollout algorithm: every joint
+action rolled to the episode's end by the member's argmax, no critic), pretrained/paper (the specialist, trained on the
 paper's scenario alone), greedy (3-step lookahead) and the beam search at width 64 (the best-known
 plan). On the border targets, where greedy beats the beam, also the beam unmerged and 4x as wide.
 Per method and set: mean predicted P, the spread over members, breaches and shielded steps
@@ -95,8 +96,14 @@ def scenario_sets(smoke: bool) -> dict[str, list[EnvParams]]:
     return sets
 
 
+KINDS = ("generalist", "lookahead", "lookahead_propose", "rollout")
+
+
 def kind_of(label: str, propose: str | None) -> str:
-    """A member's method: its argmax, with the lookahead, or with the lookahead and the proposals."""
+    """A member's method (KINDS): its argmax, with the lookahead, with the lookahead and the
+    proposals, or with the rollout to the end."""
+    if label.endswith(" + rollout to the end"):
+        return "rollout"
     if " + lookahead" not in label:
         return "generalist"
     return "lookahead_propose" if propose and label.endswith(f" + {propose}") else "lookahead"
@@ -136,6 +143,9 @@ def main(argv=None) -> int:
     ap.add_argument("--propose", choices=("greedy", "lawnmower"), default=None,
                     help="--lookahead: also fly every member's lookahead with this planner's joint action as one "
                          "more candidate")
+    ap.add_argument("--to-end", action="store_true",
+                    help="also fly every member with the rollout algorithm (every joint action rolled to the "
+                         "episode's end by its argmax, scored by P): 3^U x the steps left per decision")
     ap.add_argument("--smoke", action="store_true", help="8 scenarios per set (a check that the script runs)")
     ap.add_argument("--reuse", metavar="JSON", default=None,
                     help="take greedy's, the beam's and the specialist's scores from this earlier results file "
@@ -151,7 +161,7 @@ def main(argv=None) -> int:
            "sets": {k: len(v) for k, v in sets.items()}, "runs": {}, "per_scenario": {}, "summary": {}}
     methods = []
     for run in map(Path, args.run):
-        config, members = learned(run, (args.lookahead, args.candidates), args.propose)
+        config, members = learned(run, (args.lookahead, args.candidates), args.propose, args.to_end)
         summary = files.read_json(run / "summary.json") if (run / "summary.json").is_file() else {}
         res["runs"][run.name] = {"path": str(run), "preset": config.preset, "num_updates": config.num_updates,
                                  "wall_s": summary.get("wall_s"), "env_steps_per_s": summary.get("env_steps_per_s")}
@@ -178,7 +188,7 @@ def main(argv=None) -> int:
         res.setdefault("method_wall_s", {})[name] = wall  # each learned method's play, its compile included
         res["summary"][name] = {label: summarise(v, per["greedy"], per["beam"]) for label, v in per.items()}
         s = res["summary"][name]
-        for kind in ("generalist", "lookahead", "lookahead_propose"):
+        for kind in KINDS:
             labels = [label for k, label, *_ in methods if k == kind]
             if labels:
                 means, breaches = ([s[x][f] for x in labels] for f in ("mean_p", "breaches_per_episode"))
@@ -187,6 +197,7 @@ def main(argv=None) -> int:
         ahead = f", + lookahead {s['lookahead']['mean_p']:.4f}" if "lookahead" in s else ""
         ahead += (f", + lookahead + {args.propose} {s['lookahead_propose']['mean_p']:.4f}"
                   if "lookahead_propose" in s else "")
+        ahead += f", rollout to the end {s['rollout']['mean_p']:.4f}" if "rollout" in s else ""
         print(f"{name} ({len(scen)} scenarios, {time.perf_counter() - t0:.0f} s): generalist "
               f"{s['generalist']['mean_p']:.4f} ({s['generalist']['min_p']:.4f}-{s['generalist']['max_p']:.4f})"
               f"{ahead}, greedy {s['greedy']['mean_p']:.4f}, beam {s['beam']['mean_p']:.4f}"
@@ -218,8 +229,8 @@ def plot(res: dict, path: Path) -> None:
         g = np.asarray(per["greedy"]["p"])
         members = [k for k in per if k not in ("greedy", "beam") and not k.startswith("specialist")]
         gen = members[0]
-        ahead = [k for k in members if k.startswith(gen + " + lookahead")]
-        for label, marker in ((gen, "o"), *zip(ahead, "^v"), ("beam", "x"),
+        ahead = [k for k in members if k.startswith((gen + " + lookahead", gen + " + rollout"))]
+        for label, marker in ((gen, "o"), *zip(ahead, "^v*"), ("beam", "x"),
                               ("specialist (pretrained/paper)", ".")):
             ax.scatter(g, np.asarray(per[label]["p"]) - g, s=12, marker=marker, label=label)
         ax.axhline(0, color="k", lw=0.8)

@@ -55,12 +55,13 @@ def _flown(batch: EnvParams, plans: jax.Array) -> dict:
             "shielded": np.asarray(jnp.sum(traj.shielded, -1)).tolist()}
 
 
-def learned(run: Path, lookahead: tuple[int, int] = (0, 0), propose: str | None = None):
+def learned(run: Path, lookahead: tuple[int, int] = (0, 0), propose: str | None = None, to_end: bool = False):
     """-> (config, [(label, make, params)] of every member of a run directory: its argmax policy and,
     with lookahead = (K, M), K >= 1, also that policy flown with a lookahead of K steps over M
     candidates and its own critic (planners/lookahead.py), last checkpoint; with `propose`, a
     classic planner by name, also that lookahead with the planner's joint action as one more
-    candidate)."""
+    candidate; with `to_end`, also the rollout algorithm: the lookahead to the episode's end over
+    every joint action)."""
     from oc_mappo_jax.agents.mappo import make_policy_fns
     from oc_mappo_jax.training.loop import load_run
     from oc_mappo_jax.training.report import lookahead_args, take_member
@@ -78,6 +79,10 @@ def learned(run: Path, lookahead: tuple[int, int] = (0, 0), propose: str | None 
             tag = f" + {extra}" if extra else ""
             out += [(f"{run.name}[{i}] + lookahead K={k} M={m}{tag}", make, lookahead_args(state, i))
                     for i in range(n)]
+    if to_end:
+        _, _, logits_fn, _ = make_policy_fns(config)
+        make = functools.partial(_lookahead_make, logits_fn, None, "end", 0, None)
+        out += [(f"{run.name}[{i}] + rollout to the end", make, lookahead_args(state, i)) for i in range(n)]
     return config, out
 
 
