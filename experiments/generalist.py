@@ -151,7 +151,11 @@ def main(argv=None) -> int:
                     help="take greedy's, the beam's and the specialist's scores from this earlier results file "
                          "(same sets, beam width and specialist; they do not depend on --run): minutes saved")
     ap.add_argument("--out", default=str(HERE / "results" / "generalist.json"))
+    ap.add_argument("--plot-only", action="store_true", help="redraw the figure of --out's JSON, measure nothing")
     args = ap.parse_args(argv)
+    if args.plot_only:
+        plot(files.read_json(args.out), Path(args.out).with_suffix(".png"))
+        return 0
     if not args.run:
         ap.error("--run: give at least one generalist training run")
     t_start = time.perf_counter()
@@ -214,9 +218,13 @@ def main(argv=None) -> int:
     return 0
 
 
+FLOOR = -0.06  # the plot's lowest difference: the few worse scenarios are drawn on it, so the
+# methods' differences near greedy stay visible
+
+
 def plot(res: dict, path: Path) -> None:
-    """Per set, each scenario's P of the first generalist member (argmax, and with the lookahead), the
-    beam and the specialist, against greedy's."""
+    """Per set, each scenario's P of the first generalist member (argmax, and with the lookahead and
+    the rollout), the beam and the specialist, against greedy's."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -232,13 +240,15 @@ def plot(res: dict, path: Path) -> None:
         ahead = [k for k in members if k.startswith((gen + " + lookahead", gen + " + rollout"))]
         for label, marker in ((gen, "o"), *zip(ahead, "^v*"), ("beam", "x"),
                               ("specialist (pretrained/paper)", ".")):
-            ax.scatter(g, np.asarray(per[label]["p"]) - g, s=12, marker=marker, label=label)
+            ax.scatter(g, np.maximum(np.asarray(per[label]["p"]) - g, FLOOR), s=12, marker=marker, label=label)
         ax.axhline(0, color="k", lw=0.8)
+        ax.set_ylim(FLOOR - 0.005, None)
         ax.set_title(f"{name} ({len(g)})")
         ax.set_xlabel("greedy's P")
-    axes[0][0].set_ylabel("P - greedy's P")
-    axes[0][0].legend(fontsize=7)
-    fig.tight_layout()
+    axes[0][0].set_ylabel(f"P - greedy's P ({FLOOR} and below: on {FLOOR})")
+    handles, labels = axes[0][0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="lower center", ncol=len(labels), fontsize=7, frameon=False)
+    fig.tight_layout(rect=(0, 0.08, 1, 1))
     fig.savefig(path, dpi=110)
     plt.close(fig)
 
