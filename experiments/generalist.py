@@ -17,11 +17,12 @@ for every method):
 Methods: every member of every --run (argmax, and with a lookahead of K = 8 steps over M = 3
 candidates and its own critic, planners/lookahead.py; with --propose greedy, also that lookahead with
 greedy's joint action as one more candidate; with --to-end, also the rollout algorithm: every joint
-action rolled to the episode's end by the member's argmax, no critic), pretrained/paper (the specialist, trained on the
-paper's scenario alone), greedy (3-step lookahead) and the beam search at width 64 (the best-known
-plan). On the border targets, where greedy beats the beam, also the beam unmerged and 4x as wide.
-Per method and set: mean predicted P, the spread over members, breaches and shielded steps
-per episode, the distance to greedy and to the beam (mean, and the worst scenario). Writes
+action rolled to the episode's end by the member's argmax, no critic), pretrained/paper (the
+specialist, trained on the paper's scenario alone), greedy (3-step lookahead) and the beam search at
+width 64. On the border targets, where greedy beats the beam, also the beam unmerged and 4x as wide.
+Per method and set: mean predicted P, the spread over members, breaches and shielded steps per
+episode, the distance to greedy and to the beam (mean, and the worst scenario); per set, the mean
+of each scenario's best P over every method and member (best_of_methods). Writes
 results/generalist.json and results/generalist.png.
 """
 
@@ -151,10 +152,15 @@ def main(argv=None) -> int:
                     help="take greedy's, the beam's and the specialist's scores from this earlier results file "
                          "(same sets, beam width and specialist; they do not depend on --run): minutes saved")
     ap.add_argument("--out", default=str(HERE / "results" / "generalist.json"))
-    ap.add_argument("--plot-only", action="store_true", help="redraw the figure of --out's JSON, measure nothing")
+    ap.add_argument("--rederive", action="store_true",
+                    help="measure nothing: recompute what --out's JSON derives from its per-scenario scores "
+                         "(best_of_methods) and redraw its figure")
     args = ap.parse_args(argv)
-    if args.plot_only:
-        plot(files.read_json(args.out), Path(args.out).with_suffix(".png"))
+    if args.rederive:
+        res = files.read_json(args.out)
+        res["best_of_methods"] = best_of_methods(res)
+        files.write_results(args.out, res)
+        plot(res, Path(args.out).with_suffix(".png"))
         return 0
     if not args.run:
         ap.error("--run: give at least one generalist training run")
@@ -211,11 +217,23 @@ def main(argv=None) -> int:
         f"width {w}{'' if merge else ', no merging'}": float(np.mean(score_beam(sets["border"], w, merge)["p"]))
         for w, merge in ((BEAM_WIDTH, False), (4 * BEAM_WIDTH, True))}}
     print(f"border targets, other beams: {res['beam_variants']['border']}", flush=True)
+    res["best_of_methods"] = best_of_methods(res)
     res["wall_s"] = time.perf_counter() - t_start
     res["machine"]["load_average_end"] = list(os.getloadavg())
     files.write_results(args.out, res)
     plot(res, Path(args.out).with_suffix(".png"))
     return 0
+
+
+def best_of_methods(res: dict) -> dict:
+    """Per set, the mean over scenarios of the best P any method or member found for the scenario
+    (a bound on what a plan is known to reach there), beside greedy's mean."""
+    out = {}
+    for name, per in res["per_scenario"].items():
+        p = np.array([v["p"] for v in per.values()])
+        out[name] = {"mean_p": float(p.max(0).mean()), "methods": len(per),
+                     "greedy_mean_p": float(np.mean(per["greedy"]["p"]))}
+    return out
 
 
 FLOOR = -0.06  # the plot's lowest difference: the few worse scenarios are drawn on it, so the
