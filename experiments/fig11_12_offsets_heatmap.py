@@ -14,7 +14,8 @@ Methods, each under its own run's or preset's separation rule, breaches per epis
   lookahead of K steps over M candidates and its own critic (planners/lookahead.py);
 - the specialist: OC-MAPPO trained on the fixed scenario (Fig. 6's run), every member;
 - with --generalist RUN (default at paper-cpu and paper: pretrained/generalist): the generalist's
-  members, argmax and with the same lookahead;
+  members, argmax, with the same lookahead, and with the rollout to the end (every joint action
+  rolled to the episode's end by the member's argmax, no critic);
 - the GA planned once for the unshifted scenario and flown unchanged (the paper's comparison; the
   plan is the re-planned GA's for offset (0, 0));
 - the greedy 3-step lookahead planner and the lawnmower sweep, closed loop;
@@ -59,7 +60,8 @@ TIME_STEP = 8  # the time panel's offsets: every 8 cells of the +-R square
 PLANNERS = ("ga_once", "greedy", "ga_replanned", "beam", "lawnmower")
 TITLES = {"mappo": "OC-MAPPO (trained on various)", "lookahead": "OC-MAPPO + lookahead over its critic",
           "specialist": "OC-MAPPO (trained on the fixed scenario)", "generalist": "the generalist",
-          "generalist_lookahead": "the generalist + lookahead", "ga_once": "GA planned once (unshifted)",
+          "generalist_lookahead": "the generalist + lookahead",
+          "generalist_rollout": "the generalist + rollout to the end", "ga_once": "GA planned once (unshifted)",
           "greedy": "greedy lookahead (closed loop)", "ga_replanned": "GA re-planned per scenario",
           "beam": "beam search per scenario", "lawnmower": "lawnmower (closed loop)",
           "best_known": "best-known plan (best of greedy, beam, GA re-planned)"}
@@ -96,7 +98,7 @@ def time_panel(base, sc: dict, heat: list, entries: list[dict]) -> dict:
 def score_learned(runs: dict, entries: list[dict], lookahead: tuple[int, int]) -> dict:
     """{method: [run dir]} -> {method: {"members": {label: scores}}} on every scenario, each run under
     its own config's scenario base (so its own separation rule); "<method>_lookahead" (and "lookahead"
-    for "mappo") with the lookahead."""
+    for "mappo") with the lookahead; "generalist_rollout", the generalist with the rollout to the end."""
     from oc_mappo_jax.env import EnvParams
     from oc_mappo_jax.evaluate import apply_overrides
 
@@ -108,9 +110,11 @@ def score_learned(runs: dict, entries: list[dict], lookahead: tuple[int, int]) -
         for run in dirs:
             base = EnvParams.from_dict(fc.config(run)["train"]["env"])
             scen = [apply_overrides(base, e, f"scenario {i}") for i, e in enumerate(entries)]
-            _, members = learned(Path(run), lookahead if method != "specialist" else (0, 0))
+            _, members = learned(Path(run), lookahead if method != "specialist" else (0, 0),
+                                 to_end=method == "generalist")
             for label, make, params in members:
                 name = ahead if " + lookahead" in label else method
+                name = f"{method}_rollout" if label.endswith(" + rollout to the end") else name
                 out.setdefault(name, {"members": {}})["members"][label] = score_policy(make, params, scen)
     return out
 

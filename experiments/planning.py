@@ -9,9 +9,10 @@ lookahead over its critic against the lookahead's depth K and candidates M.
   scenario per call, the best of 2 timed calls). At width 64 also the weighted rankings
   (surviving mass + pull * distance) the lexicographic one replaced, and greedy's P.
 - Lookahead (planners/lookahead.py) over every member of the paper run, last checkpoint: P of the
-  paper scenario for each (K, M), the mean over members with each member's, and ms per decision
-  step for a batch of 256 copies of it with member 0 (one vmapped episode each, 60 steps, so the
-  batch is 256 independent searches; one timed call after a warm-up, / 60).
+  paper scenario for each (K, M) (K = "end": the rollout to the episode's end), the mean over
+  members with each member's, and ms per decision step for a batch of 256 copies of it with member
+  0 (one vmapped episode each, 60 steps, so the batch is 256 independent searches; one timed call
+  after a warm-up, / 60).
 
 Every entry records the load average when it was measured (others share the cores). Writes
 results/planning.json.
@@ -37,7 +38,7 @@ from oc_mappo_jax.planners.beam import beam_search
 
 HERE = Path(__file__).resolve().parent
 WIDTHS = (8, 16, 32, 64, 128, 256, 512)
-LOOKAHEADS = ((0, 0), (1, 3), (2, 3), (3, 3), (5, 3), (8, 3), (3, 9), (1, 27))
+LOOKAHEADS = ((0, 0), (1, 3), (2, 3), (3, 3), (5, 3), (8, 3), (3, 9), (1, 27), ("end", 0))  # "end": the rollout
 _rescore = jax.jit(lambda p, a: detection_probability(rollout(p, a)))
 
 

@@ -60,7 +60,7 @@ def learned_rows() -> dict:
     la = planning["lookahead"]
     entries = la["entries"]
     argmax = next(e for e in entries if e["k"] == 0)
-    best = max((e for e in entries if e["k"] > 0), key=lambda e: e["p"])
+    best = max((e for e in entries if e["k"] != 0), key=lambda e: e["p"])  # K: steps, or "end"
     source = "experiments/results/planning.json"
     return {
         "mappo": {"p": argmax["p_members"], "breaches": argmax["breaches_members"], "update": la["update"],
@@ -78,7 +78,8 @@ def table(res: dict) -> str:
     rows = [  # (name, P per seed or plan, breaches, source)
         (f"beam search over joint actions, width {res['beam']['width']}", [res["beam"]["p"]],
          f"{res['beam']['breaches']:g}", here),
-        (f"OC-MAPPO + lookahead K={la['k']}, M={la['candidates']} over its critic", la["p"],
+        (f"OC-MAPPO + rollout to the end over all {la['candidates']} joint actions" if la["k"] == "end" else
+         f"OC-MAPPO + lookahead K={la['k']}, M={la['candidates']} over its critic", la["p"],
          f"{max(la['breaches']):g}", f"`{la['source']}`"),
         (f"OC-MAPPO, argmax, {mappo['update']} updates", mappo["p"], f"{max(mappo['breaches']):g}",
          f"`{mappo['source']}`"),
