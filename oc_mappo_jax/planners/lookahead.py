@@ -49,7 +49,7 @@ def check_lookahead(k, candidates, num_uavs: int) -> tuple[int | str, int]:
     return k, candidates or j
 
 
-def lookahead_policy(logits_fn, value_fn, args, *, k: int, candidates: int = 0, propose=None):
+def lookahead_policy(logits_fn, value_fn, args, *, k: int | str, candidates: int = 0, propose=None):
     """The policy of the module docstring; args = (actor_params, critic_params, gamma) (k = "end"
     reads neither the critic nor gamma); `propose`: a policy(key, state, params) -> actions [U]
     whose joint action is one more candidate."""
