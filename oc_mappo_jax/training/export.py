@@ -66,13 +66,27 @@ def export_member(run_dir, member: int, out) -> dict:
     return summary
 
 
-def load_policy(path, *, member: int = 0, checkpoint: str = "last"):
+def load_policy(path, *, member: int = 0, checkpoint: str = "last", lookahead=None, candidates: int = 0):
     """The argmax policy of a run directory's member (an exported one has member 0 only), as the
-    planners' interface: a pure, jittable `policy(key, state, params) -> actions [U]`."""
+    planners' interface: a pure, jittable `policy(key, state, params) -> actions [U]`. With
+    `lookahead` (an int K, or "end" for the rollout to the episode's end), that policy flown by
+    planners/lookahead.py over `candidates` joint actions (0: all): a MAPPO run's last checkpoint,
+    `eval --run --lookahead` in one's own code."""
     if checkpoint not in ("last", "best"):
         raise ValueError(f"checkpoint: 'last' or 'best', got {checkpoint!r}")
     config, algo, (state, best), meta = load_run(path)
     if not 0 <= member < len(meta["labels"]):
         raise ValueError(f"member: {path} has members 0..{len(meta['labels']) - 1}, got {member}")
-    params = algo.policy_params(state) if checkpoint == "last" else best["params"]
-    return algo.make_policy(take_member(params, member), True)
+    if lookahead is None:
+        params = algo.policy_params(state) if checkpoint == "last" else best["params"]
+        return algo.make_policy(take_member(params, member), True)
+    if config.algo != "mappo" or checkpoint != "last":
+        raise ValueError(f"lookahead: needs a MAPPO run's last checkpoint (the lookahead reads its critic); "
+                         f"got {config.algo}, checkpoint {checkpoint!r}")
+    from ..agents.mappo import make_policy_fns
+    from ..planners.lookahead import check_lookahead, lookahead_policy
+    from .report import lookahead_args
+
+    k, m = check_lookahead(lookahead, candidates, config.env.num_uavs)
+    _, _, logits_fn, value_fn = make_policy_fns(config)
+    return lookahead_policy(logits_fn, value_fn, lookahead_args(state, member), k=k, candidates=m)
