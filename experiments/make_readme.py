@@ -143,7 +143,56 @@ def page(results: Path) -> str:
                        + (f" ({c['by']})." if c["by"] else "."))
         if d.get("notes"):
             out += ["", d["notes"]]
+    out += generalist_section(results)
     return "\n".join(out) + "\n"
+
+
+GENERALIST_SETS = {"space": "the space's evaluation set", "paper": "the paper's scenario",
+                   "late": "outside: lost 10-12 steps before", "border": "outside: target 1-3 cells from a border",
+                   "mid_edge": "outside: the formation mid-edge"}
+GENERALIST_KINDS = {"generalist": "argmax", "lookahead": "+ lookahead over its critic",
+                    "lookahead_propose": "+ lookahead + greedy's proposal", "rollout": "+ rollout to the end"}
+
+
+def generalist_section(results: Path) -> list[str]:
+    """The generalist (experiments/generalist.py's JSON) against greedy, the beam and the specialist,
+    per scenario set, with its training cost."""
+    out = ["", '<a id="generalist"></a>', "## Beyond the paper: the generalist, one policy for any lost-target case",
+           ""]
+    f = results / "generalist.json"
+    if not f.is_file():
+        return out + ["Not produced yet: `python experiments/generalist.py --run RUN` (see `--help`)."]
+    d = json.loads(f.read_text())
+    load = ", ".join(f"{x:.1f}" for x in d["machine"].get("load_average_end", []))
+    trained = [f"{name} {r['num_updates']} updates" + (f", {r['wall_s']:.0f} s at {r['env_steps_per_s']:,.0f} "
+                                                        "env-steps/s" if r.get("wall_s") else ", its time not kept")
+               for name, r in d["runs"].items()]
+    out += ["![generalist](results/generalist.png)", "",
+            f"`{d['command'].strip()}`: {d['wall_s']:.0f} s wall on {d['machine'].get('cpu_count')} cores, load "
+            f"average at the end {load}; numbers in [`results/generalist.json`](results/generalist.json). The runs "
+            f"({', '.join(trained)}) are `oc-mappo train --preset generalist --num-updates 600` (docs/learning.md). "
+            "Mean predicted P over the seeds (min-max), breaches per episode (mean over the seeds) in brackets; "
+            "every method under the shield.", ""]
+    kinds = [k for k in GENERALIST_KINDS if k in d["summary"]["space"]]
+    head = [GENERALIST_KINDS[k] for k in kinds] + ["greedy", "beam", "specialist", "best of every method"]
+    out += ["| set (scenarios) | " + " | ".join(head) + " |", "|---" * (len(head) + 1) + "|"]
+    for name, label in GENERALIST_SETS.items():
+        s = d["summary"].get(name)
+        if s is None:
+            continue
+        cells = [f"{s[k]['mean_p']:.4f} ({s[k]['min_p']:.4f}-{s[k]['max_p']:.4f}) "
+                 f"({s[k]['breaches_per_episode']:.2g})" for k in kinds]
+        special = next(k for k in s if k.startswith("specialist"))
+        cells += [f"{s[k]['mean_p']:.4f} ({s[k]['breaches_per_episode']:.2g})" for k in ("greedy", "beam", special)]
+        cells.append(f"{d['best_of_methods'][name]['mean_p']:.4f}" if "best_of_methods" in d else "")
+        out.append(f"| {label} ({d['sets'][name]}) | " + " | ".join(cells) + " |")
+    s, best = d["summary"]["space"], d.get("best_of_methods", {}).get("space")
+    if "rollout" in s and best:
+        out += ["", f"On the space the rollout to the end is {s['rollout']['mean_p'] - s['greedy']['mean_p']:+.4f} "
+                    f"from greedy and {s['rollout']['mean_p'] - s['beam']['mean_p']:+.4f} from the beam; the best P "
+                    f"any of the {best['methods']} methods and members found, scenario by scenario, is "
+                    f"{best['mean_p'] - s['greedy']['mean_p']:+.4f} from greedy."]
+    return out
 
 
 def main(argv=None) -> int:
