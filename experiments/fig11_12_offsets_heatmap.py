@@ -50,8 +50,9 @@ TIMES = (0, 2, 4, 6, 8, 10)
 SCALES = {"default": dict(radius=8, step=2, ga=[], flags=[], beam=64, lookahead=(5, 3), times=(), generalist=[]),
           "paper-cpu": dict(radius=8, step=2, ga=[], flags=[], beam=64, lookahead=(8, 3), times=TIMES,
                             generalist=[GENERALIST],
-                            expect="about 20 min on 2 idle CPU cores once Figs. 6 and 9's agents are there: "
-                                   "the GA re-planned for 126 scenarios is most of it"),
+                            expect="about 30 min on 2 idle CPU cores once Figs. 6 and 9's agents are there: "
+                                   "the GA re-planned for 126 scenarios takes 20 (cached after), the generalist's "
+                                   "rollout to the end about 3 per member"),
           "paper": dict(radius=8, step=1, ga=[], flags=[], beam=64, lookahead=(8, 3), times=TIMES,
                         generalist=[GENERALIST]),
           "smoke": dict(radius=8, step=8, flags=fc.SMOKE_ENV, beam=8, lookahead=(1, 2), times=(0, 4), generalist=[],
@@ -243,17 +244,31 @@ def main(argv=None) -> int:
     fig.colorbar(im, ax=list(axes[:len(methods)]), shrink=0.6,
                  label="predicted P (exact belief)" + (f"; {vmin} and below: the darkest" if vmin else ""))
     if panel:
-        ax = axes[len(methods)]
+        # the time panel takes the rest of its row, and its scale starts at the heatmaps' vmin: the
+        # methods far below (the lawnmower, the GA planned once) are named off the panel
+        i = len(methods)
+        row, col = divmod(i, cols)
+        for extra in axes[i:(row + 1) * cols]:
+            extra.remove()
+        ax = fig.add_subplot(axes[0].get_gridspec()[row, col:])
         times = sorted(panel)
+        below = []
         for m in methods:
             members = np.array([[np.mean(np.asarray(v["p"])[panel[t]]) for t in times]
                                 for v in scores[m]["members"].values()])
+            if vmin and members.max() < vmin:
+                below.append(f"{TITLES[m]} {members.mean():.2f}")
+                continue
             fc.band(ax, times, members.T, TITLES[m], lw=1)
-        ax.set_xlabel("time since lost (steps)", fontsize=8)
+        if vmin:
+            ax.set_ylim(vmin, None)
+        ax.set_xlabel("time since lost (steps)" + (f"; below {vmin}: " + ", ".join(below) if below else ""),
+                      fontsize=8)
         ax.set_ylabel(f"mean P over {len(panel[times[0]])} starts", fontsize=8)
-        ax.legend(fontsize=5)
+        ax.legend(fontsize=6, ncol=2)
     for ax in axes[len(methods) + bool(panel):]:
-        ax.axis("off")
+        if ax.axes is not None:  # those the time panel took are removed
+            ax.axis("off")
 
     heat_idx = sets["offsets"]
     against = {o: {m: gains(per[m][heat_idx], per[o][heat_idx]) for m in methods if m not in PLANNERS + ("best_known",)}

@@ -127,7 +127,6 @@ def test_a_proposed_joint_action_is_one_more_candidate_flown_only_where_it_score
     assert (s_b > s_own).any() and (s_b <= s_own).any()  # both kinds of decision happen here
 
 
-
 def _episode_objective(policy, params, first=None):
     """(the objective the rollout maximises, -scale * log(1 - P) less the breaches' penalties; the
     breaches) of one closed-loop episode of `policy`, its first joint action replaced by `first`,

@@ -35,7 +35,7 @@ def test_load_policy_flies_the_recorded_figure(run):
         "detection_prob_predicted"])
 
 
-def test_load_policy_with_the_rollout_flies_the_benchmarks_figures():
+def test_load_policy_with_the_rollout_flies_the_benchmarks_figure():
     """load_policy(..., lookahead="end") in one's own code: the generalist's P on the first scenario
     of its space's evaluation set is experiments/generalist.py's, recorded in its JSON."""
     from oc_mappo_jax.env import get_preset
