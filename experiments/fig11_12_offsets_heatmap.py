@@ -244,24 +244,26 @@ def main(argv=None) -> int:
     fig.colorbar(im, ax=list(axes[:len(methods)]), shrink=0.6,
                  label="predicted P (exact belief)" + (f"; {vmin} and below: the darkest" if vmin else ""))
     if panel:
-        # the time panel takes the rest of its row, and its scale starts at the heatmaps' vmin: the
-        # methods far below (the lawnmower, the GA planned once) are named off the panel
+        # the time panel takes the rest of its row; where the heatmaps' scale starts at vmin, the
+        # methods below it (the lawnmower, the GA planned once) are named off the panel
         i = len(methods)
         row, col = divmod(i, cols)
         for extra in axes[i:(row + 1) * cols]:
             extra.remove()
         ax = fig.add_subplot(axes[0].get_gridspec()[row, col:])
         times = sorted(panel)
-        below = []
+        below, lows = [], []
         for m in methods:
             members = np.array([[np.mean(np.asarray(v["p"])[panel[t]]) for t in times]
                                 for v in scores[m]["members"].values()])
             if vmin and members.max() < vmin:
                 below.append(f"{TITLES[m]} {members.mean():.2f}")
                 continue
-            fc.band(ax, times, members.T, TITLES[m], lw=1)
+            lows.append(members.min())
+            # learned methods solid, planners dashed: more lines than the colour cycle has colours
+            fc.band(ax, times, members.T, TITLES[m], lw=1, ls="--" if m in PLANNERS + ("best_known",) else "-")
         if vmin:
-            ax.set_ylim(vmin, None)
+            ax.set_ylim(min(lows) - 0.005, None)
         ax.set_xlabel("time since lost (steps)" + (f"; below {vmin}: " + ", ".join(below) if below else ""),
                       fontsize=8)
         ax.set_ylabel(f"mean P over {len(panel[times[0]])} starts", fontsize=8)
