@@ -171,7 +171,18 @@ def test_eval_run_lookahead_flies_the_argmax_at_k0_and_replans_safely_at_k2(tmp_
     assert main(["eval", "--run", str(trained), "--lookahead", "end", "--num-walks", "20", "--out", str(ke)]) == 0
     se = runs.read_json(ke / "summary.json")
     assert (se["lookahead"], se["candidates"], se["separation_violations"]) == ("end", 9, 0)
-    _rescore(runs.read_plans(ke / "plans.jsonl"))
+    plans_end = runs.read_plans(ke / "plans.jsonl")
+    _rescore(plans_end)
+    # the same rollout in one's own code: load_policy flies the CLI's plan
+    from oc_mappo_jax import load_policy
+    from oc_mappo_jax.planners import run_policy
+
+    policy = load_policy(trained, lookahead="end")
+    params = EnvParams.from_dict(plans_end[0]["scenario"])
+    actions, _ = jax.jit(lambda key: run_policy(policy, params, key))(jax.random.PRNGKey(0))
+    assert actions.tolist() == plans_end[0]["actions"]
+    with pytest.raises(ValueError, match="needs a MAPPO run's last checkpoint"):
+        load_policy(trained, checkpoint="best", lookahead=2)
     capsys.readouterr()
     for argv, msg in ((["--lookahead", "-1"], "--lookahead: must be an int >= 0"),
                       (["--propose", "greedy"], "--propose: only with --run and --lookahead K"),

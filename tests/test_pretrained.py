@@ -35,22 +35,6 @@ def test_load_policy_flies_the_recorded_figure(run):
         "detection_prob_predicted"])
 
 
-def test_load_policy_with_the_rollout_flies_the_benchmarks_figure():
-    """load_policy(..., lookahead="end") in one's own code: the generalist's P on the first scenario
-    of its space's evaluation set is experiments/generalist.py's, recorded in its JSON."""
-    from oc_mappo_jax.env import get_preset
-    from oc_mappo_jax.evaluate import load_scenarios, space_eval_file, stack
-
-    recorded = runs.read_json(PRETRAINED.parent / "experiments" / "results" / "generalist.json")
-    want = recorded["per_scenario"]["space"]["generalist[0] + rollout to the end"]["p"][:1]
-    scen = load_scenarios(space_eval_file("generalist"), get_preset("generalist").env)[:1]
-    policy = load_policy(PRETRAINED / "generalist", lookahead="end")
-    fly = jax.jit(jax.vmap(lambda params: detection_probability(run_policy(policy, params, jax.random.PRNGKey(0))[1])))
-    assert fly(stack(scen)).tolist() == pytest.approx(want, abs=1e-5)
-    with pytest.raises(ValueError, match="needs a MAPPO run's last checkpoint"):
-        load_policy(PRETRAINED / "generalist", checkpoint="best", lookahead=8)
-
-
 def test_eval_and_render_take_the_paper_policy(tmp_path):
     run = PRETRAINED / "paper"
     scen = tmp_path / "two.json"
