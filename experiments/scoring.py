@@ -70,19 +70,19 @@ def learned(run: Path, lookahead: tuple[int, int] = (0, 0), propose: str | None 
     params, n = algo.policy_params(state), len(meta["labels"])
     out = [(f"{run.name}[{i}]", algo.make_policy, take_member(params, i)) for i in range(n)]
     k, m = lookahead
+    specs = []  # (label's tail, K, M, proposing planner's name or None)
     if k:
-        _, _, logits_fn, value_fn = make_policy_fns(config)
-
-        for extra in [None] + ([propose] if propose else []):
-            proposer = get_policy(extra, config.env) if extra else None
-            make = functools.partial(_lookahead_make, logits_fn, value_fn, k, m, proposer)
-            tag = f" + {extra}" if extra else ""
-            out += [(f"{run.name}[{i}] + lookahead K={k} M={m}{tag}", make, lookahead_args(state, i))
-                    for i in range(n)]
+        specs.append((f" + lookahead K={k} M={m}", k, m, None))
+        if propose:
+            specs.append((f" + lookahead K={k} M={m} + {propose}", k, m, propose))
     if to_end:
-        _, _, logits_fn, _ = make_policy_fns(config)
-        make = functools.partial(_lookahead_make, logits_fn, None, "end", 0, None)
-        out += [(f"{run.name}[{i}] + rollout to the end", make, lookahead_args(state, i)) for i in range(n)]
+        specs.append((" + rollout to the end", "end", 0, None))
+    if specs:
+        _, _, logits_fn, value_fn = make_policy_fns(config)
+    for tag, k_, m_, name in specs:
+        proposer = get_policy(name, config.env) if name else None
+        make = functools.partial(_lookahead_make, logits_fn, value_fn, k_, m_, proposer)
+        out += [(f"{run.name}[{i}]{tag}", make, lookahead_args(state, i)) for i in range(n)]
     return config, out
 
 
