@@ -6,6 +6,9 @@ bit what it would be alone).
   oc-mappo sweep ... --out DIR --resume                        # continue a killed sweep
   oc-mappo sweep ... --storage postgresql://USER@HOST/DB --out DIR_B   # join a study from another machine
 
+Workers sharing a study wait for each other's trials at the end; a worker silent for --grace-period
+seconds (killed, its machine gone) is taken for dead and its trials are run again by the others.
+
 Objective (maximised): the mean over the trial's seeds of the final argmax policy's predicted
 detection probability on the evaluation scenarios; the best evaluated checkpoint's figure and the
 Monte Carlo figure are recorded beside it. A diverged trial (NaN) is FAIL; the sweep goes on.
@@ -27,7 +30,7 @@ from .common import HelpFormatter, add_common_args, env_from_args
 
 
 def register(sub) -> None:
-    from ..sweep import DEFAULT_SPACE, DEFAULT_STUDY, SAMPLERS
+    from ..sweep import DEFAULT_GRACE_S, DEFAULT_SPACE, DEFAULT_STUDY, SAMPLERS
 
     space_help = "; ".join(f"{k} {v['low']:g}..{v['high']:g}{' log' if v.get('log') else ''}"
                            for k, v in DEFAULT_SPACE.items())
@@ -49,6 +52,9 @@ def register(sub) -> None:
                    help="tpe (constant liar), random, or grid (every searched parameter categorical)")
     g.add_argument("--enqueue-base", action="store_true",
                    help="make the first trial the preset's own settings (the defaults), to judge the best against")
+    g.add_argument("--grace-period", type=int, default=DEFAULT_GRACE_S, metavar="S",
+                   help="seconds without a heartbeat after which a worker is taken for dead: its trials are "
+                        "failed and queued again for any worker (live workers beat every S/4 s)")
     g.add_argument("--resume", action="store_true",
                    help="continue the sweep in --out (same options; --trials and --batch may change)")
     g.add_argument("--no-progress", action="store_true", help="no progress lines on stderr")
@@ -75,7 +81,8 @@ def run(args) -> int:
     try:
         result = run_sweep(base_config(args), args.out, trials=args.trials, batch=args.batch, seed=args.seed,
                            space=space, storage=args.storage, study_name=args.study_name, sampler=args.sampler,
-                           resume=args.resume, progress=not args.no_progress, enqueue_base=args.enqueue_base)
+                           resume=args.resume, progress=not args.no_progress, enqueue_base=args.enqueue_base,
+                           grace_period=args.grace_period)
     except OSError as e:  # the sweep's own files (its batches' failures are train_run's one line)
         where = f" {e.filename}" if getattr(e, "filename", None) else ""
         raise ValueError(f"cannot write{where} ({e.strerror or e}): free space or make it writable, then run "

@@ -1,6 +1,8 @@
 """The sweep's rounds: ask Optuna for up to K trials, group them by their static settings (one
 compile each), train each group as one run of K settings x S seeds (`training.loop.train_run` with
-`hparams`, into DIR/rounds/<n>/), tell every trial its objective, and rewrite the outputs.
+`hparams`, into DIR/rounds/<n>/), tell every trial its objective, and rewrite the outputs. When
+nothing is left to ask, wait for the trials other workers are running, and retry those of a worker
+that died (sweep/workers.py). sweep/study.py opens the study the rounds run on.
 
 The objective is the mean over a trial's seeds of the last argmax policy's predicted P on the run's
 evaluation scenarios. A diverged or invalid trial is FAIL and the sweep goes on. A killed sweep
@@ -14,24 +16,23 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
-import json
 import math
 import os
-import secrets
 import shutil
 import sys
 import time
-import uuid
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from ..agents.config import HPARAM_FIELDS, TrainConfig
-from ..training import runlock, runs
+from ..training import runs
 from .report import best_trial, finished_trials, json_safe, write_outputs
-from .space import DEFAULT_SPACE, DEFAULT_STUDY, SAMPLERS, Space, optuna_module, parse_space
-from .storage import hide_password, open_storage
+from .space import DEFAULT_STUDY, Space, optuna_module
+from .storage import DEFAULT_GRACE_S
+from .study import open_study
+from .workers import Heartbeat, Reaper, counted, in_budget, owner
 
 
 def train_run(*args, **kwargs):
@@ -53,8 +54,7 @@ def _mean(values) -> float:
 @dataclasses.dataclass
 class _Sweep:
     out: Path
-    base: TrainConfig  # the command's config, before the space's fixed values
-    config: TrainConfig  # base with the fixed values
+    config: TrainConfig  # the command's config with the space's fixed values
     seed: int
     space: Space
     study: Any
@@ -63,36 +63,18 @@ class _Sweep:
     batch: int
     progress: bool
     stop_after: int | None
+    heartbeat: Heartbeat
+    reap: Reaper
     started: float = dataclasses.field(default_factory=time.perf_counter)
     trained_here: int = 0
     batches_here: int = 0
 
 
-def sweep_spec(base: TrainConfig, seed: int, space_raw: dict, study_name: str, sampler: str,
-               enqueue_base: bool = False) -> dict:
-    """What makes two sweeps the same study (compared on --resume and when joining a study)."""
-    spec = {"base": {"train": base.to_dict(), "seed": seed}, "space": space_raw, "study_name": study_name,
-            "sampler": sampler}
-    return {**spec, "enqueue_base": True} if enqueue_base else spec
-
-
-def _base_point(config: TrainConfig, sp: Space) -> dict:
-    """config's value of every searched parameter, each checked to lie in its range."""
-    point = {}
-    for name, d in sp.searched.items():
-        v = getattr(config, name)
-        v = list(v) if isinstance(v, tuple) else v
-        inside = v in d.choices if hasattr(d, "choices") else d.low <= v <= d.high
-        if not inside:
-            raise ValueError(f"--enqueue-base: the base {name} = {v!r} lies outside the searched range")
-        point[name] = v
-    return point
-
-
 def run_sweep(base: TrainConfig, out: str | os.PathLike, *, trials: int, batch: int, seed: int = 0,
               space: dict | None = None, storage: str | None = None, study_name: str = DEFAULT_STUDY,
               sampler: str = "tpe", resume: bool = False, progress: bool = True,
-              stop_after: int | None = None, enqueue_base: bool = False) -> dict:
+              stop_after: int | None = None, enqueue_base: bool = False,
+              grace_period: int = DEFAULT_GRACE_S) -> dict:
     """Run (or with resume=True continue, or with a shared `storage` join) a sweep into `out`.
 
     base: the training config every trial starts from (its num_updates and num_seeds are each
@@ -101,149 +83,63 @@ def run_sweep(base: TrainConfig, out: str | os.PathLike, *, trials: int, batch: 
     crash would, after that many batches trained by this call, in the middle (update 1) of the
     next one (for tests). enqueue_base: the study's first trial is `base`'s own value of every
     searched parameter (the defaults, when base is a preset's), so its best is judged against them.
-    -> {"best": best trial's entry or None, "done": finished trials, "stopped": bool}.
+    grace_period: seconds without a heartbeat after which another worker's trials are taken for
+    dead and retried. -> {"best": best trial's entry or None, "done": finished trials, "stopped": bool}.
     One writer: the sweep holds DIR's lock (runlock) while it writes DIR, and each batch its run
     directory's (training.loop.train_run); another writer's is runlock.Busy."""
+    out = Path(out)
     with contextlib.ExitStack() as held:
-        return _run_sweep(held, base, Path(out), trials=trials, batch=batch, seed=seed, space=space,
-                          storage=storage, study_name=study_name, sampler=sampler, resume=resume,
-                          progress=progress, stop_after=stop_after, enqueue_base=enqueue_base)
-
-
-def _run_sweep(held: contextlib.ExitStack, base: TrainConfig, out: Path, *, trials, batch, seed, space, storage,
-               study_name, sampler, resume, progress, stop_after, enqueue_base) -> dict:
-    """run_sweep, the lock taken into `held`."""
-    optuna = optuna_module()
-    for name, v in (("--trials", trials), ("--batch", batch)):
-        if isinstance(v, bool) or not isinstance(v, int) or v < 1:
-            raise ValueError(f"{name}: must be a positive int, got {v!r}")
-    if sampler not in SAMPLERS:
-        raise ValueError(f"--sampler: unknown {sampler!r}; choose one of {SAMPLERS}")
-    if base.algo != "mappo":
-        raise ValueError("--algo: sweeps train MAPPO (D3QN has no batched settings)")
-    space_raw = DEFAULT_SPACE if space is None else space
-    sp = parse_space(space_raw, base)
-    if sampler == "grid":
-        bad = [n for n, d in sp.searched.items() if not isinstance(d, optuna.distributions.CategoricalDistribution)]
-        if bad:
-            raise ValueError(f"--sampler grid: every searched parameter must be categorical; {bad} are ranges")
-    config = dataclasses.replace(base, **sp.fixed) if sp.fixed else base
-    base_point = _base_point(config, sp) if enqueue_base else None  # out of range: fails before any write
-    spec = sweep_spec(base, seed, space_raw, study_name, sampler, enqueue_base)
-    meta_path = out / "sweep.json"
-    if resume:
-        if not meta_path.is_file():
-            raise ValueError(f"--resume {out}: no sweep.json there; not a sweep directory")
-        held.enter_context(runlock.hold(out))
-        saved = runs.read_json(meta_path)
-        diff = _spec_diff(saved["spec"], spec)
-        if diff:
-            raise ValueError(f"--resume {out}: the given options differ from its sweep.json in {', '.join(diff)}")
-        if storage is None and saved.get("storage") is not None:
-            raise ValueError(f"--resume {out}: the sweep used --storage {saved['storage']}; give it again")
-        sweep_id = saved["sweep_id"]
-        store = open_storage(storage, out)
-    else:
-        if meta_path.exists():
-            raise ValueError(f"--out {out}: holds a sweep already; add --resume to continue it")
-        store = open_storage(storage, out) if storage is not None else None  # fail before making DIR
-        runs.prepare_out_dir(out)
-        held.enter_context(runlock.hold(out))
-        if any(p.name != runlock.LOCK_FILE for p in out.iterdir()):  # a writer came and went meanwhile
-            raise ValueError(f"--out {out}: directory exists and is not empty; choose a new one")
-        store = store or open_storage(None, out)
-        sweep_id = uuid.uuid4().hex
-        runs.write_json(meta_path, {"sweep_id": sweep_id, "spec": spec,
-                                    "storage": None if storage is None else hide_password(storage)})
-    # the creator samples reproducibly from --seed; a process joining or resuming the study draws its
-    # own seed, so that two processes do not propose the same points
-    fresh = _make_sampler(optuna, sampler, sp, secrets.randbits(31), batch, trials)
-    if resume:
-        try:
-            study = optuna.load_study(storage=store, study_name=study_name, sampler=fresh)
-        except KeyError:
-            raise ValueError(f"--resume {out}: no study {study_name!r} in that storage; give the sweep's "
-                             "--storage and --study-name") from None
-    else:
-        try:
-            study = optuna.create_study(storage=store, study_name=study_name, direction="maximize",
-                                        sampler=_make_sampler(optuna, sampler, sp, seed, batch, trials))
-        except optuna.exceptions.DuplicatedStudyError:
-            study = optuna.load_study(storage=store, study_name=study_name, sampler=fresh)
-        if base_point is not None and not study.get_trials(deepcopy=False):
-            study.enqueue_trial(base_point, skip_if_exists=True)
-    if study.direction != optuna.study.StudyDirection.MAXIMIZE:
-        raise ValueError(f"--study-name {study_name}: that study exists in the storage and is not a sweep's")
-    stored_spec = study.user_attrs.get("sweep")
-    if stored_spec is None:
-        study.set_user_attr("sweep", spec)
-    elif _spec_diff(stored_spec, spec):
-        raise ValueError(f"--study-name {study_name}: the study in that storage was made with other sweep "
-                         f"settings ({', '.join(_spec_diff(stored_spec, spec))} differ)")
-    sw = _Sweep(out, base, config, seed, sp, study, sweep_id, trials, batch, progress, stop_after)
-    stopped = _finish_pending(sw)
-    while not stopped:
-        asked = _ask(sw, optuna)
-        if not asked:
-            break
-        for group in _groups(asked):
-            stopped = _train_batch(sw, list(enumerate(group)), resumed=False)
-            if stopped:
-                break
+        opened = open_study(held, base, out, trials=trials, batch=batch, seed=seed, space=space, storage=storage,
+                            study_name=study_name, sampler=sampler, resume=resume, enqueue_base=enqueue_base,
+                            grace_period=grace_period)
+        study = opened.study
+        heartbeat = held.enter_context(Heartbeat(study, opened.store, opened.sweep_id, grace_period))
+        reap = Reaper(study, opened.store, opened.sweep_id, grace_period, opened.own_file)
+        sw = _Sweep(out, opened.config, seed, opened.space, study, opened.sweep_id, trials, batch, progress,
+                    stop_after, heartbeat, reap)
+        stopped = _rounds(sw)
         if not stopped:
-            write_outputs(study, out, plots=False)
-    if not stopped:
-        write_outputs(study, out, plots=True)
-    done = finished_trials(study)
-    best = best_trial(done)
-    return {"best": best, "done": len(done), "stopped": stopped}
+            write_outputs(study, out, plots=True)
+        done = finished_trials(study)
+        return {"best": best_trial(done), "done": len(done), "stopped": stopped}
 
 
-def _spec_diff(a: dict, b: dict) -> list[str]:
-    """Names of what differs between two sweep specs (train fields one by one)."""
-    a, b = json.loads(json.dumps(a)), json.loads(json.dumps(b))  # the same JSON types on both sides
-    out = []
-    ta, tb = a.get("base", {}).get("train", {}), b.get("base", {}).get("train", {})
-    out += [k for k in sorted(set(ta) | set(tb)) if ta.get(k) != tb.get(k)]
-    if a.get("base", {}).get("seed") != b.get("base", {}).get("seed"):
-        out.append("seed")
-    out += [k for k in ("space", "study_name", "sampler") if a.get(k) != b.get(k)]
-    return out
-
-
-def _make_sampler(optuna, name: str, sp: Space, seed: int, batch: int, trials: int):
-    if name == "random":
-        return optuna.samplers.RandomSampler(seed=seed)
-    if name == "grid":
-        class Grid(optuna.samplers.GridSampler):
-            def after_trial(self, study, trial, state, values):  # no study.stop(): the sweep counts its trials
-                pass
-
-        return Grid({n: list(d.choices) for n, d in sp.searched.items()}, seed=seed)
-    # TPE: random for the first trials, then model-based; constant_liar keeps the K trials of one
-    # batch (asked before any of them is told) apart
-    startup = min(10, max(batch, trials // 2))
-    return optuna.samplers.TPESampler(seed=seed, n_startup_trials=startup, constant_liar=True)
-
-
-def _ask(sw: _Sweep, optuna) -> list:
-    """Up to K new trials, within the study's total; each labelled with this sweep's id at once."""
-    asked = []
-    while len(asked) < sw.batch:
-        if len(sw.study.get_trials(deepcopy=False)) - _over_budget(sw.study) >= sw.trials:
+def _rounds(sw: _Sweep) -> bool:
+    """This worker's own unfinished trials first, then rounds of ask, train, tell; then wait for
+    the other workers' trials, retrying the dead ones'. -> stopped (stop_after)."""
+    stopped, loose = _finish_pending(sw)
+    waiting_shown = False
+    while not stopped:
+        reaped = sw.reap()
+        if reaped:
+            _show(sw, f"trials {reaped}: their worker is silent for over {sw.reap.grace} s; queued again")
+        asked = _ask(sw, loose)
+        loose = []
+        if asked:
+            for group in _groups(asked):
+                stopped = _train_batch(sw, list(enumerate(group)), resumed=False)
+                if stopped:
+                    break
+            if not stopped:
+                write_outputs(sw.study, sw.out, plots=False)
+            waiting_shown = False
+            continue
+        others = _running_elsewhere(sw)
+        if not others:
             break
-        trial = sw.study.ask(dict(sw.space.searched))
-        if trial.number >= sw.trials + _over_budget(sw.study):  # another process took the last slot
-            trial.set_user_attr("over_budget", True)
-            sw.study.tell(trial, state=optuna.trial.TrialState.PRUNED)
-            break
-        trial.set_user_attr("sweep_id", sw.sweep_id)
-        asked.append(trial)
-    return asked
+        if not waiting_shown:
+            _show(sw, f"waiting for trials {others}, run by other workers")
+            waiting_shown = True
+        time.sleep(sw.heartbeat.interval)
+    return stopped
 
 
-def _over_budget(study) -> int:
-    return sum(1 for t in study.get_trials(deepcopy=False) if t.user_attrs.get("over_budget"))
+def _running_elsewhere(sw: _Sweep) -> list[int]:
+    """Numbers of the study's counted trials, within --trials, that another worker runs or will run."""
+    optuna = optuna_module()
+    trials = sw.study.get_trials(deepcopy=False)
+    live = (optuna.trial.TrialState.RUNNING, optuna.trial.TrialState.WAITING)
+    return [t.number for t in counted(trials)[:sw.trials] if t.state in live and owner(t) != sw.sweep_id]
 
 
 def _static_key(params: dict) -> tuple:
@@ -258,25 +154,96 @@ def _groups(trials: list) -> list[list]:
     return list(groups.values())
 
 
-def _finish_pending(sw: _Sweep) -> bool:
-    """Train and tell this sweep's trials left RUNNING by a killed process. -> stopped."""
+def _ask(sw: _Sweep, loose: list) -> list:
+    """Up to K trials, within the study's total: this worker's `loose` ones, then WAITING copies of
+    dead trials and new ones; each made this worker's (labelled, beating) before it is sampled."""
     optuna = optuna_module()
-    mine = [optuna.trial.Trial(sw.study, t._trial_id)
-            for t in sw.study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.RUNNING,))
-            if t.user_attrs.get("sweep_id") == sw.sweep_id]
+    asked = []
+    for trial in loose:
+        _suggest_all(sw, trial)  # a kill inside the sampling leaves some of its parameters unset
+        asked.append(trial)
+    while len(asked) < sw.batch:
+        trials = sw.study.get_trials(deepcopy=False)
+        queued = any(t.state == optuna.trial.TrialState.WAITING for t in trials)
+        if not queued and len(counted(trials)) >= sw.trials:
+            break
+        trial = sw.study.ask()
+        sw.heartbeat.own(trial)
+        if not in_budget(trial.number, sw.study.get_trials(deepcopy=False), sw.trials):
+            trial.set_user_attr("over_budget", True)  # another process took the last slot
+            _tell(sw, trial, state=optuna.trial.TrialState.PRUNED)
+            break
+        _suggest_all(sw, trial)
+        asked.append(trial)
+    return asked
+
+
+def _suggest_all(sw: _Sweep, trial) -> None:
+    """Sample every searched parameter (a WAITING copy keeps the values of the trial it copies)."""
+    dist = optuna_module().distributions
+    for name, d in sw.space.searched.items():
+        if isinstance(d, dist.CategoricalDistribution):
+            trial.suggest_categorical(name, d.choices)
+        elif isinstance(d, dist.FloatDistribution):
+            trial.suggest_float(name, d.low, d.high, log=d.log, step=d.step)
+        else:
+            trial.suggest_int(name, d.low, d.high, log=d.log, step=d.step)
+
+
+def _tell(sw: _Sweep, trial, value: float | None = None, state=None) -> None:
+    """Tell a trial of this worker, unless a reaper took it for dead meanwhile (this worker held up
+    for over the grace period): its copy is another trial, and this result is dropped."""
+    optuna = optuna_module()
+    running = {t.number for t in sw.study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.RUNNING,))}
+    if trial.number not in running:
+        _show(sw, f"trial {trial.number}: taken for dead by another worker and queued again; result dropped")
+    else:
+        sw.study.tell(trial.number, value, state=state, skip_if_finished=True)
+    sw.heartbeat.release(trial._trial_id)
+
+
+def _static_key(params: dict) -> tuple:
+    return tuple(sorted((k, v) for k, v in params.items() if k not in HPARAM_FIELDS))
+
+
+def _groups(trials: list) -> list[list]:
+    """Trials grouped by their static settings (one compile each), in trial-number order."""
+    groups: dict[tuple, list] = {}
+    for t in sorted(trials, key=lambda t: t.number):
+        groups.setdefault(_static_key(t.params), []).append(t)
+    return list(groups.values())
+
+
+def _finish_pending(sw: _Sweep) -> tuple[bool, list]:
+    """Claim this worker's trials left RUNNING by its killed predecessor (heartbeats again), continue
+    their batches, and return the others (asked, but killed before their batch was written down)
+    for the first round. -> (stopped, those trials)."""
+    optuna = optuna_module()
+    running = (optuna.trial.TrialState.RUNNING,)
+    mine = [t for t in sw.study.get_trials(deepcopy=False, states=running) if owner(t) == sw.sweep_id]
+    for t in mine:
+        sw.heartbeat.claim(t._trial_id)
+    if mine:
+        sw.heartbeat.beat()
+    still = {t.number for t in sw.study.get_trials(deepcopy=False, states=running)}  # not reaped meanwhile
+    for t in mine:
+        if t.number not in still:
+            sw.heartbeat.release(t._trial_id)
     batches: dict[str, list] = {}
     loose = []
-    for t in mine:
+    for t in (optuna.trial.Trial(sw.study, t._trial_id) for t in mine if t.number in still):
         name = t.user_attrs.get("batch")
-        (batches.setdefault(name, []) if name is not None else loose).append(t)
+        plan = sw.out / "rounds" / f"{name}.json"
+        if name is not None and plan.is_file() and t.number in runs.read_json(plan)["trials"]:
+            batches.setdefault(name, []).append(t)
+        else:
+            loose.append(t)
     for name in sorted(batches, key=int):  # members by their place in the batch (some may be told already)
-        if _train_batch(sw, sorted(((t.user_attrs["batch_index"], t) for t in batches[name]), key=lambda m: m[0]),
-                        resumed=True, name=name):
-            return True
-    for group in _groups(loose):  # asked but killed before their batch was set up
-        if _train_batch(sw, list(enumerate(group)), resumed=False):
-            return True
-    return False
+        order = runs.read_json(sw.out / "rounds" / f"{name}.json")["trials"]
+        members = sorted(((order.index(t.number), t) for t in batches[name]), key=lambda m: m[0])
+        if _train_batch(sw, members, resumed=True, name=name):
+            return True, []
+    return False, loose
 
 
 def _has_checkpoint(run_dir: Path) -> bool:
@@ -301,8 +268,10 @@ def _train_batch(sw: _Sweep, members: list, resumed: bool, name: str | None = No
     name = name or str(numbers[0])
     run_dir = sw.out / "rounds" / name
     static = {k: v for k, v in group[0].params.items() if k not in HPARAM_FIELDS}
-    hparams = [{k: float(v) for k, v in t.params.items() if k in HPARAM_FIELDS} for t in group]
-    if not resumed:
+    if resumed:  # every member's settings, also of those told already
+        hparams = runs.read_json(sw.out / "rounds" / f"{name}.json")["hparams"]
+    else:
+        hparams = [{k: float(v) for k, v in t.params.items() if k in HPARAM_FIELDS} for t in group]
         for k, t in members:
             t.set_user_attr("batch", name)
             t.set_user_attr("batch_index", k)
@@ -311,7 +280,7 @@ def _train_batch(sw: _Sweep, members: list, resumed: bool, name: str | None = No
     except ValueError as e:  # e.g. num_minibatches that does not divide this num_envs x rollout_steps
         for t in group:
             t.set_user_attr("metrics", {"error": str(e), "batch": name})
-            sw.study.tell(t.number, state=optuna.trial.TrialState.FAIL)
+            _tell(sw, t, state=optuna.trial.TrialState.FAIL)
         _show(sw, f"trials {numbers}: invalid static settings {static}: {e}")
         return False
     (sw.out / "rounds").mkdir(exist_ok=True)
@@ -330,8 +299,6 @@ def _train_batch(sw: _Sweep, members: list, resumed: bool, name: str | None = No
     elif resumed and _has_checkpoint(run_dir):
         summary = train_run(None, run_dir, resume=True, progress=sw.progress, stop_after=stop)
     else:
-        if [k for k, _ in members] != list(range(len(members))):
-            raise RuntimeError(f"batch {run_dir}: some of its trials are told but its run is lost")
         if run_dir.exists():  # killed before its first checkpoint: nothing to continue from
             shutil.rmtree(run_dir)
         summary = train_run(config, run_dir, seed=sw.seed, hparams=hparams, progress=sw.progress,
@@ -341,7 +308,8 @@ def _train_batch(sw: _Sweep, members: list, resumed: bool, name: str | None = No
     elapsed = time.perf_counter() - t0
     records = runs.MetricsLog(run_dir / "metrics.jsonl").read()
     seeds_n = config.num_seeds
-    for (k, t), hp in zip(members, hparams):
+    for k, t in members:
+        hp = hparams[k]
         entry = _trial_result(summary, records, k, seeds_n, sw.seed)
         trial_config = {"train": dataclasses.replace(config, **hp).to_dict(), "seed": sw.seed}
         rel = os.path.relpath(run_dir, sw.out)
@@ -351,9 +319,9 @@ def _train_batch(sw: _Sweep, members: list, resumed: bool, name: str | None = No
                            ("wall_s", summary.get("wall_s")), ("config", trial_config)):
             t.set_user_attr(key, json_safe(value))
         if entry["ok"]:
-            sw.study.tell(t.number, entry["value"])
+            _tell(sw, t, entry["value"])
         else:
-            sw.study.tell(t.number, state=optuna.trial.TrialState.FAIL)
+            _tell(sw, t, state=optuna.trial.TrialState.FAIL)
     sw.trained_here += len(group)
     sw.batches_here += 1
     _show_progress(sw)

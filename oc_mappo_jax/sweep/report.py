@@ -27,14 +27,24 @@ def json_safe(x):
         return None
     return x
 
+def superseded(trials) -> set[int]:
+    """Numbers of the trials that died with their worker and were queued again as a copy (Optuna's
+    retry history, kept in each copy): the copy stands for them."""
+    history = optuna_module().storages.RetryHeartbeatStaleTrialCallback.retry_history
+    return {n for t in trials for n in history(t)}
+
+
 def finished_trials(study) -> list[dict]:
-    """The study's finished trials as trials.jsonl entries, by number."""
+    """The study's finished trials as trials.jsonl entries, by number (none over budget, none whose
+    worker died: their copies are the trials)."""
     optuna = optuna_module()
     states = (optuna.trial.TrialState.COMPLETE, optuna.trial.TrialState.FAIL)
+    trials = study.get_trials(deepcopy=False)
+    gone = superseded(trials)
     out = []
-    for t in study.get_trials(deepcopy=False, states=states):
+    for t in trials:
         a = t.user_attrs
-        if a.get("over_budget"):
+        if t.state not in states or a.get("over_budget") or t.number in gone:
             continue
         out.append({"number": t.number, "params": dict(t.params),
                     "value": t.value if t.state == optuna.trial.TrialState.COMPLETE else None,

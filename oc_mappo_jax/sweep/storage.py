@@ -1,5 +1,7 @@
 """Where a sweep's study lives: Optuna storage (SQLite by default, a journal file, or a database
-server), opened so that several processes can create and share one study."""
+server), opened so that several processes can create and share one study. A database storage
+carries Optuna's trial heartbeats: a trial whose heartbeat is older than the grace period is taken
+for dead, failed, and queued again by `retry_callback` (sweep/workers.py beats and reaps)."""
 
 from __future__ import annotations
 
@@ -8,6 +10,22 @@ import time
 from pathlib import Path
 
 from .space import optuna_module
+
+DEFAULT_GRACE_S = 120
+MAX_RETRY = 3  # a trial that kills its process every time is FAIL after this many retries
+
+
+def heartbeat_interval(grace_period: int) -> int:
+    """Seconds between two heartbeats: four fit in the grace period, so that a live worker held up
+    (a loaded machine, a slow database) for one or two of them is not taken for dead."""
+    return max(1, grace_period // 4)
+
+
+def retry_callback():
+    """Optuna's own: a trial failed for want of heartbeats comes back as a WAITING copy (same
+    params; its history in the copy's system attrs), which the next `ask` of any worker takes."""
+    return optuna_module().storages.RetryHeartbeatStaleTrialCallback(max_retry=MAX_RETRY)
+
 
 def hide_password(url: str) -> str:
     try:
@@ -18,10 +36,12 @@ def hide_password(url: str) -> str:
         return url
 
 
-def open_storage(url: str | None, out: Path):
+def open_storage(url: str | None, out: Path, grace_period: int = DEFAULT_GRACE_S):
     """The study's storage: None -> SQLite file DIR/study.db; "journal:PATH" -> Optuna's
-    JournalStorage on that file (for a shared file system); "sqlite:///...", "postgresql://...",
-    "mysql://..." -> RDBStorage. Anything that cannot be opened is a one-line ValueError."""
+    JournalStorage on that file (for a shared file system; no heartbeats of its own, see
+    sweep/workers.py); "sqlite:///...", "postgresql://..." (psycopg 3), "mysql://..." -> RDBStorage
+    with heartbeats every heartbeat_interval(grace_period) s. Anything that cannot be opened is a
+    one-line ValueError."""
     optuna = optuna_module()
     if url is None:
         url = f"sqlite:///{(Path(out) / 'study.db').absolute()}"
@@ -47,7 +67,10 @@ def open_storage(url: str | None, out: Path):
     for attempt in range(5):
         try:
             with _creation_lock(url if scheme == "sqlite" else None):
-                return optuna.storages.RDBStorage(url, engine_kwargs=engine)
+                return optuna.storages.RDBStorage(url, engine_kwargs=engine,
+                                                  heartbeat_interval=heartbeat_interval(grace_period),
+                                                  grace_period=grace_period,
+                                                  heartbeat_stale_trial_callback=retry_callback())
         except Exception as e:  # noqa: BLE001  (SQLAlchemy, driver and Optuna errors alike)
             msg = one_line(e)
             # another process creating the schema at the same moment: its tables or its
@@ -57,7 +80,8 @@ def open_storage(url: str | None, out: Path):
                 time.sleep(0.5 + attempt)
                 continue
             if isinstance(e, ModuleNotFoundError):
-                msg = f"the database driver is not installed ({msg})"
+                extra = " (pip install 'oc_mappo_jax[postgres]')" if scheme == "postgresql" else ""
+                msg = f"the database driver is not installed{extra} ({msg})"
             raise ValueError(f"{where}: cannot open it: {msg}") from None
     raise AssertionError("unreachable")
 
