@@ -1,17 +1,15 @@
 """`oc-mappo sweep`: Optuna rounds over vmapped batches, on an 8x8 grid and 2 updates per trial.
 
-What is checked: the files a sweep writes; a sweep killed mid-round and resumed redoes no finished
-trial and continues the killed batch from its checkpoint (and leaves it alone while another process
-writes it); a diverging trial (lr 1e30 makes the
-losses NaN) is FAIL and the sweep goes on; the best trial rerun alone with `train --config`
-reproduces its recorded objective; two processes on one SQLite study lose and repeat no trial;
-bad space files and storage URLs are one-line errors (exit 2)."""
+What is checked: the files a sweep writes; a sweep killed inside Optuna's ask, or mid-round, and
+resumed ends with exactly --trials trials, redoes no finished trial and continues the killed batch
+from its checkpoint (and leaves it alone while another process writes it); a diverging trial (lr
+1e30 makes the losses NaN) is FAIL and the sweep goes on; the best trial rerun alone with `train
+--config` reproduces its recorded objective; a dead worker's trials are queued again and a live
+one's kept; bad space files and storage URLs are one-line errors (exit 2). Two processes on one
+study, one of them killed: tests/test_sweep_postgres.py."""
 
 import json
 import math
-import os
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -61,15 +59,39 @@ def test_killed_sweep_resumes_fails_diverged_trials_and_its_best_reruns(tmp_path
     space_file = _write(tmp_path / "space.json", space)
     argv = _flags(out, space_file, "--trials", "4", "--batch", "2", "--sampler", "grid")
 
-    # 1. a sweep killed in the middle of its second batch (after that batch's first update)
+    # 1. a sweep killed inside the ask of trial 3, after its first batch: trial 2 is asked and
+    # labelled, trial 3 made by Optuna but not yet this sweep's (with SIGKILL, it stayed RUNNING for
+    # ever and took a place in --trials)
+    import optuna
+
+    real_ask = optuna.study.Study.ask
+
+    class Killed(BaseException):
+        pass
+
+    def ask_then_die(self, *a, **kw):
+        trial = real_ask(self, *a, **kw)
+        if trial.number == 3:
+            raise Killed
+        return trial
+
+    monkeypatch.setattr(optuna.study.Study, "ask", ask_then_die)
     args = build_parser().parse_args(argv)
-    first = sweep.run_sweep(base_config(args), out, trials=4, batch=2, space=space, sampler="grid",
-                            progress=False, stop_after=1)
+    with pytest.raises(Killed):
+        sweep.run_sweep(base_config(args), out, trials=4, batch=2, space=space, sampler="grid", progress=False)
+    monkeypatch.setattr(optuna.study.Study, "ask", real_ask)
+    states = {t.number: t.state.name for t in _study(out).get_trials()}
+    assert states[2] == states[3] == "RUNNING" and len(states) == 4 and _study(out).get_trials()[2].params, states
+    # ... resumed and killed again in the middle of its batch (after that batch's first update):
+    # trial 3 is nobody's, so it is FAIL and comes back as trial 4, trained with trial 2
+    first = sweep.run_sweep(base_config(args), out, trials=4, batch=2, space=space, sampler="grid", progress=False,
+                            resume=True, stop_after=0)
     assert first["stopped"]
     study = _study(out)
     states = {t.number: t.state.name for t in study.get_trials()}
-    assert sorted(states) == [0, 1, 2, 3]
-    assert sorted(states.values())[-2:] == ["RUNNING", "RUNNING"] and states[2] == states[3] == "RUNNING"
+    assert [states[n] for n in (2, 3, 4)] == ["RUNNING", "FAIL", "RUNNING"] and len(states) == 5, states
+    assert study.get_trials()[4].system_attrs["retry_history"] == [3]
+    assert runs.read_json(out / "rounds" / "2.json")["trials"] == [2, 4]
     assert runs.is_complete(out / "rounds" / "0") and not runs.is_complete(out / "rounds" / "2")
     finished_summary = (out / "rounds" / "0" / "summary.json").stat().st_mtime_ns
 
@@ -96,12 +118,10 @@ def test_killed_sweep_resumes_fails_diverged_trials_and_its_best_reruns(tmp_path
 
     monkeypatch.setattr(sweep_loop, "train_run", recording)
     # ... and killed again between the two tells of that batch
-    import optuna
-
     real_tell = optuna.study.Study.tell
 
     def tell_then_die(self, trial, *a, **kw):
-        if (trial if isinstance(trial, int) else trial.number) == 3:
+        if (trial if isinstance(trial, int) else trial.number) == 4:
             raise KeyboardInterrupt("killed between two tells")
         return real_tell(self, trial, *a, **kw)
 
@@ -109,24 +129,24 @@ def test_killed_sweep_resumes_fails_diverged_trials_and_its_best_reruns(tmp_path
     assert main([*argv, "--resume"]) == 130  # a Ctrl-C: one line naming --resume, exit 130
     assert "--resume" in capsys.readouterr().err
     monkeypatch.setattr(optuna.study.Study, "tell", real_tell)
-    assert {t.number: t.state.name for t in _study(out).get_trials()}[3] == "RUNNING"
-    assert main([*argv, "--resume"]) == 0  # tells trial 3 from the finished batch, trains nothing
+    assert {t.number: t.state.name for t in _study(out).get_trials()}[4] == "RUNNING"
+    assert main([*argv, "--resume"]) == 0  # tells trial 4 from the finished batch, trains nothing
     assert calls == [("2", True)], calls
     summary = runs.read_json(out / "rounds" / "2" / "summary.json")
-    t3 = _study(out).get_trials()[3]
-    healthy = t3.params["actor_lr"] != ABSURD_LR
-    assert t3.value == (summary["per_seed"][1]["detection_prob_predicted"] if healthy else None)
+    t4 = _study(out).get_trials()[4]
+    healthy = t4.params["actor_lr"] != ABSURD_LR
+    assert t4.value == (summary["per_seed"][1]["detection_prob_predicted"] if healthy else None)
     last = runs.MetricsLog(out / "rounds" / "2" / "metrics.jsonl").read()[-1]["entropy"]
-    assert last[0] != last[1] and t3.user_attrs["metrics"]["final_entropy"] == pytest.approx(last[1])  # member 1
+    assert last[0] != last[1] and t4.user_attrs["metrics"]["final_entropy"] == pytest.approx(last[1])  # member 1
     assert (out / "rounds" / "0" / "summary.json").stat().st_mtime_ns == finished_summary  # not redone
     assert [r["update"] for r in runs.MetricsLog(out / "rounds" / "2" / "metrics.jsonl").read()] == [0, 1]
     study = _study(out)
-    assert sorted(t.number for t in study.get_trials()) == [0, 1, 2, 3]  # no trial asked again
+    assert sorted(t.number for t in study.get_trials()) == [0, 1, 2, 3, 4]  # no trial asked again
     assert all(t.state.name in ("COMPLETE", "FAIL") for t in study.get_trials())
 
-    # 3. the files
+    # 3. the files: exactly --trials trials (trial 3 stands as its copy, trial 4)
     trials = _trials_jsonl(out)
-    assert [t["number"] for t in trials] == [0, 1, 2, 3]
+    assert [t["number"] for t in trials] == [0, 1, 2, 4]
     for t in trials:
         assert {"number", "params", "value", "seeds", "metrics", "wall_s", "state"} <= set(t)
         assert len(t["seeds"]) == 1 and t["seeds"][0]["seed"] == 0
@@ -168,40 +188,63 @@ def test_killed_sweep_resumes_fails_diverged_trials_and_its_best_reruns(tmp_path
     assert np.mean([p["detection_prob_predicted"] for p in alone["per_seed"]]) == top["value"]
 
 
-@pytest.mark.slow
-def test_two_processes_share_one_sqlite_study(tmp_path):
-    """Two `oc-mappo sweep` processes on one study: every trial number 0..N-1 is trained exactly
-    once, by one of them."""
-    space_file = _write(tmp_path / "space.json",
-                        {**TINY, "actor_lr": {"type": "float", "low": 1e-4, "high": 1e-2, "log": True}})
-    storage = f"sqlite:///{tmp_path / 'shared.db'}"
-    env = {**os.environ, "OC_MAPPO_COMPILE_CACHE": os.environ.get(
-        "OC_MAPPO_TEST_CACHE", str(Path(__file__).parent.parent / ".xla-cache-tests"))}
-    procs = [subprocess.Popen([sys.executable, "-m", "oc_mappo_jax.cli.main",
-                               *_flags(tmp_path / name, space_file, "--trials", "4", "--batch", "2",
-                                       "--sampler", "random", "--storage", storage)],
-                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
-             for name in ("a", "b")]
-    results = [p.communicate(timeout=280) for p in procs]
-    for p, (o, e) in zip(procs, results):
-        assert p.returncode == 0, e[-2000:]
-    trained = {}
-    for name in ("a", "b"):
-        for f in sorted((tmp_path / name / "rounds").glob("*.json")):
-            for n in runs.read_json(f)["trials"]:
-                assert n not in trained, f"trial {n} trained by {trained.get(n)} and {name}"
-                trained[n] = name
-    assert sorted(trained) == [0, 1, 2, 3]
-    assert set(trained.values()) == {"a", "b"}, "both processes must have trained trials"
-    study = _study(tmp_path, storage)
-    in_budget = [t for t in study.get_trials() if not t.user_attrs.get("over_budget")]
-    assert sorted(t.number for t in in_budget) == [0, 1, 2, 3]
-    assert all(t.state.name == "COMPLETE" for t in in_budget)
-    assert all(t.number >= 4 and t.state.name == "PRUNED"
-               for t in study.get_trials() if t.user_attrs.get("over_budget"))
-    # the process that finished last wrote the whole study
-    last = max(("a", "b"), key=lambda n: (tmp_path / n / "trials.jsonl").stat().st_mtime_ns)
-    assert [t["number"] for t in _trials_jsonl(tmp_path / last)] == [0, 1, 2, 3]
+GRACE_S = 3  # heartbeats every second
+
+
+def start_workers(store, study_name: str = "beats"):
+    """On one study: a live worker (beating), a worker that died after asking its trial (no more
+    beats), and a trial whose worker died inside `ask` (unlabelled). -> (study, live heartbeat,
+    {"live": trial, "dead": trial, "orphan": trial}, a reaper, as a third worker's)."""
+    import optuna
+
+    from oc_mappo_jax.sweep.workers import Heartbeat, Reaper
+
+    study = optuna.create_study(storage=store, study_name=study_name, direction="maximize")
+    x = optuna.distributions.FloatDistribution(0.0, 1.0)
+    live, dead = Heartbeat(study, store, "live", GRACE_S), Heartbeat(study, store, "dead", GRACE_S)
+    trials = {}
+    for name, worker in (("live", live), ("dead", dead)):
+        trials[name] = study.ask()
+        worker.own(trials[name])
+        trials[name].suggest_float("x", x.low, x.high)
+    trials["orphan"] = study.ask()
+    live.__enter__()
+    return study, live, trials, Reaper(study, store, "reaper", GRACE_S, own_file=False)
+
+
+def check_workers(study, live, trials, reaper, started: float):
+    """After the grace period: the dead worker's trial and the orphan are FAIL and queued again (the
+    copy keeps the params); the live worker's trial is RUNNING still and counts, the dead ones not."""
+    import time
+
+    from oc_mappo_jax.sweep.workers import counted
+
+    time.sleep(max(0.0, started + GRACE_S + 1.5 - time.monotonic()))
+    assert reaper() == sorted([trials["dead"].number, trials["orphan"].number])
+    live.__exit__(None, None, None)
+    by_number = {t.number: t for t in study.get_trials()}
+    assert by_number[trials["live"].number].state.name == "RUNNING"
+    assert by_number[trials["dead"].number].state.name == "FAIL"
+    copies = [t for t in by_number.values() if t.state.name == "WAITING"]
+    assert sorted(c.system_attrs["retry_history"] for c in copies) == [[trials["dead"].number],
+                                                                        [trials["orphan"].number]]
+    assert {c.params.get("x") for c in copies} == {by_number[trials["dead"].number].params["x"], None}
+    assert [t.number for t in counted(study.get_trials())] == [trials["live"].number, *(c.number for c in copies)]
+    assert reaper() == []  # reaped once
+
+
+def test_a_dead_workers_trials_are_queued_again_and_a_live_ones_kept(tmp_path):
+    """Heartbeats on SQLite (Optuna's, in the database) and on a journal file (the sweep's own);
+    both storages at once, so that they share the wait."""
+    import time
+
+    runs_on = [start_workers(sweep.open_storage(url, tmp_path, GRACE_S))
+               for url in (f"sqlite:///{tmp_path / 'beats.db'}", f"journal:{tmp_path / 'beats.log'}")]
+    started = time.monotonic()
+    for study, live, trials, reaper in runs_on:
+        assert reaper() == []  # nobody silent yet (the journal's reaper starts watching here)
+    for args in runs_on:
+        check_workers(*args, started)
 
 
 @pytest.mark.slow

@@ -97,8 +97,10 @@ def open_study(held: contextlib.ExitStack, base: TrainConfig, out: Path, *, tria
         runs.write_json(meta_path, {"sweep_id": sweep_id, "spec": spec,
                                     "storage": None if storage is None else hide_password(storage)})
     # the creator samples reproducibly from --seed; a process joining or resuming the study draws its
-    # own seed, so that two processes do not propose the same points
-    fresh = make_sampler(optuna, sampler, sp, secrets.randbits(31), batch, trials)
+    # own seed, so that two processes do not propose the same points. Not the grid: a trial records
+    # its point as an index into the grid as the seed shuffled it, so every worker needs the same
+    # shuffle (a retried trial's index, read with another, is another point)
+    fresh = make_sampler(optuna, sampler, sp, seed if sampler == "grid" else secrets.randbits(31), batch, trials)
     if resume:
         try:
             study = optuna.load_study(storage=store, study_name=study_name, sampler=fresh)
