@@ -112,7 +112,7 @@ def _rounds(sw: _Sweep) -> bool:
     while not stopped:
         reaped = sw.reap()
         if reaped:
-            _show(sw, f"trials {reaped}: their worker is silent for over {sw.reap.grace} s; queued again")
+            _show(sw, f"trials {reaped}: no heartbeat from their worker for {sw.reap.grace} s; queued again")
         asked = _ask(sw, loose)
         loose = []
         if asked:
