@@ -16,13 +16,14 @@ take their places in the study's count (report.superseded)."""
 
 from __future__ import annotations
 
+import sys
 import threading
 import time
 from datetime import datetime
 
 from .report import superseded
 from .space import optuna_module
-from .storage import heartbeat_interval, retry_callback
+from .storage import heartbeat_interval, one_line, retry_callback
 
 BEAT_ATTR = "heartbeat:"  # + sweep_id: a journal worker's heartbeat, a study user attribute
 
@@ -101,11 +102,15 @@ class Heartbeat:
             self.study.set_user_attr(BEAT_ATTR + self.sweep_id, f"{time.time():.6f}:{len(ids)}")
 
     def _run(self) -> None:
+        told = False
         while not self._stop.wait(self.interval):
             try:
                 self.beat()
-            except Exception:  # noqa: BLE001  (the database away for a moment: beat at the next turn)
-                pass
+            except Exception as e:  # noqa: BLE001  (the database away for a moment: beat at the next turn)
+                if not told:
+                    print(f"sweep: a heartbeat failed ({one_line(e)}); trying again every {self.interval} s",
+                          file=sys.stderr, flush=True)
+                    told = True
 
 
 class Reaper:
