@@ -1,7 +1,16 @@
 site_name: oc_mappo_jax
 site_description: OC-MAPPO multi-UAV cooperative search for a moving target (Wei et al., Drones 2024), in JAX
+# a neutral placeholder until the project has its public home (pyproject.toml's [project.urls] too)
+site_url: https://oc-mappo-jax.github.io/oc_mappo_jax/
+repo_url: https://github.com/oc-mappo-jax/oc_mappo_jax
+edit_uri: ""
 docs_dir: docs
 strict: true
+# the README as the home page, experiments/ and pretrained/ READMEs as pages, the version in the footer
+hooks:
+  - docs/hooks/site.py
+exclude_docs: |
+  hooks/
 
 theme:
   name: material
@@ -10,7 +19,9 @@ theme:
     - content.code.copy
 
 nav:
-  - Home: README.md
+  - Home: index.md
+  - Contents: contents.md
+  - Glossary: glossary.md
   - Using oc-mappo: usage.md
   - The model: model.md
   - Architecture: architecture.md
@@ -18,6 +29,8 @@ nav:
   - How a policy is scored: evaluation.md
   - Learning: learning.md
   - Planners at the limit: planners.md
+  - The paper's experiments, rerun: experiments.md
+  - Trained policies: pretrained.md
   - API: api.md
   - API reference: reference.md
   - Adapters: adapters.md
@@ -27,6 +40,7 @@ nav:
   - How-tos:
       - Run the paper's experiments: howto/run-the-paper.md
       - Use the environment from your own JAX code: howto/use-the-env.md
+      - Fly a policy on your own case: howto/fly-your-own-case.md
       - Write a new policy or planner: howto/write-a-policy.md
       - Add a preset: howto/add-a-preset.md
       - Read a run directory: howto/read-a-run.md

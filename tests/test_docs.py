@@ -239,3 +239,25 @@ def test_the_readme_results_table_is_its_json_rendered():
     res = json.loads(mod.OUT.read_text())
     assert mod.block_of((ROOT / "README.md").read_text()) == mod.table(res).strip(), \
         "README results block is stale: python experiments/readme_results.py --render"
+
+
+def test_one_version_everywhere(capsys):
+    """oc_mappo_jax.__version__ is the version of `oc-mappo --version`, CITATION.cff, the CHANGELOG's
+    latest release and the docs site's footer (docs/hooks/site.py reads it)."""
+    import importlib.util
+
+    import yaml
+
+    import oc_mappo_jax
+
+    version = oc_mappo_jax.__version__
+    with pytest.raises(SystemExit):
+        build_parser().parse_args(["--version"])
+    assert capsys.readouterr().out.split() == ["oc-mappo", version]
+    assert str(yaml.safe_load((ROOT / "CITATION.cff").read_text())["version"]) == version
+    latest = re.search(r"^## \[(\d[^\]]*)\] - \d{4}-\d\d-\d\d$", (ROOT / "CHANGELOG.md").read_text(), re.M)
+    assert latest.group(1) == version, "the CHANGELOG's latest release is not the package's version"
+    spec = importlib.util.spec_from_file_location("site_hooks", ROOT / "docs" / "hooks" / "site.py")
+    hooks = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(hooks)
+    assert hooks.version() == version

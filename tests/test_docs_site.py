@@ -1,8 +1,10 @@
 """The docs site builds: `mkdocs build --strict` passes (a broken link or anchor, a page left out of
 the nav, a docstring mkdocstrings cannot render fail it), its API reference renders every public
-name of oc_mappo_jax.env and oc_mappo_jax.planners, and the nav and docs/README.md list every page."""
+name of oc_mappo_jax.env and oc_mappo_jax.planners, the nav lists every page once and docs/README.md
+links each, and the site's home is the README's first screen (docs/hooks/site.py)."""
 
 import importlib
+import importlib.util
 import os
 import re
 import subprocess
@@ -17,7 +19,10 @@ import oc_mappo_jax.planners as planners_pkg
 
 ROOT = Path(__file__).resolve().parent.parent
 DOCS = ROOT / "docs"
-PAGES = sorted(str(p.relative_to(DOCS)) for p in DOCS.rglob("*.md"))
+# the site's pages: docs/*.md, docs/README.md as contents.md, and the READMEs docs/hooks/site.py adds
+OUTSIDE = {"index.md": "README.md", "contents.md": "docs/README.md",
+           "experiments.md": "experiments/README.md", "pretrained.md": "pretrained/README.md"}
+PAGES = sorted([str(p.relative_to(DOCS)) for p in DOCS.rglob("*.md") if p != DOCS / "README.md"] + list(OUTSIDE))
 PUBLIC = {pkg.__name__: pkg for pkg in (env_pkg, planners_pkg)}
 DIRECTIVE = re.compile(r"^::: ([\w.]+)$", re.M)
 
@@ -56,10 +61,21 @@ def reference_names() -> dict[str, list[str]]:
     return found
 
 
-def test_the_nav_and_docs_readme_list_every_page():
-    assert sorted(nav_pages(mkdocs_config()["nav"])) == PAGES
-    listed = set(re.findall(r"\]\(([^)#\s]+\.md)", (DOCS / "README.md").read_text()))
-    assert sorted(listed | {"README.md"}) == PAGES, "docs/README.md does not link every page of docs/"
+def test_the_nav_lists_every_page_once_and_docs_readme_links_each():
+    nav = nav_pages(mkdocs_config()["nav"])
+    assert len(nav) == len(set(nav)), f"the nav lists a page twice: {sorted(p for p in nav if nav.count(p) > 1)}"
+    assert sorted(nav) == PAGES
+    text = (DOCS / "README.md").read_text()
+    listed = re.findall(r"\]\(([^)#\s]+\.md)", text)
+    assert len(listed) == len(set(listed)), "docs/README.md lists a page twice"
+    site = {"../README.md": "index.md", "../experiments/README.md": "experiments.md",
+            "../pretrained/README.md": "pretrained.md"}
+    assert sorted({site.get(p, p) for p in listed} | {"index.md", "contents.md"}) == PAGES, \
+        "docs/README.md does not link every page of the site"
+    spec = importlib.util.spec_from_file_location("site_hooks", DOCS / "hooks" / "site.py")
+    hooks = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(hooks)
+    assert hooks.OUTSIDE == OUTSIDE
 
 
 def test_the_reference_renders_every_public_name_once():
@@ -80,8 +96,16 @@ def test_mkdocs_build_strict(tmp_path):
                        capture_output=True, text=True)
     assert r.returncode == 0, r.stdout[-4000:] + r.stderr[-4000:]
     for page in PAGES:
-        html = "index.html" if page == "README.md" else page.removesuffix(".md") + "/index.html"
+        html = "index.html" if page == "index.md" else page.removesuffix(".md") + "/index.html"
         assert (site / html).is_file(), f"the site lacks {page}"
+    home = (site / "index.html").read_text()
+    readme = (ROOT / "README.md").read_text()
+    first_commands = re.search(r"```bash\n(.*?)```", readme, re.S).group(1).splitlines()[:2]
+    for command in first_commands:  # the pitch's two commands, the GIF and the results table
+        assert command.split("#")[0].strip().split()[-1] in home
+    assert 'src="img/quick_episode.gif"' in home and "<table>" in home and "best-known plan" in home
+    assert "oc_mappo_jax " + __import__("oc_mappo_jax").__version__ in home  # the footer's version
+    assert "../repo/experiments/results/" in (site / "experiments" / "index.html").read_text()
     reference = (site / "reference" / "index.html").read_text()
     for package, pkg in PUBLIC.items():
         for name in pkg.__all__:
