@@ -17,7 +17,8 @@ def register(sub) -> None:
                        description=__doc__, formatter_class=HelpFormatter)
     p.add_argument("path", metavar="PATH", help="a plan.json, or a run/eval/ga directory with one")
     p.add_argument("--out", default=None,
-                   help="file to write, .gif (the episode) or .png (one step) (default: PATH's folder/episode.gif)")
+                   help="file to write, .gif (the episode) or .png (one step) (default: PATH's folder/episode.gif; "
+                        "required for an exported policy such as pretrained/paper, which is never written into)")
     p.add_argument("--index", type=int, default=None,
                    help="draw plan N of PATH's plans.jsonl (one per evaluated scenario) instead of plan.json")
     p.add_argument("--frame", type=int, default=None, help="for a .png: the step to draw (default: the last)")
@@ -26,6 +27,16 @@ def register(sub) -> None:
     p.add_argument("--title", default=None, help="figure title (default: the plan's path)")
     p.add_argument("--force", action="store_true", help="replace --out if it exists")
     p.set_defaults(func=run)
+
+
+def _exported(folder: Path) -> bool:
+    """A directory made by `oc-mappo export` (pretrained/ holds such): its config.json says where from."""
+    import json
+
+    try:
+        return "exported_from" in json.loads((folder / "config.json").read_text())
+    except (OSError, ValueError):
+        return False
 
 
 def run(args) -> int:
@@ -37,6 +48,9 @@ def run(args) -> int:
         raise ValueError(f"--dpi: must be >= 20, got {args.dpi}")
     params, actions, plan, file = load_plan(args.path, args.index)
     default = "episode.gif" if args.index is None else f"episode_{args.index}.gif"
+    if not args.out and _exported(file.parent):
+        raise ValueError(f"--out: {file.parent} is an exported policy (oc-mappo export), which render does not "
+                         f"write into; give --out FILE, e.g. --out {default}")
     out = Path(args.out) if args.out else file.parent / default
     if out.exists() and not args.force:
         raise ValueError(f"--out {out}: exists; give another path or --force")
