@@ -11,6 +11,7 @@ hooks:
   - docs/hooks/site.py
 exclude_docs: |
   hooks/
+  tools/
 
 theme:
   name: material

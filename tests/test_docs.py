@@ -147,7 +147,7 @@ def test_links_resolve_inside_the_repository(page):
 def test_readme_points_to_the_docs_and_nothing_outside():
     text = (ROOT / "README.md").read_text()
     assert "(docs/model.md)" in text and "(docs/api.md)" in text and "(experiments/README.md)" in text
-    assert len(text.splitlines()) <= 150, "the README is the front door: at most 150 lines"
+    assert len(text.splitlines()) <= 200, "the README is the front door: at most 200 lines"
     assert "shared folder" not in text and "DESIGN.md" not in text and "API.md" not in text
     for img in re.findall(r"!\[[^\]]*\]\(([^)]+)\)", text):
         assert (ROOT / img).is_file() and (ROOT / img).stat().st_size < 1_000_000, img

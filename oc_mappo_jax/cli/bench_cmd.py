@@ -1,8 +1,8 @@
 """`oc-mappo bench {env,train,ga,mc,hostloop,adapters,all} --json FILE`: measured figures, each printed
 beside its comparison measured in the same run (so the ratios hold on a busy machine). `all` runs
 every bench but adapters at its default sizes and writes one JSON with a section per bench; `report
-FILE --into DOC` writes that JSON's tables into a document's marked blocks (the README's cost
-section). The benches are library functions (oc_mappo_jax/bench/); this module makes their flags,
+FILE --into DOC` writes that JSON's tables into a document's marked blocks (docs/costs.md and
+docs/performance.md). The benches are library functions (oc_mappo_jax/bench/); this module makes their flags,
 each flag's default read from the function's signature."""
 
 from __future__ import annotations

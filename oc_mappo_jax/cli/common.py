@@ -119,7 +119,7 @@ def _devices(s: str) -> int | str:
 
 
 def add_parallel_args(p: argparse.ArgumentParser) -> None:
-    g = p.add_argument_group("devices and hosts (README \"Long runs\")")
+    g = p.add_argument_group("devices and hosts (docs/howto/long-runs.md)")
     g.add_argument("--devices", type=_devices, default=None,
                    help="devices to split the environment batch over, or 'all' (default: 1; with "
                         "--num-processes, every device of every process); num_envs must be a multiple")
