@@ -1,6 +1,7 @@
 """oc_mappo_jax: OC-MAPPO multi-UAV cooperative search (Wei et al., Drones 2024) in JAX."""
 
-__version__ = "0.2.0"  # the one version source: pyproject.toml, CITATION.cff and the docs site read it (tests/test_docs.py)
+# the one version source: pyproject.toml, CITATION.cff and the docs site agree with it (tests/test_docs.py)
+__version__ = "0.2.0"
 
 
 def load_policy(path, *, member: int = 0, checkpoint: str = "last", lookahead=None, candidates: int = 0):

@@ -14,7 +14,7 @@ from oc_mappo_jax.cli.main import build_parser
 from oc_mappo_jax.env import PRESETS
 
 ROOT = Path(__file__).resolve().parent.parent
-PAGES = [ROOT / "README.md"] + sorted((ROOT / "docs").rglob("*.md"))
+PAGES = [ROOT / "README.md", ROOT / "pretrained" / "README.md"] + sorted((ROOT / "docs").rglob("*.md"))
 BLOCK = re.compile(r"^```python\n(.*?)^```", re.S | re.M)
 
 
@@ -23,10 +23,20 @@ def python_blocks(page: Path) -> list[tuple[int, str]]:
     return [(text[: m.start()].count("\n") + 1, m.group(1)) for m in BLOCK.finditer(text)]
 
 
+def clone_dir(tmp_path: Path) -> Path:
+    """An empty working directory that reads like a clone's root: what the pages name from the
+    repository (pretrained/, experiments/scenarios/) is linked in, read-only by intent."""
+    for rel in ("pretrained", "experiments/scenarios"):
+        (tmp_path / rel).parent.mkdir(parents=True, exist_ok=True)
+        if not (tmp_path / rel).exists():
+            (tmp_path / rel).symlink_to(ROOT / rel)
+    return tmp_path
+
+
 def run_page(page: Path, tmp_path, monkeypatch) -> dict:
     """Exec the page's Python blocks in order in one namespace (as a reader would paste them), in
     an empty working directory; a preset the page registers is removed again."""
-    monkeypatch.chdir(tmp_path)
+    monkeypatch.chdir(clone_dir(tmp_path))
     presets = dict(PRESETS)
     ns = {"__name__": "__doc_example__"}
     try:
@@ -40,7 +50,7 @@ def run_page(page: Path, tmp_path, monkeypatch) -> dict:
 
 # figures the examples print after these words are probabilities
 PROBABILITY = re.compile(r"(?:P =|predicted|simulated|Monte Carlo|says|gives)\s+(-?\d+\.\d+)")
-PAGES_WITH_CODE = [p for p in PAGES[1:] if python_blocks(p)]  # the README's block: its own test below
+PAGES_WITH_CODE = [p for p in PAGES if python_blocks(p)]
 
 
 @pytest.mark.parametrize("page", PAGES_WITH_CODE, ids=[str(p.relative_to(ROOT)) for p in PAGES_WITH_CODE])
@@ -261,3 +271,83 @@ def test_one_version_everywhere(capsys):
     hooks = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(hooks)
     assert hooks.version() == version
+
+
+# The how-tos' command sequences, run as a reader would, in one clone-like directory, in order, at a
+# tiny budget: `train` gets helpers.TINY_FLAGS and 2 updates (8 for a resumed run's --num-updates),
+# `eval` 20 Monte Carlo walks, everything else runs as written. The first bash block of each page is
+# its sequence; the pages' other lines (other figures, several hosts) are parsed, not run, by
+# test_shell_examples_are_valid_commands.
+HOWTO_SEQUENCES = ("docs/howto/run-the-paper.md", "docs/howto/read-a-run.md", "docs/howto/long-runs.md",
+                   "docs/howto/fly-your-own-case.md")
+HEREDOC = re.compile(r"^cat > (\S+) <<'EOF'\n(.*?)^EOF$", re.S | re.M)
+
+
+def sequence_steps(page: Path) -> list[tuple[str, object]]:
+    """(kind, what) of the page's first bash block: ("write", (file, text)), ("oc-mappo", argv) or
+    ("python", code)."""
+    import shlex
+
+    block = SHELL_BLOCK.findall(page.read_text())[0]
+    steps = [("write", m.groups()) for m in HEREDOC.finditer(block)]
+    for line in HEREDOC.sub("", block).splitlines():
+        cmd = re.split(r"\s#", line)[0].strip()
+        if cmd.startswith("oc-mappo "):
+            steps.append(("oc-mappo", shlex.split(cmd)[1:]))
+        elif cmd.startswith("python -c "):
+            steps.append(("python", shlex.split(cmd)[2]))
+        elif cmd:
+            raise AssertionError(f"{page.name}: the docs test cannot run {cmd!r}")
+    return steps
+
+
+def tiny(argv: list[str]) -> list[str]:
+    from helpers import TINY_FLAGS
+
+    if argv[0] == "eval":
+        return argv + ["--num-walks", "20"]
+    if argv[0] != "train":
+        return argv
+    if "--resume" in argv:
+        return [("8" if i and argv[i - 1] == "--num-updates" else a) for i, a in enumerate(argv)] + ["--no-progress"]
+    return argv + TINY_FLAGS + ["--num-updates", "2"]
+
+
+def test_the_howtos_command_sequences_run_from_a_clone(tmp_path, monkeypatch, capsys):
+    """Cost: one tiny training (the paper's flags on an 8x8 grid) and its resume, 3 evaluations (one
+    of the shipped generalist and greedy, on 2 scenarios), 2 plots and 2 renders, in-process: 18 s of
+    CPU (78 s of wall at load 8)."""
+    from oc_mappo_jax.cli.main import main
+
+    monkeypatch.chdir(clone_dir(tmp_path))
+    ran = []
+    for rel in HOWTO_SEQUENCES:
+        for kind, what in sequence_steps(ROOT / rel):
+            where = f"{rel}: {kind} {what if kind != 'write' else what[0]}"
+            if kind == "write":
+                Path(what[0]).write_text(what[1])
+            elif kind == "python":
+                exec(compile(what, rel, "exec"), {"__name__": "__doc_example__"})
+            elif what[:2] == ["train", "--resume"] and "--num-updates" not in what and \
+                    Path(what[2], "summary.json").is_file():
+                assert main(tiny(what)) == 2, where  # "continue a stopped run": a finished one is refused
+            else:
+                assert main(tiny(what)) == 0, where
+            ran.append(where)
+    assert len(ran) >= 10, ran
+    assert Path("runs/paper-eval/episode.gif").is_file() and Path("my_case_1.png").is_file()
+    assert not any(p.name.startswith("episode") for p in (ROOT / "pretrained").rglob("*.gif"))
+
+
+def test_every_glossary_term_is_linked_at_its_first_use():
+    """On every page, the first use of each term of docs/glossary.md links to it
+    (docs/tools/glossary_links.py; run it without --check to add the links)."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("glossary_links", ROOT / "docs" / "tools" / "glossary_links.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    glossary = (ROOT / "docs" / "glossary.md").read_text()
+    assert {_slug(h) for h in re.findall(r"^## (.*)$", glossary, re.M)} >= set(mod.TERMS), "a term has no entry"
+    bad = mod.unlinked()
+    assert not bad, "\n".join(bad) + "\n(python docs/tools/glossary_links.py links them)"

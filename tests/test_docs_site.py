@@ -66,7 +66,7 @@ def test_the_nav_lists_every_page_once_and_docs_readme_links_each():
     assert len(nav) == len(set(nav)), f"the nav lists a page twice: {sorted(p for p in nav if nav.count(p) > 1)}"
     assert sorted(nav) == PAGES
     text = (DOCS / "README.md").read_text()
-    listed = re.findall(r"\]\(([^)#\s]+\.md)", text)
+    listed = re.findall(r"\]\(([^)#\s]+\.md)\)", text)  # a page's own link (a glossary term's has an anchor)
     assert len(listed) == len(set(listed)), "docs/README.md lists a page twice"
     site = {"../README.md": "index.md", "../experiments/README.md": "experiments.md",
             "../pretrained/README.md": "pretrained.md"}

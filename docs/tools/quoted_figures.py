@@ -130,7 +130,7 @@ FIGURES: tuple[Figure, ...] = (
            (("README.md", r"no scenario more than (0\.\d+) below greedy"),)),
     Figure("the shipped generalist's rollout algorithm on its space", GENERALIST,
            lambda: f3(_gen("space", "generalist[0] + rollout to the end")),
-           (("pretrained/README.md", r"`--lookahead end`, the\s+\[rollout algorithm\][\s\S]{0,200}?scores (0\.\d+)"),)),
+           (("pretrained/README.md", r"`--lookahead end`, the\s+rollout algorithm[\s\S]{0,200}?scores (0\.\d+)"),)),
     Figure("the shipped generalist's lookahead K=8 M=3 on its space", GENERALIST,
            lambda: f3(_gen("space", "generalist[0] + lookahead K=8 M=3")),
            (("pretrained/README.md", r"--candidates 3 --out runs/space_lookahead`\s+scores (0\.\d+)"),)),
@@ -165,13 +165,18 @@ def scanned_pages() -> list[Path]:
     return [ROOT / p for p in SCANNED] + sorted(p for p in (ROOT / "docs").rglob("*.md"))
 
 
+def plain(text: str) -> str:
+    """The page as read: a link is its text (a glossary link inside a quote does not hide it)."""
+    return re.sub(r"(?<!!)\[([^\]]*)\]\([^)\s]+\)", r"\1", text)
+
+
 def mismatches() -> list[str]:
     """Every quote that is missing from its page or differs from its source."""
     bad = []
     for fig in FIGURES:
         want = fig.value()
         for page, pattern in fig.quotes:
-            found = re.findall(pattern, (ROOT / page).read_text())
+            found = re.findall(pattern, plain((ROOT / page).read_text()))
             if not found:
                 bad.append(f"{page}: no quote of {fig.name!r} (pattern {pattern!r}); its source says {want}")
             for got in found:
@@ -245,10 +250,8 @@ def _clone_paths(command: str) -> str:
 
 def cost_table() -> str:
     rows = cost_rows()
-    lines = ["Wall times on 2 CPU cores, most of them shared with other jobs, as each JSON recorded them; a",
-             "training run that several figures use is counted once, under the first. Training runs are",
-             "reused when their command is the same, so the figures' scripts pay only their own column",
-             "once the runs exist.", "",
+    lines = ["Wall times on 2 CPU cores, most of them shared with other jobs, as each JSON recorded them. A",
+             "training run that several figures use (the scripts reuse it) is counted once, under the first.", "",
              "| what | command | training runs | the script itself | from |", "|---|---|---|---|---|"]
     for what, cmd, train, own, src in rows:
         t = f"{train / 60:.0f} min" if train else "-"
