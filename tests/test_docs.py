@@ -351,3 +351,14 @@ def test_every_glossary_term_is_linked_at_its_first_use():
     assert {_slug(h) for h in re.findall(r"^## (.*)$", glossary, re.M)} >= set(mod.TERMS), "a term has no entry"
     bad = mod.unlinked()
     assert not bad, "\n".join(bad) + "\n(python docs/tools/glossary_links.py links them)"
+
+
+def test_render_never_writes_into_a_shipped_policy(capsys):
+    """pretrained/README's `render` names its --out: without one, render refuses an exported policy's
+    folder in one line and writes nothing there."""
+    from oc_mappo_jax.cli.main import main
+
+    before = sorted(p.name for p in (ROOT / "pretrained" / "paper").iterdir())
+    assert main(["render", str(ROOT / "pretrained" / "paper")]) == 2
+    assert "exported policy" in capsys.readouterr().err
+    assert sorted(p.name for p in (ROOT / "pretrained" / "paper").iterdir()) == before
