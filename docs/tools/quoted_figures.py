@@ -62,6 +62,10 @@ def _planning_members() -> list[float]:
     return [e for e in entries if e["k"] == 0][0]["p_members"]
 
 
+def _planning_end() -> dict:
+    return [e for e in load(PLANNING)["lookahead"]["entries"] if e["k"] == "end"][0]
+
+
 def _gen(set_name: str, method: str, key: str = "mean_p") -> float:
     return load(f"{RESULTS}/generalist.json")["summary"][set_name][method][key]
 
@@ -140,6 +144,19 @@ FIGURES: tuple[Figure, ...] = (
     Figure("the best-known plan on the paper's scenario among the generalist table's methods", GENERALIST,
            lambda: f4(load(GENERALIST)["best_of_methods"]["paper"]["mean_p"]),
            (("docs/learning.md", r"best-known plan of that table, (0\.\d+)"),)),
+    Figure("the paper run's rollout algorithm, mean over 3 seeds", PLANNING,
+           lambda: f4(_planning_end()["p"]),
+           (("docs/planners.md", r"\| end \(the rollout algorithm\) \| 27 \| \*\*(0\.\d+)\*\*"),
+            ("docs/planners.md", r"The rollout algorithm finds (0\.\d+), every seed"))),
+    Figure("the paper run's rollout algorithm, seeds' range", PLANNING,
+           lambda: "-".join(f3(x) for x in (min(_planning_end()["p_members"]), max(_planning_end()["p_members"]))),
+           (("README.md", r"every seed at (0\.\d+-0\.\d+) \(the table's JSON\)"),)),
+    Figure("the generalist's rollout algorithm on its space, mean over 3 seeds (4 digits)", GENERALIST,
+           lambda: f4(_gen("space", "rollout")),
+           (("docs/learning.md", r"it is the best method on every set\*\*, every seed: (0\.\d+) on the"),)),
+    Figure("the shipped generalist's argmax on its space", GENERALIST,
+           lambda: f3(_gen("space", "generalist[0]")),
+           (("pretrained/README.md", r"where its argmax scores (0\.\d+)"),)),
     Figure("env-steps/s at N=768", BENCH, lambda: f"{_bench('env', 'steps_per_s_768') / 1e3:.0f} k",
            (("docs/costs.md", r"\| `env\.steps_per_s_768` \| (\d+ k) env-steps/s"),
             ("docs/performance.md", r"N = 768: (\d+ k) env-steps/s"))),
