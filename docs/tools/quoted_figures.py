@@ -243,15 +243,16 @@ def cost_rows() -> list[tuple[str, str, float, float, str]]:
         train = 0.0
         for key, path in d.get("runs", {}).items():
             run = _run_key(path)
-            if run not in seen and isinstance(d["runs_wall_s"].get(key), (int, float)):
+            wall = d.get("runs_wall_s", {}).get(key)
+            if run not in seen and isinstance(wall, (int, float)):
                 seen.add(run)
-                train += d["runs_wall_s"][key]
+                train += wall
         command = re.sub(r"--generalist \S+ --generalist \S+", "--generalist pretrained/generalist "
                          "--generalist runs/gen600_s12", d["command"])
         rows.append((label, f"`{command}`", train, d["wall_s"], f"{RESULTS}/{name}.json"))
     rows.append(("the generalist's table", "`python experiments/generalist.py --run pretrained/generalist "
                  "--run runs/gen600_s12 --propose greedy --to-end`", 0.0,
-                 gen["wall_s"] + gen["reused_from"]["wall_s"], GENERALIST))
+                 gen["wall_s"] + gen.get("reused_from", {}).get("wall_s", 0.0), GENERALIST))
     for label, name in (("the learning aids' ablation", "ablation_quick"), ("scaling", "scaling")):
         d = load(f"{RESULTS}/{name}.json")
         rows.append((label, f"`{d['command']}`" if d.get("command") else f"`python experiments/{name}.py`", 0.0,
