@@ -96,6 +96,7 @@ PLANNING = f"{RESULTS}/planning.json"
 GENERALIST = f"{RESULTS}/generalist.json"
 README_RESULTS = f"{RESULTS}/readme_results.json"
 BENCH = "docs/bench/bench_all_cpu2.json"
+DEVICES = f"{RESULTS}/devices_speedup.json"
 
 FIGURES: tuple[Figure, ...] = (
     Figure("the paper preset's 3 seeds, argmax P", PLANNING,
@@ -157,6 +158,12 @@ FIGURES: tuple[Figure, ...] = (
     Figure("the shipped generalist's argmax on its space", GENERALIST,
            lambda: f3(_gen("space", "generalist[0]")),
            (("pretrained/README.md", r"where its argmax scores (0\.\d+)"),)),
+    Figure("training on 1 forced host device, median env-steps/s", DEVICES,
+           lambda: f"{load(DEVICES)['median']['1']:,.0f}",
+           (("docs/howto/long-runs.md", r"median block ([\d,]+) env-steps/s on 1\s+device against"),)),
+    Figure("training on 2 forced host devices, median env-steps/s", DEVICES,
+           lambda: f"{load(DEVICES)['median']['2']:,.0f}",
+           (("docs/howto/long-runs.md", r"device against ([\d,]+) on 2 \("),)),
     Figure("env-steps/s at N=768", BENCH, lambda: f"{_bench('env', 'steps_per_s_768') / 1e3:.0f} k",
            (("docs/costs.md", r"\| `env\.steps_per_s_768` \| (\d+ k) env-steps/s"),
             ("docs/performance.md", r"N = 768: (\d+ k) env-steps/s"))),
