@@ -4,8 +4,8 @@
 Both trace the same block of training updates (training/loop.py's `over_members`, the real trainer);
 "map" runs the M members one after another inside the program, "vmap" as one batched program.
 
-    python experiments/member_batching.py                      # quick preset, 4 members, 4 updates, 3 reps
-    python experiments/member_batching.py --preset paper --members 6
+    python experiments/probes/member_batching.py               # quick preset, 4 members, 4 updates, 3 reps
+    python experiments/probes/member_batching.py --preset paper --members 6
 
 Prints seconds per block for each, their ratio, and the largest parameter difference between member 0
 of the batch and the same setting trained alone (0 = bit-identical).

@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
-# The bench suite at accelerator sizes (issue 11, item 7), for one NVIDIA GPU with jax[cuda] installed:
-#   bash experiments/bench_gpu.sh [OUT_DIR]      (default docs/bench_gpu)
+# The bench suite at accelerator sizes, for one NVIDIA GPU with jax[cuda] installed:
+#   bash experiments/probes/bench_gpu.sh [OUT_DIR]      (default docs/bench_gpu)
 # Writes the card's name (device.txt) and one JSON per measurement; docs/performance.md says how
 # to read them. Targets on one H100: env alone >= 100 M env-steps/s, training >= 1 M env-steps/s.
 # Not run yet: no GPU has been at hand (docs/performance.md says so).

@@ -1,6 +1,6 @@
-"""Training speed on 1 and 2 devices, side by side in one process (README "Long runs").
+"""Training speed on 1 and 2 devices, side by side in one process (docs/howto/long-runs.md).
 
-    XLA_FLAGS=--xla_force_host_platform_device_count=2 python experiments/devices_speedup.py
+    XLA_FLAGS=--xla_force_host_platform_device_count=2 python experiments/probes/devices_speedup.py
 
 On a CPU the two "devices" are one host platform split in two: they share the cores, so this
 measures what the data-parallel layer costs or gains there, not what two GPUs would give. Each
@@ -23,13 +23,13 @@ from oc_mappo_jax.agents.config import default_config
 from oc_mappo_jax.training.loop import train_run
 
 
-def main() -> None:
+def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--updates", type=int, default=6)
     ap.add_argument("--log-every", type=int, default=2)
     ap.add_argument("--rounds", type=int, default=2, help="times each device count is measured, alternating")
     ap.add_argument("--out", default="experiments/results/devices_speedup.json")
-    args = ap.parse_args()
+    args = ap.parse_args(argv)
     compile_cache.enable()
     if jax.device_count() < 2:
         raise SystemExit("needs 2 devices: run with XLA_FLAGS=--xla_force_host_platform_device_count=2")
@@ -52,7 +52,8 @@ def main() -> None:
     runs.write_results(args.out, {"config": config.to_dict(), "rows": rows, "median": med,
                                   "speedup": med[2] / med[1], "backend": jax.default_backend(),
                                   "devices": [str(d) for d in jax.devices()]})
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(main())

@@ -2,8 +2,8 @@
 and critic losses (forward + backward) at a preset's training size, traced with JAX's profiler,
 each XLA kernel's time next to the operation it came from.
 
-    python experiments/profile_learn.py                       # paper preset, both losses, top 15
-    python experiments/profile_learn.py --part actor --top 30
+    python experiments/probes/profile_learn.py                # paper preset, both losses, top 15
+    python experiments/probes/profile_learn.py --part actor --top 30
 
 A kernel named `ynn_fusion` is a fusion around a matmul; `copy_*` / `*_transpose` are layout
 changes; the op name says which line of the network made it (e.g. `PatchConvStack_0/Dense_1`).
