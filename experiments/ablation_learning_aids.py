@@ -1,7 +1,7 @@
 """What each learning aid beyond the paper is worth: the defaults with one aid switched off at a time,
 and with all of them off (`--paper-settings`), on S seeds each, against greedy on the same scenario.
 
-The aids (agents/config.py, README "Learning"): gradient clipping (max_grad_norm 0.5), the KL guard
+The aids (agents/config.py; docs/learning.md): gradient clipping (max_grad_norm 0.5), the KL guard
 (target_kl 0.02), the actor's egocentric crop (ego_radius 5) and the critic's per-UAV planes
 (critic_input per_uav). The two optimiser aids are traced settings, so the defaults and their three
 variants (either off, both off: Table 1's optimiser with our network) train as one run of 4 settings
@@ -13,6 +13,9 @@ shapes and is a run of its own.
     python experiments/ablation_learning_aids.py --updates 2 --seeds 1 --work /tmp/ab --out-dir /tmp/ab-out
                                                                   # a smoke run
 
+Training runs go to --work (default experiments/runs/ablation, git-ignored) and are reused when
+their settings are the same (experiments/fig_common.py's run cache).
+
 Writes ablation_<preset>.json (every member's last and best argmax P, greedy's P, configs, seeds,
 the command) and ablation_<preset>.png (per-seed dots, mean bar, greedy line) into --out-dir.
 """
@@ -20,6 +23,7 @@ the command) and ablation_<preset>.png (per-seed dots, mean bar, greedy line) in
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import sys
 import time
@@ -27,16 +31,15 @@ from pathlib import Path
 
 import fig_common as fc
 
-HERE = Path(__file__).resolve().parent
-# name -> (static TrainConfig overrides: a run of its own, or None: a setting of the batched run)
+# name -> `oc-mappo train` flags of a run of its own (a static setting), or None: a setting of the batched run
 VARIANTS = {
     "defaults": None,
     "no gradient clipping": None,
     "no KL guard": None,
     "neither (Table 1's optimiser)": None,
-    "no egocentric crop": {"ego_radius": 0},
-    "summed critic planes": {"critic_input": "global"},
-    "--paper-settings (all off)": "paper",
+    "no egocentric crop": ["--ego-radius", "0"],
+    "summed critic planes": ["--critic-input", "global"],
+    "--paper-settings (all off)": ["--paper-settings"],
 }
 BATCHED = {"defaults": {}, "no gradient clipping": {"max_grad_norm": 0.0}, "no KL guard": {"target_kl": 0.0},
            "neither (Table 1's optimiser)": {"max_grad_norm": 0.0, "target_kl": 0.0}}
@@ -44,33 +47,32 @@ BATCHED = {"defaults": {}, "no gradient clipping": {"max_grad_norm": 0.0}, "no K
 
 def train(preset: str, seeds: int, updates: int | None, work: Path) -> dict[str, list[dict]]:
     """-> variant name -> its members' summary entries (per seed)."""
-    from oc_mappo_jax.training import runs
-    from oc_mappo_jax.agents.config import PAPER_SETTINGS, default_config
+    from oc_mappo_jax.agents.config import default_config
     from oc_mappo_jax.training.loop import train_run
 
-    base = dict(num_seeds=seeds, **({"num_updates": updates} if updates else {}))
+    base = ["train", "--preset", preset, "--num-seeds", str(seeds),
+            *(["--num-updates", str(updates)] if updates else [])]
 
-    def run(name: str, over: dict, hparams=None) -> list[dict]:
-        out = work / name.replace(" ", "_").replace("(", "").replace(")", "").lstrip("-")
-        if not (out / "summary.json").is_file():
-            train_run(default_config(preset, **base, **over), out, seed=0, hparams=hparams)
-        return runs.read_json(out / "summary.json")["per_seed"]
+    def batched(out: Path) -> None:  # the settings of one run: made in this process (`train` has no flag for them)
+        over = dict(num_seeds=seeds, **({"num_updates": updates} if updates else {}))
+        train_run(default_config(preset, **over), out, seed=0, hparams=list(BATCHED.values()))
 
-    members = run("optimiser_aids", {}, hparams=list(BATCHED.values()))
+    def dir_name(name: str) -> str:
+        return name.replace(" ", "_").replace("(", "").replace(")", "").lstrip("-")
+
+    run = fc.cached(work, "optimiser_aids", [*base, "--settings", json.dumps(BATCHED)], make=batched)
+    members = fc.summary(run)["per_seed"]
     result = {name: [m for m in members if m["setting"] == k] for k, name in enumerate(BATCHED)}
-    for name, over in VARIANTS.items():
+    for name, flags in VARIANTS.items():
         if name not in BATCHED:
-            result[name] = run(name, PAPER_SETTINGS if over == "paper" else over)
-    return result
+            result[name] = fc.summary(fc.cached(work, dir_name(name), [*base, *flags]))["per_seed"]
+    return result, run
 
 
 def plot(table: dict, p_greedy: float, title: str, png: Path) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
     import numpy as np
 
+    plt = fc.pyplot()
     names = list(table)
     fig, ax = plt.subplots(figsize=(8, 0.55 * len(names) + 1.5))
     for i, name in enumerate(names):
@@ -97,21 +99,20 @@ def main(argv=None) -> int:
     ap.add_argument("--preset", default="quick", help="scenario preset (default: %(default)s)")
     ap.add_argument("--seeds", type=int, default=3, help="seeds per variant (default: %(default)s)")
     ap.add_argument("--updates", type=int, default=None, help="updates (default: the preset's)")
-    ap.add_argument("--work", default="runs/ablation", help="training runs (default: %(default)s)")
-    ap.add_argument("--out-dir", default=str(HERE / "results"), help="figure and JSON (default: experiments/results)")
+    fc.add_work(ap, fc.HERE / "runs" / "ablation")
+    ap.add_argument("--out-dir", default=str(fc.RESULTS), help="figure and JSON (default: experiments/results)")
     args = ap.parse_args(argv)
+    fc.check_paths(args, args.out_dir)
     if args.seeds < 1 or (args.updates is not None and args.updates < 1):
         ap.error("--seeds and --updates must be positive")
     if args.seeds < 3:
         print("note: fewer than 3 seeds is an anecdote, not a learning figure", file=sys.stderr)
     work = Path(args.work) / args.preset
     t0 = time.time()
-    members = train(args.preset, args.seeds, args.updates, work)
-    p_greedy = fc.greedy_p(args.preset, work / "greedy")
+    members, run = train(args.preset, args.seeds, args.updates, work)
+    p_greedy = fc.yardsticks(work, run)["greedy"]
 
     import numpy as np
-
-    from oc_mappo_jax.training import runs
 
     table = {name: {"last": [m["detection_prob_predicted"] for m in ms],
                     "best": [m["best"]["detection_prob_predicted"] for m in ms],
@@ -125,11 +126,10 @@ def main(argv=None) -> int:
     plot(table, p_greedy, f"{args.preset}: one learning aid off at a time, {args.seeds} seeds", png)
     result = {"preset": args.preset, "seeds": args.seeds, "seed": 0, "greedy": p_greedy, "variants": VARIANTS,
               "batched_settings": BATCHED, "table": table, "load_average": os.getloadavg(),
-              "configs": {d.name: runs.read_json(d / "config.json") for d in sorted(work.iterdir())
+              "configs": {d.name: fc.config(d) for d in sorted(work.iterdir())
                           if (d / "config.json").is_file()},
-              "command": "python experiments/ablation_learning_aids.py " + " ".join(argv or sys.argv[1:]),
-              "wall_s": time.time() - t0}
-    runs.write_json(out_dir / f"ablation_{args.preset}.json", result)
+              "command": fc.command("ablation_learning_aids.py", argv), "wall_s": time.time() - t0}
+    fc.write_results(out_dir / f"ablation_{args.preset}.json", result)
     print(f"| {args.preset}, {args.seeds} seeds | mean last P | min | max | mean best P |")
     print("|---|---|---|---|---|")
     for name, t in table.items():

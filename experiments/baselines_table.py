@@ -3,7 +3,7 @@
     python experiments/baselines_table.py --preset paper --out results/baselines_paper
     python experiments/baselines_table.py --preset quick --out /tmp/b --train-updates 30   # a few minutes
 
-Runs (each into its own run directory under --out, via the `oc-mappo` CLI): the classic planners
+Runs (each into its own run directory under --out, via the `oc-mappo` CLI, reused when there): the classic planners
 (random, lawnmower, greedy), the beam search over joint actions (--beam-width, the best-known
 plan), the genetic algorithm (Table 3), and trained policies: OC-MAPPO, the
 sparse-reward MAPPO baseline and D3QN (--train-updates each; 0 skips training). Prints a markdown
@@ -15,20 +15,15 @@ time, and writes it as table.json.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 
-from oc_mappo_jax.cli.main import main as oc_mappo
+import fig_common as fc
 
 
 def run(name: str, argv: list[str], out: Path) -> dict:
-    d = out / name
-    print(f"--- {name}: oc-mappo {' '.join(argv)} --out {d}", flush=True)
-    rc = oc_mappo([*argv, "--out", str(d)])
-    if rc != 0:
-        raise SystemExit(f"{name} failed with exit code {rc}")
-    s = json.loads((d / "summary.json").read_text())
+    d = fc.cached(out, name, argv)
+    s = fc.summary(d)
     return {"name": name, "command": "oc-mappo " + " ".join(argv) + f" --out {d}",
             **{k: s.get(k) for k in ("detection_prob_predicted", "detection_prob_monte_carlo", "stderr",
                                      "separation_violations", "wall_s", "env_steps")}}
@@ -40,8 +35,10 @@ def main(argv=None) -> int:
     ap.add_argument("--out", required=True)
     ap.add_argument("--train-updates", type=int, default=0, help="updates for each trained baseline (0 = skip)")
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--beam-width", type=int, default=64, help="the beam search's width (0 = skip it)")
+    ap.add_argument("--beam-width", type=int, default=fc.BEAM_WIDTH, help="the beam search's width (0 = skip it; "
+                    "default: %(default)s)")
     args = ap.parse_args(argv)
+    fc.check_paths(args, args.out)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     common = ["--preset", args.preset, "--seed", str(args.seed)]
@@ -64,7 +61,7 @@ def main(argv=None) -> int:
         gap = "" if r["below_beam"] is None else f"{r['below_beam']:+.3f}"
         print(f"| {r['name']} | {r['detection_prob_predicted']:.3f} | {gap} | {r['detection_prob_monte_carlo']:.3f} "
               f"({r['stderr']:.3f}) | {r['separation_violations']:.2f} | {r['wall_s']:.0f} |")
-    (out / "table.json").write_text(json.dumps(rows, indent=2))
+    fc.write_results(out / "table.json", {"command": fc.command("baselines_table.py", argv), "rows": rows})
     return 0
 
 

@@ -17,7 +17,6 @@ than being broken.
 from __future__ import annotations
 
 import sys
-import time
 
 import numpy as np
 
@@ -37,24 +36,18 @@ def oc_agent(work, scale: str, seeds: int | None = None, updates: int | None = N
     here if not there yet."""
     sc = SCALES[scale]
     seeds, updates = seeds or sc["seeds"], updates or sc["updates"]
-    log = ["--log-every", str(min(sc["log_every"], updates)), *sc["extra"]]
-    return fc.train(work, f"fig06/{sc['preset']}_oc", sc["preset"], seeds, updates, log)
+    return fc.train(work, f"fig06/{sc['preset']}_oc", sc["preset"], seeds, updates, fc.train_flags(sc, updates))
 
 
 def main(argv=None) -> int:
     ap = fc.parser(__doc__, "about 8 min on 2 shared CPU cores (2 runs of 3 seeds x 30 updates on quick)", SCALES)
-    args = ap.parse_args(argv)
-    t0 = time.time()
-    sc = dict(SCALES[args.scale])
-    if "expect" in sc:
-        fc.expect(sc["expect"])
-    seeds, updates = args.seeds or sc["seeds"], args.updates or sc["updates"]
-    fc.check_seeds(seeds)
-    log = ["--log-every", str(min(sc["log_every"], updates)), *sc["extra"]]
+    args, sc, t0 = fc.parse(ap, argv, SCALES)
+    seeds, updates = fc.budget(args, sc)
+    log = fc.train_flags(sc, updates)
     oc_run = oc_agent(args.work, args.scale, seeds, updates)
     sp_run = fc.train(args.work, f"fig06/{sc['preset']}_sparse", sc["preset"], seeds, updates,
                       [*log, "--reward-mode", "sparse"])
-    y = fc.yardsticks(args.work, "fig06", sc["preset"], fc.scenario_flags(sc))
+    y = fc.yardsticks(args.work, oc_run)
 
     curves = {name: fc.curve(run) for name, run in (("oc", oc_run), ("sparse", sp_run))}
     own = {m: fc.curve(sp_run, m) for m in ("detection_rate_sampled", "episode_return")}

@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import json
 import sys
-import time
 
 import numpy as np
 
@@ -31,7 +30,9 @@ import fig_common as fc
 from fig09_envs_various import various_agent
 
 FIGURE = "fig07_predicted_vs_mc"
-SCALES = {"default": dict(episodes=200, walks=1000), "paper-cpu": dict(episodes=200, walks=1000),
+SCALES = {"default": dict(episodes=200, walks=1000),
+          "paper-cpu": dict(episodes=200, walks=1000,
+                            expect="about 3 min on 2 idle CPU cores once Fig. 9's agent is there (else + its 35 min)"),
           "paper": dict(episodes=200, walks=1000),
           "smoke": dict(episodes=12, walks=100)}
 
@@ -40,9 +41,7 @@ def scenarios(base, spread: int, n: int, seed: int = 0) -> list[dict]:
     """n distinct (target start, time since lost) pairs from the training square (with repeats
     only when the square has fewer than n)."""
     rng = np.random.default_rng(seed)
-    r0, c0 = base.target_start
-    cells = [(min(max(r0 + dr, 0), base.height - 1), min(max(c0 + dc, 0), base.width - 1), t)
-             for dr in range(-spread, spread + 1) for dc in range(-spread, spread + 1) for t in range(5)]
+    cells = [(r, c, t) for r, c in fc.square_starts(base, spread) for t in range(5)]
     idx = rng.choice(len(cells), size=n, replace=n > len(cells))
     return [{"target_start": [int(cells[i][0]), int(cells[i][1])], "time_since_lost": int(cells[i][2])} for i in idx]
 
@@ -50,11 +49,7 @@ def scenarios(base, spread: int, n: int, seed: int = 0) -> list[dict]:
 def main(argv=None) -> int:
     ap = fc.parser(__doc__, "about 2 min on 2 shared CPU cores once Fig. 9's agent is there (else + its training)",
                    SCALES)
-    args = ap.parse_args(argv)
-    t0 = time.time()
-    sc = SCALES[args.scale]
-    if args.scale == "paper-cpu":
-        fc.expect("about 3 min on 2 idle CPU cores once Fig. 9's agent is there (else + its 35 min)")
+    args, sc, t0 = fc.parse(ap, argv, SCALES)
     run, spread = various_agent(args.work, args.scale)
     from oc_mappo_jax.env import EnvParams
 

@@ -26,7 +26,6 @@ from __future__ import annotations
 
 import shutil
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -83,17 +82,19 @@ def train_pair(work, sub: str, sc: dict, seeds: int, scenario: list[str], update
 
 def continued(run, updates: int):
     """A copy of the finished `run` trained on to `updates` in all (`train --resume`, bit for bit the
-    run's own continuation), next to it as <run>_to<updates>; reused when it is there and finished."""
-    out = Path(f"{run}_to{updates}")
-    if (out / "summary.json").is_file() and fc.config(out)["train"]["num_updates"] == updates:
-        print(f"= reusing {out}", flush=True)
-        return out
-    if out.exists():
-        shutil.rmtree(out)
-    shutil.copytree(run, out, ignore=shutil.ignore_patterns("writer.lock", "command.json"))
-    (out / "summary.json").unlink()  # unfinished until the resumed run writes its own
-    fc.oc(["train", "--resume", str(out), "--num-updates", str(updates)])
-    return out
+    run's own continuation), next to it as <run>_to<updates>: in the run cache, keyed by the run's own
+    key and the updates."""
+    run = Path(run)
+    stamp = run / "command.json"
+    source = stamp.read_text() if stamp.is_file() else run.name
+
+    def resume(out: Path) -> None:  # unfinished until the resumed run writes its own summary.json
+        shutil.copytree(run, out, dirs_exist_ok=True,
+                        ignore=shutil.ignore_patterns("writer.lock", "command.json", "summary.json"))
+        fc.oc(["train", "--resume", str(out), "--num-updates", str(updates)])
+
+    return fc.cached(run.parent, f"{run.name}_to{updates}",
+                     ["continue", "--from", source, "--num-updates", str(updates)], make=resume)
 
 
 def gradient_steps(run) -> int:
@@ -108,7 +109,7 @@ def figure(args, argv, figure_name: str, sc: dict, scenario: list[str], title: s
     scale = (args.updates / sc["large"][2]) if args.updates else 1.0  # --updates sets the 768-env run's count
     sub = figure_name.split("_")[0]
     runs = train_pair(args.work, sub, sc, seeds, scenario, scale)
-    y = fc.yardsticks(args.work, sub, sc["preset"], [*fc.scenario_flags(sc), *scenario])
+    y = fc.yardsticks(args.work, runs["small"])
     curves = {name: fc.curve(run) for name, run in runs.items()}
     labels = {}
     for name, run in runs.items():
@@ -206,11 +207,8 @@ def equalised_notes(runs: dict, final: dict) -> str:
 def main(argv=None) -> int:
     ap = fc.parser(__doc__, "about 10 min on 2 shared CPU cores (2 runs of 3 seeds, ~92 k env-steps each, quick)",
                    SCALES)
-    args = ap.parse_args(argv)
-    sc = SCALES[args.scale]
-    if "expect" in sc:
-        fc.expect(sc["expect"])
-    return figure(args, argv, FIGURE, sc, [], f"Fig. 8 ({sc['preset']}, fixed scenario)", time.time())
+    args, sc, t0 = fc.parse(ap, argv, SCALES)
+    return figure(args, argv, FIGURE, sc, [], f"Fig. 8 ({sc['preset']}, fixed scenario)", t0)
 
 
 if __name__ == "__main__":

@@ -16,7 +16,6 @@ same.
 from __future__ import annotations
 
 import sys
-import time
 
 import numpy as np
 
@@ -48,12 +47,9 @@ def various_agent(work, scale: str):
 def main(argv=None) -> int:
     ap = fc.parser(__doc__, "about 10 min on 2 shared CPU cores (2 runs of 3 seeds, ~92 k env-steps each, quick)",
                    SCALES)
-    args = ap.parse_args(argv)
-    sc = SCALES[args.scale]
-    if "expect" in sc:
-        fc.expect(sc["expect"])
+    args, sc, t0 = fc.parse(ap, argv, SCALES)
     return figure(args, argv, FIGURE, sc, scenario(args.scale),
-                  f"Fig. 9 ({sc['preset']}, target start within +-{SPREAD[args.scale]})", time.time(),
+                  f"Fig. 9 ({sc['preset']}, target start within +-{SPREAD[args.scale]})", t0,
                   paper="with varying starts, 768 environments learn better than 10")
 
 

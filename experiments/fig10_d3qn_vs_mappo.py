@@ -16,7 +16,6 @@ is the one of Fig. 6 when the command is the same (reused, not retrained).
 from __future__ import annotations
 
 import sys
-import time
 
 import numpy as np
 
@@ -37,21 +36,16 @@ SCALES = {"default": dict(preset="quick", seeds=3, updates=30, log_every=3, extr
 def main(argv=None) -> int:
     ap = fc.parser(__doc__, "about 6 min on 2 idle CPU cores when Fig. 6's MAPPO run is there (the two D3QN "
                             "runs), about 10 min without", SCALES)
-    args = ap.parse_args(argv)
-    t0 = time.time()
-    sc = SCALES[args.scale]
-    if "expect" in sc:
-        fc.expect(sc["expect"])
-    seeds, updates = args.seeds or sc["seeds"], args.updates or sc["updates"]
-    fc.check_seeds(seeds)
-    log = ["--log-every", str(min(sc["log_every"], updates)), *sc["extra"]]
+    args, sc, t0 = fc.parse(ap, argv, SCALES)
+    seeds, updates = fc.budget(args, sc)
+    log = fc.train_flags(sc, updates)
     runs = {"mappo": fc.train(args.work, f"fig06/{sc['preset']}_oc", sc["preset"], seeds, updates, log),
             "d3qn": fc.train(args.work, f"fig10/{sc['preset']}_d3qn", sc["preset"], seeds, updates,
                              [*log, "--algo", "d3qn", *sc["d3qn"]])}
-    long_log = ["--log-every", str(min(sc["log_every"], sc["long"])), *sc["extra"]]
+    long_log = fc.train_flags(sc, sc["long"])
     runs["d3qn_long"] = fc.train(args.work, f"fig10/{sc['preset']}_d3qn_long", sc["preset"], seeds, sc["long"],
                                  [*long_log, "--algo", "d3qn", *sc["d3qn"]])
-    y = fc.yardsticks(args.work, "fig06", sc["preset"], fc.scenario_flags(sc))
+    y = fc.yardsticks(args.work, runs["mappo"])
     p_greedy = y["greedy"]
     curves = {n: fc.curve(r) for n, r in runs.items()}
 

@@ -45,15 +45,16 @@ from fig09_envs_various import various_agent
 
 FIGURE = "fig11_12_offsets_heatmap"
 PAPER_GAIN = 26.97  # %, paper Sec. 6.4
-GENERALIST = str(fc.HERE.parent / "pretrained" / "generalist")
+GENERALIST = str(fc.ROOT / "pretrained" / "generalist")
 TIMES = (0, 2, 4, 6, 8, 10)
-SCALES = {"default": dict(radius=8, step=2, ga=[], flags=[], beam=64, lookahead=(5, 3), times=(), generalist=[]),
-          "paper-cpu": dict(radius=8, step=2, ga=[], flags=[], beam=64, lookahead=(8, 3), times=TIMES,
+SCALES = {"default": dict(radius=8, step=2, ga=[], flags=[], beam=fc.BEAM_WIDTH, lookahead=(5, 3), times=(),
+                          generalist=[]),
+          "paper-cpu": dict(radius=8, step=2, ga=[], flags=[], beam=fc.BEAM_WIDTH, lookahead=(8, 3), times=TIMES,
                             generalist=[GENERALIST],
                             expect="about 30 min on 2 idle CPU cores once Figs. 6 and 9's agents are there: "
                                    "the GA re-planned for 126 scenarios takes 20 (cached after), the generalist's "
                                    "rollout to the end about 3 per member"),
-          "paper": dict(radius=8, step=1, ga=[], flags=[], beam=64, lookahead=(8, 3), times=TIMES,
+          "paper": dict(radius=8, step=1, ga=[], flags=[], beam=fc.BEAM_WIDTH, lookahead=(8, 3), times=TIMES,
                         generalist=[GENERALIST]),
           "smoke": dict(radius=8, step=8, flags=fc.SMOKE_ENV, beam=8, lookahead=(1, 2), times=(0, 4), generalist=[],
                         ga=["--iterations", "3", "--population", "8", "--parents", "4", "--elites", "2"])}
@@ -70,11 +71,9 @@ TITLES = {"mappo": "OC-MAPPO (trained on various)", "lookahead": "OC-MAPPO + loo
 
 def offsets(base, radius: int, step: int):
     """-> (axis of offsets, [(dr, dc, row, col)] of the offsets whose start lies on the grid)."""
-    ax = list(range(-radius, radius + 1, step))
     r0, c0 = base.target_start
-    cells = [(dr, dc, r0 + dr, c0 + dc) for dr in ax for dc in ax
-             if 0 <= r0 + dr < base.height and 0 <= c0 + dc < base.width]
-    return ax, cells
+    cells = [(r - r0, c - c0, r, c) for r, c in fc.square_starts(base, radius, step)]
+    return list(range(-radius, radius + 1, step)), cells
 
 
 def scenario_lists(base, sc: dict) -> tuple[list, list, list[dict]]:
@@ -103,31 +102,27 @@ def score_learned(runs: dict, entries: list[dict], lookahead: tuple[int, int]) -
     from oc_mappo_jax.env import EnvParams
     from oc_mappo_jax.evaluate import apply_overrides
 
-    from scoring import learned, score_policy
-
     out = {}
     for method, dirs in runs.items():
         ahead = "lookahead" if method == "mappo" else f"{method}_lookahead"
         for run in dirs:
             base = EnvParams.from_dict(fc.config(run)["train"]["env"])
             scen = [apply_overrides(base, e, f"scenario {i}") for i, e in enumerate(entries)]
-            _, members = learned(Path(run), lookahead if method != "specialist" else (0, 0),
+            _, members = fc.learned(Path(run), lookahead if method != "specialist" else (0, 0),
                                  to_end=method == "generalist")
             for label, make, params in members:
                 name = ahead if " + lookahead" in label else method
                 name = f"{method}_rollout" if label.endswith(" + rollout to the end") else name
-                out.setdefault(name, {"members": {}})["members"][label] = score_policy(make, params, scen)
+                out.setdefault(name, {"members": {}})["members"][label] = fc.score_policy(make, params, scen)
     return out
 
 
 def score_planners(args, sc: dict, base, preset: str, entries: list[dict], scen_file: Path) -> dict:
     from oc_mappo_jax.evaluate import apply_overrides
 
-    from scoring import score_beam, score_planner, score_plans
-
     scen = [apply_overrides(base, e, f"scenario {i}") for i, e in enumerate(entries)]
-    out = {name: score_planner(name, scen) for name in ("greedy", "lawnmower")}
-    out["beam"] = score_beam(scen, sc["beam"])
+    out = {name: fc.score_planner(name, scen) for name in ("greedy", "lawnmower")}
+    out["beam"] = fc.score_beam(scen, sc["beam"])
     ga = fc.cached(args.work, f"fig11_12/{args.scale}_ga_replanned",
                    ["ga", "--preset", preset, *sc["flags"], *sc["ga"], "--scenarios", str(scen_file)])
     lines = [json.loads(x) for x in (ga / "plans.jsonl").read_text().splitlines()]
@@ -138,10 +133,10 @@ def score_planners(args, sc: dict, base, preset: str, entries: list[dict], scen_
             != [key(s.target_start, s.time_since_lost) for s in scen]):
         raise SystemExit(f"{ga}: its plans are for other scenarios than {scen_file}'s; remove it and rerun")
     plans = [x["actions"] for x in lines]
-    out["ga_replanned"] = score_plans(scen, plans)
+    out["ga_replanned"] = fc.score_plans(scen, plans)
     # the GA planned once: its plan for the unshifted start, flown unchanged everywhere
     i0 = entries.index({"target_start": list(base.target_start)})
-    out["ga_once"] = score_plans(scen, [plans[i0]] * len(scen))
+    out["ga_once"] = fc.score_plans(scen, [plans[i0]] * len(scen))
     return {k: {"members": {k: v}} for k, v in out.items()}, ga
 
 
@@ -171,9 +166,7 @@ def main(argv=None) -> int:
     ap.add_argument("--generalist", action="append", default=None, metavar="RUN",
                     help="a generalist run directory to score too (repeatable; default at paper-cpu and paper: "
                          "pretrained/generalist)")
-    args = ap.parse_args(argv)
-    t0 = time.time()
-    sc = dict(SCALES[args.scale])
+    args, sc, t0 = fc.parse(ap, argv, SCALES)
     if args.radius is not None:
         if args.radius < 1:
             raise SystemExit(f"--radius: must be >= 1, got {args.radius}")
@@ -184,8 +177,6 @@ def main(argv=None) -> int:
     for g in generalists:
         if not (Path(g) / "summary.json").is_file():
             raise SystemExit(f"--generalist {g}: not a finished run directory (no summary.json)")
-    if "expect" in sc:
-        fc.expect(sc["expect"])
     run, spread = various_agent(args.work, args.scale)
     specialist = oc_agent(args.work, args.scale)
     cfg = fc.config(run)["train"]

@@ -19,7 +19,6 @@ variant's run is Fig. 6's OC-MAPPO run, reused when the command is the same.
 from __future__ import annotations
 
 import sys
-import time
 
 import numpy as np
 
@@ -51,13 +50,10 @@ def mc(s: dict) -> tuple[list[float], list[float]]:
 def main(argv=None) -> int:
     ap = fc.parser(__doc__, "about 10 min on 2 idle CPU cores (4 new runs of 3 seeds x 30 updates on quick, "
                             "planners and 6 GA runs)", SCALES)
-    args = ap.parse_args(argv)
-    t0 = time.time()
-    sc = dict(SCALES[args.scale])
-    seeds, updates = args.seeds or sc["seeds"], args.updates or sc["updates"]
-    fc.check_seeds(seeds)
+    args, sc, t0 = fc.parse(ap, argv, SCALES)
+    seeds, updates = fc.budget(args, sc)
     preset, scen = sc["preset"], fc.scenario_flags(sc)
-    log = ["--log-every", str(min(sc["log_every"], updates)), *sc["extra"]]
+    log = fc.train_flags(sc, updates)
     own = get_preset(preset).env.num_uavs
     base = f"default (joint ratio, exact Bayes, {own} UAVs)"
     variants = {base: [], "per_agent ratio": ["--ratio", "per_agent"],

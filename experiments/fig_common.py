@@ -1,17 +1,32 @@
-"""What the figure scripts (experiments/fig*.py) share: the `oc-mappo` calls, a cache of training
-runs (a run is reused when its command is the same, so fig07 and fig11_12 reuse fig09's `various`
-agent), seed bands, and the results files.
+"""The experiments library: what every script in experiments/ shares, defined once here.
 
-Each script writes experiments/results/<figure>.png and <figure>.json; the JSON holds the configs,
-seeds, commands, wall time and load average, and a "claims" list (the paper's claim, our figure,
-agree or not) that experiments/make_readme.py turns into experiments/README.md.
+- `oc`, the one way a script runs `oc-mappo`, and `cached`, the one run cache: a directory under
+  the work folder is reused when its key (the `oc-mappo` command, or a key of work done in this
+  process) is the same and it is finished (its summary.json written);
+- the yardsticks, computed in this process (`yardsticks`): greedy (3-step lookahead, closed loop)
+  and the beam search at BEAM_WIDTH per scenario, the best-known plan, on a learner's own
+  evaluation scenarios, with the in-process scorers behind them (`score_policy`, `score_planner`,
+  `score_beam`, `score_plans`, `learned`): each returns {"p", "breaches", "shielded"} per scenario,
+  on the predicted P of the exact belief (the trajectory's true detection probability: no walk
+  noise, so methods compare scenario by scenario);
+- the scenario generator `square_starts` (target starts in a square, on evaluate.spread_starts);
+- the results writer (`write_results`, `write` for a figure): paths recorded relative to the repo;
+  one outside it is refused when the results go into the repo;
+- the figure scripts' parser and scales, seed bands and claims.
+
+Each figure script writes experiments/results/<figure>.png and <figure>.json; the JSON holds the
+configs, seeds, commands, wall time and load average, and a "claims" list (the paper's claim, our
+figure, agree or not) that experiments/make_readme.py turns into experiments/README.md.
 """
 
 from __future__ import annotations
 
 import argparse
+import functools
+import hashlib
 import json
 import os
+import re
 import shutil
 import sys
 import time
@@ -20,8 +35,10 @@ from pathlib import Path
 import numpy as np
 
 HERE = Path(__file__).resolve().parent
+ROOT = HERE.parent
 RESULTS = HERE / "results"
 WORK = HERE / "runs" / "experiments"
+BEAM_WIDTH = 64  # the beam search's width wherever it is a yardstick (docs/planners.md: width against P)
 
 
 SCALE_HELP = {"default": "the quick preset on a budget for 2 CPU cores",
@@ -37,10 +54,37 @@ def parser(doc: str, default_wall: str, scales=("default", "paper-cpu", "paper",
                     help="; ".join(f"{k}: {SCALE_HELP[k]}" for k in scales))
     ap.add_argument("--seeds", type=int, default=None, help="seeds per learner, vmapped (default: the scale's)")
     ap.add_argument("--updates", type=int, default=None, help="training updates per run (default: the scale's)")
-    ap.add_argument("--work", default=str(WORK), help="training and evaluation runs, reused when the command is "
-                    "the same (default: experiments/runs/experiments, git-ignored)")
+    add_work(ap, WORK)
     ap.add_argument("--out-dir", default=str(RESULTS), help="figure and JSON (default: experiments/results)")
     return ap
+
+
+def parse(ap: argparse.ArgumentParser, argv, scales: dict) -> tuple[argparse.Namespace, dict, float]:
+    """A figure script's flags -> (args, a copy of its scale's settings, the start time for its wall
+    time), having said what the scale is about to cost where the scale knows it."""
+    args = ap.parse_args(argv)
+    check_paths(args, args.out_dir)
+    sc = dict(scales[args.scale])
+    if "expect" in sc:
+        expect(sc["expect"])
+    return args, sc, time.time()
+
+
+def budget(args, sc: dict) -> tuple[int, int]:
+    """(seeds, updates) of a learner: the flags', else the scale's (seeds checked)."""
+    seeds, updates = args.seeds or sc["seeds"], args.updates or sc["updates"]
+    check_seeds(seeds)
+    return seeds, updates
+
+
+def train_flags(sc: dict, updates: int) -> list[str]:
+    """A scale's training flags for a run of `updates`: its evaluation every log_every updates, at most."""
+    return ["--log-every", str(min(sc["log_every"], updates)), *sc["extra"]]
+
+
+def add_work(ap: argparse.ArgumentParser, default: Path) -> None:
+    ap.add_argument("--work", default=str(default), help="training and evaluation runs, reused when the command is "
+                    f"the same (default: {Path(default).relative_to(ROOT)}, git-ignored)")
 
 
 # --scale smoke: every training run small and of one shape, so the CI smoke test compiles little
@@ -58,6 +102,10 @@ def config(run: Path) -> dict:
     return json.loads((Path(run) / "config.json").read_text())
 
 
+def summary(run: Path) -> dict:
+    return json.loads((Path(run) / "summary.json").read_text())
+
+
 def check_seeds(n: int) -> None:
     if n < 1:
         raise SystemExit(f"--seeds: must be >= 1, got {n}")
@@ -65,7 +113,14 @@ def check_seeds(n: int) -> None:
         print("note: fewer than 3 seeds is an anecdote, not a learning figure", file=sys.stderr)
 
 
+def expect(what: str) -> None:
+    """Say what a script is about to cost before it starts (the figures come from its runs' JSON)."""
+    print(f"expected: {what}", flush=True)
+
+
+# --------------------------------------------------------------------------- oc-mappo and the run cache
 def oc(argv: list[str]) -> None:
+    """Run `oc-mappo ARGV` in this process; a failure stops the script in one line."""
     from oc_mappo_jax.cli.main import main
 
     print("+ oc-mappo " + " ".join(argv), flush=True)
@@ -89,24 +144,23 @@ def canonical(argv: list[str]) -> tuple:
     return argv[0], sorted(flags.items())
 
 
-def expect(what: str) -> None:
-    """Say what a script is about to cost before it starts (the figures come from its runs' JSON)."""
-    print(f"expected: {what}", flush=True)
-
-
-def cached(work: str | Path, name: str, argv: list[str]) -> Path:
-    """Run `oc-mappo ARGV --out WORK/NAME` unless a directory under WORK already holds a finished
-    run of the same command (its command.json, compared by `canonical`); -> the directory."""
-    out = Path(work) / name
+def cached(work: str | Path, name: str, argv: list[str], make=None) -> Path:
+    """The directory made by `oc-mappo ARGV --out WORK/NAME` (or, with `make`, by make(WORK/NAME) in
+    this process, ARGV then only its key), unless a directory under WORK already holds a finished
+    one (summary.json written) of the same key (its command.json, compared by `canonical`)."""
     for stamp in sorted(Path(work).glob("**/command.json")):
         if (stamp.parent / "summary.json").is_file() and canonical(json.loads(stamp.read_text())) == canonical(argv):
             print(f"= reusing {stamp.parent}", flush=True)
             return stamp.parent
-    stamp = out / "command.json"
+    out = Path(work) / name
     if out.exists():
         shutil.rmtree(out)
-    oc([*argv, "--out", str(out)])
-    stamp.write_text(json.dumps(argv))
+    if make is None:
+        oc([*argv, "--out", str(out)])
+    else:
+        out.mkdir(parents=True)
+        make(out)
+    (out / "command.json").write_text(json.dumps(argv))
     return out
 
 
@@ -115,10 +169,147 @@ def train(work, name: str, preset: str, seeds: int, updates: int, extra: list[st
                                *extra])
 
 
-def summary(run: Path) -> dict:
-    return json.loads((Path(run) / "summary.json").read_text())
+# --------------------------------------------------------------------------- in-process scoring
+def score_policy(make, args, scenarios: list) -> dict:
+    """`make(args, argmax)`'s argmax policy, one episode per scenario."""
+    import jax
+
+    from oc_mappo_jax.evaluate import evaluate_policy
+
+    ev = evaluate_policy(scenarios, make, args, num_episodes=1, num_walks=1, key=jax.random.PRNGKey(0),
+                         with_mc=False)
+    return {"p": ev.predicted.tolist(), "breaches": ev.violations.tolist(), "shielded": ev.shielded.tolist()}
 
 
+def score_planner(name: str, scenarios: list) -> dict:
+    """A classic planner by name ('greedy', 'lawnmower'), closed loop."""
+    from oc_mappo_jax.planners import get_policy
+
+    return score_policy(lambda a, argmax: get_policy(name, scenarios[0]), None, scenarios)
+
+
+def score_beam(scenarios: list, width: int = BEAM_WIDTH, merge: bool = True) -> dict:
+    """The beam search's plan per scenario, flown and scored."""
+    from oc_mappo_jax.evaluate import stack
+    from oc_mappo_jax.planners.beam import beam_search_batch
+
+    batch = stack(scenarios)
+    plans, _ = beam_search_batch(batch, width, merge)
+    return _flown(batch, plans)
+
+
+def score_plans(scenarios: list, plans) -> dict:
+    """Fixed plans [S, T, U], one per scenario (e.g. the GA's), flown open loop."""
+    import jax.numpy as jnp
+
+    from oc_mappo_jax.evaluate import stack
+
+    return _flown(stack(scenarios), jnp.asarray(plans, jnp.int32))
+
+
+def _flown(batch, plans) -> dict:
+    import jax
+    import jax.numpy as jnp
+
+    from oc_mappo_jax.env import detection_probability, rollout
+
+    traj = jax.vmap(rollout)(batch, plans)
+    p = jax.vmap(detection_probability)(traj)
+    return {"p": np.asarray(p).tolist(), "breaches": np.asarray(jnp.sum(traj.violations, -1)).tolist(),
+            "shielded": np.asarray(jnp.sum(traj.shielded, -1)).tolist()}
+
+
+def learned(run: Path, lookahead: tuple[int, int] = (0, 0), propose: str | None = None, to_end: bool = False):
+    """-> (config, [(label, make, params)] of every member of a run directory: its argmax policy and,
+    with lookahead = (K, M), K >= 1, also that policy flown with a lookahead of K steps over M
+    candidates and its own critic (planners/lookahead.py), last checkpoint; with `propose`, a
+    classic planner by name, also that lookahead with the planner's joint action as one more
+    candidate; with `to_end`, also the rollout algorithm: the lookahead to the episode's end over
+    every joint action)."""
+    from oc_mappo_jax.agents.mappo import make_policy_fns
+    from oc_mappo_jax.planners import get_policy
+    from oc_mappo_jax.training.loop import load_run
+    from oc_mappo_jax.training.report import lookahead_args, take_member
+
+    run = Path(run)
+    config, algo, (state, _), meta = load_run(run)
+    params, n = algo.policy_params(state), len(meta["labels"])
+    out = [(f"{run.name}[{i}]", algo.make_policy, take_member(params, i)) for i in range(n)]
+    k, m = lookahead
+    specs = []  # (label's tail, K, M, proposing planner's name or None)
+    if k:
+        specs.append((f" + lookahead K={k} M={m}", k, m, None))
+        if propose:
+            specs.append((f" + lookahead K={k} M={m} + {propose}", k, m, propose))
+    if to_end:
+        specs.append((" + rollout to the end", "end", 0, None))
+    if specs:
+        _, _, logits_fn, value_fn = make_policy_fns(config)
+    for tag, k_, m_, name in specs:
+        proposer = get_policy(name, config.env) if name else None
+        make = functools.partial(_lookahead_make, logits_fn, value_fn, k_, m_, proposer)
+        out += [(f"{run.name}[{i}]{tag}", make, lookahead_args(state, i)) for i in range(n)]
+    return config, out
+
+
+def _lookahead_make(logits_fn, value_fn, k, m, proposer, args, argmax):
+    """make(args, argmax) of a lookahead member (argmax is moot: the lookahead is deterministic)."""
+    from oc_mappo_jax.planners.lookahead import lookahead_policy
+
+    return lookahead_policy(logits_fn, value_fn, args, k=k, candidates=m, propose=proposer)
+
+
+# --------------------------------------------------------------------------- the yardsticks
+def evaluation_scenarios(run: Path) -> list:
+    """A training run's own evaluation scenarios (those its summary's P is measured on)."""
+    from oc_mappo_jax.env import EnvParams
+    from oc_mappo_jax.evaluate import default_scenarios
+
+    c = config(run)["train"]
+    return default_scenarios(EnvParams.from_dict(c["env"]), c["target_spread"], c["scenario_space"])
+
+
+def yardsticks(work, run: Path) -> dict:
+    """The planners' mean predicted P on a learner's evaluation scenarios, in this process: greedy
+    and the beam search at BEAM_WIDTH per scenario, the best-known plan -> {"greedy", "beam",
+    "best_known"} (best-known: the better of the two). Kept in the run cache under WORK/yardsticks/,
+    keyed by the scenarios' base, spread and space."""
+    c = config(run)["train"]
+    key = ["yardsticks", "--env", json.dumps(c["env"], sort_keys=True), "--target-spread", str(c["target_spread"]),
+           "--space", c["scenario_space"], "--beam-width", str(BEAM_WIDTH)]
+
+    def measure(out: Path) -> None:
+        scen = evaluation_scenarios(run)
+        y = {"greedy": float(np.mean(score_planner("greedy", scen)["p"])),
+             "beam": float(np.mean(score_beam(scen)["p"])), "scenarios": len(scen)}
+        (out / "summary.json").write_text(json.dumps(y))
+
+    name = "yardsticks/" + hashlib.sha1(json.dumps(key).encode()).hexdigest()[:12]
+    y = summary(cached(work, name, key, make=measure))
+    return {"greedy": y["greedy"], "beam": y["beam"], "best_known": max(y["greedy"], y["beam"])}
+
+
+def draw_yardsticks(ax, y: dict) -> None:
+    ax.axhline(y["greedy"], ls="--", color="k", lw=1, label=f"greedy {y['greedy']:.3f}")
+    ax.axhline(y["beam"], ls=":", color="k", lw=1, label=f"beam search (best-known plan) {y['beam']:.3f}")
+
+
+def against(p: float, y: dict) -> str:
+    """A learner's P beside the yardsticks, for a claim's text."""
+    return f"greedy {y['greedy']:.3f}, beam {y['beam']:.3f}: {p - y['greedy']:+.3f} and {p - y['beam']:+.3f}"
+
+
+# --------------------------------------------------------------------------- scenarios
+def square_starts(base, radius: int, step: int = 1) -> list[tuple[int, int]]:
+    """The target starts on the grid within +-radius cells of base's (evaluate.spread_starts), on
+    every step-th row and column counted from it, row-major."""
+    from oc_mappo_jax.evaluate import spread_starts
+
+    r0, c0 = (int(x) for x in np.asarray(base.target_start).reshape(2))
+    return sorted((r, c) for r, c in spread_starts(base, radius) if (r - r0) % step == 0 and (c - c0) % step == 0)
+
+
+# --------------------------------------------------------------------------- curves and claims
 def curve(run: Path, metric: str = "eval_detection_prob_predicted") -> dict:
     """-> {"update", "env_steps", "wall_s", "values" [N, seeds]} as lists (JSON-ready)."""
     from oc_mappo_jax.training.runs import MetricsLog
@@ -138,39 +329,6 @@ def band(ax, x, values, label, **kw):
     if v.shape[1] > 1:
         ax.fill_between(x, v.min(1), v.max(1), color=line.get_color(), alpha=0.2)
     return line
-
-
-BEAM_WIDTH = 64
-
-
-def yardsticks(work, sub: str, preset: str, extra: list[str]) -> dict:
-    """The planners' predicted P on a learner's evaluation scenarios (`eval --preset PRESET EXTRA`):
-    greedy (3-step lookahead, closed loop) and the beam search at width 64 per scenario, the
-    best-known plan -> {"greedy", "beam", "best_known"} (best-known: the better of the two)."""
-    out = {name: summary(cached(work, f"{sub}/{preset}_{name}", ["eval", "--policy", name, *flags, "--preset", preset,
-                                                                 *extra]))["detection_prob_predicted"]
-           for name, flags in (("greedy", []), ("beam", ["--beam-width", str(BEAM_WIDTH)]))}
-    return {**out, "best_known": max(out.values())}
-
-
-def draw_yardsticks(ax, y: dict) -> None:
-    ax.axhline(y["greedy"], ls="--", color="k", lw=1, label=f"greedy {y['greedy']:.3f}")
-    ax.axhline(y["beam"], ls=":", color="k", lw=1, label=f"beam search (best-known plan) {y['beam']:.3f}")
-
-
-def against(p: float, y: dict) -> str:
-    """A learner's P beside the yardsticks, for a claim's text."""
-    return f"greedy {y['greedy']:.3f}, beam {y['beam']:.3f}: {p - y['greedy']:+.3f} and {p - y['beam']:+.3f}"
-
-
-def greedy_p(preset: str, out: Path) -> float:
-    """The greedy planner's predicted P on a preset's evaluation scenarios, evaluated once into `out`."""
-    from oc_mappo_jax.files import read_json
-    from oc_mappo_jax.cli.main import main
-
-    if not (out / "summary.json").is_file():
-        assert main(["eval", "--policy", "greedy", "--preset", preset, "--out", str(out)]) == 0
-    return float(read_json(out / "summary.json")["detection_prob_predicted"])
 
 
 def last_and_best(run: Path) -> dict:
@@ -200,18 +358,72 @@ def pyplot():
     return plt
 
 
+# --------------------------------------------------------------------------- the results writer
+# an absolute path inside a string: at its start, or after white space or `=` (`--reuse a=/x`)
+_ABSOLUTE = re.compile(r"(?:^|(?<=[\s=]))/[^\s\"',;)]+")
+
+
+def inside_repo(path) -> bool:
+    return Path(os.path.abspath(path)).is_relative_to(ROOT)
+
+
+def repo_relative(obj, refuse: bool = True):
+    """`obj` with every absolute path in its strings made relative to the repo; one outside the repo
+    is refused (SystemExit), or with refuse=False kept as it is."""
+    def fix(m: re.Match) -> str:
+        p = Path(os.path.abspath(m.group(0)))
+        if p.is_relative_to(ROOT):
+            return p.relative_to(ROOT).as_posix() or "."
+        if refuse:
+            raise SystemExit(f"{m.group(0)}: outside the repository, so a clone could not run what the results "
+                             "record; keep runs inside it (runs/ and experiments/runs/ are git-ignored)")
+        return m.group(0)
+
+    if isinstance(obj, str):
+        return _ABSOLUTE.sub(fix, obj)
+    if isinstance(obj, dict):
+        return {repo_relative(k, refuse): repo_relative(v, refuse) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [repo_relative(v, refuse) for v in obj]
+    if isinstance(obj, Path):
+        return repo_relative(str(obj.absolute()), refuse)
+    return obj
+
+
+def check_paths(args: argparse.Namespace, out) -> None:
+    """Refuse at the start what the writer would refuse at the end: a path among a script's flags
+    that lies outside the repo, when its results `out` go into the repo."""
+    repo_relative(vars(args), refuse=inside_repo(out))
+
+
+def command(script: str, argv) -> str:
+    """How a script was called, as a clone runs it from the repo's root."""
+    return " ".join(["python", f"experiments/{script}", *(sys.argv[1:] if argv is None else argv)])
+
+
+def write_results(path, data: dict) -> Path:
+    """Write a script's results JSON, its paths relative to the repo (refused when they lie outside
+    it and the JSON goes into it: committed results must run from a clone)."""
+    from oc_mappo_jax import files
+
+    path = Path(path)
+    files.write_results(path, repo_relative(data, refuse=inside_repo(path)))
+    return path
+
+
 def write(out_dir, figure: str, fig, data: dict, t0: float, argv) -> Path:
     """Save the figure as <figure>.png and the data (plus command, wall time, load) as <figure>.json."""
     out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    png = out_dir / f"{figure}.png"
-    fig.savefig(png, dpi=110, bbox_inches="tight")
-    runs = {k: v for k, v in data.get("runs", {}).items()}
-    data = {"figure": figure, "command": " ".join(["python", f"experiments/{figure}.py", *(argv or sys.argv[1:])]),
+    runs = dict(data.get("runs", {}))
+    data = {"figure": figure, "command": command(f"{figure}.py", argv),
             "wall_s": time.time() - t0, "load_average": os.getloadavg(), "cpu_count": os.cpu_count(),
             # what the runs took when they were made (this invocation may have reused them)
             "runs_wall_s": {k: summary(v).get("wall_s") for k, v in runs.items()},
             "runs_env_steps": {k: summary(v).get("env_steps") for k, v in runs.items()}, **data}
-    (out_dir / f"{figure}.json").write_text(json.dumps(data, indent=1) + "\n")
-    print(f"wrote {png} and {figure}.json ({data['wall_s']:.0f} s)")
+    data = repo_relative(data, refuse=inside_repo(out_dir))  # before the PNG: a refusal leaves no half result
+    out_dir.mkdir(parents=True, exist_ok=True)
+    png = out_dir / f"{figure}.png"
+    fig.savefig(png, dpi=110, bbox_inches="tight")
+    write_results(out_dir / f"{figure}.json", data)
+    print(f"wrote {png} ({data['wall_s']:.0f} s)")
     return png

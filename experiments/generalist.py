@@ -41,10 +41,10 @@ from oc_mappo_jax.bench.common import machine
 from oc_mappo_jax.env import EnvParams, get_preset
 from oc_mappo_jax.evaluate import draw_scenarios, load_scenarios, space_eval_file
 
-from scoring import BEAM_WIDTH, learned, score_beam, score_planner, score_policy
+import fig_common as fc
+from fig_common import BEAM_WIDTH, learned, score_beam, score_planner, score_policy
 
-HERE = Path(__file__).resolve().parent
-ROOT = HERE.parent
+HERE, ROOT = fc.HERE, fc.ROOT
 OUTSIDE_SEED = 2026
 SCENARIOS = HERE / "scenarios"
 BASE = get_preset("generalist").env  # the paper's grid, UAVs and sensor; shielded
@@ -115,7 +115,7 @@ def reused(path: str, res: dict, specialist: str) -> dict:
     old = files.read_json(path)
     same = (old.get("sets") == res["sets"] and old.get("beam_width") == res["beam_width"]
             and old.get("outside_seed") == res["outside_seed"]
-            and Path(old.get("specialist", str(ROOT / "pretrained" / "paper"))).resolve() == Path(specialist).resolve())
+            and (ROOT / old.get("specialist", "pretrained/paper")).resolve() == Path(specialist).resolve())
     if not same:
         raise SystemExit(f"--reuse {path}: scores other sets, another beam width or another specialist; "
                          "run without --reuse")
@@ -156,17 +156,18 @@ def main(argv=None) -> int:
                     help="measure nothing: recompute what --out's JSON derives from its per-scenario scores "
                          "(best_of_methods) and redraw its figure")
     args = ap.parse_args(argv)
+    fc.check_paths(args, args.out)
     if args.rederive:
         res = files.read_json(args.out)
         res["best_of_methods"] = best_of_methods(res)
-        files.write_results(args.out, res)
+        fc.write_results(args.out, res)
         plot(res, Path(args.out).with_suffix(".png"))
         return 0
     if not args.run:
         ap.error("--run: give at least one generalist training run")
     t_start = time.perf_counter()
     sets = scenario_sets(args.smoke)
-    res = {"command": "python experiments/generalist.py " + " ".join(argv if argv is not None else sys.argv[1:]),
+    res = {"command": fc.command("generalist.py", argv),
            "machine": machine(), "beam_width": BEAM_WIDTH, "outside_seed": OUTSIDE_SEED,
            "sets": {k: len(v) for k, v in sets.items()}, "runs": {}, "per_scenario": {}, "summary": {}}
     methods = []
@@ -220,7 +221,7 @@ def main(argv=None) -> int:
     res["best_of_methods"] = best_of_methods(res)
     res["wall_s"] = time.perf_counter() - t_start
     res["machine"]["load_average_end"] = list(os.getloadavg())
-    files.write_results(args.out, res)
+    fc.write_results(args.out, res)
     plot(res, Path(args.out).with_suffix(".png"))
     return 0
 

@@ -11,6 +11,8 @@ agents/config.py PAPER_SETTINGS) on S seeds each (one vmapped run each), evaluat
     python experiments/learning_curves.py --preset quick --seeds 3       # about 10 min on 2 cores
     python experiments/learning_curves.py --preset quick --reuse default=runs/a paper=runs/b
                                                                           # plot runs already made
+Training runs go to --work (default experiments/runs/learning, git-ignored) and are reused when
+their command is the same (experiments/fig_common.py's run cache).
 A run's wall-time axis includes whatever else shared the machine; the JSON keeps the load average.
 """
 
@@ -24,18 +26,11 @@ from pathlib import Path
 
 import fig_common as fc
 
-HERE = Path(__file__).resolve().parent
 
-
-def train(preset: str, seeds: int, out: Path, paper: bool, updates: int | None) -> Path:
-    from oc_mappo_jax.agents.config import PAPER_SETTINGS, default_config
-    from oc_mappo_jax.training.loop import train_run
-
-    over = dict(num_seeds=seeds, **(PAPER_SETTINGS if paper else {}))
-    if updates:
-        over["num_updates"] = updates
-    train_run(default_config(preset, **over), out, seed=0)
-    return out
+def train(preset: str, seeds: int, work: Path, paper: bool, updates: int | None) -> Path:
+    return fc.cached(work, "paper" if paper else "default",
+                     ["train", "--preset", preset, "--num-seeds", str(seeds),
+                      *(["--num-updates", str(updates)] if updates else []), *(["--paper-settings"] if paper else [])])
 
 
 def record(run: Path) -> dict:
@@ -60,11 +55,12 @@ def main(argv=None) -> int:
     ap.add_argument("--preset", default="quick")
     ap.add_argument("--seeds", type=int, default=3, help="seeds per setting (default: 3)")
     ap.add_argument("--updates", type=int, default=None, help="updates (default: the preset's)")
-    ap.add_argument("--work", default="runs/learning", help="where the training runs go (default: runs/learning)")
-    ap.add_argument("--out-dir", default=str(HERE / "results"), help="figure and JSON (default: experiments/results)")
+    fc.add_work(ap, fc.HERE / "runs" / "learning")
+    ap.add_argument("--out-dir", default=str(fc.RESULTS), help="figure and JSON (default: experiments/results)")
     ap.add_argument("--reuse", nargs="*", default=[], metavar="NAME=RUN",
                     help="use finished runs instead of training: default=DIR and/or paper=DIR")
     args = ap.parse_args(argv)
+    fc.check_paths(args, args.out_dir)
     if args.seeds < 3:
         print("note: fewer than 3 seeds is an anecdote, not a learning figure", file=sys.stderr)
     reuse = dict(r.split("=", 1) for r in args.reuse)
@@ -75,10 +71,9 @@ def main(argv=None) -> int:
     runs_ = {}
     for name in ("default", "paper"):
         runs_[name] = Path(reuse[name]) if name in reuse else train(
-            args.preset, args.seeds, work / name, name == "paper", args.updates)
-    p_greedy = fc.greedy_p(args.preset, Path(reuse.get("greedy", work / "greedy")))
+            args.preset, args.seeds, work, name == "paper", args.updates)
+    p_greedy = fc.yardsticks(work, runs_["default"])["greedy"]
 
-    from oc_mappo_jax.training import runs
     from oc_mappo_jax.viz.curves import plot_curves
 
     out_dir = Path(args.out_dir)
@@ -91,9 +86,9 @@ def main(argv=None) -> int:
                 reference_labels=["greedy 3-step lookahead"],
                 title=f"{args.preset}: OC-MAPPO, argmax policy, {args.seeds} seeds")
     result = {"preset": args.preset, "greedy": p_greedy, "load_average": os.getloadavg(),
-              "command": "python experiments/learning_curves.py " + " ".join(argv or sys.argv[1:]),
+              "command": fc.command("learning_curves.py", argv),
               "wall_s": time.time() - t0, **{name: record(r) for name, r in runs_.items()}}
-    runs.write_json(out_dir / f"learning_{args.preset}.json", result)
+    fc.write_results(out_dir / f"learning_{args.preset}.json", result)
     for name in ("default", "paper"):
         r = result[name]
         print(f"{args.preset} {name:8s}: last {[round(x, 3) for x in r['last']]}, "

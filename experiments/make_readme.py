@@ -15,7 +15,7 @@ import json
 import sys
 from pathlib import Path
 
-HERE = Path(__file__).resolve().parent
+from fig_common import BEAM_WIDTH, HERE
 
 # figure -> (title, what the paper shows)
 FIGURES = {
@@ -40,12 +40,13 @@ OTHERS = {
     "baselines_table.py": "every baseline (random, lawnmower, greedy, the beam search, GA, OC-MAPPO, sparse MAPPO, "
                           "D3QN) on one preset through the same evaluation, as one table with each method's "
                           "distance to the beam's best-known plan.",
-    "bench_gpu.sh": "the bench suite at accelerator sizes on one NVIDIA GPU (prepared, not run yet: no GPU at hand; "
-                    "docs/performance.md).",
+    "probes/": "one-off measurements that figures in docs/ quote (memory per run, member batching, devices, a "
+               "profile of learning, the GPU bench, the draw of the generalist's evaluation set); see "
+               "`probes/README.md`.",
     "learning_curves.py": "learning curves of the default trainer against `--paper-settings`, greedy as the "
                           "yardstick (`results/learning_*`).",
-    "scenarios/": "scenario lists for `oc-mappo eval --scenarios`: the script that drew the generalist space's "
-                  "evaluation set, and the three sets outside that space that `generalist.py` scores.",
+    "scenarios/": "scenario lists for `oc-mappo eval --scenarios`: the three sets outside the generalist space "
+                  "that `generalist.py` scores.",
     "sweeps/": "hyperparameter studies with `oc-mappo sweep` (the study that chose the learning defaults, Table 1 "
                "against the chosen settings, ent_coef x lr sensitivity); see `sweeps/README.md`.",
 }
@@ -75,6 +76,12 @@ def others(root: Path = HERE) -> list[tuple[str, str]]:
     return sorted(out.items())
 
 
+def made_by(d: dict) -> str:
+    """The commands that make the runs a figure reads and the repo does not hold (its "made_by")."""
+    made = d.get("made_by", {})
+    return "".join(f" `{run}` is made by `{cmd}`." for run, cmd in made.items())
+
+
 def _agree(a) -> str:
     return {True: "agree", False: "**disagree**", None: "n/a"}[a]
 
@@ -101,8 +108,11 @@ def page(results: Path) -> str:
            "go to `experiments/runs/experiments/` (git-ignored) and are reused when the command is the same "
            "(Fig. 10 reuses Fig. 6's OC-MAPPO run; Figs. 7 and 11-12 evaluate the best of Fig. 9's agents, and "
            "Figs. 11-12 Fig. 6's as the specialist). Every row says its scale; the yardsticks are greedy (3-step "
-           "lookahead, closed loop) and the beam search at width 64 per scenario, the best-known plan, on the "
-           "learner's own evaluation scenarios. The cost of each figure (wall time, env-steps of its training "
+           f"lookahead, closed loop) and the beam search at width {BEAM_WIDTH} per scenario, the best-known plan, on "
+           "the learner's own evaluation scenarios, computed in the script's process. The scripts are built on "
+           "one library, `fig_common.py`: the run cache, the yardsticks and the scorers behind them, the "
+           "scenario generator, and the results writer, which records paths relative to the repo. The cost of "
+           "each figure (wall time, env-steps of its training "
            "runs, all seeds together) is under it, with the load average the JSON kept. The GA is ours "
            "(planners/ga.py: Table 3's budget, "
            "operators chosen to give the best plan), not the paper's.", "",
@@ -137,7 +147,7 @@ def page(results: Path) -> str:
         out += [f"![{name}](results/{name}.png)", "",
                 f"`{d['command'].strip()}` (scale `{d.get('scale')}`): {d['wall_s']:.0f} s wall for this invocation on "
                 f"{d.get('cpu_count')} cores, load average {load}{made_s}; numbers in "
-                f"[`results/{name}.json`](results/{name}.json).", ""]
+                f"[`results/{name}.json`](results/{name}.json)." + made_by(d), ""]
         for c in d.get("claims", []):
             out.append(f"- {_agree(c['agree'])}: {c['claim']}. Paper: {c['paper']}. Ours: {c['ours']}"
                        + (f" ({c['by']})." if c["by"] else "."))
@@ -170,7 +180,8 @@ def generalist_section(results: Path) -> list[str]:
     out += ["![generalist](results/generalist.png)", "",
             f"`{d['command'].strip()}`: {d['wall_s']:.0f} s wall on {d['machine'].get('cpu_count')} cores, load "
             f"average at the end {load}; numbers in [`results/generalist.json`](results/generalist.json). The runs "
-            f"({', '.join(trained)}) are `oc-mappo train --preset generalist --num-updates 600` (docs/learning.md). "
+            f"({', '.join(trained)}) are `oc-mappo train --preset generalist --num-updates 600` (docs/learning.md)."
+            f"{made_by(d)} "
             "Mean predicted P over the seeds (min-max), breaches per episode (mean over the seeds) in brackets; "
             "every method under the shield.", ""]
     kinds = [k for k in GENERALIST_KINDS if k in d["summary"]["space"]]

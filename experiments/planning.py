@@ -1,7 +1,7 @@
 """Planning at the limit: the beam search's P against its width, and a trained policy's P with a
 lookahead over its critic against the lookahead's depth K and candidates M.
 
-    python experiments/planning.py --run /tmp/paper_run           # a trained paper run; ~15 min on 2 loaded cores
+    python experiments/planning.py --run runs/paper3              # a trained paper run; ~15 min on 2 loaded cores
     python experiments/planning.py --quick                         # a smoke run (small widths, no run)
 
 - Beam (planners/beam.py) on the paper and quick presets at widths 8 ... 512: P (re-scored by
@@ -33,8 +33,10 @@ from oc_mappo_jax import files as runs
 from oc_mappo_jax.bench.common import best_time, machine
 from oc_mappo_jax.env import detection_probability, get_preset, rollout
 from oc_mappo_jax.evaluate import stack
-from oc_mappo_jax.planners import get_policy, run_policy
+from oc_mappo_jax.planners import run_policy
 from oc_mappo_jax.planners.beam import beam_search
+
+import fig_common as fc
 
 HERE = Path(__file__).resolve().parent
 WIDTHS = (8, 16, 32, 64, 128, 256, 512)
@@ -112,8 +114,9 @@ def main(argv=None) -> int:
                          "entries (each part records its own command and machine)")
     ap.add_argument("--out", default=str(HERE / "results" / "planning.json"))
     args = ap.parse_args(argv)
+    fc.check_paths(args, args.out)
     t_start = time.perf_counter()
-    command = "python experiments/planning.py " + " ".join(argv if argv is not None else sys.argv[1:])
+    command = fc.command("planning.py", argv)
     if args.lookahead_only:
         if not args.run:
             ap.error("--lookahead-only: needs --run")
@@ -122,15 +125,14 @@ def main(argv=None) -> int:
                             **lookahead_entries(args.run, LOOKAHEADS, args.batch)}
         res["lookahead"]["machine"]["load_average_end"] = list(os.getloadavg())
         res["lookahead"]["wall_s"] = time.perf_counter() - t_start
-        runs.write_results(args.out, res)
+        fc.write_results(args.out, res)
         return 0
     presets = ("quick",) if args.quick else ("paper", "quick")
     widths = (8, 16) if args.quick else WIDTHS
     res = {"command": command, "machine": machine(), "beam": {}, "greedy": {}, "pull_at_64": {}}
     for name in presets:
         params = get_preset(name).env
-        greedy = get_policy("greedy", params)
-        res["greedy"][name] = float(detection_probability(run_policy(greedy, params, jax.random.PRNGKey(0))[1]))
+        res["greedy"][name] = fc.score_planner("greedy", [params])["p"][0]
         res["beam"][name] = []
         for w in widths:
             res["beam"][name].append(beam_entry(params, w))
@@ -145,7 +147,7 @@ def main(argv=None) -> int:
         res["lookahead"] = lookahead_entries(args.run, LOOKAHEADS, args.batch)
     res["wall_s"] = time.perf_counter() - t_start
     res["machine"]["load_average_end"] = list(os.getloadavg())
-    runs.write_results(args.out, res)
+    fc.write_results(args.out, res)
     return 0
 
 

@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 import os
 import sys
 import time
@@ -35,7 +34,9 @@ from oc_mappo_jax.bench.common import best_time, machine, real_compiles
 from oc_mappo_jax.bench.env import make_runner
 from oc_mappo_jax.env import get_preset
 
-ROOT = Path(__file__).resolve().parents[1]
+import fig_common as fc
+
+ROOT = fc.ROOT
 
 
 def peak_bytes(compiled) -> int:
@@ -139,13 +140,14 @@ def main(argv=None) -> int:
     ap.add_argument("--out", default=str(ROOT / "experiments" / "results" / "scaling.json"))
     ap.add_argument("--img", default=str(ROOT / "docs" / "img"), help="where the two PNGs go")
     args = ap.parse_args(argv)
+    fc.check_paths(args, args.out)
     paper = get_preset("paper").env
     if args.quick:
         ns, grids, ts, ups, tns = (10, 100), (16, 32), (8, 16), (1, 2), (8, 16)
     else:
         ns, grids = (10, 100, 768, 4096, 16384), (16, 32, 64, 128)
         ts, ups, tns = (12, 24, 48, 96), (1, 4, 16, 64), (16, 64, 256, 1024)
-    res = {"machine": machine(), "command": "python experiments/scaling.py" + (" --quick" if args.quick else ""),
+    res = {"machine": machine(), "command": fc.command("scaling.py", argv),
            "env_n": [], "env_grid": [], "train_T": [], "train_updates": [], "train_n": []}
     t_all = time.perf_counter()
     with real_compiles():
@@ -166,8 +168,7 @@ def main(argv=None) -> int:
             res["train_n"].append(train_point(quick(num_envs=n, num_updates=2)))
             print("train", res["train_n"][-1], file=sys.stderr)
     res["wall_s"] = time.perf_counter() - t_all
-    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-    Path(args.out).write_text(json.dumps(res, indent=1) + "\n")
+    fc.write_results(args.out, res)
     pngs = plot(res, Path(args.img))
     print(f"wrote {args.out}, " + ", ".join(map(str, pngs)) + f" ({res['wall_s']:.0f} s)")
     return 0

@@ -83,7 +83,7 @@ def test_each_script_writes_its_figure_and_json(dirs):
     text = page.read_text()
     for name in SCRIPTS:
         assert f"results/{name}.png" in text and f"python experiments/{name}.py" in text
-    for other in ("baselines_table.py", "learning_curves.py", "sweeps/", "bench_gpu.sh"):
+    for other in ("baselines_table.py", "learning_curves.py", "sweeps/", "probes/"):
         assert other in text
     # every other script in experiments/ is listed too, whoever added it
     for p in EXPERIMENTS.iterdir():

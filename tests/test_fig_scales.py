@@ -4,6 +4,7 @@ order, and Figs. 11-12's scenario lists hold what their panels read."""
 
 from __future__ import annotations
 
+import json
 import sys
 from pathlib import Path
 
@@ -129,7 +130,27 @@ def test_fig8_continued_learner_is_a_copy_resumed_to_more_updates_and_reused(tmp
     monkeypatch.setattr(fc, "oc", fake_oc)
     out = f8.continued(run, 23)
     assert out == tmp_path / "paper_n768x1_to23" and calls == [["train", "--resume", str(out), "--num-updates", "23"]]
-    assert not (out / "command.json").exists()  # not a cached run of its own command
+    assert json.loads((out / "command.json").read_text())[0] == "continue"  # never taken for a `train` run
     assert f8.continued(run, 23) == out and len(calls) == 1  # finished: reused
     (out / "summary.json").unlink()  # a half-written continuation is made again
     assert f8.continued(run, 23) == out and len(calls) == 2
+
+
+def test_square_starts_are_the_lattice_of_starts_on_the_grid_row_major():
+    base = get_preset("paper").env.replace(target_start=(2, 30))  # near a corner of the 32x32 grid
+    lattice = [(r, c) for r in range(2 - 8, 2 + 9, 2) for c in range(30 - 8, 30 + 9, 2) if 0 <= r < 32 and 0 <= c < 32]
+    assert fc.square_starts(base, 8, 2) == lattice
+    assert fc.square_starts(base.replace(target_start=(0, 31)), 1) == [(0, 30), (0, 31), (1, 30), (1, 31)]
+
+
+def test_the_results_writer_records_paths_relative_to_the_repo_and_refuses_others_there(tmp_path):
+    inside = str(fc.ROOT / "runs" / "x")
+    data = {"run": inside, "command": f"python experiments/s.py --run {inside} --reuse a={inside}", "p": "1/2"}
+    assert fc.repo_relative(data) == {"run": "runs/x", "p": "1/2",
+                                      "command": "python experiments/s.py --run runs/x --reuse a=runs/x"}
+    outside = {"run": str(tmp_path / "run")}
+    with pytest.raises(SystemExit, match="outside the repository"):
+        fc.write_results(fc.RESULTS / "never_written.json", outside)
+    assert not (fc.RESULTS / "never_written.json").exists()
+    fc.write_results(tmp_path / "r.json", outside)  # scratch results elsewhere keep their paths
+    assert json.loads((tmp_path / "r.json").read_text()) == outside

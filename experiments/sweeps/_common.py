@@ -1,4 +1,5 @@
-"""What the sweep studies share: budget flags, running `oc-mappo`, keeping the small result files."""
+"""What the sweep studies share: budget flags, running `oc-mappo` (experiments/fig_common.py's `oc`),
+keeping the small result files."""
 
 from __future__ import annotations
 
@@ -8,9 +9,11 @@ import sys
 from pathlib import Path
 
 from oc_mappo_jax.agents.config import HPARAM_FIELDS, TrainConfig
-from oc_mappo_jax.cli.main import main as oc_mappo
 
-HERE = Path(__file__).parent
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE.parent))  # experiments/, for its library
+from fig_common import oc as run, repo_relative, write_results  # noqa: E402, F401  (the studies use them)
+
 # the files of a sweep directory worth committing (rounds/ holds run directories and checkpoints)
 KEEP = ("trials.jsonl", "best.json", "results.md", "results.csv", "objective_vs_params.png", "learning_curves.png")
 # The paper's Table 1 for every batched setting (no gradient clipping and no KL stop: the paper has
@@ -38,13 +41,6 @@ def parser(doc: str, name: str, **defaults) -> argparse.ArgumentParser:
     ap.add_argument("--storage", default=None, help="Optuna storage URL shared by several machines (oc-mappo sweep)")
     ap.add_argument("--resume", action="store_true", help="continue a killed run of this study in --out")
     return ap
-
-
-def run(argv: list[str]) -> None:
-    print("+ oc-mappo " + " ".join(argv), flush=True)
-    rc = oc_mappo(argv)
-    if rc != 0:
-        raise SystemExit(f"oc-mappo {argv[0]} failed with exit code {rc}")
 
 
 def sweep_argv(args, *extra: str) -> list[str]:

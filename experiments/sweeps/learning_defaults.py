@@ -12,8 +12,8 @@ Default budget: quick preset (the README main job, whose budget is the tightest)
 batches of 6, 60 updates (the preset's), 2 seeds per trial (12 x 2 x 60 x 3,072 = 4.4 M env-steps:
 56 minutes measured on 2 CPU cores shared with three other jobs; about 20 idle, from the main job's
 42 s of training per seed). `--preset paper --num-updates 70` asks the same of the paper
-preset (3.5x the cost). Several machines: give each the same command with --storage URL (README
-"Sweeps"). Objective: the mean over seeds of the final argmax policy's predicted detection
+preset (3.5x the cost). Several machines: give each the same command with --storage URL (docs/sweeps.md).
+Objective: the mean over seeds of the final argmax policy's predicted detection
 probability. Writes the sweep into --out, copies its small files to --results with proposal.md:
 the best setting beside the defaults and Table 1's, for agents/config.py."""
 

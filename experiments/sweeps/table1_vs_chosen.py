@@ -4,7 +4,7 @@ the mean and standard error over seeds of the final argmax policy's predicted de
 probability, its Monte Carlo check, and the best evaluated policy's figure.
 
     python experiments/sweeps/table1_vs_chosen.py             # --chosen experiments/sweeps/learning_defaults/best.json
-    python experiments/sweeps/table1_vs_chosen.py --chosen /tmp/ld/best.json --num-updates 2 --seeds 2 \\
+    python experiments/sweeps/table1_vs_chosen.py --num-updates 2 --seeds 2 \\
         --out /tmp/t1 --results /tmp/t1-results                # a smoke run
 
 Default budget: the chosen file's scenario and sizes, 200 updates (the paper preset's default),
@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 import shutil
 import sys
 from pathlib import Path
@@ -101,12 +100,13 @@ def main(argv=None) -> int:
             f"{r[k]['mean']:.4f} +- {r[k]['stderr']:.4f}" for k in ("predicted", "monte_carlo", "best_predicted"))
             + " | " + " | ".join(f"{r['hparams'][f]:.4g}" for f in HPARAM_FIELDS) + " |")
     lines += ["", f"chosen - {names[0]}: {diff:+.4f} +- {diff_se:.4f} (stderr; the same seed keys for both settings)",
-              "", f"command: python experiments/sweeps/table1_vs_chosen.py --chosen {args.chosen} "
+              "", "command: python experiments/sweeps/table1_vs_chosen.py "
+              f"--chosen {_common.repo_relative(args.chosen)} "
               f"--num-updates {args.num_updates} --seeds {s_n} --seed {args.seed} --baseline {args.baseline}"
               + (f" --preset {args.preset}" if args.preset else "") + f"; wall {summary['wall_s']:.0f} s"]
     (results / "results.md").write_text("\n".join(lines) + "\n")
-    (results / "results.json").write_text(json.dumps({"rows": rows, "difference": diff, "difference_stderr": diff_se,
-                                                      "wall_s": summary["wall_s"]}, indent=2) + "\n")
+    _common.write_results(results / "results.json", {"rows": rows, "difference": diff, "difference_stderr": diff_se,
+                                                     "wall_s": summary["wall_s"]})
     shutil.copy2(args.chosen, results / "chosen.json")
     print("\n".join(lines))
     return 0
