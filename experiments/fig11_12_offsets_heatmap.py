@@ -19,7 +19,7 @@ Methods, each under its own run's or preset's separation rule, breaches per epis
 - the GA planned once for the unshifted scenario and flown unchanged (the paper's comparison; the
   plan is the re-planned GA's for offset (0, 0));
 - the greedy 3-step lookahead planner and the lawnmower sweep, closed loop;
-- the GA re-planned for each scenario and the beam search per scenario (width 64), offline plans
+- the GA re-planned for each scenario and the beam search per scenario (fig_common.BEAM_WIDTH, 64), offline plans
   that know the true start; the best-known plan is the best of greedy, the beam and the re-planned
   GA per scenario.
 A learned method's P per scenario is its members' mean; its spread is the min-max of the members'

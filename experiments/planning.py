@@ -6,7 +6,7 @@ lookahead over its critic against the lookahead's depth K and candidates M.
 
 - Beam (planners/beam.py) on the paper and quick presets at widths 8 ... 512: P (re-scored by
   rollout), compile seconds, and the search's wall seconds per scenario once compiled (one
-  scenario per call, the best of 2 timed calls). At width 64 also the weighted rankings
+  scenario per call, the best of 2 timed calls). At the yardstick width (64) also the weighted rankings
   (surviving mass + pull * distance) the lexicographic one replaced, and greedy's P.
 - Lookahead (planners/lookahead.py) over every member of the paper run, last checkpoint: P of the
   paper scenario for each (K, M) (K = "end": the rollout to the episode's end), the mean over
@@ -140,8 +140,8 @@ def main(argv=None) -> int:
             print(f"{name} beam W={w}: P {e['p']:.4f} (greedy {res['greedy'][name]:.4f}), {e['s_per_scenario']:.3f} s "
                   f"per scenario, compile {e['compile_s']:.0f} s (load {e['load_average']})", flush=True)
         if not args.quick:
-            res["pull_at_64"][name] = [beam_entry(params, 64, pull) for pull in (1e-4, 1e-3, 1e-2)]
-            print(f"{name} W=64 weighted pulls: " + ", ".join(f"{e['pull']:g} -> {e['p']:.4f}"
+            res["pull_at_64"][name] = [beam_entry(params, fc.BEAM_WIDTH, pull) for pull in (1e-4, 1e-3, 1e-2)]
+            print(f"{name} W={fc.BEAM_WIDTH} weighted pulls: " + ", ".join(f"{e['pull']:g} -> {e['p']:.4f}"
                                                              for e in res["pull_at_64"][name]), flush=True)
     if args.run:
         res["lookahead"] = lookahead_entries(args.run, LOOKAHEADS, args.batch)
