@@ -359,8 +359,9 @@ def pyplot():
 
 
 # --------------------------------------------------------------------------- the results writer
-# an absolute path inside a string: at its start, or after white space or `=` (`--reuse a=/x`)
-_ABSOLUTE = re.compile(r"(?:^|(?<=[\s=]))/[^\s\"',;)]+")
+# an absolute path inside a string, two parts at least (`/tmp/x`, not a unit's `/s`): at the string's
+# start, or after white space or `=` (`--reuse a=/x/y`)
+_ABSOLUTE = re.compile(r"(?:^|(?<=[\s=]))/[^\s\"',;)/]+/[^\s\"',;)]*")
 
 
 def inside_repo(path) -> bool:
