@@ -359,7 +359,7 @@ def pyplot():
 
 
 # --------------------------------------------------------------------------- the results writer
-# an absolute path inside a string, two parts at least (`/tmp/x`, not a unit's `/s`): at the string's
+# an absolute path inside a string, two parts at least (`/x/y`, not a unit's `/s`): at the string's
 # start, or after white space or `=` (`--reuse a=/x/y`)
 _ABSOLUTE = re.compile(r"(?:^|(?<=[\s=]))/[^\s\"',;)/]+/[^\s\"',;)]*")
 
