@@ -144,7 +144,7 @@ def map_mass(lines: list[dict], bayes: str) -> dict:
     import jax
 
     from oc_mappo_jax.env import EnvParams, rollout
-    from oc_mappo_jax.evaluate import stack
+    from oc_mappo_jax.scenarios import stack
 
     batch = stack([EnvParams.from_dict(x["scenario"]).replace(bayes=bayes) for x in lines])
     traj = jax.vmap(rollout)(batch, np.asarray([x["actions"] for x in lines], np.int32))

@@ -101,7 +101,7 @@ def score_learned(runs: dict, entries: list[dict], lookahead: tuple[int, int]) -
     its own config's scenario base (so its own separation rule); "<method>_lookahead" (and "lookahead"
     for "mappo") with the lookahead; "generalist_rollout", the generalist with the rollout to the end."""
     from oc_mappo_jax.env import EnvParams
-    from oc_mappo_jax.evaluate import apply_overrides
+    from oc_mappo_jax.scenarios import apply_overrides
 
     from scoring import learned, score_policy
 
@@ -121,7 +121,7 @@ def score_learned(runs: dict, entries: list[dict], lookahead: tuple[int, int]) -
 
 
 def score_planners(args, sc: dict, base, preset: str, entries: list[dict], scen_file: Path) -> dict:
-    from oc_mappo_jax.evaluate import apply_overrides
+    from oc_mappo_jax.scenarios import apply_overrides
 
     from scoring import score_beam, score_planner, score_plans
 

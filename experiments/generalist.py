@@ -39,7 +39,7 @@ import numpy as np
 from oc_mappo_jax import files
 from oc_mappo_jax.bench.common import machine
 from oc_mappo_jax.env import EnvParams, get_preset
-from oc_mappo_jax.evaluate import draw_scenarios, load_scenarios, space_eval_file
+from oc_mappo_jax.scenarios import draw_scenarios, load_scenarios, space_eval_file
 
 from scoring import BEAM_WIDTH, learned, score_beam, score_planner, score_policy
 

@@ -32,7 +32,7 @@ import numpy as np
 from oc_mappo_jax import files as runs
 from oc_mappo_jax.bench.common import best_time, machine
 from oc_mappo_jax.env import detection_probability, get_preset, rollout
-from oc_mappo_jax.evaluate import stack
+from oc_mappo_jax.scenarios import stack
 from oc_mappo_jax.planners import get_policy, run_policy
 from oc_mappo_jax.planners.beam import beam_search
 

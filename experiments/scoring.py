@@ -17,7 +17,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from oc_mappo_jax.env import EnvParams, detection_probability, rollout
-from oc_mappo_jax.evaluate import evaluate_policy, stack
+from oc_mappo_jax.evaluate import evaluate_policy
+from oc_mappo_jax.scenarios import stack
 from oc_mappo_jax.planners import get_policy
 from oc_mappo_jax.planners.beam import beam_search_batch
 

@@ -1,19 +1,7 @@
 """Evaluation of any policy `policy(key, state, params) -> actions [U]` (or of fixed plans) over a
 list of scenarios, as one vmapped, compiled batch.
 
-The scenario list
------------------
-Every method (trained runs, the classic planners, the GA) is judged on the same list:
-- `--scenarios FILE`: a JSON list of EnvParams overrides, each applied to the evaluation's base
-  scenario (the preset or the run's env, with the command-line overrides);
-- otherwise `default_scenarios(base, target_spread, space)`: for a scenario space with a committed
-  evaluation set (`generalist`: oc_mappo_jax/data/generalist_eval.json, 256 scenarios drawn from
-  it), that set; else, for a spread s > 0, every target start in the +-s square around the base
-  start (169 at +-6), clipped to the grid and deduplicated, the nominal start first, then
-  row-major; for s = 0, the base scenario alone.
-Only pytree-leaf fields (env/params.py SCENARIO_FIELDS: target start, time since lost, UAV starts
-and headings, p_detect, penalties, ...) may differ between scenarios, since the batch is one
-program; the static fields (grid, UAVs, horizon, modes) are the evaluation's, set by flags.
+The scenario list (which scenarios every method is judged on) is oc_mappo_jax/scenarios.py's.
 
 Episodes and walks (`num_episodes`, TrainConfig.eval_envs; `num_walks`, TrainConfig.eval_walks)
 ----------------------------------------------------------------------------------------------
@@ -42,7 +30,6 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-import json
 import math
 from pathlib import Path
 
@@ -50,16 +37,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .env import EnvParams, detect_walks, detection_probability, get_space, rollout, sample_scenario
+from .env import EnvParams, detect_walks, detection_probability, rollout
 from .env.dynamics import LOG_GUARD
-from .env.params import SCENARIO_FIELDS
 from .planners.classic import run_policy
-
-# EnvParams fields that are compile-time constants: one value per evaluation, not per scenario.
-STATIC_FIELDS = tuple(f.name for f in dataclasses.fields(EnvParams) if f.name not in SCENARIO_FIELDS)
-# Fields that set the trained networks' input shapes (grid and the one-hot UAV ID planes).
-NETWORK_FIELDS = ("height", "width", "num_uavs")
-_INT_FIELDS = ("target_start", "time_since_lost", "uav_starts", "uav_headings")
+from .scenarios import default_scenarios, stack
 
 
 def actor_policy(logits_fn, actor_params, deterministic: bool):
@@ -90,127 +71,6 @@ class ActorMaker:
 
     def __call__(self, actor_params, argmax: bool):
         return actor_policy(self.logits_fn, actor_params, argmax)
-
-
-# --------------------------------------------------------------------------- scenario lists
-def spread_starts(params: EnvParams, target_spread: int) -> list[tuple[int, int]]:
-    """Every target start within +-target_spread cells (per axis) of params.target_start, clipped to
-    the grid and deduplicated: the nominal start first, then row-major."""
-    r0, c0 = (int(x) for x in np.asarray(params.target_start).reshape(2))
-    s = int(target_spread)
-    cells = {(min(max(r0 + dr, 0), params.height - 1), min(max(c0 + dc, 0), params.width - 1))
-             for dr in range(-s, s + 1) for dc in range(-s, s + 1)}
-    cells.discard((r0, c0))
-    return [(r0, c0)] + sorted(cells)
-
-
-def space_eval_file(space: str) -> Path | None:
-    """The committed evaluation set of a scenario space (package data), or None."""
-    name = get_space(space).eval_file
-    return None if name is None else Path(__file__).parent / "data" / name
-
-
-def default_scenarios(params: EnvParams, target_spread: int, space: str = "spread") -> list[EnvParams]:
-    """The evaluation set when none is given: the space's committed set, every start of the
-    +-spread square, or the base alone."""
-    path = space_eval_file(space)
-    if path is not None:
-        return load_scenarios(path, params)
-    if target_spread <= 0:
-        return [params]
-    return [params.replace(target_start=rc) for rc in spread_starts(params, target_spread)]
-
-
-def draw_scenarios(base: EnvParams, space: str, num: int, seed: int) -> list[dict]:
-    """`num` scenarios drawn from `space` around `base` by the trainer's own sampler, as the
-    `--scenarios FILE` overrides of the fields a space draws (the committed sets are these)."""
-    keys = jax.random.split(jax.random.PRNGKey(seed), num)
-    drawn = jax.jit(jax.vmap(lambda k: sample_scenario(k, base, 0, space)))(keys)
-    fields = ("target_start", "time_since_lost", "uav_starts", "uav_headings")
-    cols = {f: np.asarray(jnp.broadcast_to(jnp.asarray(getattr(drawn, f)), (num, *np.shape(getattr(base, f)))))
-            for f in fields}
-    return [{f: cols[f][i].tolist() for f in fields} for i in range(num)]
-
-
-def _flag(field: str) -> str:
-    return "--" + field.replace("_", "-")
-
-
-def apply_overrides(base: EnvParams, entry, where: str) -> EnvParams:
-    """One scenario: `base` with the EnvParams overrides `entry` (a dict, e.g. from JSON). Static
-    fields may only repeat the base's value. Raises a one-line ValueError starting with `where`."""
-    if not isinstance(entry, dict):
-        raise ValueError(f"{where}: must be a JSON object of EnvParams fields, got {type(entry).__name__}")
-    known = {f.name for f in dataclasses.fields(EnvParams)}
-    unknown = sorted(set(entry) - known)
-    if unknown:
-        raise ValueError(f"{where}: unknown EnvParams field(s) {unknown}; known: {sorted(known)}")
-    now = base.to_dict()
-    for k in STATIC_FIELDS:
-        if k in entry and entry[k] != now[k]:
-            raise ValueError(f"{where}: EnvParams.{k} is one value for the whole evaluation (it sets compiled "
-                             f"shapes or modes), not a per-scenario field; set it with {_flag(k)}")
-    try:
-        return EnvParams.from_dict({**now, **entry})
-    except (ValueError, TypeError) as e:
-        raise ValueError(f"{where}: {e}") from None
-
-
-def load_scenarios(path, base: EnvParams) -> list[EnvParams]:
-    """`--scenarios FILE`: a non-empty JSON list of EnvParams overrides of `base`."""
-    where = f"--scenarios {path}"
-    try:
-        text = Path(path).read_text()
-    except OSError as e:
-        raise ValueError(f"{where}: cannot read it ({e.strerror or e})") from None
-    try:
-        entries = json.loads(text)
-    except json.JSONDecodeError as e:
-        raise ValueError(f"{where}: not valid JSON ({e})") from None
-    if not isinstance(entries, list) or not entries:
-        raise ValueError(f"{where}: must be a non-empty JSON list of EnvParams overrides, e.g. "
-                         '[{"target_start": [14, 25]}, {"time_since_lost": 3}]')
-    return [apply_overrides(base, e, f"{where}, entry {i}") for i, e in enumerate(entries)]
-
-
-def check_network_fields(trained: EnvParams, params: EnvParams) -> None:
-    """A trained run is evaluated only where its networks' input shapes stay the same."""
-    for k in NETWORK_FIELDS:
-        if getattr(params, k) != getattr(trained, k):
-            raise ValueError(f"{_flag(k)} (EnvParams.{k}): the run's networks were trained on {trained.height}x"
-                             f"{trained.width} grids with {trained.num_uavs} UAVs; an evaluation of --run cannot "
-                             f"change {k} ({getattr(trained, k)} -> {getattr(params, k)})")
-
-
-def scenario_set(base: EnvParams, target_spread: int, scenarios_file=None,
-                 spread_given: bool = False, space: str = "spread") -> tuple[list[EnvParams], dict]:
-    """-> (scenarios, a JSON description of where they came from)."""
-    if scenarios_file is not None:
-        if spread_given:
-            raise ValueError("--scenarios / --target-spread: give one of them (the file is the whole list)")
-        scen = load_scenarios(scenarios_file, base)
-        return scen, {"source": f"--scenarios {scenarios_file}", "num_scenarios": len(scen)}
-    path = space_eval_file(space)
-    if path is not None and not spread_given:
-        scen = load_scenarios(path, base)
-        return scen, {"source": f"the {space!r} space's evaluation set ({path.name})",
-                      "num_scenarios": len(scen)}
-    scen = default_scenarios(base, target_spread)
-    src = (f"every target start within +-{target_spread} of {list(np.asarray(base.target_start).tolist())}"
-           if target_spread > 0 else "the base scenario")
-    return scen, {"source": src, "target_spread": target_spread, "num_scenarios": len(scen)}
-
-
-def stack(scenarios: list[EnvParams]) -> EnvParams:
-    """One EnvParams whose scenario leaves carry a leading axis [S] (the statics must agree)."""
-    first = scenarios[0]
-    for s in scenarios[1:]:
-        for k in STATIC_FIELDS:
-            if getattr(s, k) != getattr(first, k):
-                raise ValueError(f"EnvParams.{k}: differs between scenarios of one evaluation")
-    leaves = {f: np.stack([np.asarray(getattr(s, f), np.int32 if f in _INT_FIELDS else np.float32)
-                           for s in scenarios]) for f in SCENARIO_FIELDS}
-    return first.replace(**leaves)
 
 
 # --------------------------------------------------------------------------- traced core

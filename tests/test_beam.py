@@ -16,7 +16,7 @@ from oc_mappo_jax import files as runs
 from oc_mappo_jax.cli.main import main
 from oc_mappo_jax.env import EnvParams, detection_probability, rollout
 from oc_mappo_jax.env import dynamics as dyn
-from oc_mappo_jax.evaluate import stack
+from oc_mappo_jax.scenarios import stack
 from oc_mappo_jax.planners.beam import beam_search_batch
 
 # 8x8, 2 UAVs two cells apart (the least min_separation allows), 4 steps: 9^4 = 6561 plans, and a

@@ -13,7 +13,8 @@ import pytest
 from oc_mappo_jax.training import runs
 from oc_mappo_jax.cli.main import main
 from oc_mappo_jax.env import EnvParams, detection_probability, rollout
-from oc_mappo_jax.evaluate import default_scenarios, mean_stderr, spread_starts
+from oc_mappo_jax.evaluate import mean_stderr
+from oc_mappo_jax.scenarios import default_scenarios, spread_starts
 
 from helpers import TINY_FLAGS
 

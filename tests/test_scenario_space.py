@@ -10,7 +10,7 @@ from scipy import stats
 
 from oc_mappo_jax.agents.config import default_config
 from oc_mappo_jax.env import EnvParams, get_preset, initial_tpm, sample_scenario
-from oc_mappo_jax.evaluate import default_scenarios, draw_scenarios, space_eval_file, stack
+from oc_mappo_jax.scenarios import default_scenarios, draw_scenarios, space_eval_file, stack
 from oc_mappo_jax.reference import np_reset
 
 GEN = get_preset("generalist")

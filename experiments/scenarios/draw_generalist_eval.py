@@ -1,5 +1,5 @@
 """Draw the generalist preset's evaluation set: 256 scenarios from its scenario space, seed 2024,
-by the trainer's own sampler (evaluate.draw_scenarios), into oc_mappo_jax/data/generalist_eval.json
+by the trainer's own sampler (scenarios.draw_scenarios), into oc_mappo_jax/data/generalist_eval.json
 (the set `train` and `eval --run` score a generalist run on; tests/test_scenario_space.py checks
 the file is what this draws).
 
@@ -10,7 +10,7 @@ import json
 from pathlib import Path
 
 from oc_mappo_jax.env import get_preset
-from oc_mappo_jax.evaluate import draw_scenarios
+from oc_mappo_jax.scenarios import draw_scenarios
 
 NUM, SEED = 256, 2024
 OUT = Path(__file__).resolve().parents[2] / "oc_mappo_jax" / "data" / "generalist_eval.json"

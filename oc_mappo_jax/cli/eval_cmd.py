@@ -88,7 +88,7 @@ def _check_args(args) -> None:
 
 
 def _scenarios(args, base, spread, space):
-    from ..evaluate import scenario_set
+    from ..scenarios import scenario_set
 
     return scenario_set(base, spread, args.scenarios, spread_given=args.target_spread is not None, space=space)
 
@@ -99,7 +99,7 @@ def _episode_steps(fig: dict, max_steps: int) -> int:
 
 
 def _load_run(args):
-    from ..evaluate import check_network_fields
+    from ..scenarios import check_network_fields
     from ..training.loop import load_run
 
     config, algo, (state, best), meta = load_run(args.run)
@@ -194,7 +194,9 @@ def _eval_policy(args, held):
 def _eval_beam(args, held, params, spread, scenarios, source):
     import jax.numpy as jnp
 
-    from ..evaluate import counts, public, score_plans, stack, write_evaluation
+    from ..evaluate import counts, public, score_plans, write_evaluation
+
+    from ..scenarios import stack
     from ..planners.beam import beam_search_batch, check_width
 
     width = check_width(args.beam_width)

@@ -18,7 +18,8 @@ import jax
 import numpy as np
 
 from ..env import get_preset
-from ..evaluate import public, scenario_set, score_plans, stack, write_evaluation
+from ..evaluate import public, score_plans, write_evaluation
+from ..scenarios import scenario_set, stack
 from ..planners.ga import CROSSOVERS, MUTATIONS, PAIRINGS, SELECTIONS, GAConfig, ga_env_steps, make_ga, pygad_operators
 from ..training.runs import MetricsLog, claimed_out_dir, write_json
 from .common import add_common_args, env_from_args

@@ -14,7 +14,8 @@ import numpy as np
 from . import sharding
 from ..agents.config import HParams, TrainConfig
 from ..agents.mappo import PER_ENV_FIELDS, make_trainer
-from ..evaluate import ActorMaker, default_scenarios, make_quick_eval
+from ..evaluate import ActorMaker, make_quick_eval
+from ..scenarios import default_scenarios
 
 
 class Algorithm(NamedTuple):

@@ -11,7 +11,8 @@ import jax
 import numpy as np
 
 from ..agents.config import TrainConfig
-from ..evaluate import default_scenarios, evaluate_to_dir, mean_stderr, public
+from ..evaluate import evaluate_to_dir, mean_stderr, public
+from ..scenarios import default_scenarios
 from .programs import Algorithm
 
 
@@ -71,7 +72,7 @@ def report(config: TrainConfig, algo: Algorithm, state, best: dict, out: Path, s
            labels: list[dict], *, scenarios=None, num_episodes: int | None = None, num_walks: int | None = None,
            key=None, headline: tuple[int, str] = (0, "last")) -> dict:
     """Evaluate every member's last and best policy (argmax, and sampled where the algorithm has
-    one) on `scenarios` (default: evaluate.default_scenarios of the run's env, spread and space, the set the
+    one) on `scenarios` (default: scenarios.default_scenarios of the run's env, spread and space, the set the
     training loop kept its best policy by) with num_episodes / num_walks (default: the config's
     eval_envs / eval_walks) and the key PRNGKey(seed + 2) unless given. The headline policy
     (member, "last" | "best") writes plans.jsonl, plan.json and tracks.png and is the top level.
