@@ -178,6 +178,7 @@ STRATA = (("border", "the target start within 2 cells of a border"),
           ("lost_long", "else lost 8-12 steps before"),
           ("rest", "else the rest"))
 ANYWHERE_EVAL_SEED, ANYWHERE_VALIDATION_SEED = 3101, 3102
+WRITE_COMMAND = 'python -c "from oc_mappo_jax.scenarios import write_anywhere_sets; write_anywhere_sets()"'
 POOL_PER_STRATUM = 32  # pool drawn = 32 x per_stratum: the rarest stratum (~20 %) fills with room
 
 
@@ -193,10 +194,11 @@ def stratum_of(entry: dict, params: EnvParams) -> int:
     return 3
 
 
-def draw_strata(base: EnvParams, space: str, per_stratum: int, seed: int) -> dict:
+def draw_strata(base: EnvParams, space: str, per_stratum: int, seed: int, base_name: str = "base") -> dict:
     """A stratified set drawn from `space`: the first `per_stratum` scenarios of each stratum of a
     pool of POOL_PER_STRATUM x per_stratum draws (`draw_scenarios`, `seed`), stratum after stratum,
-    as a JSON object: how it was drawn, the strata ({name, rule, first, count}) and the scenarios."""
+    as a JSON object: how it was drawn (`base_name` names `base` there), the strata ({name, rule,
+    first, count}) and the scenarios."""
     pool = draw_scenarios(base, space, POOL_PER_STRATUM * per_stratum, seed)
     groups: list[list[dict]] = [[] for _ in STRATA]
     for entry in pool:
@@ -208,16 +210,16 @@ def draw_strata(base: EnvParams, space: str, per_stratum: int, seed: int) -> dic
     for (name, rule), g in zip(STRATA, groups):
         strata.append({"name": name, "rule": rule, "first": len(scenarios), "count": per_stratum})
         scenarios += g[:per_stratum]
-    drawn_by = f"oc_mappo_jax.scenarios.draw_strata(preset env, {space!r}, {per_stratum}, seed={seed})"
+    drawn_by = f"oc_mappo_jax.scenarios.draw_strata({base_name}, {space!r}, {per_stratum}, seed={seed})"
     return {"space": space, "seed": seed, "drawn_by": drawn_by, "strata": strata, "scenarios": scenarios}
 
 
 def anywhere_sets() -> dict[str, dict]:
     """The `anywhere` space's committed sets: {"eval": 4 x 64, "validation": 4 x 16}, each drawn
     with its own seed."""
-    env = get_preset("anywhere").env
-    return {"eval": draw_strata(env, "anywhere", 64, ANYWHERE_EVAL_SEED),
-            "validation": draw_strata(env, "anywhere", 16, ANYWHERE_VALIDATION_SEED)}
+    env, name = get_preset("anywhere").env, "get_preset('anywhere').env"
+    return {"eval": draw_strata(env, "anywhere", 64, ANYWHERE_EVAL_SEED, name),
+            "validation": draw_strata(env, "anywhere", 16, ANYWHERE_VALIDATION_SEED, name)}
 
 
 def write_anywhere_sets() -> None:
@@ -226,6 +228,7 @@ def write_anywhere_sets() -> None:
     for which, path in (("eval", space_eval_file("anywhere")), ("validation", space_validation_file("anywhere"))):
         obj = sets[which]
         head = {k: v for k, v in obj.items() if k != "scenarios"}
+        head["command"] = WRITE_COMMAND
         body = ",\n".join(json.dumps(e) for e in obj["scenarios"])
         path.write_text(json.dumps(head)[:-1] + ', "scenarios": [\n' + body + "\n]}\n")
 

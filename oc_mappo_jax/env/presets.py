@@ -13,6 +13,7 @@ import dataclasses
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from .params import EnvParams
 
@@ -22,8 +23,11 @@ class ScenarioSpace:
     """What a reset may draw. `target_margin` None: the target start is the base's +- target_spread
     (the "spread" space); an int: uniform over the cells at least that far from every border.
     `max_time_since_lost` None keeps the base's; `corners` mirrors the base formation into a corner
-    drawn uniformly (the base formation must sit in the lower-left corner, headed into the grid).
-    `eval_file`: the committed evaluation set of the space (oc_mappo_jax/data/), scored by default."""
+    drawn uniformly (the base formation must sit in the lower-left corner, headed into the grid);
+    `edges` then puts half the draws' formation on an edge instead (`edge_formation`);
+    `clear_of_uavs` draws the target start only among the cells outside every UAV's start footprint.
+    `eval_file`: the committed evaluation set of the space (oc_mappo_jax/data/), scored by default;
+    `validation_file`: its committed validation set, for choosing rounds and checkpoints."""
 
     name: str
     doc: str
@@ -31,6 +35,9 @@ class ScenarioSpace:
     max_time_since_lost: int | None = None
     corners: bool = False
     eval_file: str | None = None
+    edges: bool = False
+    clear_of_uavs: bool = False
+    validation_file: str | None = None
 
 
 SPACES: dict[str, ScenarioSpace] = {}
@@ -64,6 +71,10 @@ SPREAD = register_space(ScenarioSpace("spread", "the target start within +-targe
 GENERALIST = register_space(ScenarioSpace(
     "generalist", "target start >= 4 cells from every border, time since lost 0..6, the formation in any corner",
     target_margin=4, max_time_since_lost=6, corners=True, eval_file="generalist_eval.json"))
+ANYWHERE = register_space(ScenarioSpace(
+    "anywhere", "target start on any cell outside the UAVs' start footprints, time since lost 0..12, the "
+    "formation at a corner (half the draws) or on an edge", target_margin=0, max_time_since_lost=12, corners=True,
+    edges=True, clear_of_uavs=True, eval_file="anywhere_eval.json", validation_file="anywhere_valid.json"))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -98,6 +109,11 @@ def check_space(params: EnvParams, space: str | ScenarioSpace, target_spread: in
             if getattr(params, name) <= 2 * sp.target_margin:
                 raise ValueError(f"EnvParams.{name}: the {sp.name!r} space needs more than "
                                  f"{2 * sp.target_margin} (target start >= {sp.target_margin} from every border)")
+    if sp.edges and not isinstance(params.uav_starts, jax.core.Tracer):
+        extent = np.ptp(np.asarray(params.uav_starts).reshape(params.num_uavs, 2), 0).max()
+        if min(params.height, params.width) <= extent:
+            raise ValueError(f"EnvParams.height/width: the {sp.name!r} space puts the formation on an edge; "
+                             f"the grid must be wider than its extent {extent}")
     return sp
 
 
@@ -115,6 +131,30 @@ def corner_formation(params: EnvParams, corner: jax.Array) -> tuple[jax.Array, j
     return jnp.stack([rows, cols], -1), heads
 
 
+def edge_formation(params: EnvParams, edge: jax.Array, along: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """The base formation laid on edge 0..3 (row 0, row H-1, column 0, column W-1), every UAV headed
+    straight in: its offsets from their lower-left corner, transposed for a column edge (so the
+    paper's L keeps its foot on the edge) and mirrored for the far edge; `along` is the corner's
+    place along the edge, in 0 .. (edge length - 1 - the formation's extent along it)."""
+    starts = jnp.asarray(params.uav_starts, jnp.int32).reshape(params.num_uavs, 2)
+    off = starts - jnp.min(starts, 0)
+    off = jnp.where(edge >= 2, off[:, ::-1], off)  # [U, (inward, along)] -> cells below
+    far = (edge == 1) | (edge == 3)
+    inward = jnp.where(far, jnp.where(edge == 1, params.height, params.width) - 1 - off[:, 0], off[:, 0])
+    cells = jnp.stack([inward, along + off[:, 1]], -1)
+    cells = jnp.where(edge >= 2, cells[:, ::-1], cells)
+    heading = jnp.asarray([2, 6, 0, 4], jnp.int32)[edge]  # row+, row-, col+, col-
+    return cells, jnp.full((params.num_uavs,), heading)
+
+
+def clear_cells(params: EnvParams, uav_starts: jax.Array) -> jax.Array:
+    """bool [H, W]: the cells outside every UAV's start footprint (Chebyshev radius sensor_radius)."""
+    rows = jnp.arange(params.height)[:, None, None]
+    cols = jnp.arange(params.width)[None, :, None]
+    d = jnp.maximum(jnp.abs(rows - uav_starts[:, 0]), jnp.abs(cols - uav_starts[:, 1]))  # [H, W, U]
+    return jnp.all(d > params.sensor_radius, -1)
+
+
 def sample_scenario(key: jax.Array, params: EnvParams, target_spread: int,
                     space: str | ScenarioSpace = "spread") -> EnvParams:
     """Draw one training scenario from `space` around the base `params` (module docstring).
@@ -122,6 +162,8 @@ def sample_scenario(key: jax.Array, params: EnvParams, target_spread: int,
     sp = check_space(params, space, target_spread)
     if sp.target_margin is None and sp.max_time_since_lost is None and not sp.corners:
         return _spread(key, params, target_spread)
+    if sp.edges or sp.clear_of_uavs:
+        return _formation_first(key, params, sp)
     k_target, k_time, k_corner = jax.random.split(key, 3)
     m = sp.target_margin
     lo = jnp.array([m, m], jnp.int32)
@@ -132,6 +174,38 @@ def sample_scenario(key: jax.Array, params: EnvParams, target_spread: int,
     if sp.corners:
         starts, heads = corner_formation(params, jax.random.randint(k_corner, (), 0, 4, jnp.int32))
         out = out.replace(uav_starts=starts, uav_headings=heads)
+    return out
+
+
+def _formation_first(key: jax.Array, params: EnvParams, sp: ScenarioSpace) -> EnvParams:
+    """The formation drawn first (a corner, or with `edges` half the time an edge), then the target
+    start uniformly over the cells at least target_margin from every border and, with
+    `clear_of_uavs`, outside the formation's footprints: a categorical over the allowed cells,
+    so a "redraw" costs nothing and the shapes stay static."""
+    k_corner, k_edge, k_along, k_which, k_time, k_target = jax.random.split(key, 6)
+    starts = jnp.asarray(params.uav_starts, jnp.int32).reshape(params.num_uavs, 2)
+    heads = jnp.asarray(params.uav_headings, jnp.int32).reshape(params.num_uavs)
+    if sp.corners:
+        starts, heads = corner_formation(params, jax.random.randint(k_corner, (), 0, 4, jnp.int32))
+    if sp.edges:
+        edge = jax.random.randint(k_edge, (), 0, 4, jnp.int32)
+        span = jnp.ptp(jnp.asarray(params.uav_starts, jnp.int32).reshape(params.num_uavs, 2), 0)  # [rows, cols]
+        room = jnp.where(edge >= 2, params.height - span[0], params.width - span[1])  # places along the edge
+        along = jax.random.randint(k_along, (), 0, room, jnp.int32)
+        e_starts, e_heads = edge_formation(params, edge, along)
+        on_edge = jax.random.bernoulli(k_which)
+        starts, heads = jnp.where(on_edge, e_starts, starts), jnp.where(on_edge, e_heads, heads)
+    m = sp.target_margin or 0
+    rows = jnp.arange(params.height)[:, None]
+    cols = jnp.arange(params.width)[None, :]
+    allowed = (rows >= m) & (rows < params.height - m) & (cols >= m) & (cols < params.width - m)
+    if sp.clear_of_uavs:
+        allowed = allowed & clear_cells(params, starts)
+    cell = jax.random.categorical(k_target, jnp.where(allowed, 0.0, -jnp.inf).reshape(-1)).astype(jnp.int32)
+    out = params.replace(target_start=jnp.stack([cell // params.width, cell % params.width]),
+                         uav_starts=starts, uav_headings=heads)
+    if sp.max_time_since_lost is not None:
+        out = out.replace(time_since_lost=jax.random.randint(k_time, (), 0, sp.max_time_since_lost + 1, jnp.int32))
     return out
 
 
@@ -189,5 +263,16 @@ register_preset(
         "cells from every border, lost 0-6 steps before, the formation in any corner headed inward; "
         "separation shielded.",
         space="generalist",
+    )
+)
+register_preset(
+    Preset(
+        "anywhere",
+        EnvParams(separation="shield"),
+        0,
+        "The paper's grid, UAVs, sensor and horizon over every lost-target case: target start on any "
+        "cell outside the UAVs' start footprints, lost 0-12 steps before, the formation at a corner "
+        "headed at the centre or on an edge headed straight in; separation shielded.",
+        space="anywhere",
     )
 )
