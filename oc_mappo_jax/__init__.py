@@ -6,7 +6,8 @@ __version__ = "0.1.0"  # the one version source: pyproject.toml reads it (tool.s
 def load_policy(path, *, member: int = 0, checkpoint: str = "last", lookahead=None, candidates: int = 0):
     """A trained policy as a jittable `policy(key, state, params) -> actions [U]`: the argmax policy
     of a run directory's member, e.g. `load_policy("pretrained/generalist")`, or with
-    `lookahead="end"` that policy flown by the rollout algorithm (training/export.py)."""
+    `lookahead="end"` that policy flown by the rollout algorithm, `lookahead="end-by-agent"` by its
+    agent-by-agent form (planners/lookahead.py; training/export.py)."""
     from .training.export import load_policy as load
 
     return load(path, member=member, checkpoint=checkpoint, lookahead=lookahead, candidates=candidates)

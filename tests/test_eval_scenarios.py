@@ -184,18 +184,33 @@ def test_eval_run_lookahead_flies_the_argmax_at_k0_and_replans_safely_at_k2(tmp_
     assert actions.tolist() == plans_end[0]["actions"]
     with pytest.raises(ValueError, match="needs a MAPPO run's last checkpoint"):
         load_policy(trained, checkpoint="best", lookahead=2)
+    # agent by agent: 2 + 2U = 6 joint actions rolled per decision, nothing broken, and load_policy's
+    # form flies the CLI's plan
+    kb = tmp_path / "kb"
+    assert main(["eval", "--run", str(trained), "--lookahead", "end-by-agent", "--num-walks", "20",
+                 "--out", str(kb)]) == 0
+    sb = runs.read_json(kb / "summary.json")
+    assert (sb["lookahead"], sb["candidates"], sb["separation_violations"]) == ("end-by-agent", 6, 0)
+    plans_by = runs.read_plans(kb / "plans.jsonl")
+    _rescore(plans_by)
+    params = EnvParams.from_dict(plans_by[0]["scenario"])
+    policy = load_policy(trained, lookahead="end-by-agent")
+    actions, _ = jax.jit(lambda key: run_policy(policy, params, key))(jax.random.PRNGKey(0))
+    assert actions.tolist() == plans_by[0]["actions"]
     capsys.readouterr()
     for argv, msg in ((["--lookahead", "-1"], "--lookahead: must be an int >= 0"),
                       (["--propose", "greedy"], "--propose: only with --run and --lookahead K"),
                       (["--lookahead", "1", "--candidates", "10"], "--candidates: must be 0 (all 9 joint actions)"),
-                      (["--lookahead", "1", "--checkpoint", "best"], "keeps no critic")):
+                      (["--lookahead", "1", "--checkpoint", "best"], "keeps no critic"),
+                      (["--lookahead", "end-by-agent", "--candidates", "3"], "end-by-agent chooses its own")):
         assert main(["eval", "--run", str(trained), *argv, "--out", str(tmp_path / "bad")]) == 2
         err = capsys.readouterr().err
         assert msg in err and err.count("\n") == 1, err
     with pytest.raises(SystemExit) as stop:  # argparse's own check of the value
         main(["eval", "--run", str(trained), "--lookahead", "far", "--out", str(tmp_path / "bad")])
     err = capsys.readouterr().err
-    assert stop.value.code == 2 and "--lookahead: must be an int or 'end', got 'far'" in err and err.count("\n") == 1
+    assert stop.value.code == 2 and err.count("\n") == 1
+    assert "--lookahead: must be an int, 'end' or 'end-by-agent', got 'far'" in err
     assert not (tmp_path / "bad").exists()
 
 

@@ -52,9 +52,12 @@ def register(sub) -> None:
     p.add_argument("--lookahead", type=_steps_or_end, default=None, metavar="K",
                    help="greedy planner: steps looked ahead (default: 3); --run: fly the member's last policy with "
                         "a lookahead of K steps over its critic at every decision (0 = its argmax; 'end': every "
-                        "candidate rolled to the episode's end by the policy and scored by its P, no critic)")
+                        "candidate rolled to the episode's end by the policy and scored by its P, no critic; "
+                        "'end-by-agent': that rollout agent by agent, the UAVs choosing in turn among their 3 "
+                        "actions, the later ones on the policy: 2 + 2U rollouts per decision instead of 3^U)")
     p.add_argument("--candidates", type=int, default=0,
-                   help="--run --lookahead: joint actions rolled per decision, the policy's likeliest (0 = all 3^U)")
+                   help="--run --lookahead: joint actions rolled per decision, the policy's likeliest (0 = all 3^U; "
+                        "end-by-agent takes only 0: it picks its own)")
     p.add_argument("--propose", choices=("greedy", "lawnmower"), default=None,
                    help="--run --lookahead: a classic planner whose joint action joins the candidates at every "
                         "decision (the critic decides between them)")
@@ -68,21 +71,22 @@ def register(sub) -> None:
 
 
 def _steps_or_end(text: str):
-    """--lookahead's value: 'end' or an int (its range is checked where it is used)."""
-    if text == "end":
+    """--lookahead's value: 'end', 'end-by-agent' or an int (its range is checked where it is used)."""
+    if text in ("end", "end-by-agent"):
         return text
     try:
         return int(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"must be an int or 'end', got {text!r}") from None
+        raise argparse.ArgumentTypeError(f"must be an int, 'end' or 'end-by-agent', got {text!r}") from None
 
 
 def _check_args(args) -> None:
     for flag, v in (("--num-episodes", args.num_episodes), ("--num-walks", args.num_walks)):
         if v is not None and v < 1:
             raise ValueError(f"{flag}: must be >= 1, got {v}")
-    if args.policy == "greedy" and args.lookahead == "end":
-        raise ValueError("--lookahead end: only with --run (the greedy planner looks ahead an int K steps)")
+    if args.policy == "greedy" and args.lookahead in ("end", "end-by-agent"):
+        raise ValueError(f"--lookahead {args.lookahead}: only with --run (the greedy planner looks ahead an int K "
+                         "steps)")
     if args.propose and (not args.run or args.lookahead is None):
         raise ValueError("--propose: only with --run and --lookahead K (it adds a candidate to the lookahead)")
 
@@ -158,7 +162,8 @@ def _eval_lookahead(args, held):
     what.update(lookahead=k, candidates=m, propose=args.propose)
     propose = get_policy(args.propose, params) if args.propose else None
     out = _write_config(args, held, what, params, spread, source, episodes, walks, seed)
-    ahead = "a rollout to the end" if k == "end" else f"lookahead {k}"
+    ahead = {"end": "a rollout to the end", "end-by-agent": "a rollout to the end, agent by agent"}.get(
+        k, f"lookahead {k}")
     title = (f"MAPPO from {args.run} (member {i}, last) + {ahead}, {m} candidates"
              + (f" + {args.propose}'s" if args.propose else ""))
 

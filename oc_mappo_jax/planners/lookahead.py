@@ -26,6 +26,19 @@ steps left, less the penalties of the breaches flown (not of the proposals the s
 Over every joint action (M = 0), the policy it makes never scores below its own argmax on any
 scenario: the argmax's next joint action is one of the candidates, and its score is exact, since
 the model and the policy are deterministic. It costs 3^U times the steps left per decision.
+
+K = "end-by-agent" is the rollout algorithm agent by agent (Bertsekas, "Multiagent reinforcement
+learning: rollout and policy iteration", IEEE/CAA JAS 2021): the UAVs choose in turn, UAV u trying
+its 3 actions with UAVs 0..u-1 on their choices and u+1.. on the policy's argmax, each candidate
+rolled to the end and scored as above (an unsafe one last); it keeps the policy's action on a tie.
+The joint action it starts from, the argmax, is UAV 0's candidate for its own action, and each
+UAV's winner is the next UAV's candidate for its action, so the scores only rise from UAV to UAV
+and each stage rolls the 2 other actions: 2 + 2U rollouts per decision (8 for 3 UAVs, against
+27). One more candidate is the argmax's joint action as the shield flies it: under a shield
+the argmax's own proposal may be unsafe, scored last, while the shield flies a safe one, and
+only with that one among the candidates is the policy it makes never below its argmax (the same
+argument as above). The chosen joint action is the better of the last stage's and that one (ties:
+the last stage's); `propose` adds its joint action there too.
 """
 
 from __future__ import annotations
@@ -37,12 +50,21 @@ from ..env import NUM_ACTIONS, step_state
 from ..env import dynamics as dyn
 
 _UNSAFE = 1e6  # taken off an unsafe candidate's score: more than any return
+BY_AGENT = "end-by-agent"  # k: the rollout to the end, agent by agent
 
 
 def check_lookahead(k, candidates, num_uavs: int) -> tuple[int | str, int]:
-    """-> (k, M) with M = 0 read as every joint action. One-line ValueError naming the flag."""
+    """-> (k, M) with M = 0 read as every joint action (for "end-by-agent", M is its 2 + 2U joint
+    actions rolled per decision). One-line ValueError naming the flag."""
+    if k == BY_AGENT:
+        rolled = 2 + 2 * num_uavs
+        if candidates not in (0, rolled) or isinstance(candidates, bool):  # its own count reads back unchanged
+            raise ValueError(f"--candidates: {BY_AGENT} chooses its own candidates (3 actions per UAV in turn); "
+                             f"give 0, got {candidates!r}")
+        return k, rolled
     if k != "end" and (isinstance(k, bool) or not isinstance(k, int) or k < 0):
-        raise ValueError(f"--lookahead: must be an int >= 0 (steps rolled per candidate) or 'end', got {k!r}")
+        raise ValueError(f"--lookahead: must be an int >= 0 (steps rolled per candidate), 'end' or '{BY_AGENT}', "
+                         f"got {k!r}")
     j = NUM_ACTIONS**num_uavs
     if isinstance(candidates, bool) or not isinstance(candidates, int) or not 0 <= candidates <= j:
         raise ValueError(f"--candidates: must be 0 (all {j} joint actions) .. {j}, got {candidates!r}")
@@ -51,8 +73,8 @@ def check_lookahead(k, candidates, num_uavs: int) -> tuple[int | str, int]:
 
 def lookahead_policy(logits_fn, value_fn, args, *, k: int | str, candidates: int = 0, propose=None):
     """The policy of the module docstring; args = (actor_params, critic_params, gamma) (k = "end"
-    reads neither the critic nor gamma); `propose`: a policy(key, state, params) -> actions [U]
-    whose joint action is one more candidate."""
+    reads neither the critic nor gamma, nor does "end-by-agent"); `propose`: a policy(key, state,
+    params) -> actions [U] whose joint action is one more candidate."""
     actor_params, critic_params, gamma = args
     check_lookahead(k, 0, 1)
 
@@ -65,19 +87,8 @@ def lookahead_policy(logits_fn, value_fn, args, *, k: int | str, candidates: int
     def policy(key, state, params):
         u_n = params.num_uavs
         _, m = check_lookahead(k, candidates, u_n)
-        joint, _, _, avail, breaches = dyn.joint_moves(state.pos, state.heading, params)  # [J, U], ...
         oc = params.replace(reward_mode="oc") if params.reward_mode != "oc" else params
-        logp = jax.nn.log_softmax(logits_fn(actor_params, state), -1)  # [U, 3], -inf where masked
-        uix = jnp.arange(u_n)
-        jl = jnp.sum(logp[uix, joint], -1)  # [J]
-        safe = jnp.all(avail, -1) & (breaches == 0)
-        idx = jnp.lexsort((-jl, ~safe))[:m]  # safe first, then the likeliest (stable: ties keep index order)
-        if propose is not None:
-            proposed = propose(key, state, params)
-            idx = jnp.append(idx, jnp.argmax(jnp.all(joint == proposed, -1)))  # last: ties go to the policy's
-        cand = joint[idx]
-
-        to_end = k == "end"
+        to_end = k in ("end", BY_AGENT)
         steps, g = (params.max_steps, 1.0) if to_end else (k, gamma)
 
         def gain(r, info):  # what one step adds to a candidate's score
@@ -101,7 +112,47 @@ def lookahead_policy(logits_fn, value_fn, args, *, k: int | str, candidates: int
                 return total
             return total + jnp.where(live, g**k * value_fn(critic_params, s_k), 0.0)
 
+        if k == BY_AGENT:
+            proposed = None if propose is None else propose(key, state, params)
+            return _by_agent(score, argmax(state), state, params, proposed)
+
+        joint, _, _, avail, breaches = dyn.joint_moves(state.pos, state.heading, params)  # [J, U], ...
+        logp = jax.nn.log_softmax(logits_fn(actor_params, state), -1)  # [U, 3], -inf where masked
+        jl = jnp.sum(logp[jnp.arange(u_n), joint], -1)  # [J]
+        safe = jnp.all(avail, -1) & (breaches == 0)
+        idx = jnp.lexsort((-jl, ~safe))[:m]  # safe first, then the likeliest (stable: ties keep index order)
+        if propose is not None:
+            proposed = propose(key, state, params)
+            idx = jnp.append(idx, jnp.argmax(jnp.all(joint == proposed, -1)))  # last: ties go to the policy's
+        cand = joint[idx]
         value = jax.vmap(score)(cand) + jnp.where(safe[idx], 0.0, -_UNSAFE)
         return cand[jnp.argmax(value)]
 
     return policy
+
+
+def _by_agent(score, base, state, params, proposed=None):
+    """The agent-by-agent choice of the module docstring: `score(joint action) -> its rollout's
+    objective`, `base` the policy's argmax [U]."""
+    avail = dyn.available_actions(state.pos, state.heading, params)  # [U, 3]
+    uix = jnp.arange(params.num_uavs)
+
+    def value(a):  # the rollout's score, an unsafe proposal scored last
+        pos, _ = dyn.move(state.pos, state.heading, a, params)
+        safe = jnp.all(avail[uix, a]) & (dyn.separation_violations(pos, params.min_separation) == 0)
+        return score(a) + jnp.where(safe, 0.0, -_UNSAFE)
+
+    flown = dyn.shield(state.pos, state.heading, base, params)[0] if params.separation == "shield" else base
+    ends = [flown] if proposed is None else [flown, proposed.astype(jnp.int32)]
+    first = jax.vmap(value)(jnp.stack([base, *ends]))  # the argmax's score, and the end candidates'
+
+    def stage(u, carry):  # UAV u tries its 2 other actions; the kept one is its first (ties: kept)
+        cur, cur_v = carry
+        alts = jnp.stack([cur.at[u].set((cur[u] + d) % NUM_ACTIONS) for d in (1, 2)])
+        v = jnp.concatenate([cur_v[None], jax.vmap(value)(alts)])
+        best = jnp.argmax(v)
+        return jnp.where(best == 0, cur, alts[jnp.maximum(best - 1, 0)]), v[best]
+
+    cur, cur_v = jax.lax.fori_loop(0, params.num_uavs, stage, (base, first[0]))
+    cand = jnp.stack([cur, *ends])
+    return cand[jnp.argmax(jnp.concatenate([cur_v[None], first[1:]]))]
