@@ -42,6 +42,7 @@ NETWORK_FIELDS = ("height", "width", "num_uavs")
 _INT_FIELDS = ("target_start", "time_since_lost", "uav_starts", "uav_headings")
 DATA = Path(__file__).parent / "data"
 
+
 def spread_starts(params: EnvParams, target_spread: int) -> list[tuple[int, int]]:
     """Every target start within +-target_spread cells (per axis) of params.target_start, clipped to
     the grid and deduplicated: the nominal start first, then row-major."""
