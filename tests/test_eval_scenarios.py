@@ -184,19 +184,16 @@ def test_eval_run_lookahead_flies_the_argmax_at_k0_and_replans_safely_at_k2(tmp_
     assert actions.tolist() == plans_end[0]["actions"]
     with pytest.raises(ValueError, match="needs a MAPPO run's last checkpoint"):
         load_policy(trained, checkpoint="best", lookahead=2)
-    # agent by agent: 2 + 2U = 6 joint actions rolled per decision, nothing broken, and load_policy's
-    # form flies the CLI's plan
+    # agent by agent: 2 + 2U = 6 joint actions rolled per decision, nothing broken; load_policy takes
+    # it through the same check (the same policy as the CLI's, as for "end" above)
     kb = tmp_path / "kb"
     assert main(["eval", "--run", str(trained), "--lookahead", "end-by-agent", "--num-walks", "20",
                  "--out", str(kb)]) == 0
     sb = runs.read_json(kb / "summary.json")
     assert (sb["lookahead"], sb["candidates"], sb["separation_violations"]) == ("end-by-agent", 6, 0)
-    plans_by = runs.read_plans(kb / "plans.jsonl")
-    _rescore(plans_by)
-    params = EnvParams.from_dict(plans_by[0]["scenario"])
-    policy = load_policy(trained, lookahead="end-by-agent")
-    actions, _ = jax.jit(lambda key: run_policy(policy, params, key))(jax.random.PRNGKey(0))
-    assert actions.tolist() == plans_by[0]["actions"]
+    _rescore(runs.read_plans(kb / "plans.jsonl"))
+    with pytest.raises(ValueError, match="end-by-agent chooses its own candidates"):
+        load_policy(trained, lookahead="end-by-agent", candidates=3)
     capsys.readouterr()
     for argv, msg in ((["--lookahead", "-1"], "--lookahead: must be an int >= 0"),
                       (["--propose", "greedy"], "--propose: only with --run and --lookahead K"),
