@@ -100,7 +100,7 @@ def score_learned(runs: dict, entries: list[dict], lookahead: tuple[int, int]) -
     its own config's scenario base (so its own separation rule); "<method>_lookahead" (and "lookahead"
     for "mappo") with the lookahead; "generalist_rollout", the generalist with the rollout to the end."""
     from oc_mappo_jax.env import EnvParams
-    from oc_mappo_jax.evaluate import apply_overrides
+    from oc_mappo_jax.scenarios import apply_overrides
 
     out = {}
     for method, dirs in runs.items():
@@ -118,7 +118,7 @@ def score_learned(runs: dict, entries: list[dict], lookahead: tuple[int, int]) -
 
 
 def score_planners(args, sc: dict, base, preset: str, entries: list[dict], scen_file: Path) -> dict:
-    from oc_mappo_jax.evaluate import apply_overrides
+    from oc_mappo_jax.scenarios import apply_overrides
 
     scen = [apply_overrides(base, e, f"scenario {i}") for i, e in enumerate(entries)]
     out = {name: fc.score_planner(name, scen) for name in ("greedy", "lawnmower")}

@@ -9,7 +9,7 @@
   `score_beam`, `score_plans`, `learned`): each returns {"p", "breaches", "shielded"} per scenario,
   on the predicted P of the exact belief (the trajectory's true detection probability: no walk
   noise, so methods compare scenario by scenario);
-- the scenario generator `square_starts` (target starts in a square, on evaluate.spread_starts);
+- the scenario generator `square_starts` (target starts in a square, on scenarios.spread_starts);
 - the results writer (`write_results`, `write` for a figure): paths recorded relative to the repo;
   one outside it is refused when the results go into the repo;
 - the figure scripts' parser and scales, seed bands and claims.
@@ -190,7 +190,7 @@ def score_planner(name: str, scenarios: list) -> dict:
 
 def score_beam(scenarios: list, width: int = BEAM_WIDTH, merge: bool = True) -> dict:
     """The beam search's plan per scenario, flown and scored."""
-    from oc_mappo_jax.evaluate import stack
+    from oc_mappo_jax.scenarios import stack
     from oc_mappo_jax.planners.beam import beam_search_batch
 
     batch = stack(scenarios)
@@ -202,7 +202,7 @@ def score_plans(scenarios: list, plans) -> dict:
     """Fixed plans [S, T, U], one per scenario (e.g. the GA's), flown open loop."""
     import jax.numpy as jnp
 
-    from oc_mappo_jax.evaluate import stack
+    from oc_mappo_jax.scenarios import stack
 
     return _flown(stack(scenarios), jnp.asarray(plans, jnp.int32))
 
@@ -263,7 +263,7 @@ def _lookahead_make(logits_fn, value_fn, k, m, proposer, args, argmax):
 def evaluation_scenarios(run: Path) -> list:
     """A training run's own evaluation scenarios (those its summary's P is measured on)."""
     from oc_mappo_jax.env import EnvParams
-    from oc_mappo_jax.evaluate import default_scenarios
+    from oc_mappo_jax.scenarios import default_scenarios
 
     c = config(run)["train"]
     return default_scenarios(EnvParams.from_dict(c["env"]), c["target_spread"], c["scenario_space"])
@@ -301,9 +301,9 @@ def against(p: float, y: dict) -> str:
 
 # --------------------------------------------------------------------------- scenarios
 def square_starts(base, radius: int, step: int = 1) -> list[tuple[int, int]]:
-    """The target starts on the grid within +-radius cells of base's (evaluate.spread_starts), on
+    """The target starts on the grid within +-radius cells of base's (scenarios.spread_starts), on
     every step-th row and column counted from it, row-major."""
-    from oc_mappo_jax.evaluate import spread_starts
+    from oc_mappo_jax.scenarios import spread_starts
 
     r0, c0 = (int(x) for x in np.asarray(base.target_start).reshape(2))
     return sorted((r, c) for r, c in spread_starts(base, radius) if (r - r0) % step == 0 and (c - c0) % step == 0)
