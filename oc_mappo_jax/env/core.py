@@ -1,8 +1,9 @@
 """reset / step / rollout: the search model as pure functions (Gymnax 1.0 conventions).
 
-Order inside one step (docs/model.md, paper Algorithm 1): move every UAV, diffuse the TPM with M, then
-scan-update it with B for each UAV in index order (`dyn.diffuse_and_scan`: both in one pass over the
-map). Reset does not scan: the UAVs first look after their first move.
+Order inside one step (docs/model.md, paper Algorithm 1): the shield, move every UAV, diffuse the TPM
+with M, then scan-update it with B for each UAV in index order, the reward. The model is
+env/dynamics.py; the step runs it through env/kernels.py's faster forms where they measure faster.
+Reset does not scan: the UAVs first look after their first move.
 """
 
 from __future__ import annotations
@@ -13,6 +14,7 @@ import jax.numpy as jnp
 from flax import struct
 
 from . import dynamics as dyn
+from . import kernels
 from .observe import observe
 from .params import EnvParams
 
@@ -104,42 +106,48 @@ def step_state(key: jax.Array, state: EnvState, actions: jax.Array, params: EnvP
     The trainer uses this directly and builds observations only where it needs them.
     """
     actions = check_actions(actions, (params.num_uavs,), "step")
-    if params.separation == "shield":
-        actions, shielded, charged = dyn.shield(state.pos, state.heading, actions, params)
-    else:
-        shielded = jnp.zeros((), bool)
-    pos, heading = dyn.move(state.pos, state.heading, actions, params)
-    tpm, off, up = dyn.diffuse_and_scan(state.tpm, state.off_mass, pos, params)
-    violations = dyn.separation_violations(pos, params.min_separation)
-    if params.separation != "shield":
-        charged = violations
-    # the shield's penalty is the proposal's: the learner is told what it would have broken
-    penalty = jnp.asarray(params.separation_penalty, jnp.float32) * charged
-    log_miss = dyn.team_log_miss(up)
 
-    if params.reward_mode == "sparse":
-        k_walk, k_detect = jax.random.split(key)
-    else:  # no detection draw: the walk takes the key itself (on CPU every threefry call is a loop)
-        k_walk = key
-    target = dyn.walk_target(k_walk, state.target, params)
-    if params.reward_mode == "sparse":
-        miss = dyn.target_miss_prob(target, pos, params)
-        detected = jax.random.uniform(k_detect) >= miss
-        reward = detected.astype(jnp.float32) - penalty
+    # shield: the joint action flown, and the pairs the proposal breaks, which the reward charges
+    # (under the shield too: the learner is told what it would have broken)
+    if params.separation == "shield":
+        flown, shielded, charged = dyn.shield(state.pos, state.heading, actions, params)
     else:
+        flown, shielded = actions, jnp.zeros((), bool)
+        charged = kernels.separation_violations(kernels.move(state.pos, state.heading, actions, params)[0],
+                                                params.min_separation)
+
+    # move
+    pos, heading = kernels.move(state.pos, state.heading, flown, params)
+    violations = kernels.separation_violations(pos, params.min_separation)
+
+    # belief: the target's walk M, then the scan update B of every UAV
+    tpm, off, up = kernels.diffuse_and_scan(state.tpm, state.off_mass, pos, params)
+
+    # reward, shared by the team, less the separation penalty
+    log_miss = kernels.team_log_miss(up)
+    penalty = jnp.asarray(params.separation_penalty, jnp.float32) * charged
+    if params.reward_mode == "sparse":  # the hidden target walks; 1 when a scanning UAV sees it
+        k_walk, k_detect = jax.random.split(key)
+        target = dyn.walk_target(k_walk, state.target, params)
+        detected = jax.random.uniform(k_detect) >= dyn.target_miss_prob(target, pos, params)
+        reward = detected.astype(jnp.float32) - penalty
+    else:  # the OC reward; the target walks on the key itself (on CPU every threefry call is a loop)
+        target = dyn.walk_target(key, state.target, params)
         detected = jnp.zeros((), bool)
         reward = -jnp.asarray(params.reward_scale, jnp.float32) * log_miss - penalty
 
+    # termination: detection (sparse mode); the horizon is a truncation (Gymnax 1.0)
     t = state.t + 1
-    new_state = EnvState(tpm=tpm, off_mass=off, pos=pos, heading=heading, t=t, target=target)
     terminated = detected
     truncated = (t >= params.max_steps) & ~terminated
+
+    new_state = EnvState(tpm=tpm, off_mass=off, pos=pos, heading=heading, t=t, target=target)
     info = {
-        "avail": dyn.available_actions(pos, heading, params),
+        "avail": kernels.available_actions(pos, heading, params),
         "up": up,
         "violations": violations,
         "log_miss": log_miss,
-        "actions": actions,  # the joint action flown (the shield's, where it acted)
+        "actions": flown,  # the joint action flown (the shield's, where it acted)
         "shielded": shielded,
     }
     return new_state, reward, terminated, truncated, info
@@ -153,7 +161,7 @@ def step(key: jax.Array, state: EnvState, actions: jax.Array, params: EnvParams)
 
 def available_actions(state: EnvState, params: EnvParams) -> jax.Array:
     """bool [U, 3] mask for the next action (also returned by `step` as info["avail"])."""
-    return dyn.available_actions(state.pos, state.heading, params)
+    return kernels.available_actions(state.pos, state.heading, params)
 
 
 def rollout(params: EnvParams, actions: jax.Array, key: jax.Array | None = None) -> Trajectory:

@@ -1,6 +1,9 @@
-"""The three pieces of one step: target motion M, UAV motion, and the scan update B (docs/model.md).
+"""The search model of docs/model.md as the model states it: target motion M, UAV motion, the scan
+update B, in plain jnp.
 
 Every function works on one environment; batching is `jax.vmap`'s job. Grid shapes are static.
+The env steps with the same model in forms that XLA:CPU runs faster (env/kernels.py);
+tests/test_kernels.py holds the two equal.
 """
 
 from __future__ import annotations
@@ -22,33 +25,21 @@ LOG_GUARD = 1e-6  # up is clipped to 1 - LOG_GUARD before the log
 # --------------------------------------------------------------------------- target motion M
 def neighbour_count(height: int, width: int) -> np.ndarray:
     """In-grid cells of each cell's 3x3 neighbourhood (itself included): 4, 6 or 9."""
-    rows = np.full(height, 3.0)
-    rows[0] -= 1
-    rows[-1] -= 1 if height > 1 else 0
-    cols = np.full(width, 3.0)
-    cols[0] -= 1
-    cols[-1] -= 1 if width > 1 else 0
-    if height == 1:
-        rows[:] = 1
-    if width == 1:
-        cols[:] = 1
-    return (rows[:, None] * cols[None, :]).astype(np.float32)
+
+    def in_grid(n):  # cells of i-1, i, i+1 inside 0..n-1
+        i = np.arange(n)
+        return np.minimum(i + 1, n - 1) - np.maximum(i - 1, 0) + 1
+
+    return np.outer(in_grid(height), in_grid(width)).astype(np.float32)
 
 
-def _box3(x: jax.Array) -> jax.Array:
-    """Zero-padded 3x3 box sum: one pad, then the sum of its 9 shifted slices.
-
-    Why this form: XLA:CPU emits a pad (like any data movement: concatenate, dynamic_update_slice)
-    as scalar code, but a sum of slices of a materialised array as vector code. One pad instead of
-    the two of the separable form is the cheaper trade (measured 1.6x on the paper grid under vmap;
-    lax.conv, lax.reduce_window and the separable sums inside one fusion were slower).
-    """
+def box_sum(x: jax.Array) -> jax.Array:
+    """The zero-padded 3x3 box sum of a map (its convolution with a 3x3 kernel of ones): each cell
+    gets the sum of its 3x3 neighbourhood, written as the sum of the kernel's 9 taps. Not lax.conv:
+    XLA:CPU crashes on a conv fused into the vmapped step (docs/performance.md)."""
     h, w = x.shape
-    return _box3_of_padded(jnp.pad(x, 1), h, w)
-
-
-def _box3_of_padded(p: jax.Array, h: int, w: int) -> jax.Array:
-    return sum(p[..., i : i + h, j : j + w] for i in range(3) for j in range(3))
+    padded = jnp.pad(x, 1)
+    return sum(padded[i : i + h, j : j + w] for i in range(3) for j in range(3))
 
 
 def diffuse(tpm: jax.Array, boundary: str) -> tuple[jax.Array, jax.Array]:
@@ -57,14 +48,11 @@ def diffuse(tpm: jax.Array, boundary: str) -> tuple[jax.Array, jax.Array]:
     reflect: each cell's mass is split equally among its in-grid neighbours (mass conserved).
     absorb:  the literal zero-padded 3x3 mean filter; the mass walking off the grid is returned.
     """
-    h, w = tpm.shape
+    n = jnp.asarray(neighbour_count(*tpm.shape))
     if boundary == "reflect":
-        out = _box3(tpm * jnp.asarray(1.0 / neighbour_count(h, w)))
-        return out, jnp.zeros((), tpm.dtype)
+        return box_sum(tpm * (1.0 / n)), jnp.zeros((), tpm.dtype)
     if boundary == "absorb":
-        out = _box3(tpm) * (1.0 / 9.0)
-        off = (9.0 - jnp.asarray(neighbour_count(h, w))) / 9.0  # share of each cell leaving
-        return out, jnp.sum(tpm * off)
+        return box_sum(tpm) * (1.0 / 9.0), jnp.sum(tpm * (9.0 - n) / 9.0)
     raise ValueError(f"EnvParams.boundary: unknown mode {boundary!r}")
 
 
@@ -75,15 +63,8 @@ def turn(heading: jax.Array, actions: jax.Array, turn_steps: int) -> jax.Array:
 
 
 def heading_delta(heading: jax.Array) -> jax.Array:
-    """[..., 2] (d_row, d_col) of headings 0..7, i.e. HEADING_DELTAS[heading], by arithmetic: under
-    vmap a table lookup is a gather, which XLA:CPU runs element by element.
-    d_row(k) = round(sin(k * 45deg)) is +1 for k in 1..3, -1 for k in 5..7, else 0; d_col(k) = d_row(k + 2).
-    """
-
-    def d_row(k):
-        return ((k >= 1) & (k <= 3)).astype(jnp.int32) - (k >= 5).astype(jnp.int32)
-
-    return jnp.stack([d_row(heading), d_row((heading + 2) % 8)], axis=-1)
+    """[..., 2] (d_row, d_col) of headings 0..7: HEADING_DELTAS[heading]."""
+    return jnp.asarray(HEADING_DELTAS)[heading]
 
 
 def _limits(params: EnvParams) -> jax.Array:
@@ -97,37 +78,21 @@ def move(pos: jax.Array, heading: jax.Array, actions: jax.Array, params: EnvPara
     return new_pos, new_heading
 
 
-def _sum_small(x: jax.Array) -> jax.Array:
-    """Sum over the last (small: UAVs, actions, footprint cells) axis as a chain of adds. Under vmap
-    a reduction over so few elements becomes a kernel of its own (often several, one per batch
-    dimension layout); the adds fuse with the elementwise work around them."""
-    total = x[..., 0]
-    for k in range(1, x.shape[-1]):
-        total = total + x[..., k]
-    return total
-
-
 def available_actions(pos: jax.Array, heading: jax.Array, params: EnvParams) -> jax.Array:
     """bool [U, 3]: actions whose move stays on the grid. A UAV with none (facing out of a
     corner) gets all three, since the clipped move is then the only thing that can happen."""
-    acts = jnp.arange(NUM_ACTIONS, dtype=jnp.int32)
-    cand = turn(heading[:, None], acts[None, :], params.turn_steps)  # [U, 3]
+    cand = turn(heading[:, None], jnp.arange(NUM_ACTIONS)[None, :], params.turn_steps)  # [U, 3]
     dest = pos[:, None, :] + heading_delta(cand)  # [U, 3, 2]
-    ok = (dest[..., 0] >= 0) & (dest[..., 0] < params.height) & (dest[..., 1] >= 0) & (dest[..., 1] < params.width)
-    none = ~(ok[:, 0] | ok[:, 1] | ok[:, 2])  # written out: tiny reductions are kernels of their own
-    return ok | none[:, None]
+    ok = jnp.all((dest >= 0) & (dest <= _limits(params)), axis=-1)
+    return ok | ~jnp.any(ok, axis=-1, keepdims=True)
 
 
 def separation_violations(pos: jax.Array, min_separation: int) -> jax.Array:
     """Number of UAV pairs closer than min_separation (Chebyshev)."""
     u = pos.shape[0]
-    if u < 2 or min_separation <= 0:
-        return jnp.zeros((), jnp.int32)
-    count = jnp.zeros((), jnp.int32)
-    for i, j in zip(*np.triu_indices(u, 1)):  # pairs written out (see _sum_small)
-        d = jnp.maximum(jnp.abs(pos[i, 0] - pos[j, 0]), jnp.abs(pos[i, 1] - pos[j, 1]))
-        count = count + (d < min_separation).astype(jnp.int32)
-    return count
+    dist = jnp.max(jnp.abs(pos[:, None, :] - pos[None, :, :]), axis=-1)  # [U, U]
+    pairs = np.triu(np.ones((u, u), bool), 1)
+    return jnp.sum((dist < min_separation) & pairs).astype(jnp.int32)
 
 
 def joint_actions(num_uavs: int) -> np.ndarray:
@@ -174,160 +139,63 @@ def shield(pos: jax.Array, heading: jax.Array, actions: jax.Array, params: EnvPa
 
 # --------------------------------------------------------------------------- scan update B
 def footprint_masks(pos: jax.Array, params: EnvParams) -> jax.Array:
-    """float [U, H, W]: 1 on each UAV's square footprint of Chebyshev radius sensor_radius."""
-    rows, cols = _footprint_rows_cols(pos, params)
+    """float [U, H, W]: D_u, 1 on each UAV's square footprint of Chebyshev radius sensor_radius."""
+    r = params.sensor_radius
+    rows = jnp.abs(jnp.arange(params.height)[None, :] - pos[:, 0:1]) <= r  # [U, H]
+    cols = jnp.abs(jnp.arange(params.width)[None, :] - pos[:, 1:2]) <= r  # [U, W]
     return (rows[:, :, None] & cols[:, None, :]).astype(jnp.float32)
 
 
 def miss_likelihood(pos: jax.Array, params: EnvParams) -> jax.Array:
-    """L(c) = prod_u (1 - p 1[c in D_u]): the chance every UAV misses a target sitting in c."""
+    """L(c) = prod_u (1 - p D_u(c)): the chance every UAV misses a target sitting in c."""
     return jnp.prod(1.0 - params.p_detect * footprint_masks(pos, params), axis=0)
 
 
-def _footprint_rows_cols(pos: jax.Array, params: EnvParams):
-    """bool [U, H] and [U, W]: the rows and the columns within sensor_radius of each UAV. D_u is
-    their outer product, so a full-map mask is computed where it is used and never stored."""
-    r = params.sensor_radius
-    rows = jnp.abs(jnp.arange(params.height)[None, :] - pos[:, 0:1]) <= r
-    cols = jnp.abs(jnp.arange(params.width)[None, :] - pos[:, 1:2]) <= r
-    return rows, cols
-
-
-def _footprint_blocks(gather, pos: jax.Array, params: EnvParams):
-    """The F x F block of the map (F = footprint side) around each UAV, its corner clamped into the
-    grid so that it holds all of D_u on the grid: blocks [U, F, F] = gather(rows [U, F, 1], cols
-    [U, 1, F]). With it, own [U, F, F] (cell (i, j) of block u lies in D_u) and cover [V, U, F, F]
-    (it lies in D_v). The per-UAV sums of the scan update only need these few cells: a gather of
-    F*F cells per UAV instead of a pass over the map."""
-    r, f = params.sensor_radius, params.footprint
-    corner = jnp.clip(pos - r, 0, jnp.array([params.height - f, params.width - f], jnp.int32))  # [U, 2]
-    rows = corner[:, 0:1] + jnp.arange(f)  # [U, F] grid rows of block u
-    cols = corner[:, 1:2] + jnp.arange(f)
-    blocks = gather(corner, f)
-
-    in_r = jnp.abs(rows - pos[:, None, 0:1]) <= r  # [V, U, F]
-    in_c = jnp.abs(cols - pos[:, None, 1:2]) <= r
-    cover = in_r[..., :, None] & in_c[..., None, :]  # [V, U, F, F]
-    own = (jnp.abs(rows - pos[:, 0:1]) <= r)[:, :, None] & (jnp.abs(cols - pos[:, 1:2]) <= r)[:, None, :]
-    return blocks, own, cover
-
-
-def _gather_block(x: jax.Array, corner: jax.Array, side: int) -> jax.Array:
-    """x's side x side blocks [U, side, side] with corners [U, 2]: one flat gather with indices known
-    to be in range (XLA:CPU computes a gather's index arithmetic and clamping per element, so the
-    simplest form is the cheapest)."""
-    a = jnp.arange(side)
-    flat = (corner[:, 0, None, None] + a[:, None]) * x.shape[1] + corner[:, 1, None, None] + a[None, :]
-    return x.reshape(-1).at[flat].get(mode="promise_in_bounds")
-
-
-def _sum_cells(x: jax.Array) -> jax.Array:
-    """Sum over the last two (small) axes, see _sum_small."""
-    return _sum_small(x.reshape(x.shape[:-2] + (-1,)))
-
-
 def scan_update(tpm: jax.Array, off_mass: jax.Array, pos: jax.Array, params: EnvParams):
-    """Bayes update B for a no-detection step, UAVs in index order.
+    """Bayes update B for a no-detection step, UAVs in index order: -> (tpm', off_mass', up [U]).
 
-    Returns (tpm', off_mass', up [U]). `off_mass` is the probability that the target has walked
-    off the grid (absorb borders; 0 under reflect); exact mode keeps it in the normalisation.
+    `off_mass` is the probability that the target has walked off the grid (absorb borders; 0 under
+    reflect); exact mode keeps it in the normalisation. up_u is the chance UAV u sees the target,
+    given that UAVs 0..u-1 did not.
     """
-    gather = lambda corner, f: _gather_block(tpm, corner, f)  # noqa: E731
-    return _scan(tpm, gather, jnp.sum(tpm) + off_mass, off_mass, pos, params)
-
-
-def diffuse_and_scan(tpm: jax.Array, off_mass: jax.Array, pos: jax.Array, params: EnvParams):
-    """`scan_update(*diffuse(tpm), ...)` with the diffused map never written: -> (tpm', off', up).
-
-    Why: the env is bound by memory traffic, and each full-map pass XLA materialises costs a read
-    and a write of the map. Here the diffused map is an expression (9 slices of the padded source)
-    that XLA fuses into the one pass writing the posterior; the footprint blocks read their cells
-    from the padded source (9 taps each), and the mass comes from the input map, since M moves
-    mass and never creates or destroys it (absorb: what leaves the grid goes to off_mass)."""
-    h, w = tpm.shape
-    if params.boundary == "reflect":
-        src, scale, off = tpm * jnp.asarray(1.0 / neighbour_count(h, w)), 1.0, off_mass
-    elif params.boundary == "absorb":
-        leave = (9.0 - jnp.asarray(neighbour_count(h, w))) / 9.0  # share of each cell leaving
-        src, scale, off = tpm, 1.0 / 9.0, off_mass + jnp.sum(tpm * leave)
-    else:
-        raise ValueError(f"EnvParams.boundary: unknown mode {params.boundary!r}")
-    padded = jnp.pad(src, 1)
-    full = _box3_of_padded(padded, h, w) * scale
-
-    def gather(corner, f):  # block of the diffused map = scale x 3x3 sums of an (F+2)^2 block of `padded`
-        return _box3_of_padded(_gather_block(padded, corner, f + 2), f, f) * scale
-
-    return _scan(full, gather, jnp.sum(tpm) + off_mass, off, pos, params)
-
-
-def _scan(tpm: jax.Array, gather, mass: jax.Array, off_mass: jax.Array, pos: jax.Array, params: EnvParams):
-    """The scan update of map `tpm` [H, W] (read through `gather` for the footprint blocks), whose
-    mass with the off-grid part is `mass`. Full-map work is one elementwise pass with the
-    footprints rebuilt from row and column indicators inside it; the per-UAV sums (up_u) come from
-    each UAV's footprint block alone."""
     p = jnp.asarray(params.p_detect, tpm.dtype)
-    q = 1.0 - p
-    one = jnp.ones((), tpm.dtype)
-    rows, cols = _footprint_rows_cols(pos, params)
-    inside = [rows[u][:, None] & cols[u][None, :] for u in range(params.num_uavs)]  # fused, not stored
-    blocks, own, cover = _footprint_blocks(gather, pos, params)
+    seen = footprint_masks(pos, params)  # D_u [U, H, W]
     if params.bayes == "exact":
-        # Joint-likelihood form: TPM' = TPM * L / z with L = prod_u (1 - p 1[c in D_u]) and z the
-        # actual sum of TPM * L (+ off-grid mass): normalise by the measured mass, never by 1 - up
-        # (which would amplify rounding in the total mass at every step).
-        like = jnp.where(inside[0], q, one)
-        for m in inside[1:]:
-            like = like * jnp.where(m, q, one)
-        # UAV u removes p * (its footprint's mass as UAVs 0..u-1 left it), from its block alone.
-        n_uav = params.num_uavs
-        seen_before = jnp.ones_like(blocks)
-        for v in range(n_uav - 1):  # prod over v < u of (1 - p 1[cell in D_v]), all blocks at once
-            later = (np.arange(n_uav) > v)[:, None, None]  # blocks u > v
-            seen_before = seen_before * jnp.where(cover[v] & later, q, one)
-        removed = p * _sum_cells(jnp.where(own, blocks * seen_before, 0.0))  # [U]
-        # z, the mass left after every UAV's scan, is the map's measured mass less what the UAVs
-        # removed (sum_u removed_u = sum(TPM * (1 - L)) exactly): no pass over TPM * L, so the
-        # posterior below is the only full-map write. It is the measured mass, never 1 - up (which
-        # would amplify rounding in the total mass at every step); z >= (1 - p) mass, so its
-        # relative rounding error is at most ~eps / (1 - p).
-        z = mass - _sum_small(removed)
-        # The mass before UAV u is z plus what u and the later UAVs removed.
-        before = [z + removed[n_uav - 1]]
-        for u in reversed(range(n_uav - 1)):
-            before.append(before[-1] + removed[u])
-        before = jnp.stack(before[::-1])
-        # With p = 1 a footprint can cover all the mass (z = 0 up to rounding: detection is
-        # certain); the no-detection posterior is then undefined, so keep the unscanned map rather
-        # than 0 / 0. "Up to rounding": z below 1e-6 of the mass is what is left of cancellation.
-        up = jnp.where(before > 0, removed / jnp.where(before > 0, before, 1.0), 1.0)
-        ok = z > 1e-6 * mass
+        miss = 1.0 - p * seen  # each UAV's miss likelihood
+        # before_u = prod_{v < u} (1 - p D_v): the likelihood of the UAVs scanning before u
+        before = jnp.cumprod(jnp.concatenate([jnp.ones_like(miss[:1]), miss[:-1]]), axis=0)
+        like = before[-1] * miss[-1]  # L = prod_u (1 - p D_u)
+        mass_before = jnp.sum(tpm * before, axis=(1, 2)) + off_mass  # [U] mass left when u scans
+        found = p * jnp.sum(tpm * before * seen, axis=(1, 2))  # [U] what u's scan takes from it
+        z = jnp.sum(tpm * like) + off_mass  # Z: normalise by the actual sum, never by 1 - up
+        # With p = 1 a footprint can hold all the mass: detection is certain and the no-detection
+        # posterior undefined, so up = 1 and the map stays unscanned. "All" is up to cancellation.
+        up = jnp.where(mass_before > 0, found / jnp.where(mass_before > 0, mass_before, 1.0), 1.0)
+        ok = z > 1e-6 * (jnp.sum(tpm) + off_mass)
         safe = jnp.where(ok, z, 1.0)
-        new = jnp.where(ok, tpm * like / safe, tpm)
-        return new, jnp.where(ok, off_mass / safe, off_mass), up
+        return jnp.where(ok, tpm * like / safe, tpm), jnp.where(ok, off_mass / safe, off_mass), up
     if params.bayes == "paper":
         # The per-cell formula as printed (paper Eq. 2), applied once per scanning UAV, no
         # renormalisation: an approximation whose error the experiments measure.
-        def scanned(t):
-            denom = q * t + p * (1 - t)  # 0 only when p = 1 and t = 1
-            return t * q / jnp.where(denom > 0, denom, 1.0)
-
-        n_uav = params.num_uavs
-        seen = blocks  # block u as UAVs 0..u-1 left it, all blocks at once
-        for v in range(n_uav - 1):
-            hit = cover[v] & (np.arange(n_uav) > v)[:, None, None]
-            seen = jnp.where(hit, scanned(seen), seen)
-        up = p * _sum_cells(jnp.where(own, seen, 0.0))
-        new = tpm
-        for m in inside:
-            new = jnp.where(m, scanned(new), new)
-        return new, off_mass, up
+        q = 1.0 - p
+        up = []
+        for d_u in seen:
+            up.append(p * jnp.sum(tpm * d_u))
+            denom = q * tpm + p * (1.0 - tpm)  # 0 only when p = 1 and tpm = 1
+            tpm = jnp.where(d_u > 0, tpm * q / jnp.where(denom > 0, denom, 1.0), tpm)
+        return tpm, off_mass, jnp.stack(up)
     raise ValueError(f"EnvParams.bayes: unknown mode {params.bayes!r}")
+
+
+def diffuse_and_scan(tpm: jax.Array, off_mass: jax.Array, pos: jax.Array, params: EnvParams):
+    """One step of the belief: M, then B. -> (tpm', off_mass', up [U])."""
+    tpm, left = diffuse(tpm, params.boundary)
+    return scan_update(tpm, off_mass + left, pos, params)
 
 
 def team_log_miss(up: jax.Array) -> jax.Array:
     """sum_u ln(1 - up_u), with up guarded below 1 so the log stays finite."""
-    return _sum_small(jnp.log1p(-jnp.clip(up, 0.0, 1.0 - LOG_GUARD)))
+    return jnp.sum(jnp.log1p(-jnp.clip(up, 0.0, 1.0 - LOG_GUARD)))
 
 
 # --------------------------------------------------------------------------- the hidden target

@@ -41,6 +41,7 @@ import numpy as np
 
 from ..env import NUM_ACTIONS, EnvParams, initial_tpm
 from ..env import dynamics as dyn
+from ..env import kernels
 from ..env.dynamics import joint_actions
 
 _UNSAFE = 1e3  # per unsafe step, added to a child's rank: more than any safe rank (<= 1 + pull * grid size)
@@ -70,7 +71,7 @@ def _expand(tpm, off, pos, heading, params: EnvParams, joint):
     safe = jnp.all(avail, axis=-1) & (breaches == 0)
     acts = jnp.arange(NUM_ACTIONS, dtype=jnp.int32)
     new_pos, _ = jax.vmap(lambda a: dyn.move(pos, heading, jnp.full((u_n,), a), params), out_axes=1)(acts)
-    up = jax.vmap(lambda p: dyn.diffuse_and_scan(tpm, off, p, params)[2])(cpos)  # [J, U]
+    up = jax.vmap(lambda p: kernels.diffuse_and_scan(tpm, off, p, params)[2])(cpos)  # [J, U]
     # nearest-UAV distance: the 3U one-UAV distance fields, their mins by broadcasting over the
     # product of the UAVs' actions (joint_actions' order, UAV 0 the slowest), one mat-vec with the map
     diffused, _ = dyn.diffuse(tpm, params.boundary)
@@ -127,7 +128,7 @@ def beam_search(params: EnvParams, width: int = 64, merge: bool = True, pull: fl
             neg, idx = jax.lax.top_k(-rank, width)
         parent, a = idx // j_n, joint[idx % j_n]
         pos, heading = cpos.reshape(-1, u_n, 2)[idx], chead.reshape(-1, u_n)[idx]
-        tpm, off, up_kept = jax.vmap(lambda m, o, p: dyn.diffuse_and_scan(m, o, p, params))(
+        tpm, off, up_kept = jax.vmap(lambda m, o, p: kernels.diffuse_and_scan(m, o, p, params))(
             beam["tpm"][parent], beam["off"][parent], pos)
         new = {"tpm": tpm, "off": off, "pos": pos, "heading": heading,
                "surv": beam["surv"][parent] * jnp.prod(1.0 - jnp.clip(up_kept, 0.0, 1.0), axis=-1),

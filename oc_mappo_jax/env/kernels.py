@@ -1,0 +1,197 @@
+"""The env's hot path: the model of env/dynamics.py in forms that XLA:CPU runs faster.
+
+Each function here computes what its namesake in dynamics.py computes (tests/test_kernels.py holds
+them equal, to float32 rounding) and is used by the env only where it measures faster
+(docs/performance.md, "The physics and its kernels"). The forms follow from how XLA:CPU compiles
+a vmapped step:
+- data movement (pad, concatenate, gather) runs as scalar code, a sum of slices of a materialised
+  array as vector code;
+- a reduction over a few elements (UAVs, footprint cells) becomes a kernel of its own, where a
+  chain of adds fuses with the elementwise work around it;
+- every full-map pass XLA materialises costs a read and a write of the map (the env is bound by
+  memory traffic).
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from .dynamics import LOG_GUARD, neighbour_count, turn
+from .params import EnvParams
+
+
+def sum_small(x: jax.Array) -> jax.Array:
+    """Sum over the last (small) axis as a chain of adds."""
+    total = x[..., 0]
+    for k in range(1, x.shape[-1]):
+        total = total + x[..., k]
+    return total
+
+
+# --------------------------------------------------------------------------- UAV motion
+def heading_delta(heading: jax.Array) -> jax.Array:
+    """dynamics.heading_delta by arithmetic, not a table lookup (under vmap a gather):
+    d_row(k) = round(sin(k * 45deg)) is +1 for k in 1..3, -1 for k in 5..7, else 0; d_col(k) = d_row(k + 2)."""
+
+    def d_row(k):
+        return ((k >= 1) & (k <= 3)).astype(jnp.int32) - (k >= 5).astype(jnp.int32)
+
+    return jnp.stack([d_row(heading), d_row((heading + 2) % 8)], axis=-1)
+
+
+def _limits(params: EnvParams) -> jax.Array:
+    return jnp.array([params.height - 1, params.width - 1], jnp.int32)
+
+
+def move(pos: jax.Array, heading: jax.Array, actions: jax.Array, params: EnvParams):
+    """dynamics.move with `heading_delta` above."""
+    new_heading = turn(heading, actions, params.turn_steps)
+    return jnp.clip(pos + heading_delta(new_heading), 0, _limits(params)), new_heading
+
+
+def available_actions(pos: jax.Array, heading: jax.Array, params: EnvParams) -> jax.Array:
+    """dynamics.available_actions with `heading_delta` above and the any over 3 written out."""
+    acts = jnp.arange(3, dtype=jnp.int32)
+    dest = pos[:, None, :] + heading_delta(turn(heading[:, None], acts[None, :], params.turn_steps))  # [U, 3, 2]
+    ok = (dest[..., 0] >= 0) & (dest[..., 0] < params.height) & (dest[..., 1] >= 0) & (dest[..., 1] < params.width)
+    none = ~(ok[:, 0] | ok[:, 1] | ok[:, 2])
+    return ok | none[:, None]
+
+
+def separation_violations(pos: jax.Array, min_separation: int) -> jax.Array:
+    """dynamics.separation_violations with the UAV pairs written out."""
+    u = pos.shape[0]
+    count = jnp.zeros((), jnp.int32)
+    if u < 2 or min_separation <= 0:
+        return count
+    for i, j in zip(*np.triu_indices(u, 1)):
+        d = jnp.maximum(jnp.abs(pos[i, 0] - pos[j, 0]), jnp.abs(pos[i, 1] - pos[j, 1]))
+        count = count + (d < min_separation).astype(jnp.int32)
+    return count
+
+
+# --------------------------------------------------------------------------- M then B, one pass
+def _footprint_rows_cols(pos: jax.Array, params: EnvParams):
+    """bool [U, H] and [U, W]: the rows and the columns within sensor_radius of each UAV. D_u is
+    their outer product, so a full-map mask is computed where it is used and never stored."""
+    r = params.sensor_radius
+    rows = jnp.abs(jnp.arange(params.height)[None, :] - pos[:, 0:1]) <= r
+    cols = jnp.abs(jnp.arange(params.width)[None, :] - pos[:, 1:2]) <= r
+    return rows, cols
+
+
+def _gather_block(x: jax.Array, corner: jax.Array, side: int) -> jax.Array:
+    """x's side x side blocks [U, side, side] with corners [U, 2]: one flat gather with indices known
+    to be in range (XLA:CPU computes a gather's index arithmetic and clamping per element, so the
+    simplest form is the cheapest)."""
+    a = jnp.arange(side)
+    flat = (corner[:, 0, None, None] + a[:, None]) * x.shape[1] + corner[:, 1, None, None] + a[None, :]
+    return x.reshape(-1).at[flat].get(mode="promise_in_bounds")
+
+
+def _footprint_blocks(gather, pos: jax.Array, params: EnvParams):
+    """The F x F block of the map (F = footprint side) around each UAV, its corner clamped into the
+    grid so that it holds all of D_u on the grid: blocks [U, F, F] = gather(corners [U, 2], F).
+    With it, own [U, F, F] (cell (i, j) of block u lies in D_u) and cover [V, U, F, F] (it lies in
+    D_v). The per-UAV sums of the scan update only need these few cells."""
+    r, f = params.sensor_radius, params.footprint
+    corner = jnp.clip(pos - r, 0, jnp.array([params.height - f, params.width - f], jnp.int32))  # [U, 2]
+    rows = corner[:, 0:1] + jnp.arange(f)  # [U, F] grid rows of block u
+    cols = corner[:, 1:2] + jnp.arange(f)
+    blocks = gather(corner, f)
+    in_r = jnp.abs(rows - pos[:, None, 0:1]) <= r  # [V, U, F]
+    in_c = jnp.abs(cols - pos[:, None, 1:2]) <= r
+    cover = in_r[..., :, None] & in_c[..., None, :]  # [V, U, F, F]
+    own = (jnp.abs(rows - pos[:, 0:1]) <= r)[:, :, None] & (jnp.abs(cols - pos[:, 1:2]) <= r)[:, None, :]
+    return blocks, own, cover
+
+
+def _box_of_padded(p: jax.Array, h: int, w: int) -> jax.Array:
+    """dynamics.box_sum of a map already padded: reused by the blocks below."""
+    return sum(p[..., i : i + h, j : j + w] for i in range(3) for j in range(3))
+
+
+def _sum_cells(x: jax.Array) -> jax.Array:
+    return sum_small(x.reshape(x.shape[:-2] + (-1,)))
+
+
+def diffuse_and_scan(tpm: jax.Array, off_mass: jax.Array, pos: jax.Array, params: EnvParams):
+    """dynamics.diffuse_and_scan with the diffused map never written: -> (tpm', off', up [U]).
+
+    The diffused map is an expression (9 slices of the padded source) that XLA fuses into the one
+    pass writing the posterior. The per-UAV sums come from each UAV's footprint block alone, its
+    cells read from the padded source (9 taps each). The mass comes from the input map (M moves
+    mass and never creates it; absorb: what leaves goes to off_mass), and Z is that mass less what
+    the UAVs removed, so no full-map pass over TPM * L is needed."""
+    h, w = tpm.shape
+    if params.boundary == "reflect":
+        src, scale, off = tpm * jnp.asarray(1.0 / neighbour_count(h, w)), 1.0, off_mass
+    elif params.boundary == "absorb":
+        leave = (9.0 - jnp.asarray(neighbour_count(h, w))) / 9.0  # share of each cell leaving
+        src, scale, off = tpm, 1.0 / 9.0, off_mass + jnp.sum(tpm * leave)
+    else:
+        raise ValueError(f"EnvParams.boundary: unknown mode {params.boundary!r}")
+    padded = jnp.pad(src, 1)
+    full = _box_of_padded(padded, h, w) * scale
+
+    def gather(corner, f):  # block of the diffused map = scale x 3x3 sums of an (F+2)^2 block of `padded`
+        return _box_of_padded(_gather_block(padded, corner, f + 2), f, f) * scale
+
+    return _scan(full, gather, jnp.sum(tpm) + off_mass, off, pos, params)
+
+
+def _scan(tpm: jax.Array, gather, mass: jax.Array, off_mass: jax.Array, pos: jax.Array, params: EnvParams):
+    """dynamics.scan_update of map `tpm` [H, W] (its footprint blocks read through `gather`), whose
+    mass with the off-grid part is `mass`. Full-map work is one elementwise pass with the
+    footprints rebuilt from row and column indicators inside it."""
+    p = jnp.asarray(params.p_detect, tpm.dtype)
+    q = 1.0 - p
+    one = jnp.ones((), tpm.dtype)
+    n_uav = params.num_uavs
+    rows, cols = _footprint_rows_cols(pos, params)
+    inside = [rows[u][:, None] & cols[u][None, :] for u in range(n_uav)]  # fused, not stored
+    blocks, own, cover = _footprint_blocks(gather, pos, params)
+    if params.bayes == "exact":
+        like = jnp.where(inside[0], q, one)
+        for m in inside[1:]:
+            like = like * jnp.where(m, q, one)
+        # UAV u removes p * (its footprint's mass as UAVs 0..u-1 left it), from its block alone.
+        seen_before = jnp.ones_like(blocks)
+        for v in range(n_uav - 1):  # prod over v < u of (1 - p 1[cell in D_v]), all blocks at once
+            later = (np.arange(n_uav) > v)[:, None, None]  # blocks u > v
+            seen_before = seen_before * jnp.where(cover[v] & later, q, one)
+        removed = p * _sum_cells(jnp.where(own, blocks * seen_before, 0.0))  # [U]
+        # sum_u removed_u = sum(TPM * (1 - L)) exactly; z >= (1 - p) mass, so its relative
+        # rounding error is at most ~eps / (1 - p).
+        z = mass - sum_small(removed)
+        # The mass before UAV u is z plus what u and the later UAVs removed.
+        before = [z + removed[n_uav - 1]]
+        for u in reversed(range(n_uav - 1)):
+            before.append(before[-1] + removed[u])
+        before = jnp.stack(before[::-1])
+        up = jnp.where(before > 0, removed / jnp.where(before > 0, before, 1.0), 1.0)
+        ok = z > 1e-6 * mass
+        safe = jnp.where(ok, z, 1.0)
+        return jnp.where(ok, tpm * like / safe, tpm), jnp.where(ok, off_mass / safe, off_mass), up
+    if params.bayes == "paper":
+        def scanned(t):
+            denom = q * t + p * (1 - t)  # 0 only when p = 1 and t = 1
+            return t * q / jnp.where(denom > 0, denom, 1.0)
+
+        seen = blocks  # block u as UAVs 0..u-1 left it, all blocks at once
+        for v in range(n_uav - 1):
+            hit = cover[v] & (np.arange(n_uav) > v)[:, None, None]
+            seen = jnp.where(hit, scanned(seen), seen)
+        up = p * _sum_cells(jnp.where(own, seen, 0.0))
+        new = tpm
+        for m in inside:
+            new = jnp.where(m, scanned(new), new)
+        return new, off_mass, up
+    raise ValueError(f"EnvParams.bayes: unknown mode {params.bayes!r}")
+
+
+def team_log_miss(up: jax.Array) -> jax.Array:
+    """dynamics.team_log_miss with the sum over UAVs as a chain of adds."""
+    return sum_small(jnp.log1p(-jnp.clip(up, 0.0, 1.0 - LOG_GUARD)))
