@@ -1,5 +1,5 @@
-"""env/kernels.py's fast forms against env/dynamics.py's plain model, on random states: equal for
-the integer parts, to float32 rounding for the maps (a few ulps of a map's largest cell)."""
+"""env/kernels.py's fused belief update against env/dynamics.py's plain model, on random states:
+equal to float32 rounding (a few ulps of a map whose mass is at most 1)."""
 
 import jax
 import jax.numpy as jnp
@@ -13,67 +13,42 @@ from oc_mappo_jax.env import kernels
 BATCH = 64
 EPS = float(np.finfo(np.float32).eps)
 
-# (height, width, num_uavs, sensor_radius, min_separation, bayes, boundary): sizes from a single
-# UAV on a thin grid to four UAVs with wide footprints, every mode at least once
+# (height, width, num_uavs, sensor_radius, bayes, boundary): from a single UAV on a thin grid to
+# four UAVs with wide footprints, every mode at least once
 CASES = [
-    (5, 7, 1, 1, 0, "exact", "reflect"),
-    (8, 8, 3, 1, 2, "exact", "absorb"),
-    (9, 6, 4, 2, 3, "exact", "reflect"),
-    (8, 8, 3, 0, 1, "paper", "reflect"),
-    (7, 10, 2, 1, 2, "paper", "absorb"),
+    (5, 7, 1, 1, "exact", "reflect"),
+    (8, 8, 3, 1, "exact", "absorb"),
+    (9, 6, 4, 2, "exact", "reflect"),
+    (8, 8, 3, 0, "paper", "reflect"),
+    (7, 10, 2, 1, "paper", "absorb"),
 ]
 
 
 def random_states(key, params: EnvParams, n: int):
-    """n random (tpm, off_mass, pos, heading, actions, up): maps of spread-out and of peaked mass,
-    UAVs anywhere (borders and overlapping footprints included)."""
+    """n random (tpm, off_mass, pos): maps of spread-out and of peaked mass (a share off the grid
+    under absorb), UAVs anywhere, borders and overlapping footprints included."""
     h, w, u = params.height, params.width, params.num_uavs
-    k = jax.random.split(key, 7)
+    k = jax.random.split(key, 5)
     logits = jax.random.normal(k[0], (n, h, w)) * jax.random.uniform(k[1], (n, 1, 1), maxval=6.0)
     mass = jax.nn.softmax(logits.reshape(n, -1), axis=-1).reshape(n, h, w)
     off = jax.random.uniform(k[2], (n,), maxval=0.3) if params.boundary == "absorb" else jnp.zeros(n)
-    tpm = mass * (1.0 - off)[:, None, None]
-    rows = jax.random.randint(k[3], (n, u), 0, h)
-    cols = jax.random.randint(k[4], (n, u), 0, w)
-    heading = jax.random.randint(k[5], (n, u), 0, 8)
-    actions = jax.random.randint(k[6], (n, u), 0, 3)
-    up = jax.random.uniform(key, (n, u), minval=-0.1, maxval=1.1)  # past both ends of the log's guard
-    return tpm, off, jnp.stack([rows, cols], -1).astype(jnp.int32), heading, actions, up
+    pos = jnp.stack([jax.random.randint(k[3], (n, u), 0, h), jax.random.randint(k[4], (n, u), 0, w)], -1)
+    return mass * (1.0 - off)[:, None, None], off, pos.astype(jnp.int32)
 
 
-@pytest.mark.parametrize("case", CASES, ids=lambda c: "x".join(map(str, c[:4])) + f"-{c[5]}-{c[6]}")
-def test_kernels_equal_the_model(case):
-    h, w, u, r, sep, bayes, boundary = case
-    params = EnvParams(height=h, width=w, num_uavs=u, sensor_radius=r, min_separation=sep, bayes=bayes,
+@pytest.mark.parametrize("case", CASES, ids=lambda c: "x".join(map(str, c[:4])) + f"-{c[4]}-{c[5]}")
+def test_fused_belief_update_equals_the_model(case):
+    h, w, u, r, bayes, boundary = case
+    params = EnvParams(height=h, width=w, num_uavs=u, sensor_radius=r, min_separation=0, bayes=bayes,
                        boundary=boundary, p_detect=0.8, target_start=(h // 2, w // 2),
-                       uav_starts=((0, 0), (0, sep), (sep, 0), (sep, sep))[:u], uav_headings=(1,) * u)
-    tpm, off, pos, heading, actions, up = random_states(jax.random.PRNGKey(sum(case[:5])), params, BATCH)
-
-    def run(tpm, off, pos, heading, actions, up):
-        out = {}
-        for name, model in (("model", dyn), ("fast", kernels)):
-            new_pos, new_heading = model.move(pos, heading, actions, params)
-            out[name] = dict(
-                belief=model.diffuse_and_scan(tpm, off, new_pos, params),
-                pos=new_pos, heading=new_heading,
-                avail=model.available_actions(pos, heading, params),
-                breaches=model.separation_violations(new_pos, sep),
-                log_miss=model.team_log_miss(up),
-                delta=model.heading_delta(heading),
-            )
-        return out
-
-    out = jax.jit(jax.vmap(run))(tpm, off, pos, heading, actions, up)
-    model, fast = out["model"], out["fast"]
-    for k in ("pos", "heading", "avail", "breaches", "delta"):
-        np.testing.assert_array_equal(fast[k], model[k], err_msg=k)
-    # maps (mass <= 1): float32 reordering of sums of a few hundred terms and a normaliser Z whose
-    # relative rounding is ~eps / (1 - p); the two forms measure a few eps apart
-    rtol, atol = 32 * EPS, 8 * EPS
-    for name, got, want in zip(("tpm", "off_mass", "up"), fast["belief"], model["belief"]):
-        np.testing.assert_allclose(got, want, rtol=rtol, atol=atol, err_msg=name)
-    np.testing.assert_allclose(fast["log_miss"], model["log_miss"], rtol=rtol, atol=atol)
-    # the comparison sees real work: the scan moved mass, and some UAVs found themselves too close
-    assert float(jnp.max(model["belief"][2])) > 0.01
-    if sep > 0 and u > 1:
-        assert int(jnp.sum(model["breaches"])) > 0
+                       uav_starts=((0, 0),) * u, uav_headings=(1,) * u)
+    tpm, off, pos = random_states(jax.random.PRNGKey(sum(case[:4])), params, BATCH)
+    both = jax.jit(jax.vmap(lambda *s: (dyn.diffuse_and_scan(*s, params), kernels.diffuse_and_scan(*s, params))))
+    model, fused = both(tpm, off, pos)
+    # float32 reordering of sums of a few hundred terms, and a normaliser Z whose relative rounding
+    # is ~eps / (1 - p): the two forms measure a few eps apart
+    for name, got, want in zip(("tpm", "off_mass", "up"), fused, model):
+        np.testing.assert_allclose(got, want, rtol=32 * EPS, atol=8 * EPS, err_msg=name)
+    # the comparison sees real work: the scans found mass, and the posterior moved from the prior
+    assert float(jnp.max(model[2])) > 0.01
+    assert float(jnp.max(jnp.abs(model[0] - jax.vmap(lambda t: dyn.diffuse(t, boundary)[0])(tpm)))) > 0.01

@@ -2,7 +2,7 @@
 
 Order inside one step (docs/model.md, paper Algorithm 1): the shield, move every UAV, diffuse the TPM
 with M, then scan-update it with B for each UAV in index order, the reward. The model is
-env/dynamics.py; the step runs it through env/kernels.py's faster forms where they measure faster.
+env/dynamics.py; the step runs its belief update as env/kernels.py's fused form, which measures faster.
 Reset does not scan: the UAVs first look after their first move.
 """
 
@@ -113,18 +113,18 @@ def step_state(key: jax.Array, state: EnvState, actions: jax.Array, params: EnvP
         flown, shielded, charged = dyn.shield(state.pos, state.heading, actions, params)
     else:
         flown, shielded = actions, jnp.zeros((), bool)
-        charged = kernels.separation_violations(kernels.move(state.pos, state.heading, actions, params)[0],
-                                                params.min_separation)
+        charged = dyn.separation_violations(dyn.move(state.pos, state.heading, actions, params)[0],
+                                            params.min_separation)
 
     # move
-    pos, heading = kernels.move(state.pos, state.heading, flown, params)
-    violations = kernels.separation_violations(pos, params.min_separation)
+    pos, heading = dyn.move(state.pos, state.heading, flown, params)
+    violations = dyn.separation_violations(pos, params.min_separation)
 
     # belief: the target's walk M, then the scan update B of every UAV
     tpm, off, up = kernels.diffuse_and_scan(state.tpm, state.off_mass, pos, params)
 
     # reward, shared by the team, less the separation penalty
-    log_miss = kernels.team_log_miss(up)
+    log_miss = dyn.team_log_miss(up)
     penalty = jnp.asarray(params.separation_penalty, jnp.float32) * charged
     if params.reward_mode == "sparse":  # the hidden target walks; 1 when a scanning UAV sees it
         k_walk, k_detect = jax.random.split(key)
@@ -143,7 +143,7 @@ def step_state(key: jax.Array, state: EnvState, actions: jax.Array, params: EnvP
 
     new_state = EnvState(tpm=tpm, off_mass=off, pos=pos, heading=heading, t=t, target=target)
     info = {
-        "avail": kernels.available_actions(pos, heading, params),
+        "avail": dyn.available_actions(pos, heading, params),
         "up": up,
         "violations": violations,
         "log_miss": log_miss,
@@ -161,7 +161,7 @@ def step(key: jax.Array, state: EnvState, actions: jax.Array, params: EnvParams)
 
 def available_actions(state: EnvState, params: EnvParams) -> jax.Array:
     """bool [U, 3] mask for the next action (also returned by `step` as info["avail"])."""
-    return kernels.available_actions(state.pos, state.heading, params)
+    return dyn.available_actions(state.pos, state.heading, params)
 
 
 def rollout(params: EnvParams, actions: jax.Array, key: jax.Array | None = None) -> Trajectory:

@@ -164,7 +164,7 @@ def scan_update(tpm: jax.Array, off_mass: jax.Array, pos: jax.Array, params: Env
         miss = 1.0 - p * seen  # each UAV's miss likelihood
         # before_u = prod_{v < u} (1 - p D_v): the likelihood of the UAVs scanning before u
         before = jnp.cumprod(jnp.concatenate([jnp.ones_like(miss[:1]), miss[:-1]]), axis=0)
-        like = before[-1] * miss[-1]  # L = prod_u (1 - p D_u)
+        like = miss_likelihood(pos, params)  # L = prod_u (1 - p D_u)
         mass_before = jnp.sum(tpm * before, axis=(1, 2)) + off_mass  # [U] mass left when u scans
         found = p * jnp.sum(tpm * before * seen, axis=(1, 2))  # [U] what u's scan takes from it
         z = jnp.sum(tpm * like) + off_mass  # Z: normalise by the actual sum, never by 1 - up

@@ -18,58 +18,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .dynamics import LOG_GUARD, neighbour_count, turn
+from .dynamics import neighbour_count
 from .params import EnvParams
-
-
-def sum_small(x: jax.Array) -> jax.Array:
-    """Sum over the last (small) axis as a chain of adds."""
-    total = x[..., 0]
-    for k in range(1, x.shape[-1]):
-        total = total + x[..., k]
-    return total
-
-
-# --------------------------------------------------------------------------- UAV motion
-def heading_delta(heading: jax.Array) -> jax.Array:
-    """dynamics.heading_delta by arithmetic, not a table lookup (under vmap a gather):
-    d_row(k) = round(sin(k * 45deg)) is +1 for k in 1..3, -1 for k in 5..7, else 0; d_col(k) = d_row(k + 2)."""
-
-    def d_row(k):
-        return ((k >= 1) & (k <= 3)).astype(jnp.int32) - (k >= 5).astype(jnp.int32)
-
-    return jnp.stack([d_row(heading), d_row((heading + 2) % 8)], axis=-1)
-
-
-def _limits(params: EnvParams) -> jax.Array:
-    return jnp.array([params.height - 1, params.width - 1], jnp.int32)
-
-
-def move(pos: jax.Array, heading: jax.Array, actions: jax.Array, params: EnvParams):
-    """dynamics.move with `heading_delta` above."""
-    new_heading = turn(heading, actions, params.turn_steps)
-    return jnp.clip(pos + heading_delta(new_heading), 0, _limits(params)), new_heading
-
-
-def available_actions(pos: jax.Array, heading: jax.Array, params: EnvParams) -> jax.Array:
-    """dynamics.available_actions with `heading_delta` above and the any over 3 written out."""
-    acts = jnp.arange(3, dtype=jnp.int32)
-    dest = pos[:, None, :] + heading_delta(turn(heading[:, None], acts[None, :], params.turn_steps))  # [U, 3, 2]
-    ok = (dest[..., 0] >= 0) & (dest[..., 0] < params.height) & (dest[..., 1] >= 0) & (dest[..., 1] < params.width)
-    none = ~(ok[:, 0] | ok[:, 1] | ok[:, 2])
-    return ok | none[:, None]
-
-
-def separation_violations(pos: jax.Array, min_separation: int) -> jax.Array:
-    """dynamics.separation_violations with the UAV pairs written out."""
-    u = pos.shape[0]
-    count = jnp.zeros((), jnp.int32)
-    if u < 2 or min_separation <= 0:
-        return count
-    for i, j in zip(*np.triu_indices(u, 1)):
-        d = jnp.maximum(jnp.abs(pos[i, 0] - pos[j, 0]), jnp.abs(pos[i, 1] - pos[j, 1]))
-        count = count + (d < min_separation).astype(jnp.int32)
-    return count
 
 
 # --------------------------------------------------------------------------- M then B, one pass
@@ -113,10 +63,6 @@ def _box_of_padded(p: jax.Array, h: int, w: int) -> jax.Array:
     return sum(p[..., i : i + h, j : j + w] for i in range(3) for j in range(3))
 
 
-def _sum_cells(x: jax.Array) -> jax.Array:
-    return sum_small(x.reshape(x.shape[:-2] + (-1,)))
-
-
 def diffuse_and_scan(tpm: jax.Array, off_mass: jax.Array, pos: jax.Array, params: EnvParams):
     """dynamics.diffuse_and_scan with the diffused map never written: -> (tpm', off', up [U]).
 
@@ -157,20 +103,15 @@ def _scan(tpm: jax.Array, gather, mass: jax.Array, off_mass: jax.Array, pos: jax
         like = jnp.where(inside[0], q, one)
         for m in inside[1:]:
             like = like * jnp.where(m, q, one)
-        # UAV u removes p * (its footprint's mass as UAVs 0..u-1 left it), from its block alone.
-        seen_before = jnp.ones_like(blocks)
-        for v in range(n_uav - 1):  # prod over v < u of (1 - p 1[cell in D_v]), all blocks at once
-            later = (np.arange(n_uav) > v)[:, None, None]  # blocks u > v
-            seen_before = seen_before * jnp.where(cover[v] & later, q, one)
-        removed = p * _sum_cells(jnp.where(own, blocks * seen_before, 0.0))  # [U]
-        # sum_u removed_u = sum(TPM * (1 - L)) exactly; z >= (1 - p) mass, so its relative
-        # rounding error is at most ~eps / (1 - p).
-        z = mass - sum_small(removed)
-        # The mass before UAV u is z plus what u and the later UAVs removed.
-        before = [z + removed[n_uav - 1]]
-        for u in reversed(range(n_uav - 1)):
-            before.append(before[-1] + removed[u])
-        before = jnp.stack(before[::-1])
+        # UAV u removes p * (its footprint's mass as UAVs 0..u-1 left it), from its block alone:
+        # seen_before [U, F, F] = prod over v < u of (1 - p 1[cell in D_v]) on block u.
+        earlier = (np.arange(n_uav)[:, None] < np.arange(n_uav)[None, :])[..., None, None]  # [V, U, 1, 1]
+        seen_before = jnp.prod(jnp.where(cover & earlier, q, one), axis=0)
+        removed = p * jnp.sum(jnp.where(own, blocks * seen_before, 0.0), axis=(1, 2))  # [U]
+        # Z is the mass less what the UAVs removed (sum_u removed_u = sum(TPM * (1 - L)) exactly):
+        # no pass over TPM * L. z >= (1 - p) mass, so its relative rounding is at most ~eps / (1 - p).
+        z = mass - jnp.sum(removed)
+        before = mass - (jnp.cumsum(removed) - removed)  # [U] the mass left when u scans
         up = jnp.where(before > 0, removed / jnp.where(before > 0, before, 1.0), 1.0)
         ok = z > 1e-6 * mass
         safe = jnp.where(ok, z, 1.0)
@@ -184,14 +125,9 @@ def _scan(tpm: jax.Array, gather, mass: jax.Array, off_mass: jax.Array, pos: jax
         for v in range(n_uav - 1):
             hit = cover[v] & (np.arange(n_uav) > v)[:, None, None]
             seen = jnp.where(hit, scanned(seen), seen)
-        up = p * _sum_cells(jnp.where(own, seen, 0.0))
+        up = p * jnp.sum(jnp.where(own, seen, 0.0), axis=(1, 2))
         new = tpm
         for m in inside:
             new = jnp.where(m, scanned(new), new)
         return new, off_mass, up
     raise ValueError(f"EnvParams.bayes: unknown mode {params.bayes!r}")
-
-
-def team_log_miss(up: jax.Array) -> jax.Array:
-    """dynamics.team_log_miss with the sum over UAVs as a chain of adds."""
-    return sum_small(jnp.log1p(-jnp.clip(up, 0.0, 1.0 - LOG_GUARD)))
