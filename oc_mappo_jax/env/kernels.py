@@ -1,15 +1,11 @@
-"""The env's hot path: the model of env/dynamics.py in forms that XLA:CPU runs faster.
+"""The env's belief update in a form XLA:CPU runs faster: dynamics.diffuse_and_scan (M, then
+B) in one pass over the map.
 
-Each function here computes what its namesake in dynamics.py computes (tests/test_kernels.py holds
-them equal, to float32 rounding) and is used by the env only where it measures faster
-(docs/performance.md, "The physics and its kernels"). The forms follow from how XLA:CPU compiles
-a vmapped step:
-- data movement (pad, concatenate, gather) runs as scalar code, a sum of slices of a materialised
-  array as vector code;
-- a reduction over a few elements (UAVs, footprint cells) becomes a kernel of its own, where a
-  chain of adds fuses with the elementwise work around it;
-- every full-map pass XLA materialises costs a read and a write of the map (the env is bound by
-  memory traffic).
+The step (core.step_state) and the beam search use it; tests/test_kernels.py holds it equal to
+env/dynamics.py's plain model to float32 rounding. It is the one form kept because it measures
+faster than the model's (docs/performance.md, "The physics and its kernels"). Why: the env is
+bound by memory traffic, and every full-map pass XLA materialises costs a read and a write of the
+map.
 """
 
 from __future__ import annotations
@@ -20,47 +16,6 @@ import numpy as np
 
 from .dynamics import neighbour_count
 from .params import EnvParams
-
-
-# --------------------------------------------------------------------------- M then B, one pass
-def _footprint_rows_cols(pos: jax.Array, params: EnvParams):
-    """bool [U, H] and [U, W]: the rows and the columns within sensor_radius of each UAV. D_u is
-    their outer product, so a full-map mask is computed where it is used and never stored."""
-    r = params.sensor_radius
-    rows = jnp.abs(jnp.arange(params.height)[None, :] - pos[:, 0:1]) <= r
-    cols = jnp.abs(jnp.arange(params.width)[None, :] - pos[:, 1:2]) <= r
-    return rows, cols
-
-
-def _gather_block(x: jax.Array, corner: jax.Array, side: int) -> jax.Array:
-    """x's side x side blocks [U, side, side] with corners [U, 2]: one flat gather with indices known
-    to be in range (XLA:CPU computes a gather's index arithmetic and clamping per element, so the
-    simplest form is the cheapest)."""
-    a = jnp.arange(side)
-    flat = (corner[:, 0, None, None] + a[:, None]) * x.shape[1] + corner[:, 1, None, None] + a[None, :]
-    return x.reshape(-1).at[flat].get(mode="promise_in_bounds")
-
-
-def _footprint_blocks(gather, pos: jax.Array, params: EnvParams):
-    """The F x F block of the map (F = footprint side) around each UAV, its corner clamped into the
-    grid so that it holds all of D_u on the grid: blocks [U, F, F] = gather(corners [U, 2], F).
-    With it, own [U, F, F] (cell (i, j) of block u lies in D_u) and cover [V, U, F, F] (it lies in
-    D_v). The per-UAV sums of the scan update only need these few cells."""
-    r, f = params.sensor_radius, params.footprint
-    corner = jnp.clip(pos - r, 0, jnp.array([params.height - f, params.width - f], jnp.int32))  # [U, 2]
-    rows = corner[:, 0:1] + jnp.arange(f)  # [U, F] grid rows of block u
-    cols = corner[:, 1:2] + jnp.arange(f)
-    blocks = gather(corner, f)
-    in_r = jnp.abs(rows - pos[:, None, 0:1]) <= r  # [V, U, F]
-    in_c = jnp.abs(cols - pos[:, None, 1:2]) <= r
-    cover = in_r[..., :, None] & in_c[..., None, :]  # [V, U, F, F]
-    own = (jnp.abs(rows - pos[:, 0:1]) <= r)[:, :, None] & (jnp.abs(cols - pos[:, 1:2]) <= r)[:, None, :]
-    return blocks, own, cover
-
-
-def _box_of_padded(p: jax.Array, h: int, w: int) -> jax.Array:
-    """dynamics.box_sum of a map already padded: reused by the blocks below."""
-    return sum(p[..., i : i + h, j : j + w] for i in range(3) for j in range(3))
 
 
 def diffuse_and_scan(tpm: jax.Array, off_mass: jax.Array, pos: jax.Array, params: EnvParams):
@@ -131,3 +86,43 @@ def _scan(tpm: jax.Array, gather, mass: jax.Array, off_mass: jax.Array, pos: jax
             new = jnp.where(m, scanned(new), new)
         return new, off_mass, up
     raise ValueError(f"EnvParams.bayes: unknown mode {params.bayes!r}")
+
+
+def _footprint_rows_cols(pos: jax.Array, params: EnvParams):
+    """bool [U, H] and [U, W]: the rows and the columns within sensor_radius of each UAV. D_u is
+    their outer product, so a full-map mask is computed where it is used and never stored."""
+    r = params.sensor_radius
+    rows = jnp.abs(jnp.arange(params.height)[None, :] - pos[:, 0:1]) <= r
+    cols = jnp.abs(jnp.arange(params.width)[None, :] - pos[:, 1:2]) <= r
+    return rows, cols
+
+
+def _gather_block(x: jax.Array, corner: jax.Array, side: int) -> jax.Array:
+    """x's side x side blocks [U, side, side] with corners [U, 2]: one flat gather with indices known
+    to be in range (XLA:CPU computes a gather's index arithmetic and clamping per element, so the
+    simplest form is the cheapest)."""
+    a = jnp.arange(side)
+    flat = (corner[:, 0, None, None] + a[:, None]) * x.shape[1] + corner[:, 1, None, None] + a[None, :]
+    return x.reshape(-1).at[flat].get(mode="promise_in_bounds")
+
+
+def _footprint_blocks(gather, pos: jax.Array, params: EnvParams):
+    """The F x F block of the map (F = footprint side) around each UAV, its corner clamped into the
+    grid so that it holds all of D_u on the grid: blocks [U, F, F] = gather(corners [U, 2], F).
+    With it, own [U, F, F] (cell (i, j) of block u lies in D_u) and cover [V, U, F, F] (it lies in
+    D_v). The per-UAV sums of the scan update only need these few cells."""
+    r, f = params.sensor_radius, params.footprint
+    corner = jnp.clip(pos - r, 0, jnp.array([params.height - f, params.width - f], jnp.int32))  # [U, 2]
+    rows = corner[:, 0:1] + jnp.arange(f)  # [U, F] grid rows of block u
+    cols = corner[:, 1:2] + jnp.arange(f)
+    blocks = gather(corner, f)
+    in_r = jnp.abs(rows - pos[:, None, 0:1]) <= r  # [V, U, F]
+    in_c = jnp.abs(cols - pos[:, None, 1:2]) <= r
+    cover = in_r[..., :, None] & in_c[..., None, :]  # [V, U, F, F]
+    own = (jnp.abs(rows - pos[:, 0:1]) <= r)[:, :, None] & (jnp.abs(cols - pos[:, 1:2]) <= r)[:, None, :]
+    return blocks, own, cover
+
+
+def _box_of_padded(p: jax.Array, h: int, w: int) -> jax.Array:
+    """dynamics.box_sum of a map already padded: reused by the blocks below."""
+    return sum(p[..., i : i + h, j : j + w] for i in range(3) for j in range(3))
