@@ -2,8 +2,8 @@
 update B, in plain jnp.
 
 Every function works on one environment; batching is `jax.vmap`'s job. Grid shapes are static.
-The env steps with the same model in forms that XLA:CPU runs faster (env/kernels.py);
-tests/test_kernels.py holds the two equal.
+The env runs the belief update (M then B) in a fused form that XLA:CPU runs faster
+(env/kernels.py); tests/test_kernels.py holds the two equal.
 """
 
 from __future__ import annotations
@@ -52,7 +52,7 @@ def diffuse(tpm: jax.Array, boundary: str) -> tuple[jax.Array, jax.Array]:
     if boundary == "reflect":
         return box_sum(tpm * (1.0 / n)), jnp.zeros((), tpm.dtype)
     if boundary == "absorb":
-        return box_sum(tpm) * (1.0 / 9.0), jnp.sum(tpm * (9.0 - n) / 9.0)
+        return box_sum(tpm) * (1.0 / 9.0), jnp.sum(tpm * ((9.0 - n) / 9.0))  # (9 - n) / 9 of a cell leaves
     raise ValueError(f"EnvParams.boundary: unknown mode {boundary!r}")
 
 
