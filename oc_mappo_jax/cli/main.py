@@ -38,12 +38,15 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for name in SUBCOMMANDS:  # a subcommand that cannot be imported is a broken install: let it raise
         importlib.import_module(f"oc_mappo_jax.cli.{name}_cmd").register(sub)
+    parser.set_defaults(subparsers=sub)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
-    args = parser.parse_args(argv)
+    args, extra = parser.parse_known_args(argv)
+    if extra:  # named by the subcommand that was given them, as its own errors are
+        args.subparsers.choices[args.command].error(f"unrecognized arguments: {' '.join(extra)}")
     from ..training import compile_cache
 
     compile_cache.enable()
