@@ -337,15 +337,16 @@ def make_d3qn(config: TrainConfig, d3qn_config: D3QNConfig | None = None) -> D3Q
         eps = dq.epsilon(ds.update)
 
         def act(state, k):
-            return epsilon_greedy(k, q_fn(ds.params, state), available_actions(state, env), eps), None
+            return epsilon_greedy(k, q_fn(ds.params, state), available_actions(state, env), eps)
 
-        nxt, s, done = step_envs((k_act, k_step, k_reset), ds.env_state, act, env, fresh_env)
-        tr = Transition(jax.vmap(_obs)(s.state), s.actions, s.reward, s.terminated, s.truncated,
+        actions = jax.vmap(act)(ds.env_state, jax.random.split(k_act, n))
+        nxt, s = step_envs((k_step, k_reset), ds.env_state, actions, env, fresh_env)
+        tr = Transition(jax.vmap(_obs)(ds.env_state), actions, s.reward, s.terminated, s.truncated,
                         jax.vmap(_obs)(s.next_state))
-        episodes, totals = ds.episodes.add(s.reward, s.log_miss, s.violations, done)
+        episodes, totals = ds.episodes.add(s.reward, s.info["log_miss"], s.info["violations"], s.done)
         ds = ds.replace(env_state=nxt, episodes=episodes, buffer=replay_add(ds.buffer, tr))
         ds, (loss, q_mean, learned) = learn(ds, k_learn)
-        return ds, (done, totals, loss, q_mean, learned, s.shielded)
+        return ds, (s.done, totals, loss, q_mean, learned, s.info["shielded"])
 
     def update(ds: D3QNState):
         key, k_roll = jax.random.split(ds.key)

@@ -3,7 +3,7 @@ episode end, and keep per-env episode totals that become the per-update metrics.
 
 from __future__ import annotations
 
-from typing import Any, Callable, NamedTuple
+from typing import Callable, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -24,43 +24,36 @@ def reset_where(done: jax.Array, fresh: EnvState, state: EnvState) -> EnvState:
 
 
 class EnvStep(NamedTuple):
-    """One step of one environment as a trainer records it ([N] under `step_envs`)."""
+    """What `step_state` returns for one environment ([N] under `step_envs`)."""
 
-    state: EnvState  # before the step
-    actions: jax.Array  # [U]
-    policy_out: Any  # what the policy returned beside the actions (log-probs, values, ...)
     next_state: EnvState  # after the step, before any auto-reset
     reward: jax.Array
     terminated: jax.Array
     truncated: jax.Array
-    log_miss: jax.Array
-    violations: jax.Array
-    shielded: jax.Array  # the separation shield replaced the joint action (the env flew another)
+    info: dict  # log_miss, violations, shielded (the separation shield flew another joint action), ...
+
+    @property
+    def done(self) -> jax.Array:
+        return self.terminated | self.truncated
 
 
-def step_envs(keys: tuple[jax.Array, jax.Array, jax.Array], states: EnvState, act: Callable, env: EnvParams,
-              fresh_env: Callable) -> tuple[EnvState, EnvStep, jax.Array]:
-    """All N environments one step, each reset into `fresh_env(key)` where its episode ended.
+def step_envs(keys: tuple[jax.Array, jax.Array], states: EnvState, actions: jax.Array, env: EnvParams,
+              fresh_env: Callable) -> tuple[EnvState, EnvStep]:
+    """All N environments one step with their joint actions [N, U], each reset into
+    `fresh_env(key)` where its episode ended.
 
-    keys: (for the actions, for the env step, for the resets), each split over the N envs.
-    act(state, key) -> (actions [U], policy_out), for one env.
-    -> (the states to go on from [N], the steps [N], done [N])."""
-    k_act, k_step, k_reset = (jax.random.split(k, states.t.shape[0]) for k in keys)
-
-    def one(state, k_act, k_step):
-        actions, policy_out = act(state, k_act)
-        nxt, reward, term, trunc, info = step_state(k_step, state, actions, env)
-        return EnvStep(state, actions, policy_out, nxt, reward, term, trunc, info["log_miss"],
-                       info["violations"], info["shielded"]), term | trunc
-
-    s, done = jax.vmap(one)(states, k_act, k_step)
+    keys: (for the env step, for the resets), each split over the N envs.
+    -> (the states to go on from [N], the steps [N])."""
+    k_step, k_reset = (jax.random.split(k, states.t.shape[0]) for k in keys)
+    s = jax.vmap(lambda k, state, a: EnvStep(*step_state(k, state, a, env)))(k_step, states, actions)
+    done = s.done
     # A reset costs several steps (a categorical draw over the map, up to time_since_lost diffusions).
     # Under the OC reward every episode ends on the same step, so the reset is built only on the
     # steps where one ended: outside vmap this cond branches; under a vmap over members it selects.
     go_on = jax.lax.cond(jnp.any(done),
                          lambda: jax.vmap(reset_where)(done, jax.vmap(fresh_env)(k_reset), s.next_state),
                          lambda: s.next_state)
-    return go_on, s, done
+    return go_on, s
 
 
 @struct.dataclass

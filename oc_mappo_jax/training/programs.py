@@ -37,7 +37,7 @@ def build_algorithm(config: TrainConfig, extra: dict | None = None) -> Algorithm
     """MAPPO or D3QN for `config.algo`; `extra` is config.json's algorithm-specific part."""
     if config.algo == "mappo":
         tr = make_trainer(config)
-        return Algorithm(tr.init_seeds, tr.update, tr.logits_fn, lambda s: s.actor_params, True, {},
+        return Algorithm(tr.init_seeds, tr.update, tr.logits_fn, lambda s: s.params.actor, True, {},
                          PER_ENV_FIELDS).with_maker()
     from ..agents.d3qn import D3QNConfig, make_d3qn
 

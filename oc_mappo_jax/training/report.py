@@ -64,7 +64,7 @@ def take_member(tree, i: int):
 def lookahead_args(state, i: int) -> tuple:
     """Member i's (actor params, critic params, gamma) of a MAPPO runner state: the args of
     planners/lookahead.lookahead_policy."""
-    return take_member(state.actor_params, i), take_member(state.critic_params, i), state.hparams.gamma[i]
+    return take_member(state.params.actor, i), take_member(state.params.critic, i), state.hparams.gamma[i]
 
 
 def report(config: TrainConfig, algo: Algorithm, state, best: dict, out: Path, seed: int,
