@@ -63,8 +63,8 @@ def main(argv=None) -> int:
         fn, rs = compiled(how, settings[:1])
         alone = jax.block_until_ready(fn(rs))
         diff = max(float(np.max(np.abs(np.asarray(a)[0] - np.asarray(b)[0])))
-                   for a, b in zip(jax.tree.leaves(alone[0].actor_params),
-                                   jax.tree.leaves(finals[how][0].actor_params)))
+                   for a, b in zip(jax.tree.leaves(alone[0].params.actor),
+                                   jax.tree.leaves(finals[how][0].params.actor)))
         print(f"{how:4s}: member 0 in the batch vs alone, max |parameter difference| {diff:.3g}"
               + (" (bit-identical)" if diff == 0 else ""))
     return 0

@@ -69,13 +69,13 @@ def main(argv=None) -> int:
     config = default_config(args.preset)
     trainer = make_trainer(config)
     rs = jax.jit(trainer.init)(jax.random.PRNGKey(0))
-    _, data, _ = jax.jit(trainer.collect)(rs)
+    _, data = jax.jit(trainer.collect_batch)(rs)
     mb = config.batch_size // config.num_minibatches
     batch, adv, ret = jax.tree.map(lambda x: x[:mb], data)
     hp = HParams.from_config(config)
     losses = {
-        "actor": (lambda p, b, a: jax.grad(lambda p: trainer.loss_actor(p, b, a, hp)[0])(p), rs.actor_params, adv),
-        "critic": (lambda p, b, r: jax.grad(lambda p: trainer.loss_critic(p, b, r, hp))(p), rs.critic_params, ret),
+        "actor": (lambda p, b, a: jax.grad(lambda p: trainer.loss_actor(p, b, a, hp)[0])(p), rs.params.actor, adv),
+        "critic": (lambda p, b, r: jax.grad(lambda p: trainer.loss_critic(p, b, r, hp))(p), rs.params.critic, ret),
     }
     print(f"preset {args.preset}: one minibatch of {mb} samples, forward + backward "
           f"({config.update_epochs} epochs x {config.num_minibatches} minibatches per update)")

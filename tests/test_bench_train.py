@@ -54,12 +54,13 @@ def test_host_loop_trainer_collects_the_fused_layout_and_learns():
     # m - 2 steps into an m-step episode: every env's clock advanced, none reset
     assert list(state2["t"]) == [m - 2, m - 2]
     # the same flat [T * N, ...] layout as the fused trainer's collect
-    _, fused_data = jax.jit(lambda s: trainer.collect(s)[:2])(rs)
+    _, (fused, adv, ret) = jax.jit(trainer.collect_batch)(rs)
+    fused_data = (fused._replace(info={}), adv, ret)  # the NumPy env reports no info
     assert jax.tree.map(lambda x: (x.shape, x.dtype), data) == jax.tree.map(lambda x: (x.shape, x.dtype), fused_data)
     rs2, _ = learn(rs, data)
     assert int(rs2.update) == 1
     moved = [bool(np.any(np.asarray(a) != np.asarray(b)))
-             for a, b in zip(jax.tree.leaves(rs.actor_params), jax.tree.leaves(rs2.actor_params))]
+             for a, b in zip(jax.tree.leaves(rs.params.actor), jax.tree.leaves(rs2.params.actor))]
     assert any(moved)
     _, state3 = collect(rs2, env, state2, m - 2)  # crosses the episode end: resets, t = 2m - 4 - m
     assert list(state3["t"]) == [m - 4, m - 4]

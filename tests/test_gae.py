@@ -57,10 +57,9 @@ def _deterministic_rollout():
                          num_minibatches=1, conv_features=(8, 8), conv_patches=(2, 2), hidden=16, gae_lambda=1.0)
     trainer = make_trainer(config)
     rs = trainer.init(jax.random.PRNGKey(0))
-    _, (flat, adv, ret), rollout = jax.jit(trainer.collect)(rs)
-    traj = rollout.traj
-    t, n = traj.reward.shape
-    return config, traj, np.asarray(ret).reshape(t, n), np.asarray(adv).reshape(t, n)
+    rs, traj, _ = jax.jit(trainer.collect)(rs)
+    adv, ret = trainer.advantages(rs, traj)
+    return config, traj, np.asarray(ret), np.asarray(adv)
 
 
 def test_value_targets_are_the_discounted_reward_to_go():

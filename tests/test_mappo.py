@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from oc_mappo_jax.agents.config import default_config
-from oc_mappo_jax.agents.mappo import state_of, clipped_surrogate, make_train, make_trainer
+from oc_mappo_jax.agents.mappo import clipped_surrogate, flatten_steps, make_train, make_trainer
 from oc_mappo_jax.env import available_actions
 from oc_mappo_jax.evaluate import actor_policy, make_evaluator
 from oc_mappo_jax.planners.classic import get_policy
@@ -34,14 +34,14 @@ def collected():
     config = tiny_config()
     trainer = make_trainer(config)
     rs = trainer.init(jax.random.PRNGKey(0))
-    rs, data, rollout = jax.jit(trainer.collect)(rs)
-    traj = rollout.traj
+    rs, traj, _ = jax.jit(trainer.collect)(rs)
+    data = flatten_steps((traj, *trainer.advantages(rs, traj)))
     return config, trainer, rs, data, traj
 
 
 def test_masked_actions_are_never_sampled(collected):
     config, _, _, (batch, _, _), _ = collected
-    state = state_of(batch)
+    state = batch.state
     avail = jax.vmap(lambda s: available_actions(s, config.env))(state)  # [B, U, 3]
     taken = np.take_along_axis(np.asarray(avail), np.asarray(batch.actions)[..., None], -1)
     assert taken.all()
@@ -51,15 +51,15 @@ def test_masked_actions_are_never_sampled(collected):
 def test_stored_logp_and_values_match_recomputation_in_loss_order(collected):
     """The flattened [T*N] batch the loss sees lines up env by env, UAV by UAV, with the rollout."""
     _, trainer, rs, (batch, adv, ret), traj = collected
-    state = state_of(batch)
-    lg = jax.vmap(trainer.logits_fn, (None, 0))(rs.actor_params, state)
+    state = batch.state
+    lg = jax.vmap(trainer.logits_fn, (None, 0))(rs.params.actor, state)
     logp = jnp.take_along_axis(jax.nn.log_softmax(lg), batch.actions[..., None], -1)[..., 0]
     np.testing.assert_allclose(np.asarray(logp), np.asarray(batch.logp), rtol=1e-5, atol=1e-5)
-    v = jax.vmap(trainer.value_fn, (None, 0))(rs.critic_params, state)
+    v = jax.vmap(trainer.value_fn, (None, 0))(rs.params.critic, state)
     np.testing.assert_allclose(np.asarray(v), np.asarray(batch.value), rtol=1e-5, atol=1e-5)
     # and the flattening is step-major: sample i*N + e is step i of env e
-    n = traj.pos.shape[1]
-    np.testing.assert_array_equal(np.asarray(batch.pos[3 * n + 2]), np.asarray(traj.pos[3, 2]))
+    n = traj.state.pos.shape[1]
+    np.testing.assert_array_equal(np.asarray(batch.state.pos[3 * n + 2]), np.asarray(traj.state.pos[3, 2]))
     np.testing.assert_allclose(np.asarray(ret - adv), np.asarray(batch.value), rtol=1e-5, atol=1e-5)
 
 
@@ -71,7 +71,7 @@ def test_trains_past_random_on_quick_preset():
     rs, metrics = jax.jit(make_train(config))(jax.random.PRNGKey(0))
     trainer = make_trainer(config)
     evaluate = make_evaluator(config.env, 16, 10, 0)
-    trained, *_ = jax.jit(lambda k: evaluate(actor_policy(trainer.logits_fn, rs.actor_params, True), k,
+    trained, *_ = jax.jit(lambda k: evaluate(actor_policy(trainer.logits_fn, rs.params.actor, True), k,
                                              with_mc=False))(jax.random.PRNGKey(1))
     rand, *_ = jax.jit(lambda k: evaluate(get_policy("random", config.env), k, with_mc=False))(jax.random.PRNGKey(1))
     p_trained, p_random = float(trained["detection_prob_predicted"]), float(rand["detection_prob_predicted"])

@@ -133,7 +133,8 @@ def _poisoned(at_update: int):
         def update(rs):
             rs, m = algo.update(rs)
             bad = rs.update == at_update + 1
-            return rs.replace(actor_params=jax.tree.map(lambda p: jnp.where(bad, jnp.nan, p), rs.actor_params)), m
+            actor = jax.tree.map(lambda p: jnp.where(bad, jnp.nan, p), rs.params.actor)
+            return rs.replace(params=rs.params._replace(actor=actor)), m
 
         return algo._replace(update=update)
 
@@ -146,7 +147,7 @@ def test_a_nonfinite_update_stops_the_run_naming_it_and_keeps_the_last_good_chec
     out = tmp_path / "run"
     assert main(["train", *FLAGS, "--out", str(out)]) == 2
     err = capsys.readouterr().err.strip().splitlines()[-1]
-    assert "update 3: non-finite state.actor_params" in err and "update 2" in err, err
+    assert "update 3: non-finite state.params" in err and "update 2" in err, err
     assert Checkpoints(out / "checkpoints").latest_step() == 2  # the block of updates 2-3 was not saved
     assert not runs.is_complete(out)
     got = runs.MetricsLog(out / "metrics.jsonl").read()
@@ -163,7 +164,7 @@ def test_a_batch_of_settings_reports_a_diverged_member_and_trains_on(tmp_path, m
 
     config = tiny_config(num_updates=2, log_every=2)
     summary = experiment.train_run(config, tmp_path / "run", progress=False, hparams=[{"ent_coef": 0.01}])
-    assert summary and "went non-finite at update 1 (state.actor_params)" in capsys.readouterr().err
+    assert summary and "went non-finite at update 1 (state.params)" in capsys.readouterr().err
 
 
 def _env(**kw):

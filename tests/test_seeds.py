@@ -45,7 +45,7 @@ def test_vmapped_seeds_at_default_width_equal_single_runs():
     train = jax.jit(make_train(config))
     for i, k in enumerate(keys):
         rs_i, m_i = train(k)
-        for a, b in zip(jax.tree.leaves(rs_i.actor_params), jax.tree.leaves(rs_v.actor_params)):
+        for a, b in zip(jax.tree.leaves(rs_i.params.actor), jax.tree.leaves(rs_v.params.actor)):
             np.testing.assert_allclose(np.asarray(a), np.asarray(b[i]), rtol=1e-4, atol=1e-5)
         for name in ("episode_return", "actor_loss", "critic_loss", "entropy"):
             np.testing.assert_allclose(np.asarray(m_i[name]), np.asarray(m_v[name][i]), rtol=1e-4, atol=1e-5,
@@ -61,7 +61,7 @@ def test_trainer_init_seeds_at_default_width_equal_single_inits():
     init = jax.jit(trainer.init)
     for i, k in enumerate(keys):
         single = init(k)
-        for a, b in zip(jax.tree.leaves(single.critic_params), jax.tree.leaves(batched.critic_params)):
+        for a, b in zip(jax.tree.leaves(single.params.critic), jax.tree.leaves(batched.params.critic)):
             np.testing.assert_allclose(np.asarray(a), np.asarray(b[i]), rtol=1e-6, atol=1e-6)
     actor, _ = networks(config)
     assert actor.hidden == 128

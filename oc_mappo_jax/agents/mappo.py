@@ -152,7 +152,8 @@ class Trainer(NamedTuple):
     collect: Any  # LearnerState -> (LearnerState, Transition [T, N], episode totals [T, N])
     advantages: Any  # (LearnerState, Transition [T, N]) -> (advantages, value targets) [T, N]
     learn: Any  # (LearnerState, (Transition, advantages, targets) [T*N]) -> (LearnerState, aux [E, M])
-    update: Any  # LearnerState -> (LearnerState, metrics): the four above in turn
+    update: Any  # LearnerState -> (LearnerState, metrics): the three above and the metrics
+    collect_batch: Any  # LearnerState -> (LearnerState, the [T*N] batch learn takes): for timing apart
     init_seeds: Any  # jitted: (keys [K], hparams [K] or None) -> LearnerState[K]
     loss_actor: Any  # (actor params, Transition batch, adv, hparams) -> (loss, aux)
     loss_critic: Any  # (critic params, Transition batch, targets, hparams) -> loss
@@ -298,12 +299,17 @@ def make_trainer(config: TrainConfig) -> Trainer:
         # DIAGNOSTICS: the update's metrics
         return ls, diagnostics(aux, traj, totals, adv, targets, ls.hparams)
 
+    def collect_batch(ls: LearnerState):
+        ls, traj, _ = collect(ls)
+        return ls, flatten_steps((traj, *advantages(ls, traj)))
+
     return Trainer(
         init=init,
         collect=collect,
         advantages=advantages,
         learn=learn,
         update=update,
+        collect_batch=collect_batch,
         init_seeds=jax.jit(init_seeds),
         loss_actor=loss_actor,
         loss_critic=loss_critic,

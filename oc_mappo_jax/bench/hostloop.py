@@ -35,7 +35,7 @@ def make_host_trainer(config):
     import jax.numpy as jnp
 
     from ..agents.gae import gae
-    from ..agents.mappo import Batch, Transition, make_trainer
+    from ..agents.mappo import Transition, flatten_steps, make_trainer
     from ..env import EnvState
 
     trainer = make_trainer(config)
@@ -48,18 +48,17 @@ def make_host_trainer(config):
     @jax.jit
     def policy(rs, tpm, pos, heading, t, step):
         s = as_state(tpm, pos, heading, t)
-        lg = jax.vmap(trainer.logits_fn, (None, 0))(rs.actor_params, s)
+        lg = jax.vmap(trainer.logits_fn, (None, 0))(rs.params.actor, s)
         a = jax.random.categorical(jax.random.fold_in(rs.key, step), lg)
         logp = jnp.take_along_axis(jax.nn.log_softmax(lg), a[..., None], -1)[..., 0]
-        return a, logp, jax.vmap(trainer.value_fn, (None, 0))(rs.critic_params, s)
+        return a, logp, jax.vmap(trainer.value_fn, (None, 0))(rs.params.critic, s)
 
     @jax.jit
     def finish(rs, tr, last):
-        last_value = jax.vmap(trainer.value_fn, (None, 0))(rs.critic_params, as_state(*last))
+        last_value = jax.vmap(trainer.value_fn, (None, 0))(rs.params.critic, as_state(*last))
         adv, ret = gae(tr.reward, tr.value, last_value, tr.terminated | tr.truncated, rs.hparams.gamma,
                        rs.hparams.gae_lambda)
-        flat = lambda x: x.reshape((r * n,) + x.shape[2:])  # noqa: E731
-        return Batch(jax.tree.map(flat, tr), flat(adv), flat(ret))
+        return flatten_steps((tr, adv, ret))
 
     def fields(state):
         return (state["tpm"], state["pos"].astype(np.int32), state["heading"].astype(np.int32),
@@ -67,7 +66,7 @@ def make_host_trainer(config):
 
     def collect(rs, env, state, step0):
         reset = env._reset_state
-        rec = []
+        rec, states = [], []
         for i in range(r):
             f = fields(state)
             a, logp, v = (np.asarray(x) for x in policy(rs, *f, step0 + i))  # one policy call per step
@@ -76,8 +75,9 @@ def make_host_trainer(config):
             if done.any():
                 state = {k: np.where(done.reshape((-1,) + (1,) * (x.ndim - 1)), reset[k], x)
                          for k, x in state.items()}
-            rec.append(f + (a, logp, v, reward.astype(np.float32), np.zeros(n, bool), done))
-        tr = Transition(*(np.stack(x) for x in zip(*rec)))
+            rec.append((a, logp, v, reward.astype(np.float32), np.zeros(n, bool), done))
+            states.append(f)
+        tr = Transition(as_state(*(np.stack(x) for x in zip(*states))), *(np.stack(x) for x in zip(*rec)), info={})
         return jax.block_until_ready(finish(rs, tr, fields(state))), state
 
     return trainer, collect, jax.jit(trainer.learn)
@@ -102,7 +102,7 @@ def measure(config, *, host_envs: int = 10, updates: int = 2, updates_to_target:
     trainer, host_collect, _ = make_host_trainer(host_cfg)
     fused = make_trainer(config)
     rs_f = jax.jit(fused.init)(jax.random.PRNGKey(seed))
-    col_f, _ = compiled(lambda s: fused.collect(s)[:2], rs_f)
+    col_f, _ = compiled(fused.collect_batch, rs_f)
     rs_f, data = jax.block_until_ready(col_f(rs_f))
     learn, _ = compiled(fused.learn, rs_f, data)
     rs_h = jax.jit(trainer.init)(jax.random.PRNGKey(seed))

@@ -53,8 +53,8 @@ def layer_table(config, rs, repeats: int) -> list[dict]:
     actor_inputs, critic_input = network_inputs(config)
     s = jax.tree.map(lambda x: x[0], rs.env_state)
     mb = config.batch_size // config.num_minibatches
-    layers = (_dense_layers(actor, rs.actor_params, actor_inputs(s), mb)
-              + [("critic/" + p, x, k) for p, x, k in _dense_layers(critic, rs.critic_params, (critic_input(s),), mb)])
+    layers = (_dense_layers(actor, rs.params.actor, actor_inputs(s), mb)
+              + [("critic/" + p, x, k) for p, x, k in _dense_layers(critic, rs.params.critic, (critic_input(s),), mb)])
     rows = []
     for path, (m, k), (_, f) in layers:
         x = jax.random.normal(jax.random.PRNGKey(1), (m, k), jnp.float32)
@@ -75,7 +75,7 @@ def measure(config, *, repeats: int = 2, matmul_size: int = 1024, layers: bool =
     import jax
 
     from ..agents.config import HParams
-    from ..agents.mappo import state_of, make_trainer
+    from ..agents.mappo import make_trainer
 
     n, r = config.num_envs, config.rollout_steps
     mb = config.batch_size // config.num_minibatches
@@ -85,16 +85,16 @@ def measure(config, *, repeats: int = 2, matmul_size: int = 1024, layers: bool =
 
     upd, compile_s = compiled(trainer.update, rs)
     update_s, (rs, _) = best_time(upd, rs, repeats=repeats, chain=True)
-    rs, data, _ = jax.jit(trainer.collect)(rs)
+    rs, data = jax.jit(trainer.collect_batch)(rs)
     lrn, _ = compiled(trainer.learn, rs, data)
     learn_s, _ = best_time(lrn, rs, data, repeats=repeats)
     collect_s = max(update_s - learn_s, 0.0)  # the rest of the update: rollout + GAE (+ metrics)
 
     hp = HParams.from_config(config)
     tr, adv, ret = jax.tree.map(lambda x: x[:mb], data)
-    ap, cp = rs.actor_params, rs.critic_params
-    fwd_a = cost(lambda p, b: jax.vmap(trainer.logits_fn, (None, 0))(p, state_of(b)), ap, tr)["flops"] / mb
-    fwd_c = cost(lambda p, b: jax.vmap(trainer.value_fn, (None, 0))(p, state_of(b)), cp, tr)["flops"] / mb
+    ap, cp = rs.params.actor, rs.params.critic
+    fwd_a = cost(lambda p, b: jax.vmap(trainer.logits_fn, (None, 0))(p, b.state), ap, tr)["flops"] / mb
+    fwd_c = cost(lambda p, b: jax.vmap(trainer.value_fn, (None, 0))(p, b.state), cp, tr)["flops"] / mb
     bwd_a = cost(jax.grad(lambda p, b, a: trainer.loss_actor(p, b, a, hp)[0]), ap, tr, adv)["flops"]
     bwd_c = cost(jax.grad(lambda p, b, x: trainer.loss_critic(p, b, x, hp)), cp, tr, ret)["flops"]
     rollout_flops = n * r * (fwd_a + fwd_c) + n * fwd_c
