@@ -1,5 +1,9 @@
-"""Orbax checkpoints of a training run: the whole RunnerState (params, optimiser states, env
+"""Orbax checkpoints of a training run: the whole learner state (params, optimiser states, env
 states, RNG, update counter) plus the config and metadata as JSON.
+
+Format: each step's metadata records the layout of its state (`FORMAT`). A step of an older
+format is read by the names it was saved under and moved into the current layout (`restore`), so
+old runs and the shipped pretrained/ policies load for eval, export and load_policy.
 
 Saves are asynchronous (training continues while the previous block is written); `close()` waits
 for them, so nothing is lost on a normal exit, and Orbax writes each step to a temporary directory
@@ -30,6 +34,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import orbax.checkpoint as ocp
+
+
+# The layout of the saved state. 1 (no "format" in a step's metadata): MAPPO's state had the fields
+# actor_params, critic_params, actor_opt, critic_opt, each optimiser state Adam's alone. 2: MAPPO's
+# LearnerState(params=Params(actor, critic), opt=OptStates(actor, critic)), each an optax chain's
+# state (clipping, then Adam). D3QN's state is the same in both.
+FORMAT = 2
 
 
 def _leaf_digest(x: jax.Array) -> jax.Array:
@@ -80,7 +91,7 @@ class Checkpoints:
     def save(self, step: int, state, meta: dict) -> None:
         """Start saving `step` in the background. A save that fails (its own or the previous one,
         still in flight) raises SaveFailed naming that step."""
-        meta = {**meta, "digest": np.asarray(jax.device_get(digest(state))).tolist()}
+        meta = {**meta, "format": FORMAT, "digest": np.asarray(jax.device_get(digest(state))).tolist()}
         self._settle()  # Orbax waits for the previous save here anyway; its error is that step's
         self.pending = step
         try:
@@ -112,19 +123,26 @@ class Checkpoints:
 
     def restore(self, state_like, step: int | None = None):
         """Restore into the structure, shapes and dtypes of `state_like`. -> (state, meta).
-        A checkpoint of another config (other shapes) raises ValueError naming the directory."""
+        A checkpoint of another config (other shapes) raises ValueError naming the directory; one
+        of an older format is read in its own layout and moved into `state_like`'s (`upgrade`)."""
         step = self.latest_step() if step is None else step
         if step is None:
             raise ValueError(f"checkpoint {self.directory}: no checkpoint found to resume from")
         abstract = jax.tree.map(ocp.utils.to_shape_dtype_struct, state_like)
         _quiet_failed_reads(self.directory)  # before the read: a failed one reports while it fails
-        error = None
+        error, fmt = None, FORMAT
         try:
+            fmt = self.manager.restore(step, args=ocp.args.Composite(meta=ocp.args.JsonRestore()))["meta"].get(
+                "format", 1)
+            if fmt != FORMAT:  # read as saved: the layout the step's own metadata describes
+                saved = ocp.StandardCheckpointHandler().metadata(self.directory / str(step) / "state")
+                target = jax.tree.map(lambda m: jax.ShapeDtypeStruct(m.shape, m.dtype), getattr(saved, "tree", saved))
             out = self.manager.restore(
                 step,
-                args=ocp.args.Composite(state=ocp.args.StandardRestore(abstract), meta=ocp.args.JsonRestore()),
+                args=ocp.args.Composite(state=ocp.args.StandardRestore(target if fmt != FORMAT else abstract),
+                                        meta=ocp.args.JsonRestore()),
             )
-        except (ValueError, KeyError, TypeError) as e:
+        except (ValueError, KeyError, TypeError, AttributeError) as e:
             error = f"does not match the config: {_first_line(e)}"
             if "DATA_LOSS" in str(e) or "checksum" in str(e):
                 error = f"cannot be read back (corrupt or truncated): {_first_line(e)}"
@@ -137,11 +155,21 @@ class Checkpoints:
         meta = out["meta"]
         if not isinstance(meta, dict) or meta.get("update") != step:
             raise ValueError(f"checkpoint {self.directory} (step {step}): its metadata {meta!r} is not this step's")
+        if not isinstance(fmt, int) or fmt > FORMAT:
+            raise ValueError(f"checkpoint {self.directory} (step {step}) is of format {fmt!r}, newer than this "
+                             f"oc-mappo reads (1 to {FORMAT})")
+        meta.pop("format", None)
         saved = meta.pop("digest", None)  # absent in checkpoints written before digests
-        if saved is not None and np.asarray(jax.device_get(digest(out["state"]))).tolist() != saved:
+        got = np.asarray(jax.device_get(digest(out["state"]))).tolist()
+        if saved is not None and (got != saved if fmt == FORMAT else sorted(got) != sorted(saved)):
             raise ValueError(f"checkpoint {self.directory} (step {step}) cannot be read back (corrupt: its "
-                             "content differs from what was saved)")
-        return out["state"], meta
+                             "content differs from what was saved)")  # (an old layout's leaves come in another order)
+        if fmt == FORMAT:
+            return out["state"], meta
+        try:
+            return upgrade(out["state"], abstract), meta
+        except ValueError as e:
+            raise ValueError(f"checkpoint {self.directory} (step {step}) does not match the config: {e}") from None
 
     def drop_beyond_kept(self) -> list[int]:
         """Delete the oldest steps beyond `max_to_keep`; -> the steps deleted. Orbax deletes old steps
@@ -167,6 +195,53 @@ class Checkpoints:
             except Exception as e:  # a failed save can fail its close too
                 if write_errno(e) is None:
                     raise
+
+
+def upgrade(saved, like):
+    """A state read in an older format's layout (nested dicts and lists, as Orbax reads a tree by
+    its own metadata) -> the tree of `like` (leaves: shapes and dtypes, and shardings if any). Each
+    leaf is looked up under its current key path, else under the path format 1 kept it at."""
+    leaves = []
+    for path, want in jax.tree_util.tree_flatten_with_path(like)[0]:
+        keys = tuple(_key(k) for k in path)
+        x = _lookup(saved, keys)
+        if x is None:
+            x = _lookup(saved, format_1_keys(keys))
+        if x is None or tuple(x.shape) != tuple(want.shape):
+            where = "/".join(map(str, keys))
+            raise ValueError(f"{where}: " + ("not in it" if x is None else f"shape {tuple(x.shape)}, "
+                                            f"expected {tuple(want.shape)}"))
+        x = jnp.asarray(x, want.dtype)
+        leaves.append(x if getattr(want, "sharding", None) is None else jax.device_put(x, want.sharding))
+    return jax.tree.unflatten(jax.tree.structure(like), leaves)
+
+
+def format_1_keys(keys: tuple) -> tuple:
+    """The key path format 1 kept a leaf at, from its current one: MAPPO's params/actor/... was
+    actor_params/..., and opt/actor/<index in the optax chain>/.../mu/... was actor_opt/mu/..."""
+    for j in range(len(keys) - 1):
+        if keys[j] in ("params", "opt") and keys[j + 1] in ("actor", "critic"):
+            rest = list(keys[j + 2:])
+            while keys[j] == "opt" and rest and isinstance(rest[0], int):
+                rest.pop(0)
+            return keys[:j] + (f"{keys[j + 1]}_{keys[j]}",) + tuple(rest)
+    return keys
+
+
+def _key(k) -> str | int:
+    for attr in ("name", "key", "idx"):
+        if hasattr(k, attr):
+            return getattr(k, attr)
+    return str(k)
+
+
+def _lookup(tree, keys: tuple):
+    for k in keys:
+        try:
+            tree = tree[k]
+        except (KeyError, IndexError, TypeError):
+            return None
+    return tree if hasattr(tree, "shape") else None
 
 
 def committed_steps(directory: str | Path) -> list[int]:
