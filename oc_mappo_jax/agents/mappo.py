@@ -37,19 +37,25 @@ from .nets import ActorNet, Board, CriticNet, masked_logits
 
 
 class Params(NamedTuple):
+    """The networks' parameters (flax variables)."""
+
     actor: Any
     critic: Any
 
 
 class OptStates(NamedTuple):
+    """Each network's optimiser state (`optimizer`)."""
+
     actor: Any
     critic: Any
 
 
 @struct.dataclass
 class LearnerState:
+    """Everything one member of a run carries from update to update (what a checkpoint holds)."""
+
     params: Params
-    opt: OptStates  # each network's optimiser state (`optimizer`)
+    opt: OptStates
     env_state: EnvState  # [N]
     episodes: EpisodeStats  # [N] running totals of the current episodes
     key: jax.Array

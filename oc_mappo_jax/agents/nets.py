@@ -2,8 +2,8 @@
 
 Why patch convolutions: every conv here has stride equal to its kernel ("patchify"), so it is a
 reshape plus one matmul. On XLA CPU a general convolution's backward pass inside `lax.scan` keeps
-slow layouts (measured 15-20x slower than the same maths as a matmul), and downsampling in the
-first layer cuts the FLOPs per sample by the square of the patch size.
+slow layouts (docs/performance.md, Training), and downsampling in the first layer cuts the FLOPs
+per sample by the square of the patch size.
 
 Why the first layers are factored: both networks read image channels that are mostly zero or
 constant (env/observe.py, agents/features.py): the belief map, a constant plane (fraction of the
