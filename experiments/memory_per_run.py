@@ -41,7 +41,7 @@ def main() -> int:
     same = rss_after_runs([base] * 6)
     print("same config, MB after each run:", same, f"-> {(same[-1] - same[1]) / (len(same) - 2):+.1f} MB per run")
     new = rss_after_runs([dataclasses.replace(base, ent_coef=0.001 * (i + 1)) for i in range(16)])
-    keep = programs._KEEP_PROGRAMS
+    keep = programs.PROGRAMS.keep
     print("new configs, MB after each run:", new,
           f"-> {(new[-1] - new[keep]) / (len(new) - 1 - keep):+.1f} MB per run once old programs are freed "
           f"(runs {keep + 1}-{len(new)})")

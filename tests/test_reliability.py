@@ -143,6 +143,7 @@ def _poisoned(at_update: int):
 def test_a_nonfinite_update_stops_the_run_naming_it_and_keeps_the_last_good_checkpoint(tmp_path, monkeypatch,
                                                                                         capsys):
     monkeypatch.setattr(programs, "build_algorithm", _poisoned(at_update=3))
+    monkeypatch.setattr(programs, "PROGRAMS", programs.ProgramCache())  # programs of its own, not the clean ones
     out = tmp_path / "run"
     assert main(["train", *FLAGS, "--out", str(out)]) == 2
     err = capsys.readouterr().err.strip().splitlines()[-1]
@@ -159,6 +160,7 @@ def test_a_nonfinite_update_stops_the_run_naming_it_and_keeps_the_last_good_chec
 
 def test_a_batch_of_settings_reports_a_diverged_member_and_trains_on(tmp_path, monkeypatch, capsys):
     monkeypatch.setattr(programs, "build_algorithm", _poisoned(at_update=1))
+    monkeypatch.setattr(programs, "PROGRAMS", programs.ProgramCache())
     from helpers import tiny_config
 
     config = tiny_config(num_updates=2, log_every=2)

@@ -2,7 +2,7 @@
 process, and count what is left behind after each round: threads (Orbax's async savers),
 open files (checkpoint managers, metrics logs), live device arrays. Resident memory is not
 asserted (allocator and pytest noise); what is asserted is that a config's compiled programs are
-freed once it is no longer kept (README "Long runs" has the measured MB per run)."""
+freed once it is no longer kept (docs/howto/long-runs.md has the measured MB per run)."""
 
 import gc
 import threading
@@ -63,12 +63,12 @@ def test_a_config_no_longer_kept_frees_its_compiled_evaluators(tmp_path):
     shared_before = evaluate._evaluate._cache_size()
     config = tiny_config(num_updates=1, log_every=1, eval_envs=2, eval_walks=10)
     experiment.train_run(config, tmp_path / "run", seed=0, progress=False)
-    gone = weakref.ref(next(reversed(programs._PROGRAMS.values())).algo.make_policy)
+    gone = weakref.ref(programs.PROGRAMS.latest().algo.make_policy)
     own = gone().evaluate._cache_size()  # (no assert holds the maker: pytest keeps its operands)
     assert own >= 1  # the report compiled its evaluator on the maker
     assert evaluate._evaluate._cache_size() == shared_before  # ... and not in the shared jit
-    for i in range(programs._KEEP_PROGRAMS):  # other configs push it out (building, not training)
+    for i in range(programs.PROGRAMS.keep):  # other configs push it out (building, not training)
         other = tiny_config(num_updates=1, ent_coef=0.001 * (i + 1))
-        programs.programs_for(other, programs.build_algorithm(other), 1)
+        programs.PROGRAMS.get(other, programs.build_algorithm(other), 1)
     gc.collect()
     assert gone() is None, [type(r) for r in gc.get_referrers(gone())]

@@ -133,10 +133,18 @@ def _train(args, config) -> int:
         out = args.out
     if not summary:  # a process other than 0 of a distributed run: process 0 reports
         return 0
-    print(f"detection probability (argmax policy): predicted {summary['detection_prob_predicted']:.3f}, "
-          f"Monte Carlo {summary['detection_prob_monte_carlo']:.3f} +- {summary['stderr']:.3f}; "
-          f"{summary['env_steps']:,} env-steps in {summary['wall_s']:.0f} s -> {out}")
+    print_summary(summary, f"{summary['env_steps']:,} env-steps in {summary['wall_s']:.0f} s -> {out}")
     return 0
+
+
+def print_summary(summary: dict, tail: str) -> None:
+    """The policy's P, then greedy's and the beam's on the same scenarios (summary.json: yardsticks)."""
+    print(f"detection probability (argmax policy): predicted {summary['detection_prob_predicted']:.3f}, "
+          f"Monte Carlo {summary['detection_prob_monte_carlo']:.3f} +- {summary['stderr']:.3f}; {tail}")
+    y = summary["yardsticks"]
+    print(f"  beside it, predicted P on the same {y['num_scenarios']} scenario(s): greedy "
+          f"{y['greedy']['detection_prob_predicted']:.3f}, width-{y['beam']['width']} beam "
+          f"{y['beam']['detection_prob_predicted']:.3f}")
 
 
 def run_config_file(args) -> int:
@@ -173,7 +181,5 @@ def run_config_file(args) -> int:
                         hparams=saved.get("hparams"), progress=not args.no_progress, devices=args.devices)
     if not summary:
         return 0
-    print(f"detection probability (argmax policy): predicted {summary['detection_prob_predicted']:.3f}, "
-          f"Monte Carlo {summary['detection_prob_monte_carlo']:.3f} +- {summary['stderr']:.3f}; "
-          f"config {args.config} -> {args.out}")
+    print_summary(summary, f"config {args.config} -> {args.out}")
     return 0

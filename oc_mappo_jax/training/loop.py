@@ -46,8 +46,9 @@ from ..agents.config import TrainConfig
 from .checkpoint import Checkpoints
 from .guards import (Interrupted, NonFiniteError, StopRequests, WriteFailed, finite_flags,  # noqa: F401
                      first_nonfinite, warn_if_deterministic, warn_nonfinite)
-from .programs import initial_state, keep_best, members, over_members, programs_for
-from .report import Progress, metric_records, progress_text, report
+from ..evaluate import default_scenarios
+from .programs import Algorithm, Programs, initial_state, keep_best, members, over_members
+from .report import Progress, metric_records, progress_text, report, yardsticks
 
 
 def load_run(run_dir: str | Path):
@@ -62,7 +63,7 @@ def load_run(run_dir: str | Path):
         raise ValueError(f"--run {run_dir}: {kind}, not a training run (its config.json has no train config)")
     config = TrainConfig.from_dict(saved["train"])
     # the kept programs' algorithm: the same logits_fn, so evaluations compiled before are found
-    algo = programs_for(config, programs.build_algorithm(config, saved), 1).algo
+    algo = programs.PROGRAMS.get(config, programs.build_algorithm(config, saved), 1).algo
     keys, hp, labels = members(config, saved["seed"], saved.get("hparams"))
     m = keys.shape[0]
     rs_like = jax.eval_shape(algo.init_seeds, keys, hp)  # shapes only: restoring needs no initial values
@@ -150,9 +151,73 @@ def train_run(config: TrainConfig | None, out: str | Path, seed: int = 0, resume
             raise WriteFailed.of(e, out) from None
 
 
+@dataclasses.dataclass
+class _Run:
+    """One train_run's fixed parts (config, algorithm, programs, members) and the host-side state
+    its blocks share: the checkpoints, the metrics log, the warnings given, the compile time."""
+
+    config: TrainConfig
+    out: Path
+    algo: Algorithm
+    compiled: Programs
+    n_dev: int
+    seed: int
+    hp: object  # HParams [M], or None: num_seeds seeds of the config
+    labels: list[dict]
+    on_nonfinite: str  # "stop" or "warn"
+    primary: bool  # process 0: the one that writes the run directory
+    state_sh: object = None  # the shardings of the runner state
+    ckpt: Checkpoints | None = None
+    log: runs.MetricsLog | None = None
+    compile_s: float = 0.0
+    t_start: float = 0.0  # perf_counter at update 0 (a resume's earlier wall time included)
+    warned: set = dataclasses.field(default_factory=set)  # members named as deterministic
+    diverged: set = dataclasses.field(default_factory=set)  # members named as non-finite
+
+    @property
+    def num_members(self) -> int:
+        return len(self.labels)
+
+
 def _train_run(held: contextlib.ExitStack, config, out: Path, seed, resume, progress, stop_after, extra, hparams,
                devices, on_nonfinite) -> dict:
-    """train_run, the lock taken into `held`."""
+    """train_run, the lock taken into `held`: set up, then blocks of updates to num_updates."""
+    run, keys = _set_up(held, config, out, seed, resume, extra, hparams, devices, on_nonfinite)
+    config = run.config
+    rs, best, done = restore_or_init(run, keys, resume)
+    bar = Progress(config.num_updates, progress and run.primary)
+    eval_keys = np.asarray(jax.random.split(jax.random.PRNGKey(run.seed + 1), run.num_members))
+    try:
+        with StopRequests() as stops:
+            while done < config.num_updates:
+                n = min(config.log_every, config.num_updates - done)
+                if stop_after is not None:
+                    n = min(n, stop_after - done)
+                    if n <= 0:
+                        return {}
+                rs, m, steps_per_s, bad = run_block(run, rs, done, n)
+                best = after_block(run, rs, best, m, done, n, eval_keys, steps_per_s, bad, bar)
+                done += n
+                _stop_if_asked(run, stops, done, bar)
+            run.ckpt.close()
+            wall = time.perf_counter() - run.t_start
+            if jax.process_count() > 1:  # every process takes part in the gather; process 0 reports
+                from jax.experimental import multihost_utils
+
+                rs, best = multihost_utils.process_allgather(rs, tiled=True), sharding.to_host(best)
+            if not run.primary:
+                return {}
+            summary = report(config, run.algo, rs, best, out, run.seed, run.labels)
+    finally:
+        bar.close()
+        run.ckpt.close()
+    return _finish(run, summary, wall)
+
+
+def _set_up(held: contextlib.ExitStack, config, out: Path, seed, resume, extra, hparams, devices,
+            on_nonfinite) -> tuple[_Run, np.ndarray]:
+    """Every check, then the run directory (claimed and locked into `held`, config.json written)
+    and the programs -> (the run, the members' seed keys)."""
     primary = jax.process_index() == 0
     if resume and primary and (out / "config.json").is_file():  # (no lock file in what is no run)
         held.enter_context(runlock.hold(out))
@@ -166,126 +231,128 @@ def _train_run(held: contextlib.ExitStack, config, out: Path, seed, resume, prog
         raise ValueError(f"on_nonfinite: {on_nonfinite!r}; choose stop or warn")
     algo = programs.build_algorithm(config, extra)
     n_dev = sharding.resolve_devices(devices, config.num_envs, algo.per_env)
-    compiled = programs_for(config, algo, n_dev)
-    algo = compiled.algo
+    compiled = programs.PROGRAMS.get(config, algo, n_dev)
     if not resume and primary:  # every check passed: only now is there a directory
         held.enter_context(runs.claimed_out_dir(out))
     keys, hp, labels = members(config, seed, hparams)
-    keys = np.asarray(keys)  # host values: every process passes the same ones into the global program
-    m_count = len(labels)
     if not resume and primary:
-        runs.write_json(out / "config.json", {"train": config.to_dict(), "seed": seed, **algo.extra,
+        runs.write_json(out / "config.json", {"train": config.to_dict(), "seed": seed, **compiled.algo.extra,
                                               **({"hparams": hparams} if hparams else {})})
     _sync("config written")
-    # the best policy is kept by its argmax P on the final report's scenarios (default_scenarios)
-    quick_eval, mesh = compiled.quick_eval, compiled.mesh
-    (rs, best), state_sh = initial_state(algo, keys, hp, mesh, compiled.made)
-    compile_s = 0.0
+    run = _Run(config=config, out=out, algo=compiled.algo, compiled=compiled, n_dev=n_dev, seed=seed, hp=hp,
+               labels=labels, on_nonfinite=on_nonfinite, primary=primary)
+    return run, np.asarray(keys)  # host values: every process passes the same ones into the global program
 
-    def checked_update(r):
-        r, m = algo.update(r)
-        return r, (m, finite_flags(r, m))
 
-    def block(n: int, rs):
-        """The compiled block of n updates (compiled ahead of time, so compile time is apart):
-        -> (state, (metrics, finite flags)), both [M, n] per leaf."""
-        nonlocal compile_s
-        key = (n, m_count, hp is None)
-        if key not in compiled.blocks:
-            t = time.perf_counter()
-            fn = jax.jit(over_members(config.member_batching,
-                                      lambda r: jax.lax.scan(lambda r, _: checked_update(r), r, None, length=n)),
-                         in_shardings=(state_sh,), out_shardings=(state_sh, sharding.replicated(mesh)))
-            compiled.blocks[key] = fn.lower(rs).compile()
-            compile_s += time.perf_counter() - t
-        return compiled.blocks[key]
-
-    ckpt = Checkpoints(out / "checkpoints")
-    log = runs.MetricsLog(out / "metrics.jsonl") if primary else None
+def restore_or_init(run: _Run, keys: np.ndarray, resume: bool) -> tuple:
+    """The initial state on the mesh, or with `resume` the last checkpoint's (a run killed before its
+    first checkpoint starts over); opens the run's checkpoints and metrics log (cut back to the
+    checkpoint) and sets the clock -> (runner states, best policies, updates done)."""
+    (rs, best), run.state_sh = initial_state(run.algo, keys, run.hp, run.compiled.mesh, run.compiled.made)
+    run.ckpt = Checkpoints(run.out / "checkpoints")
+    run.log = runs.MetricsLog(run.out / "metrics.jsonl") if run.primary else None
     done, wall_before = 0, 0.0
-    if resume and ckpt.latest_step() is not None:  # else: killed before its first checkpoint, start over
-        (rs, best), meta = ckpt.restore((rs, best))
-        ckpt.drop_beyond_kept()  # a kill between a commit and Orbax's cleanup leaves one step too many
+    if resume and run.ckpt.latest_step() is not None:
+        (rs, best), meta = run.ckpt.restore((rs, best))
+        run.ckpt.drop_beyond_kept()  # a kill between a commit and Orbax's cleanup leaves one step too many
         best = {**best, "eval": np.asarray(best["eval"]), "update": np.asarray(best["update"])}
         done, wall_before = int(meta["update"]), float(meta["wall_s"])
-    if resume and log:
-        log.truncate_after(done - 1)
+    if resume and run.log:
+        run.log.truncate_after(done - 1)
+    run.t_start = time.perf_counter() - wall_before
+    return rs, best, done
 
-    bar = Progress(config.num_updates, progress and primary)
-    t_start = time.perf_counter() - wall_before
-    eval_keys = np.asarray(jax.random.split(jax.random.PRNGKey(seed + 1), m_count))
-    warned: set = set()
-    diverged: set = set()
-    stops = StopRequests()
-    try:
-        with stops:
-            while done < config.num_updates:
-                n = min(config.log_every, config.num_updates - done)
-                if stop_after is not None:
-                    n = min(n, stop_after - done)
-                    if n <= 0:
-                        return {}
-                fn = block(n, rs)
-                t0 = time.perf_counter()
-                rs_next, (m, flags) = fn(rs)
-                m, flags = sharding.to_host((m, flags))
-                dt = time.perf_counter() - t0
-                bad = first_nonfinite(flags)
-                if bad is not None and on_nonfinite == "stop":
-                    j, who, names = bad
-                    if log:
-                        for rec in metric_records(m, done, j + 1, config.batch_size, t_start, 0.0):
-                            log.write(rec)
-                    ckpt.close()
-                    raise NonFiniteError(
-                        f"update {done + j}: non-finite {', '.join(names)} (member(s) {who}); stopped, the last "
-                        f"good checkpoint (update {done}) is kept in {out / 'checkpoints'}")
-                rs = rs_next
-                params_now = algo.policy_params(rs)
-                evals = sharding.to_host(quick_eval(params_now, eval_keys))
-                better = evals > best["eval"]
-                best = {"params": keep_best(params_now, best["params"], better),
-                        "eval": np.where(better, evals, best["eval"]).astype(np.float32),
-                        "update": np.where(better, done + n, best["update"]).astype(np.int32)}
-                steps_per_s = n * config.batch_size * m_count / dt
-                if log:
-                    recs = metric_records(m, done, n, config.batch_size, t_start, steps_per_s)
-                    recs[-1]["eval_detection_prob_predicted"] = evals.tolist()
-                    for rec in recs:
-                        log.write(rec)
-                done += n
-                ckpt.save(done, (rs, best), {"update": done, "wall_s": time.perf_counter() - t_start})
-                bar.show(done, progress_text(m, evals, steps_per_s))
-                if primary:
-                    warn_if_deterministic(m, done, config.num_updates, warned)
-                    if bad is not None:
-                        warn_nonfinite(bad, done - n, diverged)
-                signum = stops.pending()
-                if signum:
-                    ckpt.close()
-                    bar.close()
-                    if primary:
-                        print(f"{signal.Signals(signum).name}: stopped at update {done} of {config.num_updates}, "
-                              f"saved in {out / 'checkpoints'}; continue with: oc-mappo train --resume {out} "
-                              "(inside a sweep: rerun the sweep with --resume)",
-                              file=sys.stderr, flush=True)
-                    raise Interrupted(128 + signum)
-            ckpt.close()
-            wall = time.perf_counter() - t_start
-            if jax.process_count() > 1:  # every process takes part in the gather; process 0 reports
-                from jax.experimental import multihost_utils
 
-                rs, best = multihost_utils.process_allgather(rs, tiled=True), sharding.to_host(best)
-            if not primary:
-                return {}
-            summary = report(config, algo, rs, best, out, seed, labels)
-    finally:
+def block_program(run: _Run, n: int, rs):
+    """The compiled block of n updates (compiled ahead of time, kept in the run's programs, so
+    compile time is apart): state -> (state, (metrics, finite flags)), both [M, n] per leaf."""
+    key = (n, run.num_members, run.hp is None)
+    if key not in run.compiled.blocks:
+        t = time.perf_counter()
+
+        def checked_update(r, _):
+            r, m = run.algo.update(r)
+            return r, (m, finite_flags(r, m))
+
+        fn = jax.jit(over_members(run.config.member_batching,
+                                  lambda r: jax.lax.scan(checked_update, r, None, length=n)),
+                     in_shardings=(run.state_sh,), out_shardings=(run.state_sh, sharding.replicated(run.compiled.mesh)))
+        run.compiled.blocks[key] = fn.lower(rs).compile()
+        run.compile_s += time.perf_counter() - t
+    return run.compiled.blocks[key]
+
+
+def run_block(run: _Run, rs, done: int, n: int) -> tuple:
+    """Updates done .. done + n - 1 -> (state, metrics [M, n] on the host, env-steps/s, the first
+    non-finite update or None). A non-finite update with on_nonfinite "stop" logs the block up to it
+    and raises NonFiniteError, the block unsaved (the last good checkpoint stays)."""
+    fn = block_program(run, n, rs)
+    t0 = time.perf_counter()
+    rs_next, (m, flags) = fn(rs)
+    m, flags = sharding.to_host((m, flags))
+    dt = time.perf_counter() - t0
+    bad = first_nonfinite(flags)
+    if bad is not None and run.on_nonfinite == "stop":
+        j, who, names = bad
+        if run.log:
+            for rec in metric_records(m, done, j + 1, run.config.batch_size, run.t_start, 0.0):
+                run.log.write(rec)
+        run.ckpt.close()
+        raise NonFiniteError(
+            f"update {done + j}: non-finite {', '.join(names)} (member(s) {who}); stopped, the last "
+            f"good checkpoint (update {done}) is kept in {run.out / 'checkpoints'}")
+    return rs_next, m, n * run.config.batch_size * run.num_members / dt, bad
+
+
+def after_block(run: _Run, rs, best: dict, m: dict, done: int, n: int, eval_keys, steps_per_s: float, bad,
+                bar: Progress) -> dict:
+    """After the block of updates done .. done + n - 1: evaluate every member's argmax policy, keep
+    the best so far, log the block's metrics, then checkpoint (metrics first: see the module
+    docstring), show progress and warn -> the best policies."""
+    config = run.config
+    params_now = run.algo.policy_params(rs)
+    evals = sharding.to_host(run.compiled.quick_eval(params_now, eval_keys))
+    better = evals > best["eval"]
+    best = {"params": keep_best(params_now, best["params"], better),
+            "eval": np.where(better, evals, best["eval"]).astype(np.float32),
+            "update": np.where(better, done + n, best["update"]).astype(np.int32)}
+    if run.log:
+        recs = metric_records(m, done, n, config.batch_size, run.t_start, steps_per_s)
+        recs[-1]["eval_detection_prob_predicted"] = evals.tolist()
+        for rec in recs:
+            run.log.write(rec)
+    run.ckpt.save(done + n, (rs, best), {"update": done + n, "wall_s": time.perf_counter() - run.t_start})
+    bar.show(done + n, progress_text(m, evals, steps_per_s))
+    if run.primary:
+        warn_if_deterministic(m, done + n, config.num_updates, run.warned)
+        if bad is not None:
+            warn_nonfinite(bad, done, run.diverged)
+    return best
+
+
+def _stop_if_asked(run: _Run, stops: StopRequests, done: int, bar: Progress) -> None:
+    """At a block boundary, its checkpoint saved: a pending SIGINT / SIGTERM ends the run here."""
+    signum = stops.pending()
+    if signum:
+        run.ckpt.close()
         bar.close()
-        ckpt.close()
-    env_steps = config.num_updates * config.batch_size * m_count
-    summary.update(wall_s=wall, compile_s=compile_s, env_steps=env_steps, env_steps_per_s=env_steps / wall,
-                   updates=config.num_updates, num_seeds=config.num_seeds, num_members=m_count, devices=n_dev)
-    runs.write_json(out / "summary.json", summary)
+        if run.primary:
+            print(f"{signal.Signals(signum).name}: stopped at update {done} of {run.config.num_updates}, "
+                  f"saved in {run.out / 'checkpoints'}; continue with: oc-mappo train --resume {run.out} "
+                  "(inside a sweep: rerun the sweep with --resume)",
+                  file=sys.stderr, flush=True)
+        raise Interrupted(128 + signum)
+
+
+def _finish(run: _Run, summary: dict, wall: float) -> dict:
+    """summary.json: the report, the run's costs and the planners' P on the same scenarios."""
+    config = run.config
+    env_steps = config.num_updates * config.batch_size * run.num_members
+    summary.update(wall_s=wall, compile_s=run.compile_s, env_steps=env_steps, env_steps_per_s=env_steps / wall,
+                   updates=config.num_updates, num_seeds=config.num_seeds, num_members=run.num_members,
+                   devices=run.n_dev)
+    summary["yardsticks"] = yardsticks(default_scenarios(config.env, config.target_spread, config.scenario_space))
+    runs.write_json(run.out / "summary.json", summary)
     return summary
 
 

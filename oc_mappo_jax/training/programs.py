@@ -1,6 +1,6 @@
 """What a training run compiles: the algorithm (MAPPO or D3QN) behind one interface, the members
-(settings x seeds) of a run, the initial state on the device mesh, and the cache that keeps the
-compiled programs of a config for the next run of it in this process."""
+(settings x seeds) of a run, the initial state on the device mesh, and the cache (ProgramCache) that
+keeps the compiled programs of a config for the next run of it in this process."""
 
 from __future__ import annotations
 
@@ -37,8 +37,9 @@ def build_algorithm(config: TrainConfig, extra: dict | None = None) -> Algorithm
     """MAPPO or D3QN for `config.algo`; `extra` is config.json's algorithm-specific part."""
     if config.algo == "mappo":
         tr = make_trainer(config)
-        return Algorithm(tr.init_seeds, tr.update, tr.logits_fn, lambda s: s.actor_params, True, {},
-                         PER_ENV_FIELDS).with_maker()
+        return Algorithm(init_seeds=tr.init_seeds, update=tr.update, logits_fn=tr.logits_fn,
+                         policy_params=lambda s: s.actor_params, sampled_eval=True, extra={},
+                         per_env=PER_ENV_FIELDS).with_maker()
     from ..agents.d3qn import D3QNConfig, make_d3qn
 
     extra = extra or {}
@@ -49,8 +50,8 @@ def build_algorithm(config: TrainConfig, extra: dict | None = None) -> Algorithm
             raise ValueError("hparams: D3QN has no batched settings; sweep MAPPO runs")
         return agent.init_seeds(keys)
 
-    return Algorithm(init_seeds, agent.update, agent.logits_fn, lambda s: s.params, False,
-                     {"d3qn": dq.to_dict()}).with_maker()
+    return Algorithm(init_seeds=init_seeds, update=agent.update, logits_fn=agent.logits_fn,
+                     policy_params=lambda s: s.params, sampled_eval=False, extra={"d3qn": dq.to_dict()}).with_maker()
 
 
 def members(config: TrainConfig, seed: int, hparams: list[dict] | None):
@@ -77,7 +78,7 @@ def initial_state(algo: Algorithm, keys, hp, mesh, made=None):
     """The checkpointed tree: the runner states and, per member, the best evaluated policy so far,
     created in place on the mesh (split per sharding.state_shardings) -> ((rs, best), their
     shardings). made: a dict to keep that compiled creation in, for the next run of the same
-    programs (see programs_for)."""
+    programs (Programs.made)."""
     m = keys.shape[0]
     host = {"eval": np.full(m, -np.inf, np.float32), "update": np.zeros(m, np.int32)}
     made = {} if made is None else made
@@ -94,11 +95,8 @@ def initial_state(algo: Algorithm, keys, hp, mesh, made=None):
 
 
 class Programs(NamedTuple):
-    """What train_run compiles for one config, kept for the next run of the same config in this
-    process (a sweep's batches, a figure script's runs, a resume, the tests): tracing and compiling
-    it again costs seconds each time, and the traced functions of every run would stay in JAX's
-    caches. Keyed on the config, the algorithm's extra settings, the device count and the
-    build_algorithm function itself (a test that swaps it gets programs of its own)."""
+    """What train_run compiles for one config: its algorithm, the quick evaluation the best policy
+    is kept by, the device mesh, and the compiled programs, filled in as the loop makes them."""
 
     algo: Algorithm
     quick_eval: Callable
@@ -108,27 +106,48 @@ class Programs(NamedTuple):
 
 
 # fields the programs do not depend on (the loop reads them; num_updates only shapes the schedule)
-_NOT_COMPILED = ("log_every", "eval_envs", "eval_walks", "num_seeds")
-_PROGRAMS: collections.OrderedDict = collections.OrderedDict()
-_KEEP_PROGRAMS = 4
+NOT_COMPILED = ("log_every", "eval_envs", "eval_walks", "num_seeds")
 
 
-def programs_for(config: TrainConfig, algo: Algorithm, n_dev: int) -> Programs:
-    """The programs of `config`, whose algorithm `algo` was just built from it: the kept ones if a
-    run of the same config made them, else built around `algo` and kept (the 4 latest configs)."""
-    fields = config.to_dict()
-    for f in _NOT_COMPILED + (() if config.anneal_lr else ("num_updates",)):
-        fields.pop(f)
-    key = (build_algorithm, json.dumps(fields, sort_keys=True), json.dumps(algo.extra, sort_keys=True), n_dev)
-    if key in _PROGRAMS:
-        _PROGRAMS.move_to_end(key)
-        return _PROGRAMS[key]
-    quick_eval = make_quick_eval(algo.make_policy, default_scenarios(config.env, config.target_spread,
-                                                                         config.scenario_space))
-    _PROGRAMS[key] = Programs(algo, quick_eval, sharding.make_mesh(n_dev), {}, {})
-    while len(_PROGRAMS) > _KEEP_PROGRAMS:
-        _PROGRAMS.popitem(last=False)
-    return _PROGRAMS[key]
+class ProgramCache:
+    """The Programs of the `keep` latest configs run in this process, for the next run of the same
+    config (a sweep's batches, a figure script's runs, a resume, the tests): tracing and compiling
+    again costs seconds each time, and the traced functions of every run would stay in JAX's caches.
+    A config that drops out takes its programs (and its policy maker's evaluators) with it. Keyed on
+    the compiled fields of the config, the algorithm's extra settings and the device count."""
+
+    def __init__(self, keep: int = 4):
+        self.keep = keep
+        self._kept: collections.OrderedDict = collections.OrderedDict()
+
+    @staticmethod
+    def key(config: TrainConfig, algo: Algorithm, n_dev: int) -> tuple:
+        fields = config.to_dict()
+        for f in NOT_COMPILED + (() if config.anneal_lr else ("num_updates",)):
+            fields.pop(f)
+        return json.dumps(fields, sort_keys=True), json.dumps(algo.extra, sort_keys=True), n_dev
+
+    def get(self, config: TrainConfig, algo: Algorithm, n_dev: int) -> Programs:
+        """The programs of `config`, whose algorithm `algo` was just built from it: the kept ones if a
+        run of the same config made them, else new ones built around `algo` (and kept)."""
+        key = self.key(config, algo, n_dev)
+        if key in self._kept:
+            self._kept.move_to_end(key)
+            return self._kept[key]
+        scenarios = default_scenarios(config.env, config.target_spread, config.scenario_space)
+        self._kept[key] = Programs(algo, make_quick_eval(algo.make_policy, scenarios), sharding.make_mesh(n_dev),
+                                   {}, {})
+        while len(self._kept) > self.keep:
+            self._kept.popitem(last=False)
+        return self._kept[key]
+
+    def latest(self) -> Programs | None:
+        """The programs most recently built or found, or None when nothing is kept."""
+        return next(reversed(self._kept.values()), None)
+
+
+# the cache train_run and load_run use (a test that swaps build_algorithm swaps this for an empty one)
+PROGRAMS = ProgramCache()
 
 
 @jax.jit

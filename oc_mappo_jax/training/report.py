@@ -1,8 +1,11 @@
-"""What a run reports: the progress line, metrics.jsonl's records, and the final evaluation of
-every member's last and best policy (summary.json, plans.jsonl, plan.json, tracks.png)."""
+"""What a run reports: the progress line, metrics.jsonl's records, the final evaluation of every
+member's last and best policy (summary.json, plans.jsonl, plan.json, tracks.png), and the planners'
+P on the same scenarios beside it (yardsticks)."""
 
 from __future__ import annotations
 
+import collections
+import json
 import sys
 import time
 from pathlib import Path
@@ -11,7 +14,10 @@ import jax
 import numpy as np
 
 from ..agents.config import TrainConfig
-from ..evaluate import default_scenarios, evaluate_to_dir, mean_stderr, public
+from ..env import detection_probability, predicted_detection_of_plan
+from ..evaluate import default_scenarios, evaluate_to_dir, mean_stderr, public, stack
+from ..planners.beam import beam_search, beam_search_batch
+from ..planners.classic import get_policy, run_policy
 from .programs import Algorithm
 
 
@@ -117,3 +123,34 @@ def spread_over_members(per_seed: list[dict]) -> dict:
                 fig["stderr"] = mean_stderr(np.asarray([p[key] for p in per]), walk)
             out[f"{name}_{which}"] = fig
     return out
+
+
+GREEDY_LOOKAHEAD = 3  # greedy's default horizon, as `eval --policy greedy` flies it
+BEAM_WIDTH = 64  # the beam of `eval --policy beam`'s default width
+_YARDSTICKS: collections.OrderedDict = collections.OrderedDict()  # scenario list -> figures, latest 8
+
+
+def yardsticks(scenarios) -> dict:
+    """Greedy's and the width-64 beam's predicted P, the mean over `scenarios` (the list the run's
+    policy was reported on), as `eval --policy greedy` / `--policy beam` score them: each plan as
+    flown, re-scored by rollout. Both are deterministic, so the figures are kept for the next run on
+    the same scenarios in this process (a sweep's batches pay once)."""
+    key = json.dumps([s.to_dict() for s in scenarios], sort_keys=True)
+    if key not in _YARDSTICKS:
+        greedy = get_policy("greedy", scenarios[0], k=GREEDY_LOOKAHEAD)
+
+        def both(scen):
+            greedy_p = jax.vmap(lambda s: detection_probability(run_policy(greedy, s, jax.random.PRNGKey(0))[1]))(scen)
+            if len(scenarios) <= 8:  # one vmap: beam_search_batch's lax.map would trace the search twice
+                plans, _ = jax.vmap(lambda p: beam_search(p, BEAM_WIDTH))(scen)
+            else:
+                plans, _ = beam_search_batch(scen, width=BEAM_WIDTH)
+            return greedy_p, jax.vmap(predicted_detection_of_plan)(scen, plans)
+
+        greedy_p, beam_p = (float(np.mean(x)) for x in jax.jit(both)(stack(scenarios)))
+        _YARDSTICKS[key] = {"greedy": {"detection_prob_predicted": greedy_p, "lookahead": GREEDY_LOOKAHEAD},
+                            "beam": {"detection_prob_predicted": beam_p, "width": BEAM_WIDTH},
+                            "num_scenarios": len(scenarios)}
+        while len(_YARDSTICKS) > 8:
+            _YARDSTICKS.popitem(last=False)
+    return _YARDSTICKS[key]
