@@ -9,12 +9,11 @@ that an update holds as many samples as the fused trainer's (paper: 10 x 768 = 1
 both learn steps are the same program on the same number of samples.
 
 Timing: the two collect halves (rollout + GAE) in turn, so the machine's load hits both alike;
-the learn step, one program for both, once. Time to 0.9: both trainers run the same learning maths on the
-same samples per update, so they need
-the same number of updates; time to target = updates to target x time per update, and the ratio of
-the two is the ratio of their update times. The number of updates (`updates_to_target`, 30) is where the paper
-preset's committed learning curve (experiments/results/learning_paper_metrics.jsonl, mean of 3
-seeds) first evaluates at >= 0.9.
+the learn step, one program for both, once. Time to 0.9: both trainers run the same learning maths
+on the same samples per update, so they need the same number of updates; time to target = updates
+to target x time per update, and the ratio of the two is the ratio of their update times.
+UPDATES_TO_TARGET is read off a learning curve: docs/performance.md ("Host loop against the fused
+trainer") says which.
 """
 
 from __future__ import annotations
@@ -25,7 +24,7 @@ import numpy as np
 
 from .common import best_time, compiled, line
 
-UPDATES_TO_TARGET = 30
+UPDATES_TO_TARGET = 30  # updates the paper preset needs to 0.9 (docs/performance.md)
 
 
 def make_host_trainer(config):

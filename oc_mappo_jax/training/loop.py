@@ -1,6 +1,11 @@
 """Experiment mode: the jitted trainer cut into blocks of updates, with the host work in between
 (metrics.jsonl, progress, evaluation, orbax checkpoints) and a run directory at the end.
 
+In order: `_set_up` (every check, the directory, the programs), `restore_or_init`, then per block
+`run_block` (the compiled updates; the NaN stop) and `after_block` (evaluate, keep the best, log,
+checkpoint), `_stop_if_asked` (signals), and `_finish` (summary.json, with greedy's and the beam's
+P on the same scenarios beside the policy's: report.yardsticks).
+
 Resuming replays nothing: the checkpoint holds the whole RunnerState (RNG included) at a block
 boundary, and the blocks after it are the same compiled computations, so a resumed run ends
 exactly where an uninterrupted one does.
