@@ -114,7 +114,9 @@ def test_train_flag_routes_the_runs_metrics(tmp_path, monkeypatch):
         for u in range(2):
             log.write({**_record(u, seeds=1), "eval_detection_prob_predicted": [0.3 + 0.1 * u]})
         return {"detection_prob_predicted": 0.4, "detection_prob_monte_carlo": 0.4, "stderr": 0.01,
-                "env_steps": 200, "wall_s": 1.0}
+                "env_steps": 200, "wall_s": 1.0,
+                "yardsticks": {"greedy": {"detection_prob_predicted": 0.5}, "beam": {"detection_prob_predicted": 0.6,
+                                                                                      "width": 64}, "num_scenarios": 1}}
 
     monkeypatch.setattr(experiment, "train_run", fake_train_run)
     monkeypatch.chdir(tmp_path)
