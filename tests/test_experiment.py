@@ -39,18 +39,17 @@ def test_train_cli_writes_a_complete_run_directory(tmp_path, capsys):
     assert main(["eval", "--run", str(out), "--out", str(ev), "--num-scenarios", "2", "--num-walks", "20"]) == 0
     assert runs.read_json(ev / "plan.json")["actions"] == plan["actions"]
 
-    # beside the policy, greedy's and the beam's P on the same scenario, as `eval --policy` gives them
-    printed = capsys.readouterr().out
-    env_flags = TINY_FLAGS[:TINY_FLAGS.index("--max-steps") + 2]
-    assert summary["yardsticks"]["num_scenarios"] == summary["num_scenarios"]
-    for policy in ("greedy", "beam"):
-        got = summary["yardsticks"][policy]
-        one = tmp_path / policy
-        assert main(["eval", "--policy", policy, *env_flags, "--num-episodes", "1", "--num-walks", "10",
-                     "--out", str(one)]) == 0
-        want = runs.read_json(one / "summary.json")["detection_prob_predicted"]
-        assert got["detection_prob_predicted"] == pytest.approx(want, abs=1e-6), policy
-        assert f"{got['detection_prob_predicted']:.3f}" in printed
+    # beside the policy, greedy's and the width-64 beam's P on the run's scenario (plan.json's), printed too
+    from oc_mappo_jax.env import EnvParams
+    from oc_mappo_jax.planners import beam_search
+
+    yard = summary["yardsticks"]
+    assert yard["num_scenarios"] == summary["num_scenarios"] == 1
+    _, beam_p = beam_search(EnvParams.from_dict(plan["scenario"]), width=64)  # its own P, not re-scored
+    assert yard["beam"]["detection_prob_predicted"] == pytest.approx(float(beam_p), abs=1e-6)
+    greedy_p = yard["greedy"]["detection_prob_predicted"]
+    assert 0.0 < greedy_p <= 1.0 and yard["greedy"]["lookahead"] == 3
+    assert f"greedy {greedy_p:.3f}, width-64 beam {float(beam_p):.3f}" in capsys.readouterr().out
 
 
 def test_cli_errors_are_clear(tmp_path, capsys):

@@ -163,8 +163,7 @@ class _Run:
 
     config: TrainConfig
     out: Path
-    algo: Algorithm
-    compiled: Programs
+    compiled: Programs  # its algorithm is the run's (the kept one, for a config run before)
     n_dev: int
     seed: int
     hp: object  # HParams [M], or None: num_seeds seeds of the config
@@ -178,6 +177,10 @@ class _Run:
     t_start: float = 0.0  # perf_counter at update 0 (a resume's earlier wall time included)
     warned: set = dataclasses.field(default_factory=set)  # members named as deterministic
     diverged: set = dataclasses.field(default_factory=set)  # members named as non-finite
+
+    @property
+    def algo(self) -> Algorithm:
+        return self.compiled.algo
 
     @property
     def num_members(self) -> int:
@@ -244,7 +247,7 @@ def _set_up(held: contextlib.ExitStack, config, out: Path, seed, resume, extra, 
         runs.write_json(out / "config.json", {"train": config.to_dict(), "seed": seed, **compiled.algo.extra,
                                               **({"hparams": hparams} if hparams else {})})
     _sync("config written")
-    run = _Run(config=config, out=out, algo=compiled.algo, compiled=compiled, n_dev=n_dev, seed=seed, hp=hp,
+    run = _Run(config=config, out=out, compiled=compiled, n_dev=n_dev, seed=seed, hp=hp,
                labels=labels, on_nonfinite=on_nonfinite, primary=primary)
     return run, np.asarray(keys)  # host values: every process passes the same ones into the global program
 
