@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 
 from oc_mappo_jax.env import EnvParams, reset, rollout, step
-from oc_mappo_jax.reference import random_scenario, random_static, stack_params
+
+from random_scenarios import random_scenario, random_static, stack_params
 
 B, T = 4, 10
 STEPS = 4  # step-by-step comparisons (rollout covers the full T)

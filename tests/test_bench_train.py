@@ -12,7 +12,7 @@ import numpy as np
 from oc_mappo_jax.agents.config import default_config
 from oc_mappo_jax.bench.hostloop import make_host_trainer
 from oc_mappo_jax.cli.main import main
-from oc_mappo_jax.reference import NumpyBatchEnv
+from oc_mappo_jax.reference.batch import NumpyBatchEnv
 
 from helpers import TINY_FLAGS
 

@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 
 from oc_mappo_jax.env import PRESETS, EnvParams, validate
-from oc_mappo_jax.reference import random_scenario, random_static, stack_params
+
+from random_scenarios import random_scenario, random_static, stack_params
 
 # (field(s) the message must name, keyword overrides of the default "paper" scenario)
 INVALID = [

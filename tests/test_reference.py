@@ -21,9 +21,10 @@ import pytest
 
 from oc_mappo_jax.env import EnvParams, available_actions, reset, rollout, step
 from oc_mappo_jax.env.core import EnvState
+from oc_mappo_jax.reference import NumpyBatchEnv, np_available_actions, np_reset, np_rollout, np_step
 from oc_mappo_jax.reference.numpy_env import UP_MAX
-from oc_mappo_jax.reference import (NumpyBatchEnv, np_available_actions, np_reset, np_rollout, np_step, random_scenario,
-                                    random_static, stack_params)
+
+from random_scenarios import random_scenario, random_static, stack_params
 
 RTOL, ATOL = 1e-5, 1e-6
 T = 12

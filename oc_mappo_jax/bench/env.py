@@ -77,7 +77,7 @@ def numpy_rate(params, n: int, budget_s: float, seed: int) -> float:
     """env-steps/s of `NumpyBatchEnv` on n envs with the same random policy (at least one step)."""
     import numpy as np
 
-    from ..reference import NumpyBatchEnv
+    from ..reference.batch import NumpyBatchEnv
 
     rng = np.random.default_rng(seed)
     env = NumpyBatchEnv(params, n)

@@ -1,7 +1,7 @@
 """`oc-mappo bench hostloop`: the structure of the original MAPPO code (paper Fig. 8, the CPU
 version) against the fused trainer, same machine, same run.
 
-Host-loop trainer: the NumPy env (`reference.NumpyBatchEnv`, float32) steps `host_envs` (10)
+Host-loop trainer: the NumPy env (`reference.batch.NumpyBatchEnv`, float32) steps `host_envs` (10)
 environments on the host; the policy (the trainer's own `logits_fn` / `value_fn`, jitted, vmapped
 over the envs) is called once per step; after R steps GAE (`agents.gae.gae`) and the trainer's own
 jitted `learn` (the same PPO epochs, minibatches and optimiser) update the networks. R is chosen so
@@ -94,7 +94,7 @@ def measure(config, *, host_envs: int = 10, updates: int = 2, updates_to_target:
     import jax
 
     from ..agents.mappo import make_trainer
-    from ..reference import NumpyBatchEnv
+    from ..reference.batch import NumpyBatchEnv
 
     if config.batch_size % host_envs:
         raise ValueError(f"host_envs: {host_envs} must divide the samples per update {config.batch_size}")

@@ -1,12 +1,13 @@
 """Independent, plainly written NumPy reference of the search model in docs/model.md.
 
 Written from docs/model.md alone (not from oc_mappo_jax.env.dynamics) so that tests can compare the
-JAX environment against it. `NumpyBatchEnv` is the vectorised NumPy comparator used by benchmarks.
+JAX environment against it: numpy_env.py is the model, one scenario at a time; batch.py's
+`NumpyBatchEnv` steps a batch of them with array ops, the comparator of the benchmarks.
 """
 
+from .batch import NumpyBatchEnv
 from .numpy_env import (
     HEADING_DELTAS,
-    NumpyBatchEnv,
     np_available_actions,
     np_diffuse,
     np_footprint,
@@ -18,9 +19,6 @@ from .numpy_env import (
     np_separation_violations,
     np_shield,
     np_step,
-    random_scenario,
-    random_static,
-    stack_params,
 )
 
 __all__ = [name for name in dir() if not name.startswith("_")]
