@@ -7,9 +7,11 @@ update exactly once, and the same final figures.
 
 import json
 import logging
+import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -93,24 +95,49 @@ def test_a_run_killed_at_any_moment_resumes_to_the_uninterrupted_run(tmp_path, r
     assert sorted(int(p.name) for p in (out / "checkpoints").iterdir()) == [UPDATES - 2, UPDATES]
 
 
+def assert_stopped_resumable(out: Path, err: str, reference: Path) -> None:
+    """The block was saved, the line says how to resume, and the resumed run is the uninterrupted one."""
+    assert "Traceback" not in err and f"oc-mappo train --resume {out}" in err
+    done = Checkpoints(out / "checkpoints").latest_step()
+    assert done is not None and done < UPDATES and not runs.is_complete(out)
+    assert [r["update"] for r in runs.MetricsLog(out / "metrics.jsonl").read()] == list(range(done))  # saved there
+    assert main(["train", "--resume", str(out), "--no-progress"]) == 0
+    assert_same_run(out, reference)
+
+
 @pytest.mark.slow
-@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
-def test_sigint_and_sigterm_save_the_block_say_how_to_resume_and_exit_nonzero(tmp_path, reference, sig):
+def test_sigterm_saves_the_block_says_how_to_resume_and_exits_nonzero(tmp_path, reference):
+    """A real process, signalled at whatever point of the first blocks it has reached."""
     out = tmp_path / "run"
     proc = child("none", out)
     log = out / "metrics.jsonl"
     deadline = time.monotonic() + 240
     while not (log.exists() and log.read_text().count("\n") >= 1) and time.monotonic() < deadline:
         time.sleep(0.02)  # training has begun: the first block's metrics are out
-    proc.send_signal(sig)
+    proc.send_signal(signal.SIGTERM)
     _, err = proc.communicate(timeout=240)
-    assert proc.returncode == 128 + sig, err
-    assert "Traceback" not in err and f"oc-mappo train --resume {out}" in err
-    done = Checkpoints(out / "checkpoints").latest_step()
-    assert done is not None and done < UPDATES and not runs.is_complete(out)
-    assert [r["update"] for r in runs.MetricsLog(log).read()] == list(range(done))  # saved where it stopped
-    assert main(["train", "--resume", str(out), "--no-progress"]) == 0
-    assert_same_run(out, reference)
+    assert proc.returncode == 128 + signal.SIGTERM, err
+    assert_stopped_resumable(out, err, reference)
+
+
+def test_sigint_saves_the_block_says_how_to_resume_and_exits_nonzero(tmp_path, reference, monkeypatch, capsys):
+    """Ctrl-C in this process (its programs are the reference's), sent while the first block's metrics
+    are written: the SystemExit that ends the process carries status 128 + SIGINT."""
+    assert threading.current_thread() is threading.main_thread()  # where Python runs signal handlers
+    out = tmp_path / "run"
+    real = runs.MetricsLog.write
+
+    def write(self, record):
+        real(self, record)
+        if record["update"] == 0:
+            os.kill(os.getpid(), signal.SIGINT)
+
+    monkeypatch.setattr(runs.MetricsLog, "write", write)
+    with pytest.raises(SystemExit) as stop:
+        main(["train", *FLAGS, "--out", str(out)])
+    monkeypatch.undo()
+    assert stop.value.code == 128 + signal.SIGINT
+    assert_stopped_resumable(out, capsys.readouterr().err, reference)
 
 
 @pytest.mark.slow
