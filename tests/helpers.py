@@ -5,6 +5,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
+
 from oc_mappo_jax.agents.config import TrainConfig
 from oc_mappo_jax.env import EnvParams
 from oc_mappo_jax.training import runs
@@ -35,6 +37,37 @@ TIMING = {"wall_s", "env_steps_per_s"}
 def records(run_dir):
     """metrics.jsonl's records without their timings: what two runs of the same work share."""
     return [{k: v for k, v in r.items() if k not in TIMING} for r in runs.MetricsLog(run_dir / "metrics.jsonl").read()]
+
+
+# Two programs that train the same work (a device mesh against one device, two processes against one,
+# vmapped members against each alone) sum in different orders. float32 rounds a sum to ~1e-7 of its
+# terms; the first update's PPO steps carry that through Adam to ~1e-6, and each later update on from
+# there. So a metric is held to REORDER_REL of its scale: the largest size it takes over the run, or the
+# size of its terms where they cancel to near zero (a difference taken relative to such a value is noise).
+REORDER_REL = (1e-5, 1e-4)  # the first update, every later one
+TERM_SCALE = {"actor_loss": 1.0,  # a mean of ratio x normalised advantage: terms of size 1, summing to ~0
+              "explained_variance": 1.0}  # 1 - a ratio of two variances
+
+
+def series(recs: list[dict]) -> dict:
+    """metrics.jsonl records -> {metric: array [updates, members]} (timings left out)."""
+    return {k: np.asarray([r[k] for r in recs]) for k in recs[0] if k not in TIMING}
+
+
+def assert_same_training(got: dict, want: dict, what: str = "") -> None:
+    """got, want: {metric: array [updates, ...]} of two trainings of the same work by different
+    programs; integer metrics equal, float ones to what a change of summation order allows."""
+    assert got.keys() == want.keys(), (what, sorted(got.keys() ^ want.keys()))
+    for k in want:
+        a, b = np.asarray(got[k]), np.asarray(want[k])
+        assert a.shape == b.shape, (what, k, a.shape, b.shape)
+        if not np.issubdtype(b.dtype, np.floating):
+            np.testing.assert_array_equal(a, b, err_msg=f"{what} {k}")
+            continue
+        scale = max(float(np.max(np.abs(b), initial=0.0)), TERM_SCALE.get(k, 0.0), 1e-30)
+        for u in range(len(b)):
+            rel = REORDER_REL[min(u, 1)]
+            np.testing.assert_allclose(a[u], b[u], rtol=0, atol=rel * scale, err_msg=f"{what} {k} update {u}")
 
 
 # holds DIR's lock until its stdin closes (then releases it) or it is killed

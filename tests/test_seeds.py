@@ -9,7 +9,7 @@ from oc_mappo_jax.agents.config import TrainConfig
 from oc_mappo_jax.agents.mappo import make_train, make_trainer, networks
 from oc_mappo_jax.agents.nets import orthogonal
 
-from helpers import TINY_ENV
+from helpers import TINY_ENV, assert_same_training
 
 # the default widths (hidden 128, convs 16/32) on the 8x8 test grid
 WIDE = dict(env=TINY_ENV, preset="tiny", num_envs=4, rollout_steps=8, num_updates=2, num_minibatches=2,
@@ -47,9 +47,7 @@ def test_vmapped_seeds_at_default_width_equal_single_runs():
         rs_i, m_i = train(k)
         for a, b in zip(jax.tree.leaves(rs_i.actor_params), jax.tree.leaves(rs_v.actor_params)):
             np.testing.assert_allclose(np.asarray(a), np.asarray(b[i]), rtol=1e-4, atol=1e-5)
-        for name in ("episode_return", "actor_loss", "critic_loss", "entropy"):
-            np.testing.assert_allclose(np.asarray(m_i[name]), np.asarray(m_v[name][i]), rtol=1e-4, atol=1e-5,
-                                       err_msg=name)
+        assert_same_training({k: m_v[k][i] for k in m_v}, m_i, f"seed {i}")
     assert not np.allclose(np.asarray(m_v["actor_loss"][0]), np.asarray(m_v["actor_loss"][1]))
 
 
@@ -90,7 +88,6 @@ def test_a_setting_inside_a_vmapped_batch_equals_the_setting_alone():
         alone = make_trainer(TrainConfig(**{**small, **h}))
         _, m_alone = jax.jit(over_members(how, lambda r: jax.lax.scan(lambda r, _: alone.update(r), r, None,
                                                                       length=2)))(alone.init_seeds(keys[:1]))
-        for name in ("actor_loss", "critic_loss", "entropy", "approx_kl", "episode_return"):
-            got, want = np.asarray(m_batch[name][i]), np.asarray(m_alone[name][0])
-            np.testing.assert_allclose(got, want, rtol=2e-4, atol=1e-5, err_msg=f"setting {i} {name}")
+        assert_same_training({k: m_batch[k][i] for k in m_batch}, {k: m_alone[k][0] for k in m_alone},
+                             f"setting {i}")
     assert not np.allclose(np.asarray(m_batch["actor_loss"][0]), np.asarray(m_batch["actor_loss"][1]))
