@@ -26,3 +26,31 @@ os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.2")
 from oc_mappo_jax.training import compile_cache  # noqa: E402
 
 compile_cache.enable(os.environ.get("OC_MAPPO_TEST_CACHE", Path(__file__).parent.parent / ".xla-cache-tests"))
+
+import pytest  # noqa: E402
+
+
+# Trained runs that several test files read (never write: copy one to change it), each trained once per
+# test process rather than once per file: a tiny training is seconds of tracing and compiling.
+@pytest.fixture(scope="session")
+def reliability_run(tmp_path_factory):
+    """helpers.RELIABILITY_FLAGS on one device in one process: the uninterrupted run the kill tests
+    resume to, and what the device-mesh and two-process runs of the same flags must equal."""
+    from oc_mappo_jax.cli.main import main
+    from helpers import RELIABILITY_FLAGS
+
+    out = tmp_path_factory.mktemp("reliability") / "run"
+    assert main(["train", *RELIABILITY_FLAGS, "--out", str(out)]) == 0
+    return out
+
+
+@pytest.fixture(scope="session")
+def two_seed_run(tmp_path_factory):
+    """One tiny two-seed run trained on the +-1 square (9 starts), 2 updates."""
+    from oc_mappo_jax.cli.main import main
+    from helpers import TINY_FLAGS
+
+    out = tmp_path_factory.mktemp("two_seeds") / "run"
+    assert main(["train", *TINY_FLAGS, "--target-spread", "1", "--num-updates", "2", "--num-seeds", "2",
+                 "--out", str(out)]) == 0
+    return out

@@ -30,13 +30,9 @@ def _rescore(lines):
         assert p == pytest.approx(line["detection_prob_predicted"], abs=1e-5)
 
 
-@pytest.fixture(scope="module")
-def trained(tmp_path_factory):
-    """One tiny two-seed run trained on the +-1 square (9 starts)."""
-    out = tmp_path_factory.mktemp("train") / "run"
-    assert main(["train", *TINY_FLAGS, "--target-spread", "1", "--num-updates", "2", "--num-seeds", "2",
-                 "--out", str(out)]) == 0
-    return out
+@pytest.fixture()
+def trained(two_seed_run):
+    return two_seed_run  # conftest.py's: one tiny two-seed run trained on the +-1 square (9 starts)
 
 
 @pytest.fixture()

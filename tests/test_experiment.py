@@ -3,6 +3,7 @@
 import dataclasses
 import json
 import os
+import shutil
 import subprocess
 import sys
 
@@ -14,11 +15,9 @@ from oc_mappo_jax.agents.config import TrainConfig
 from oc_mappo_jax.cli.main import main
 from oc_mappo_jax.training.loop import train_run
 
-from helpers import TINY_FLAGS, tiny_config
 
-def test_train_cli_writes_a_complete_run_directory(tmp_path, capsys):
-    out = tmp_path / "run"
-    assert main(["train", *TINY_FLAGS, "--num-updates", "2", "--num-seeds", "2", "--out", str(out)]) == 0
+def test_train_cli_writes_a_complete_run_directory(tmp_path, two_seed_run):
+    out = two_seed_run  # conftest.py's: `oc-mappo train` of the tiny flags, 2 updates, 2 seeds
     for name in ("config.json", "metrics.jsonl", "summary.json", "plan.json", "tracks.png"):
         assert (out / name).is_file(), name
     summary = runs.read_json(out / "summary.json")
@@ -65,17 +64,19 @@ def test_cli_errors_are_clear(tmp_path, capsys):
     assert "config.json" in capsys.readouterr().err
 
 
-def test_resume_rejects_a_checkpoint_of_another_config(tmp_path, capsys):
-    config = tiny_config(num_updates=2, log_every=1)
-    train_run(config, tmp_path / "run", progress=False, stop_after=1)
-    cfg_path = tmp_path / "run" / "config.json"
+def test_resume_rejects_a_checkpoint_of_another_config(tmp_path, two_seed_run):
+    run = tmp_path / "run"
+    shutil.copytree(two_seed_run, run)
+    (run / "summary.json").unlink()  # unfinished: a resume goes on to read the checkpoint
+    cfg_path = run / "config.json"
     saved = runs.read_json(cfg_path)
+    config = TrainConfig.from_dict(saved["train"])
     saved["train"]["hidden"] = 48  # other network shapes than the checkpoint holds
     cfg_path.write_text(json.dumps(saved))
     with pytest.raises(ValueError, match="does not match"):
-        train_run(None, tmp_path / "run", resume=True, progress=False)
+        train_run(None, run, resume=True, progress=False)
     with pytest.raises(ValueError, match="differ"):
-        train_run(dataclasses.replace(config, hidden=64), tmp_path / "run", resume=True, progress=False)
+        train_run(dataclasses.replace(config, hidden=64), run, resume=True, progress=False)
 
 
 def test_help_documents_every_option(capsys):

@@ -37,11 +37,9 @@ def figures(run_dir):
     return {k: summary[k] for k in FIGURES}
 
 
-@pytest.fixture(scope="module")
-def reference(tmp_path_factory):
-    out = tmp_path_factory.mktemp("reference") / "run"
-    assert main(["train", *FLAGS, "--out", str(out)]) == 0
-    return out
+@pytest.fixture()
+def reference(reliability_run):
+    return reliability_run  # conftest.py's: FLAGS trained once, without interruption
 
 
 def child(mode: str, out: Path, *extra: str, seed: int = 0) -> subprocess.Popen:
