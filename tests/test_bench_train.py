@@ -14,13 +14,14 @@ from oc_mappo_jax.bench.hostloop import make_host_trainer
 from oc_mappo_jax.cli.main import main
 from oc_mappo_jax.reference.batch import NumpyBatchEnv
 
-from helpers import TINY_FLAGS
+from helpers import TINY_ENV, TINY_FLAGS
+
+ENV_FLAGS = TINY_FLAGS[:TINY_FLAGS.index("--num-envs")]  # the tests' 8x8 scenario: the shortest timed calls
 
 
 def test_bench_train_tiny(tmp_path, capsys):
     out = tmp_path / "train.json"
-    env = TINY_FLAGS[:TINY_FLAGS.index("--num-envs")]  # the tests' 8x8 scenario: the shortest timed calls
-    rc = main(["bench", "train", "--preset", "quick", *env, "--num-envs", "4", "--rollout-steps", "8",
+    rc = main(["bench", "train", "--preset", "quick", *ENV_FLAGS, "--num-envs", "4", "--rollout-steps", "8",
                "--num-minibatches", "2", "--repeats", "1", "--matmul-size", "64", "--compile-cache",
                "--json", str(out)])
     assert rc == 0
@@ -42,9 +43,9 @@ def test_bench_train_tiny(tmp_path, capsys):
 
 
 def test_host_loop_trainer_collects_the_fused_layout_and_learns():
-    m = default_config("quick").env.max_steps
-    config = dataclasses.replace(default_config("quick"), num_envs=2, rollout_steps=m - 2, num_minibatches=2,
-                                 update_epochs=1)
+    m = TINY_ENV.max_steps
+    config = dataclasses.replace(default_config("quick"), env=TINY_ENV, num_envs=2, rollout_steps=m - 2,
+                                 num_minibatches=2, update_epochs=1)
     trainer, collect, learn = make_host_trainer(config)
     rs = jax.jit(trainer.init)(jax.random.PRNGKey(0))
     env = NumpyBatchEnv(config.env, 2)
@@ -67,7 +68,7 @@ def test_host_loop_trainer_collects_the_fused_layout_and_learns():
 
 def test_bench_hostloop_tiny(tmp_path):
     out = tmp_path / "h.json"
-    rc = main(["bench", "hostloop", "--preset", "quick", "--num-envs", "4", "--rollout-steps", "8",
+    rc = main(["bench", "hostloop", "--preset", "quick", *ENV_FLAGS, "--num-envs", "4", "--rollout-steps", "8",
                "--num-minibatches", "2", "--host-envs", "2", "--updates", "1", "--updates-to-target", "7",
                "--compile-cache", "--json", str(out)])
     assert rc == 0
