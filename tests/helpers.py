@@ -50,8 +50,16 @@ TERM_SCALE = {"actor_loss": 1.0,  # a mean of ratio x normalised advantage: term
 
 
 def series(recs: list[dict]) -> dict:
-    """metrics.jsonl records -> {metric: array [updates, members]} (timings left out)."""
-    return {k: np.asarray([r[k] for r in recs]) for k in recs[0] if k not in TIMING}
+    """metrics.jsonl records -> {metric: array [updates, members]} (timings left out; NaN in the
+    updates that lack a metric, as those between two evaluations lack the eval's)."""
+    out = {}
+    for k in dict.fromkeys(k for r in recs for k in r if k not in TIMING):
+        if all(k in r for r in recs):
+            out[k] = np.asarray([r[k] for r in recs])
+        else:
+            blank = np.full(np.shape(next(r[k] for r in recs if k in r)), np.nan)
+            out[k] = np.asarray([r.get(k, blank) for r in recs], dtype=float)
+    return out
 
 
 def assert_same_training(got: dict, want: dict, what: str = "") -> None:
@@ -64,7 +72,7 @@ def assert_same_training(got: dict, want: dict, what: str = "") -> None:
         if not np.issubdtype(b.dtype, np.floating):
             np.testing.assert_array_equal(a, b, err_msg=f"{what} {k}")
             continue
-        scale = max(float(np.max(np.abs(b), initial=0.0)), TERM_SCALE.get(k, 0.0), 1e-30)
+        scale = max(float(np.nanmax(np.abs(b), initial=0.0)), TERM_SCALE.get(k, 0.0), 1e-30)
         for u in range(len(b)):
             rel = REORDER_REL[min(u, 1)]
             np.testing.assert_allclose(a[u], b[u], rtol=0, atol=rel * scale, err_msg=f"{what} {k} update {u}")
