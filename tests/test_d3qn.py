@@ -19,8 +19,6 @@ from oc_mappo_jax.agents.d3qn import (
     replay_sample,
 )
 
-from helpers import TINY_FLAGS
-
 
 def test_dueling_by_hand():
     v = jnp.array([1.0, -2.0])
@@ -122,10 +120,8 @@ def test_cli_end_to_end(tmp_path):
     from oc_mappo_jax.cli.main import main
 
     out = tmp_path / "run"
-    env = TINY_FLAGS[:TINY_FLAGS.index("--num-envs")]  # the tests' 8x8 scenario, 8 steps
-    rc = main(["train", "--algo", "d3qn", "--preset", "quick", *env, "--num-updates", "4", "--log-every", "2",
-               "--num-envs", "32", "--rollout-steps", "16", "--eval-envs", "8", "--eval-walks", "50", "--out", str(out),
-               "--no-progress"])
+    rc = main(["train", "--algo", "d3qn", "--preset", "quick", "--num-updates", "4", "--log-every", "2",
+               "--num-envs", "32", "--eval-envs", "8", "--eval-walks", "50", "--out", str(out), "--no-progress"])
     assert rc == 0
     for f in ("config.json", "metrics.jsonl", "summary.json", "plan.json"):
         assert (out / f).is_file(), f
@@ -142,6 +138,6 @@ def test_cli_end_to_end(tmp_path):
     for k in ("detection_prob_predicted", "detection_prob_monte_carlo", "stderr", "separation_violations",
               "wall_s", "env_steps", "env_steps_per_s"):
         assert k in summary
-    assert summary["policy"] == "d3qn" and summary["env_steps"] == 4 * 32 * 16
+    assert summary["policy"] == "d3qn" and summary["env_steps"] == 4 * 32 * 48
     plan = json.loads((out / "plan.json").read_text())
-    assert np.asarray(plan["actions"]).shape == (8, 2)
+    assert np.asarray(plan["actions"]).shape == (24, 2)
