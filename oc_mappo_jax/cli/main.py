@@ -10,7 +10,7 @@ import sys
 
 from .. import __version__
 
-SUBCOMMANDS = ("train", "eval", "ga", "bench", "render", "plot", "sweep", "export")
+SUBCOMMANDS = ("train", "improve", "eval", "ga", "bench", "render", "plot", "sweep", "export")
 
 
 class Parser(argparse.ArgumentParser):

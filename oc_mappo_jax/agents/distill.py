@@ -1,0 +1,54 @@
+"""The distillation losses of expert iteration (training/improve.py): the actor toward a teacher's
+joint actions, and optionally the critic toward returns, as pure functions of a batch of states.
+
+    loss, aux = imitation_loss(logits_fn, actor_params, states, labels)       # labels [B, U]
+    loss = value_regression(value_fn, critic_params, states, returns)         # returns [B]
+
+The actor's UAVs choose independently (one softmax each over its masked logits), so the joint
+action's log-likelihood is the sum of its UAVs' and the cross-entropy toward a joint action is the
+mean over UAVs of each UAV's cross-entropy toward its own action. A label the mask rules out (the
+teacher chose an action not available to that UAV, as the rollout does where no joint action is
+safe) has a logit of nets.masked_logits' -1e9: it is left out of the loss and counted in
+aux["masked_labels"].
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+_MASKED = -1e8  # a label whose logit is below this is masked out (masked_logits gives -1e9)
+
+
+def label_log_likelihood(logits: jax.Array, labels: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """logits [B, U, 3] (masked where unavailable), labels [B, U] int -> (log-probability of each
+    UAV's label [B, U], 0 where the label is masked; whether it is available [B, U])."""
+    pick = lambda x: jnp.take_along_axis(x, labels[..., None], -1)[..., 0]  # noqa: E731
+    ok = pick(logits) > _MASKED
+    return jnp.where(ok, pick(jax.nn.log_softmax(logits, -1)), 0.0), ok
+
+
+def imitation_loss(logits_fn, actor_params, states, labels: jax.Array):
+    """Per-UAV cross-entropy of the actor toward the teacher's joint actions `labels` [B, U] on the
+    env states `states` [B]. -> (loss, aux: agreement of the argmax with the labels, joint and per
+    UAV [U], and the count of masked labels)."""
+    logits = jax.vmap(logits_fn, (None, 0))(actor_params, states)  # [B, U, 3]
+    logp, finite = label_log_likelihood(logits, labels)
+    loss = -jnp.sum(logp) / jnp.maximum(jnp.sum(finite), 1)
+    return loss, agreement(jnp.argmax(logits, -1), labels) | {"masked_labels": jnp.sum(~finite)}
+
+
+def agreement(actions: jax.Array, labels: jax.Array, weight: jax.Array | None = None) -> dict:
+    """actions, labels [B, U] -> {"agreement": the fraction of samples whose joint action equals the
+    label's, "agreement_per_uav": [U] each UAV's fraction}; `weight` [B] (0/1) counts only some."""
+    w = jnp.ones(actions.shape[0], jnp.float32) if weight is None else weight.astype(jnp.float32)
+    same = actions == labels  # [B, U]
+    n = jnp.maximum(jnp.sum(w), 1.0)
+    return {"agreement": jnp.sum(jnp.all(same, -1) * w) / n,
+            "agreement_per_uav": jnp.sum(same * w[:, None], 0) / n}
+
+
+def value_regression(value_fn, critic_params, states, returns: jax.Array) -> jax.Array:
+    """Mean squared error of the critic's V(state) [B] against `returns` [B]."""
+    v = jax.vmap(value_fn, (None, 0))(critic_params, states)
+    return jnp.mean((v - returns) ** 2)

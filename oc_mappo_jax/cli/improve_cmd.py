@@ -1,0 +1,82 @@
+"""`oc-mappo improve`: expert iteration. The actor of a trained MAPPO run (--run) learns, round
+after round, the rollout algorithm flown over itself: each round flies the student (or, with
+--beta, a DAgger mix of student and teacher) over --episodes scenarios drawn from the run's
+scenario space, labels every visited state with the teacher's joint action (the rollout to the
+end over the round's student: --teacher end, every joint action, or end-by-agent, the UAVs in
+turn), and trains the actor for --epochs passes of per-UAV cross-entropy toward those labels.
+
+After every round, on the space's validation set (its evaluation scenarios where it has none), a
+line in metrics.jsonl and on stderr: the student's P (argmax), the teacher's P, the agreement
+(the fraction of the student's visited states where its argmax joint action is the teacher's,
+overall and per UAV) and the round's wall time. --out becomes a run directory like train's
+(config.json, metrics.jsonl, checkpoints every round, summary.json last), read by `eval --run`,
+`export` and load_policy; `--resume DIR` continues it bit for bit (give a larger --rounds to go on).
+"""
+
+from __future__ import annotations
+
+from .common import HelpFormatter
+
+def register(sub) -> None:
+    p = sub.add_parser("improve", help="expert iteration: distil the rollout over a MAPPO run into its actor",
+                       description=__doc__, formatter_class=HelpFormatter)
+    src = p.add_mutually_exclusive_group(required=True)
+    src.add_argument("--run", metavar="TRAIN_DIR", help="the finished MAPPO run whose actor is improved (every member)")
+    src.add_argument("--resume", metavar="DIR", help="continue the stopped improve run in DIR")
+    p.add_argument("--out", default=None, help="run directory to create (must be new or empty)")
+    p.add_argument("--rounds", type=int, default=None, help="rounds of fly, label, learn (default: 3)")
+    p.add_argument("--episodes", type=int, default=None,
+                   help="scenarios drawn from the run's space and flown per round and member (default: 32)")
+    p.add_argument("--epochs", type=int, default=None, help="passes over a round's labelled states (default: 4)")
+    p.add_argument("--minibatches", type=int, default=None, help="Adam steps per pass (default: 4)")
+    p.add_argument("--teacher", choices=("end", "end-by-agent"), default=None,
+                   help="the rollout to the end over the student: every joint action (3^U rollouts a decision) or "
+                        "agent by agent (2 + 2U) (default: end-by-agent)")
+    p.add_argument("--beta", type=float, default=None,
+                   help="DAgger's mix: the probability, per step, that the teacher's choice is flown instead of the "
+                        "student's (default: 0, the student alone)")
+    p.add_argument("--lr", type=float, default=None, help="Adam's learning rate (default: 0.0003)")
+    p.add_argument("--max-grad-norm", type=float, default=None,
+                   help="global-norm gradient clipping, 0 for none (default: 0.5)")
+    p.add_argument("--critic-coef", type=float, default=None,
+                   help="weight of the critic's regression on the discounted OC returns flown (default: 0, the "
+                        "critic is kept as it is)")
+    p.add_argument("--seed", type=int, default=None, help="PRNG seed of the rounds (default: 0)")
+    p.add_argument("--no-progress", action="store_true", help="no progress line on stderr")
+    p.set_defaults(func=run)
+
+
+_FIELDS = ("rounds", "episodes", "epochs", "minibatches", "teacher", "beta", "lr", "max_grad_norm", "critic_coef",
+           "seed")
+
+
+def run(args) -> int:
+    """An OSError (a full disk, a folder it may not write) is a one-line error, like bad input."""
+    import dataclasses
+
+    from ..training.improve import ImproveConfig, improve_run
+
+    given = {f: getattr(args, f) for f in _FIELDS if getattr(args, f) is not None}
+    if args.resume:
+        if args.out and args.out != args.resume:
+            raise ValueError("--resume: give the run directory once (--resume DIR), not a different --out")
+        other = sorted(set(given) - {"rounds"})
+        if other:
+            raise ValueError(f"--resume: only --rounds can change on resume; the run's config.json fixes "
+                             f"{', '.join('--' + f.replace('_', '-') for f in other)}")
+        dataclasses.replace(ImproveConfig(), rounds=given.get("rounds", 1)).check()
+        out, ic = args.resume, given
+    else:
+        if not args.out:
+            raise ValueError("--out: required (the run directory to create)")
+        out, ic = args.out, ImproveConfig(**given).check()  # bad flags fail before any JAX work
+    summary = improve_run(None if args.resume else args.run, out, ic, resume=bool(args.resume),
+                          progress=not args.no_progress)
+    if not summary:
+        return 0
+    imp = summary["improve"]
+    print(f"improved student (argmax): validation P {sum(imp['valid_student_p']) / len(imp['valid_student_p']):.4f}"
+          f" (teacher {sum(imp['valid_teacher_p']) / len(imp['valid_teacher_p']):.4f}); evaluation set predicted "
+          f"{summary['detection_prob_predicted']:.4f}, Monte Carlo {summary['detection_prob_monte_carlo']:.4f} +- "
+          f"{summary['stderr']:.4f}; {summary['rounds']} rounds in {summary['wall_s']:.0f} s -> {out}")
+    return 0

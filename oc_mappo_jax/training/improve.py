@@ -1,0 +1,409 @@
+"""Expert iteration (approximate policy iteration): a trained MAPPO run's actor distilled, round
+after round, from the rollout algorithm flown over itself (`oc-mappo improve`).
+
+    summary = improve_run("pretrained/generalist", "runs/improved", ImproveConfig(rounds=3))
+
+One round (`make_round`, one member; vmapped over the run's members and jitted whole, its scans
+inside):
+1. FLY: `episodes` scenarios drawn from the run's scenario space (its trainer's own sampler), each
+   flown for the episode's max_steps under the OC objective by the student's argmax or, with
+   probability `beta` at each step, by the teacher's choice (DAgger's mix; beta 0 flies the
+   student alone);
+2. LABEL: every visited state with the teacher's joint action: the rollout to the end over the
+   round's student (planners/lookahead.py, `teacher` "end": every joint action, or
+   "end-by-agent": the UAVs in turn), the policy it makes never below the student's argmax;
+3. LEARN: `epochs` passes of `minibatches` Adam steps on the per-UAV cross-entropy toward the
+   labels (agents/distill.py), and, with critic_coef > 0, the critic regressed on the discounted
+   OC return-to-go of the episodes flown (the teacher's returns where beta is 1).
+The next round's teacher is the rollout over the new student (Anthony et al., NeurIPS 2017;
+Bertsekas, IEEE/CAA JAS 2021).
+
+After each round (`make_validation`), on the space's validation set (scenarios.py; a space
+without one: its evaluation scenarios, recorded as such in config.json): the student's P (argmax),
+the teacher's P (the rollout over that student), and the agreement, the fraction of the student's
+visited states where its argmax joint action is the teacher's, overall and per UAV. The run keeps
+the student of the best validation P as its "best" policy; the evaluation set is never read until
+the final report.
+
+The output is a run directory like train's: config.json ("train": the source's config, "improve":
+these settings and where they came from), metrics.jsonl (a line for the starting student, round
+0, then one per round), checkpoints (format 2, the LearnerState with the student's params and the
+distillation's Adam states, every round) and summary.json last. A resume restores the last round's
+checkpoint, RNG included, so it ends bit for bit where an uninterrupted run does.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import json
+import sys
+import time
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+
+from . import runlock, runs
+from ..agents.config import TrainConfig
+from ..agents.distill import agreement, imitation_loss, value_regression
+from ..agents.mappo import OptStates, Params, make_policy_fns, optimizer
+from ..env import reset, sample_scenario, step_state
+from ..planners.lookahead import BY_AGENT, lookahead_policy
+from ..scenarios import default_scenarios, load_scenarios, space_validation_file, stack
+from .checkpoint import Checkpoints
+from .guards import WriteFailed
+from .loop import load_run
+from .programs import build_algorithm
+from .report import report
+
+TEACHERS = ("end", BY_AGENT)
+
+
+@dataclasses.dataclass(frozen=True)
+class ImproveConfig:
+    rounds: int = 3  # rounds of fly, label, learn
+    episodes: int = 32  # scenarios flown per round and member
+    epochs: int = 4  # passes over a round's labelled states
+    minibatches: int = 4  # Adam steps per pass
+    teacher: str = BY_AGENT  # the rollout to the end: "end" (every joint action) or "end-by-agent"
+    beta: float = 0.0  # probability, per step, of flying the teacher's choice instead of the student's
+    lr: float = 3e-4  # Adam's learning rate (actor and critic)
+    max_grad_norm: float = 0.5  # global-norm clipping of each network's gradient (0: none)
+    critic_coef: float = 0.0  # weight of the critic's regression on the returns flown (0: the critic stays)
+    seed: int = 0  # the rounds' RNG (scenarios, DAgger's coin, minibatch order)
+
+    def check(self, max_steps: int | None = None) -> "ImproveConfig":
+        """One-line ValueError naming the flag of the first bad setting."""
+        for name in ("rounds", "episodes", "epochs", "minibatches"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+                raise ValueError(f"--{name}: must be an int >= 1, got {v!r}")
+        if self.teacher not in TEACHERS:
+            raise ValueError(f"--teacher: one of {', '.join(TEACHERS)}, got {self.teacher!r}")
+        if not 0.0 <= self.beta <= 1.0:
+            raise ValueError(f"--beta: a probability in [0, 1], got {self.beta}")
+        if not self.lr > 0:
+            raise ValueError(f"--lr: must be > 0, got {self.lr}")
+        if self.max_grad_norm < 0 or self.critic_coef < 0:
+            raise ValueError(f"--max-grad-norm / --critic-coef: must be >= 0, got {self.max_grad_norm} / "
+                             f"{self.critic_coef}")
+        if max_steps is not None and self.minibatches > self.episodes * max_steps:
+            raise ValueError(f"--minibatches: at most the {self.episodes * max_steps} states a round labels "
+                             f"(--episodes {self.episodes} x {max_steps} steps), got {self.minibatches}")
+        return self
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "ImproveConfig":
+        return cls(**{f.name: d[f.name] for f in dataclasses.fields(cls) if f.name in d})
+
+
+def _fly(logits_fn, teacher, actor, scen, key, beta):
+    """One episode of scenario `scen` under the OC objective: at each step the teacher's choice
+    (with probability beta) or the student's argmax. -> (states [T], teacher's [T, U], student's
+    [T, U], OC rewards [T], P)."""
+    oc = scen.replace(reward_mode="oc") if scen.reward_mode != "oc" else scen
+    k_reset, k_steps = jax.random.split(key)
+    _, s0 = reset(k_reset, oc)
+
+    def step(s, k):
+        k_teacher, k_mix, k_env = jax.random.split(k, 3)
+        student = jnp.argmax(logits_fn(actor, s), -1).astype(jnp.int32)
+        label = teacher(k_teacher, s, oc).astype(jnp.int32)
+        flown = jnp.where(jax.random.bernoulli(k_mix, beta), label, student)
+        s2, r, _, _, info = step_state(k_env, s, flown, oc)
+        return s2, (s, label, student, r, info["log_miss"])
+
+    _, (states, labels, student, rewards, log_miss) = jax.lax.scan(step, s0, jax.random.split(k_steps, oc.max_steps))
+    return states, labels, student, rewards, 1.0 - jnp.exp(jnp.sum(log_miss))
+
+
+def _return_to_go(rewards, gamma):
+    def back(g, r):
+        g = r + gamma * g
+        return g, g
+
+    return jax.lax.scan(back, jnp.zeros((), jnp.float32), rewards, reverse=True)[1]
+
+
+def make_teacher(config: TrainConfig, ic: ImproveConfig):
+    """-> teacher(params: Params, gamma) -> policy(key, state, env params): the rollout over the
+    student whose params are given."""
+    _, _, logits_fn, value_fn = make_policy_fns(config)
+    return lambda params, gamma: lookahead_policy(logits_fn, value_fn, (params.actor, params.critic, gamma),
+                                                  k=ic.teacher)
+
+
+def make_round(config: TrainConfig, ic: ImproveConfig):
+    """-> round(ls: LearnerState) -> (ls, metrics) for one member (module docstring)."""
+    _, _, logits_fn, value_fn = make_policy_fns(config)
+    teacher_of = make_teacher(config, ic)
+    env, n = config.env, ic.episodes
+    size = n * env.max_steps
+    mb = size // ic.minibatches
+    tx = optimizer(ic.lr, ic.max_grad_norm)
+    learn_critic = ic.critic_coef > 0
+
+    def draw(k):
+        return sample_scenario(k, env, config.target_spread, config.scenario_space)
+
+    def round_fn(ls):
+        key, k_scn, k_fly, k_perm = jax.random.split(ls.key, 4)
+        params, gamma = ls.params, ls.hparams.gamma
+        teacher = teacher_of(params, gamma)
+        scen = jax.vmap(draw)(jax.random.split(k_scn, n))
+        fly = lambda s, k: _fly(logits_fn, teacher, params.actor, s, k, ic.beta)  # noqa: E731
+        states, labels, student, rewards, p = jax.vmap(fly)(scen, jax.random.split(k_fly, n))  # [N, T, ...]
+        returns = jax.vmap(_return_to_go, (0, None))(rewards, gamma)
+        flat = lambda x: x.reshape((size,) + x.shape[2:])  # noqa: E731
+        data = jax.tree.map(flat, (states, labels, returns))
+        before = agreement(flat(student), data[1])
+
+        def loss(p_, batch):
+            st, lab, ret = batch
+            actor_loss, aux = imitation_loss(logits_fn, p_.actor, st, lab)
+            critic_loss = value_regression(value_fn, p_.critic, st, ret) if learn_critic else jnp.zeros(())
+            return actor_loss + ic.critic_coef * critic_loss, (actor_loss, critic_loss)
+
+        def minibatch(carry, idx):
+            p_, opt = carry
+            batch = jax.tree.map(lambda x: x[idx], data)
+            (_, (a_loss, c_loss)), g = jax.value_and_grad(loss, has_aux=True)(p_, batch)
+            step_a, opt_a = tx.update(g.actor, opt.actor, p_.actor)
+            actor = optax.apply_updates(p_.actor, step_a)
+            critic, opt_c = p_.critic, opt.critic
+            if learn_critic:
+                step_c, opt_c = tx.update(g.critic, opt.critic, p_.critic)
+                critic = optax.apply_updates(p_.critic, step_c)
+            return (Params(actor, critic), OptStates(opt_a, opt_c)), (a_loss, c_loss)
+
+        def epoch(carry, k):
+            order = jax.random.permutation(k, size)[:mb * ic.minibatches].reshape(ic.minibatches, mb)
+            return jax.lax.scan(minibatch, carry, order)
+
+        (new, opt), (a_loss, c_loss) = jax.lax.scan(epoch, (params, ls.opt), jax.random.split(k_perm, ic.epochs))
+        final_loss, after = imitation_loss(logits_fn, new.actor, *data[:2])
+        metrics = {"train_loss": jnp.mean(a_loss, -1), "train_loss_after": final_loss,
+                   "critic_loss": jnp.mean(c_loss, -1), "train_p": jnp.mean(p),
+                   "train_agreement_before": before["agreement"],
+                   "train_agreement_before_per_uav": before["agreement_per_uav"],
+                   "train_agreement_after": after["agreement"],
+                   "train_agreement_after_per_uav": after["agreement_per_uav"],
+                   "masked_labels": after["masked_labels"]}
+        return ls.replace(params=new, opt=opt, key=key), metrics
+
+    return round_fn
+
+
+def make_validation(config: TrainConfig, ic: ImproveConfig, scenarios):
+    """-> validate(params: Params, gamma, key) -> figures of one member on `scenarios`: the
+    student's P (argmax), the teacher's P, and the agreement on the student's visited states."""
+    _, _, logits_fn, _ = make_policy_fns(config)
+    teacher_of = make_teacher(config, ic)
+    scen = stack(scenarios)
+
+    def validate(params, gamma, key):
+        teacher = teacher_of(params, gamma)
+        keys = jax.random.split(key, scen.target_start.shape[0])
+        fly = lambda beta: jax.vmap(lambda s, k: _fly(logits_fn, teacher, params.actor, s, k, beta))(scen, keys)  # noqa: E731
+        _, labels, student, _, p_student = fly(0.0)
+        p_teacher = fly(1.0)[-1]
+        u = labels.shape[-1]
+        agree = agreement(student.reshape(-1, u), labels.reshape(-1, u))
+        return {"valid_student_p": jnp.mean(p_student), "valid_teacher_p": jnp.mean(p_teacher),
+                "valid_agreement": agree["agreement"], "valid_agreement_per_uav": agree["agreement_per_uav"]}
+
+    return validate
+
+
+def validation_scenarios(config: TrainConfig) -> tuple[list, dict]:
+    """The space's validation set, else (said so in the description) its evaluation scenarios."""
+    path = space_validation_file(config.scenario_space)
+    if path is not None:
+        return load_scenarios(path, config.env), {"source": f"the {config.scenario_space!r} space's validation "
+                                                            f"set ({path.name})"}
+    scen = default_scenarios(config.env, config.target_spread, config.scenario_space)
+    return scen, {"source": f"the {config.scenario_space!r} space has no validation set: its evaluation "
+                            f"scenarios ({len(scen)}), which the final report reads too"}
+
+
+# (config, improve settings that shape the programs, members, validation) -> compiled (round, validate):
+# a resume or a test in the same process compiles nothing again
+_COMPILED: dict = {}
+
+
+def _programs(config: TrainConfig, ic: ImproveConfig, rs, scenarios):
+    shaping = {k: v for k, v in ic.to_dict().items() if k not in ("rounds", "seed")}
+    key = (json.dumps(config.to_dict(), sort_keys=True), json.dumps(shaping, sort_keys=True),
+           jax.tree.leaves(rs)[0].shape[0], json.dumps([s.to_dict() for s in scenarios], sort_keys=True, default=str))
+    if key not in _COMPILED:
+        t0 = time.perf_counter()
+        round_c = jax.jit(jax.vmap(make_round(config, ic))).lower(rs).compile()
+        validate = make_validation(config, ic, scenarios)
+        keys = jax.random.split(jax.random.PRNGKey(0), jax.tree.leaves(rs)[0].shape[0])
+        valid_c = jax.jit(jax.vmap(validate)).lower(rs.params, rs.hparams.gamma, keys).compile()
+        _COMPILED.clear()  # one config at a time: the programs are large
+        _COMPILED[key] = (round_c, valid_c, time.perf_counter() - t0)
+        return _COMPILED[key]
+    return (*_COMPILED[key][:2], 0.0)
+
+
+def _host(tree) -> dict:
+    return {k: np.asarray(jax.device_get(v)).tolist() for k, v in tree.items()}
+
+
+def _progress(rnd: int, rounds: int, rec: dict) -> str:
+    mean = lambda k: float(np.mean(rec[k]))  # noqa: E731  (over members)
+    per_uav = ",".join(f"{x:.2f}" for x in np.mean(np.asarray(rec["valid_agreement_per_uav"]), 0))
+    text = (f"round {rnd}/{rounds}: student P {mean('valid_student_p'):.4f}  teacher P {mean('valid_teacher_p'):.4f}"
+            f"  agreement {mean('valid_agreement'):.3f} (per UAV {per_uav})")
+    if "train_loss" in rec:
+        loss = np.mean(np.asarray(rec["train_loss"]), 0)
+        text += (f"  loss {loss[0]:.3f} -> {float(np.mean(rec['train_loss_after'])):.3f}"
+                 f"  train agreement {mean('train_agreement_before'):.3f} -> {mean('train_agreement_after'):.3f}")
+    return text + f"  {rec['round_wall_s']:.1f} s"
+
+
+def improve_run(run_dir, out, ic: ImproveConfig | None = None, *, resume: bool = False, progress: bool = True,
+                stop_after: int | None = None) -> dict:
+    """Improve the MAPPO run in `run_dir` into the run directory `out` (module docstring), or with
+    resume=True continue `out` (run_dir None; ic None, or the run's settings or a dict of options with
+    only `rounds` changed).
+    stop_after: leave after that many rounds, as a crash would (tests). -> the summary ({} when
+    stopped early)."""
+    out = Path(out)
+    with contextlib.ExitStack() as held:
+        try:
+            return _improve_run(held, run_dir, out, ic, resume, progress, stop_after)
+        except OSError as e:
+            text = str(WriteFailed.of(e, out)).replace("oc-mappo train --resume", "oc-mappo improve --resume")
+            raise WriteFailed(text.replace(" (inside a sweep: rerun the sweep with --resume)", "")) from None
+
+
+def _source(run_dir):
+    run_dir = Path(run_dir)
+    if not (run_dir / "config.json").is_file():
+        raise ValueError(f"--run {run_dir}: no config.json; not a training run directory")
+    if not runs.is_complete(run_dir):
+        raise ValueError(f"--run {run_dir}: no summary.json; not a finished training run")
+    algo = runs.read_json(run_dir / "config.json").get("train", {}).get("algo", "mappo")
+    if algo != "mappo":
+        raise ValueError(f"--run {run_dir}: a {algo} run; improve needs a MAPPO run (the teacher rolls its actor "
+                         "out, and the student is that actor)")
+    config, _, (state, _), meta = load_run(run_dir)
+    return config, state, meta
+
+
+def _resume_settings(out: Path, ic: ImproveConfig | dict | None) -> tuple[dict, ImproveConfig]:
+    saved = runs.read_json(out / "config.json")
+    if "improve" not in saved:
+        raise ValueError(f"--resume {out}: not an improve run (its config.json has no improve settings); a training "
+                         "run continues with oc-mappo train --resume")
+    stored = ImproveConfig.from_dict(saved["improve"])
+    if ic is None:
+        return saved, stored
+    if isinstance(ic, dict):  # the options given beside --resume
+        ic = ImproveConfig.from_dict({**stored.to_dict(), **ic})
+    diff = [f"{k} ({a} -> {b})" for k, a, b in ((k, stored.to_dict()[k], v) for k, v in ic.to_dict().items())
+            if a != b and k != "rounds"]
+    if diff:
+        raise ValueError(f"--resume {out}: these options differ from the run's config.json and cannot change on "
+                         f"resume: {', '.join(diff)}; only --rounds can")
+    return saved, ic
+
+
+def _improve_run(held, run_dir, out: Path, ic, resume, progress, stop_after) -> dict:
+    if resume:
+        if not (out / "config.json").is_file():
+            raise ValueError(f"--resume {out}: no config.json there; not an improve run directory")
+        held.enter_context(runlock.hold(out))
+        saved, ic = _resume_settings(out, ic)
+        ic.check()
+        config, _, (rs, best), meta = load_run(out)
+        done = int(meta["update"])
+        if runs.is_complete(out) and ic.rounds <= done:
+            raise ValueError(f"--resume {out}: the run is complete (summary.json exists); give a larger --rounds to "
+                             "go on")
+        if ic.rounds < done:
+            raise ValueError(f"--resume {out}: --rounds {ic.rounds} is below the {done} rounds already done")
+        if ic.rounds != saved["improve"]["rounds"]:
+            saved["improve"]["rounds"] = ic.rounds
+            runs.write_json(out / "config.json", saved)
+        (out / "summary.json").unlink(missing_ok=True)  # going on: the directory is unfinished
+        scenarios, _ = validation_scenarios(config)
+        wall_before = float(meta.get("wall_s", 0.0))
+    else:
+        ic = (ic or ImproveConfig()).check()
+        source, state, meta = _source(run_dir)
+        ic.check(source.env.max_steps)
+        held.enter_context(runs.claimed_out_dir(out))
+        m = jax.tree.leaves(state.params)[0].shape[0]
+        config = dataclasses.replace(source, num_seeds=m)
+        tx = optimizer(ic.lr, ic.max_grad_norm)
+        rs = state.replace(opt=OptStates(jax.vmap(tx.init)(state.params.actor), jax.vmap(tx.init)(state.params.critic)),
+                           key=jax.random.split(jax.random.PRNGKey(ic.seed), m))
+        scenarios, where = validation_scenarios(config)
+        if "no validation set" in where["source"]:
+            print(f"improve: {where['source']}", file=sys.stderr)
+        saved = {"train": config.to_dict(), "seed": ic.seed, "improve": ic.to_dict(),
+                 "improved_from": {"run": str(run_dir), "update": int(meta["update"]), "seed": meta["seed"],
+                                   "members": meta["labels"]},
+                 "validation": {**where, "num_scenarios": len(scenarios)}}
+        runs.write_json(out / "config.json", saved)
+        best = {"params": state.params.actor, "eval": np.full(m, -np.inf, np.float32), "update": np.zeros(m, np.int32)}
+        done, wall_before = None, 0.0
+
+    round_c, valid_c, compile_s = _programs(config, ic, rs, scenarios)
+    m = jax.tree.leaves(rs.params)[0].shape[0]
+    valid_keys = jax.random.split(jax.random.PRNGKey(ic.seed + 1), m)  # the same every round: rounds compare
+    log = runs.MetricsLog(out / "metrics.jsonl")
+    ckpt = held.enter_context(contextlib.closing(Checkpoints(out / "checkpoints")))
+    t_start = time.perf_counter() - wall_before
+
+    def record(rnd, rs, metrics, t0):
+        nonlocal best
+        figs = _host(valid_c(rs.params, rs.hparams.gamma, valid_keys))
+        p = np.asarray(figs["valid_student_p"], np.float32)
+        better = p > best["eval"]
+        best = {"params": jax.tree.map(lambda a, b: jnp.where(better.reshape((-1,) + (1,) * (a.ndim - 1)), a, b),
+                                       rs.params.actor, best["params"]),
+                "eval": np.where(better, p, best["eval"]).astype(np.float32),
+                "update": np.where(better, rnd, best["update"]).astype(np.int32)}
+        rec = {"round": rnd, **metrics, **figs, "round_wall_s": time.perf_counter() - t0,
+               "wall_s": time.perf_counter() - t_start}
+        log.write(rec)
+        ckpt.save(rnd, (rs, best), {"update": rnd, "wall_s": time.perf_counter() - t_start})
+        if progress:
+            print(_progress(rnd, ic.rounds, rec), file=sys.stderr, flush=True)
+
+    if done is None:  # the starting student: round 0
+        record(0, rs, {}, time.perf_counter())
+        done = 0
+    else:
+        best = {**best, "eval": np.asarray(best["eval"], np.float32), "update": np.asarray(best["update"], np.int32)}
+        ckpt.drop_beyond_kept()
+        log.truncate_after(done, key="round")
+    while done < ic.rounds:
+        if stop_after is not None and done >= stop_after:
+            return {}
+        t0 = time.perf_counter()
+        rs, metrics = round_c(rs)
+        metrics = _host(metrics)
+        done += 1
+        record(done, rs, metrics, t0)
+    ckpt.close()
+    wall = time.perf_counter() - t_start
+    algo = build_algorithm(config)
+    labels = [{"seed_index": i} for i in range(m)]
+    summary = report(config, algo, rs, best, out, ic.seed, labels)
+    last = log.read()[-1]
+    summary.update(improve={k: last[k] for k in ("valid_student_p", "valid_teacher_p", "valid_agreement",
+                                                 "valid_agreement_per_uav")},
+                   rounds=ic.rounds, wall_s=wall, compile_s=compile_s, num_members=m)
+    runs.write_json(out / "summary.json", summary)
+    return summary

@@ -1,0 +1,142 @@
+"""Expert iteration (`oc-mappo improve`) on the tiny run: the student learns its teacher's labels,
+a resumed run ends bit for bit where an uninterrupted one does, the output is a run that
+load_policy and `eval --run` read, and bad input is one line."""
+
+import json
+import shutil
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from oc_mappo_jax import load_policy
+from oc_mappo_jax.agents.distill import agreement, imitation_loss
+from oc_mappo_jax.cli.main import main
+from oc_mappo_jax.env import reset
+from oc_mappo_jax.training import runs
+from oc_mappo_jax.training.improve import ImproveConfig, improve_run
+from oc_mappo_jax.training.loop import load_run
+
+from helpers import TINY_FLAGS, error_line, records
+
+# one program shape for every run of this file (the compiled round is kept between them)
+SETTINGS = ["--episodes", "8", "--epochs", "4", "--minibatches", "2", "--lr", "0.003", "--seed", "1"]
+IC = ImproveConfig(rounds=3, episodes=8, epochs=4, minibatches=2, lr=0.003, seed=1)
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory):
+    """test_eval_scenarios' tiny two-seed run (the same flags: the compile cache serves both)."""
+    out = tmp_path_factory.mktemp("train") / "run"
+    assert main(["train", *TINY_FLAGS, "--target-spread", "1", "--num-updates", "2", "--num-seeds", "2",
+                 "--out", str(out)]) == 0
+    return out
+
+
+@pytest.fixture(scope="module")
+def improved(trained, tmp_path_factory):
+    out = tmp_path_factory.mktemp("improve") / "imp"
+    assert main(["improve", "--run", str(trained), "--out", str(out), "--rounds", "3", *SETTINGS,
+                 "--no-progress"]) == 0
+    return out
+
+
+def test_distill_loss_is_the_per_uav_cross_entropy():
+    logits = np.log(np.array([[[0.5, 0.25, 0.25], [0.1, 0.8, 0.1]]], np.float32))  # [1, U=2, 3]
+    labels = np.array([[0, 1]])
+    loss, aux = imitation_loss(lambda p, s: jnp.asarray(logits)[s], None, np.array([0]), labels)
+    assert float(loss) == pytest.approx(-(np.log(0.5) + np.log(0.8)) / 2, rel=1e-5)
+    assert float(aux["agreement"]) == 1.0 and int(aux["masked_labels"]) == 0
+    masked = logits.copy()
+    masked[0, 1, 2] = -1e9  # UAV 1's action 2 unavailable: a label of it is left out, not infinite
+    loss, aux = imitation_loss(lambda p, s: jnp.asarray(masked)[s], None, np.array([0]), np.array([[0, 2]]))
+    assert float(loss) == pytest.approx(-np.log(0.5), rel=1e-5) and int(aux["masked_labels"]) == 1
+    a = agreement(np.array([[0, 1], [2, 1], [0, 0]]), np.array([[0, 1], [0, 1], [0, 1]]))
+    assert float(a["agreement"]) == pytest.approx(1 / 3)
+    np.testing.assert_allclose(np.asarray(a["agreement_per_uav"]), [2 / 3, 2 / 3])
+
+
+def test_the_student_learns_the_teacher(improved):
+    recs = runs.MetricsLog(improved / "metrics.jsonl").read()
+    assert [r["round"] for r in recs] == [0, 1, 2, 3]
+    for r in recs:  # every round, every member: the validation figures
+        assert len(r["valid_student_p"]) == len(r["valid_teacher_p"]) == 2
+        assert all(0 <= a <= 1 for a in r["valid_agreement"]) and np.shape(r["valid_agreement_per_uav"]) == (2, 2)
+        # the teacher is the rollout over that student: never below it
+        assert all(t >= s - 1e-5 for s, t in zip(r["valid_student_p"], r["valid_teacher_p"]))
+        assert r["round_wall_s"] > 0
+    for r in recs[1:]:
+        loss = np.asarray(r["train_loss"])  # [members, epochs]
+        assert loss.shape == (2, 4) and np.all(loss[:, -1] < loss[:, 0])  # the loss falls within the round
+        assert np.all(np.asarray(r["train_loss_after"]) < loss[:, 0])
+        assert np.all(np.asarray(r["train_agreement_after"]) > np.asarray(r["train_agreement_before"]))
+    # over rounds, the student agrees more with its teacher on the states it flies
+    first, last = (np.mean(recs[k]["train_agreement_before"]) for k in (1, -1))
+    assert last > first
+    saved = runs.read_json(improved / "config.json")
+    assert saved["improve"]["rounds"] == 3 and "no validation set" in saved["validation"]["source"]
+
+
+def test_resume_is_bit_for_bit(trained, improved, tmp_path):
+    out = tmp_path / "cut"
+    assert improve_run(trained, out, IC, progress=False, stop_after=1) == {}
+    assert not runs.is_complete(out)
+    assert main(["improve", "--resume", str(out), "--no-progress"]) == 0
+    _, _, (a, best_a), meta_a = load_run(improved)
+    _, _, (b, best_b), meta_b = load_run(out)
+    assert meta_a["update"] == meta_b["update"] == 3
+    for x, y in zip(jax.tree.leaves((a, best_a)), jax.tree.leaves((b, best_b))):
+        x, y = (jax.random.key_data(v) if jax.dtypes.issubdtype(v.dtype, jax.dtypes.prng_key) else v for v in (x, y))
+        assert np.array_equal(np.asarray(x), np.asarray(y))
+    strip = lambda rs: [{k: v for k, v in r.items() if k != "round_wall_s"} for r in rs]  # noqa: E731
+    assert strip(records(out)) == strip(records(improved))
+
+
+def test_the_output_is_a_run(improved, tmp_path):
+    summary = runs.read_json(improved / "summary.json")
+    policy = load_policy(improved, member=1)
+    params = runs.read_json(improved / "config.json")["train"]["env"]
+    from oc_mappo_jax.env import EnvParams
+
+    env = EnvParams.from_dict(params)
+    _, state = reset(jax.random.PRNGKey(0), env)
+    assert np.asarray(policy(jax.random.PRNGKey(0), state, env)).shape == (2,)
+    assert main(["eval", "--run", str(improved), "--out", str(tmp_path / "ev")]) == 0
+    ev = runs.read_json(tmp_path / "ev" / "summary.json")
+    assert ev["detection_prob_predicted"] == pytest.approx(summary["detection_prob_predicted"], abs=1e-6)
+    # the kept "best" is the student of the best validation P (here the evaluation scenarios)
+    recs = runs.MetricsLog(improved / "metrics.jsonl").read()
+    best = summary["per_seed"][1]["best"]
+    k = int(np.argmax([r["valid_student_p"][1] for r in recs]))
+    assert best["update"] == k and best["detection_prob_predicted"] == pytest.approx(recs[k]["valid_student_p"][1],
+                                                                                       abs=1e-5)
+
+
+def test_bad_input_is_one_line(trained, improved, tmp_path, capsys):
+    d3qn = tmp_path / "d3qn"
+    d3qn.mkdir()
+    saved = runs.read_json(trained / "config.json")
+    saved["train"]["algo"] = "d3qn"
+    (d3qn / "config.json").write_text(json.dumps(saved))
+    (d3qn / "summary.json").write_text("{}")
+    unfinished = tmp_path / "unfinished"
+    shutil.copytree(trained, unfinished)
+    (unfinished / "summary.json").unlink()
+    cases = [
+        (["--run", str(trained), "--out", str(tmp_path / "a"), "--rounds", "0"], "--rounds: must be an int >= 1"),
+        (["--run", str(trained), "--out", str(tmp_path / "b"), "--beta", "1.5"], "--beta: a probability"),
+        (["--run", str(d3qn), "--out", str(tmp_path / "c")], "a d3qn run; improve needs a MAPPO run"),
+        (["--run", str(unfinished), "--out", str(tmp_path / "d")], "not a finished training run"),
+        (["--run", str(tmp_path), "--out", str(tmp_path / "e")], "no config.json"),
+        (["--run", str(trained)], "--out: required"),
+        (["--run", str(trained), "--out", str(improved)], "not empty"),
+        (["--resume", str(improved), "--beta", "0.5"], "only --rounds can change"),
+        (["--resume", str(improved)], "the run is complete"),
+        (["--resume", str(trained)], "not an improve run"),
+    ]
+    for argv, want in cases:
+        assert main(["improve", *argv, "--no-progress"]) == 2, argv
+        line = error_line(capsys.readouterr().err)
+        assert line.startswith("oc-mappo improve: error: ") and want in line, (argv, line)
+    assert not (tmp_path / "a").exists() and not (tmp_path / "c").exists()
