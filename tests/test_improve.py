@@ -11,11 +11,12 @@ import numpy as np
 import pytest
 
 from oc_mappo_jax import load_policy
-from oc_mappo_jax.agents.distill import agreement, imitation_loss
+from oc_mappo_jax.agents.distill import TEACHERS, ImproveConfig, agreement, imitation_loss
 from oc_mappo_jax.cli.main import main
 from oc_mappo_jax.env import reset
 from oc_mappo_jax.training import runs
-from oc_mappo_jax.training.improve import ImproveConfig, improve_run
+from oc_mappo_jax.planners.lookahead import BY_AGENT
+from oc_mappo_jax.training.improve import improve_run
 from oc_mappo_jax.training.loop import load_run
 
 from helpers import TINY_FLAGS, error_line, records
@@ -55,6 +56,7 @@ def test_distill_loss_is_the_per_uav_cross_entropy():
     a = agreement(np.array([[0, 1], [2, 1], [0, 0]]), np.array([[0, 1], [0, 1], [0, 1]]))
     assert float(a["agreement"]) == pytest.approx(1 / 3)
     np.testing.assert_allclose(np.asarray(a["agreement_per_uav"]), [2 / 3, 2 / 3])
+    assert TEACHERS == ("end", BY_AGENT)  # the flag's names are the lookahead's
 
 
 def test_the_student_learns_the_teacher(improved):

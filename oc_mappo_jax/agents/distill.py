@@ -4,6 +4,8 @@ joint actions, and optionally the critic toward returns, as pure functions of a 
     loss, aux = imitation_loss(logits_fn, actor_params, states, labels)       # labels [B, U]
     loss = value_regression(value_fn, critic_params, states, returns)         # returns [B]
 
+and the settings of a run of it, `ImproveConfig` (the flags of `oc-mappo improve`).
+
 The actor's UAVs choose independently (one softmax each over its masked logits), so the joint
 action's log-likelihood is the sum of its UAVs' and the cross-entropy toward a joint action is the
 mean over UAVs of each UAV's cross-entropy toward its own action. A label the mask rules out (the
@@ -14,9 +16,12 @@ aux["masked_labels"].
 
 from __future__ import annotations
 
+import dataclasses
+
 import jax
 import jax.numpy as jnp
 
+TEACHERS = ("end", "end-by-agent")  # planners/lookahead.py's k of the rollout to the end
 _MASKED = -1e8  # a label whose logit is below this is masked out (masked_logits gives -1e9)
 
 
@@ -52,3 +57,45 @@ def value_regression(value_fn, critic_params, states, returns: jax.Array) -> jax
     """Mean squared error of the critic's V(state) [B] against `returns` [B]."""
     v = jax.vmap(value_fn, (None, 0))(critic_params, states)
     return jnp.mean((v - returns) ** 2)
+
+
+@dataclasses.dataclass(frozen=True)
+class ImproveConfig:
+    rounds: int = 3  # rounds of fly, label, learn
+    episodes: int = 32  # scenarios flown per round and member
+    epochs: int = 4  # passes over a round's labelled states
+    minibatches: int = 4  # Adam steps per pass
+    teacher: str = "end-by-agent"  # the rollout to the end: "end" (every joint action) or "end-by-agent"
+    beta: float = 0.0  # probability, per step, of flying the teacher's choice instead of the student's
+    lr: float = 3e-4  # Adam's learning rate (actor and critic)
+    max_grad_norm: float = 0.5  # global-norm clipping of each network's gradient (0: none)
+    critic_coef: float = 0.0  # weight of the critic's regression on the returns flown (0: the critic stays)
+    seed: int = 0  # the rounds' RNG (scenarios, DAgger's coin, minibatch order)
+    scenario_space: str = ""  # the space the rounds draw from and validate on ("": the run's own)
+
+    def check(self, max_steps: int | None = None) -> "ImproveConfig":
+        """One-line ValueError naming the flag of the first bad setting."""
+        for name in ("rounds", "episodes", "epochs", "minibatches"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+                raise ValueError(f"--{name}: must be an int >= 1, got {v!r}")
+        if self.teacher not in TEACHERS:
+            raise ValueError(f"--teacher: one of {', '.join(TEACHERS)}, got {self.teacher!r}")
+        if not 0.0 <= self.beta <= 1.0:
+            raise ValueError(f"--beta: a probability in [0, 1], got {self.beta}")
+        if not self.lr > 0:
+            raise ValueError(f"--lr: must be > 0, got {self.lr}")
+        if self.max_grad_norm < 0 or self.critic_coef < 0:
+            raise ValueError(f"--max-grad-norm / --critic-coef: must be >= 0, got {self.max_grad_norm} / "
+                             f"{self.critic_coef}")
+        if max_steps is not None and self.minibatches > self.episodes * max_steps:
+            raise ValueError(f"--minibatches: at most the {self.episodes * max_steps} states a round labels "
+                             f"(--episodes {self.episodes} x {max_steps} steps), got {self.minibatches}")
+        return self
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "ImproveConfig":
+        return cls(**{f.name: d[f.name] for f in dataclasses.fields(cls) if f.name in d})

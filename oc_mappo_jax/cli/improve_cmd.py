@@ -15,7 +15,11 @@ overall and per UAV) and the round's wall time. --out becomes a run directory li
 
 from __future__ import annotations
 
+from ..agents.distill import TEACHERS, ImproveConfig
+from ..env import SPACES
 from .common import HelpFormatter
+
+_D = ImproveConfig()  # the defaults --help states
 
 def register(sub) -> None:
     p = sub.add_parser("improve", help="expert iteration: distil the rollout over a MAPPO run into its actor",
@@ -24,37 +28,41 @@ def register(sub) -> None:
     src.add_argument("--run", metavar="TRAIN_DIR", help="the finished MAPPO run whose actor is improved (every member)")
     src.add_argument("--resume", metavar="DIR", help="continue the stopped improve run in DIR")
     p.add_argument("--out", default=None, help="run directory to create (must be new or empty)")
-    p.add_argument("--rounds", type=int, default=None, help="rounds of fly, label, learn (default: 3)")
+    p.add_argument("--rounds", type=int, default=None, help=f"rounds of fly, label, learn (default: {_D.rounds})")
     p.add_argument("--episodes", type=int, default=None,
-                   help="scenarios drawn from the run's space and flown per round and member (default: 32)")
-    p.add_argument("--epochs", type=int, default=None, help="passes over a round's labelled states (default: 4)")
-    p.add_argument("--minibatches", type=int, default=None, help="Adam steps per pass (default: 4)")
-    p.add_argument("--teacher", choices=("end", "end-by-agent"), default=None,
+                   help=f"scenarios drawn from the run's space, flown per round and member (default: {_D.episodes})")
+    p.add_argument("--epochs", type=int, default=None,
+                   help=f"passes over a round's labelled states (default: {_D.epochs})")
+    p.add_argument("--minibatches", type=int, default=None, help=f"Adam steps per pass (default: {_D.minibatches})")
+    p.add_argument("--teacher", choices=TEACHERS, default=None,
                    help="the rollout to the end over the student: every joint action (3^U rollouts a decision) or "
-                        "agent by agent (2 + 2U) (default: end-by-agent)")
+                        f"agent by agent (2 + 2U) (default: {_D.teacher})")
     p.add_argument("--beta", type=float, default=None,
                    help="DAgger's mix: the probability, per step, that the teacher's choice is flown instead of the "
-                        "student's (default: 0, the student alone)")
-    p.add_argument("--lr", type=float, default=None, help="Adam's learning rate (default: 0.0003)")
+                        f"student's (default: {_D.beta:g}: the student alone)")
+    p.add_argument("--lr", type=float, default=None, help=f"Adam's learning rate (default: {_D.lr:g})")
     p.add_argument("--max-grad-norm", type=float, default=None,
-                   help="global-norm gradient clipping, 0 for none (default: 0.5)")
+                   help=f"global-norm gradient clipping, 0 for none (default: {_D.max_grad_norm:g})")
     p.add_argument("--critic-coef", type=float, default=None,
-                   help="weight of the critic's regression on the discounted OC returns flown (default: 0, the "
-                        "critic is kept as it is)")
-    p.add_argument("--seed", type=int, default=None, help="PRNG seed of the rounds (default: 0)")
+                   help="weight of the critic's regression on the discounted OC returns flown "
+                        f"(default: {_D.critic_coef:g}: the critic is kept as it is)")
+    p.add_argument("--seed", type=int, default=None, help=f"PRNG seed of the rounds (default: {_D.seed})")
+    p.add_argument("--scenario-space", choices=sorted(SPACES), default=None,
+                   help="the scenario space the rounds draw from and validate on, and the final report's evaluation "
+                        "set (default: the run's own; e.g. anywhere for a generalist run)")
     p.add_argument("--no-progress", action="store_true", help="no progress line on stderr")
     p.set_defaults(func=run)
 
 
 _FIELDS = ("rounds", "episodes", "epochs", "minibatches", "teacher", "beta", "lr", "max_grad_norm", "critic_coef",
-           "seed")
+           "seed", "scenario_space")
 
 
 def run(args) -> int:
     """An OSError (a full disk, a folder it may not write) is a one-line error, like bad input."""
     import dataclasses
 
-    from ..training.improve import ImproveConfig, improve_run
+    from ..training.improve import improve_run
 
     given = {f: getattr(args, f) for f in _FIELDS if getattr(args, f) is not None}
     if args.resume:

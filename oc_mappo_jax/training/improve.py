@@ -48,60 +48,16 @@ import optax
 
 from . import runlock, runs
 from ..agents.config import TrainConfig
-from ..agents.distill import agreement, imitation_loss, value_regression
+from ..agents.distill import ImproveConfig, agreement, imitation_loss, value_regression
 from ..agents.mappo import OptStates, Params, make_policy_fns, optimizer
 from ..env import reset, sample_scenario, step_state
-from ..planners.lookahead import BY_AGENT, lookahead_policy
+from ..planners.lookahead import lookahead_policy
 from ..scenarios import default_scenarios, load_scenarios, space_validation_file, stack
 from .checkpoint import Checkpoints
 from .guards import WriteFailed
 from .loop import load_run
 from .programs import build_algorithm
 from .report import report
-
-TEACHERS = ("end", BY_AGENT)
-
-
-@dataclasses.dataclass(frozen=True)
-class ImproveConfig:
-    rounds: int = 3  # rounds of fly, label, learn
-    episodes: int = 32  # scenarios flown per round and member
-    epochs: int = 4  # passes over a round's labelled states
-    minibatches: int = 4  # Adam steps per pass
-    teacher: str = BY_AGENT  # the rollout to the end: "end" (every joint action) or "end-by-agent"
-    beta: float = 0.0  # probability, per step, of flying the teacher's choice instead of the student's
-    lr: float = 3e-4  # Adam's learning rate (actor and critic)
-    max_grad_norm: float = 0.5  # global-norm clipping of each network's gradient (0: none)
-    critic_coef: float = 0.0  # weight of the critic's regression on the returns flown (0: the critic stays)
-    seed: int = 0  # the rounds' RNG (scenarios, DAgger's coin, minibatch order)
-
-    def check(self, max_steps: int | None = None) -> "ImproveConfig":
-        """One-line ValueError naming the flag of the first bad setting."""
-        for name in ("rounds", "episodes", "epochs", "minibatches"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
-                raise ValueError(f"--{name}: must be an int >= 1, got {v!r}")
-        if self.teacher not in TEACHERS:
-            raise ValueError(f"--teacher: one of {', '.join(TEACHERS)}, got {self.teacher!r}")
-        if not 0.0 <= self.beta <= 1.0:
-            raise ValueError(f"--beta: a probability in [0, 1], got {self.beta}")
-        if not self.lr > 0:
-            raise ValueError(f"--lr: must be > 0, got {self.lr}")
-        if self.max_grad_norm < 0 or self.critic_coef < 0:
-            raise ValueError(f"--max-grad-norm / --critic-coef: must be >= 0, got {self.max_grad_norm} / "
-                             f"{self.critic_coef}")
-        if max_steps is not None and self.minibatches > self.episodes * max_steps:
-            raise ValueError(f"--minibatches: at most the {self.episodes * max_steps} states a round labels "
-                             f"(--episodes {self.episodes} x {max_steps} steps), got {self.minibatches}")
-        return self
-
-    def to_dict(self) -> dict:
-        return dataclasses.asdict(self)
-
-    @classmethod
-    def from_dict(cls, d: dict) -> "ImproveConfig":
-        return cls(**{f.name: d[f.name] for f in dataclasses.fields(cls) if f.name in d})
-
 
 def _fly(logits_fn, teacher, actor, scen, key, beta):
     """One episode of scenario `scen` under the OC objective: at each step the teacher's choice
@@ -238,7 +194,7 @@ _COMPILED: dict = {}
 
 
 def _programs(config: TrainConfig, ic: ImproveConfig, rs, scenarios):
-    shaping = {k: v for k, v in ic.to_dict().items() if k not in ("rounds", "seed")}
+    shaping = {k: v for k, v in ic.to_dict().items() if k not in ("rounds", "seed", "scenario_space")}
     key = (json.dumps(config.to_dict(), sort_keys=True), json.dumps(shaping, sort_keys=True),
            jax.tree.leaves(rs)[0].shape[0], json.dumps([s.to_dict() for s in scenarios], sort_keys=True, default=str))
     if key not in _COMPILED:
@@ -343,7 +299,7 @@ def _improve_run(held, run_dir, out: Path, ic, resume, progress, stop_after) -> 
         ic.check(source.env.max_steps)
         held.enter_context(runs.claimed_out_dir(out))
         m = jax.tree.leaves(state.params)[0].shape[0]
-        config = dataclasses.replace(source, num_seeds=m)
+        config = dataclasses.replace(source, num_seeds=m, scenario_space=ic.scenario_space or source.scenario_space)
         tx = optimizer(ic.lr, ic.max_grad_norm)
         rs = state.replace(opt=OptStates(jax.vmap(tx.init)(state.params.actor), jax.vmap(tx.init)(state.params.critic)),
                            key=jax.random.split(jax.random.PRNGKey(ic.seed), m))
