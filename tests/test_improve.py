@@ -21,9 +21,11 @@ from oc_mappo_jax.training.loop import load_run
 
 from helpers import TINY_FLAGS, error_line, records
 
-# one program shape for every run of this file (the compiled round is kept between them)
-SETTINGS = ["--episodes", "8", "--epochs", "4", "--minibatches", "2", "--lr", "0.003", "--seed", "1"]
-IC = ImproveConfig(rounds=3, episodes=8, epochs=4, minibatches=2, lr=0.003, seed=1)
+# one program shape for every run of this file (the compiled round is kept between them); a DAgger
+# mix, and the critic regressed too, so every part of a round runs
+SETTINGS = ["--episodes", "8", "--epochs", "4", "--minibatches", "2", "--lr", "0.003", "--seed", "1", "--beta", "0.5",
+            "--critic-coef", "0.5"]
+IC = ImproveConfig(rounds=3, episodes=8, epochs=4, minibatches=2, lr=0.003, seed=1, beta=0.5, critic_coef=0.5)
 
 
 @pytest.fixture(scope="module")
@@ -76,8 +78,11 @@ def test_the_student_learns_the_teacher(improved):
     # over rounds, the student agrees more with its teacher on the states it flies
     first, last = (np.mean(recs[k]["train_agreement_before"]) for k in (1, -1))
     assert last > first
+    critic = np.asarray([r["critic_loss"] for r in recs[1:]])  # [rounds, members, epochs]
+    assert np.all(critic > 0) and np.all(critic[:, :, -1] < critic[:, :, 0])  # the critic learns the returns
     saved = runs.read_json(improved / "config.json")
-    assert saved["improve"]["rounds"] == 3 and "no validation set" in saved["validation"]["source"]
+    assert saved["improve"]["rounds"] == 3 and saved["improve"]["beta"] == 0.5
+    assert "no validation set" in saved["validation"]["source"]
 
 
 def test_resume_is_bit_for_bit(trained, improved, tmp_path):
