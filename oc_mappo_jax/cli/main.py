@@ -64,6 +64,8 @@ def _resume_hint(args) -> str:
         return f"; continue it by running the same command with --resume (--out {args.out})"
     if args.command == "train" and (getattr(args, "resume", None) or getattr(args, "out", None)):
         return f"; continue it with: oc-mappo train --resume {args.resume or args.out}"
+    if args.command == "improve" and (getattr(args, "resume", None) or getattr(args, "out", None)):
+        return f"; continue it from its last round with: oc-mappo improve --resume {args.resume or args.out}"
     return ""
 
 
