@@ -10,7 +10,7 @@ import sys
 
 from .. import __version__
 
-SUBCOMMANDS = ("train", "eval", "ga", "bench", "render", "plot", "sweep", "export")
+SUBCOMMANDS = ("train", "improve", "eval", "ga", "bench", "render", "plot", "sweep", "export")
 
 
 class Parser(argparse.ArgumentParser):
@@ -67,6 +67,8 @@ def _resume_hint(args) -> str:
         return f"; continue it by running the same command with --resume (--out {args.out})"
     if args.command == "train" and (getattr(args, "resume", None) or getattr(args, "out", None)):
         return f"; continue it with: oc-mappo train --resume {args.resume or args.out}"
+    if args.command == "improve" and (getattr(args, "resume", None) or getattr(args, "out", None)):
+        return f"; continue it from its last round with: oc-mappo improve --resume {args.resume or args.out}"
     return ""
 
 
