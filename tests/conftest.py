@@ -50,7 +50,13 @@ def two_seed_run(tmp_path_factory):
     from oc_mappo_jax.cli.main import main
     from helpers import TINY_FLAGS
 
+    import contextlib
+    import io
+
     out = tmp_path_factory.mktemp("two_seeds") / "run"
-    assert main(["train", *TINY_FLAGS, "--target-spread", "1", "--num-updates", "2", "--num-seeds", "2",
-                 "--out", str(out)]) == 0
+    printed = io.StringIO()  # what it printed goes beside the run, in train_stdout.txt
+    with contextlib.redirect_stdout(printed):
+        assert main(["train", *TINY_FLAGS, "--target-spread", "1", "--num-updates", "2", "--num-seeds", "2",
+                     "--out", str(out)]) == 0
+    (out.parent / "train_stdout.txt").write_text(printed.getvalue())
     return out

@@ -39,16 +39,18 @@ def test_train_cli_writes_a_complete_run_directory(tmp_path, two_seed_run):
     assert runs.read_json(ev / "plan.json")["actions"] == plan["actions"]
 
     # beside the policy, greedy's and the width-64 beam's P on the run's scenario (plan.json's), printed too
-    from oc_mappo_jax.env import EnvParams
     from oc_mappo_jax.planners import beam_search
 
+    from oc_mappo_jax.scenarios import default_scenarios
+
     yard = summary["yardsticks"]
-    assert yard["num_scenarios"] == summary["num_scenarios"] == 1
-    _, beam_p = beam_search(EnvParams.from_dict(plan["scenario"]), width=64)  # its own P, not re-scored
+    scenarios = default_scenarios(config.env, config.target_spread, config.scenario_space)
+    assert yard["num_scenarios"] == summary["num_scenarios"] == len(scenarios) == 9
+    beam_p = np.mean([float(beam_search(s, width=64)[1]) for s in scenarios])  # its own P, not re-scored
     assert yard["beam"]["detection_prob_predicted"] == pytest.approx(float(beam_p), abs=1e-6)
     greedy_p = yard["greedy"]["detection_prob_predicted"]
     assert 0.0 < greedy_p <= 1.0 and yard["greedy"]["lookahead"] == 3
-    assert f"greedy {greedy_p:.3f}, width-64 beam {float(beam_p):.3f}" in capsys.readouterr().out
+    assert f"greedy {greedy_p:.3f}, width-64 beam {float(beam_p):.3f}" in (out.parent / "train_stdout.txt").read_text()
 
 
 def test_cli_errors_are_clear(tmp_path, capsys):
