@@ -46,7 +46,10 @@ def records(run_dir):
 # size of its terms where they cancel to near zero (a difference taken relative to such a value is noise).
 REORDER_REL = (1e-5, 1e-4)  # the first update, every later one
 TERM_SCALE = {"actor_loss": 1.0,  # a mean of ratio x normalised advantage: terms of size 1, summing to ~0
-              "explained_variance": 1.0}  # 1 - a ratio of two variances
+              "explained_variance": 1.0,  # 1 - a ratio of two variances
+              # (ratio - 1) - log(ratio): two terms of the log-ratio's size (under 0.1 inside the clip)
+              # that cancel to its square
+              "approx_kl": 0.1, "approx_kl_max": 0.1}
 
 
 def series(recs: list[dict]) -> dict:
