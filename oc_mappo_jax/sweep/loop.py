@@ -202,18 +202,6 @@ def _tell(sw: _Sweep, trial, value: float | None = None, state=None) -> None:
     sw.heartbeat.release(trial._trial_id)
 
 
-def _static_key(params: dict) -> tuple:
-    return tuple(sorted((k, v) for k, v in params.items() if k not in HPARAM_FIELDS))
-
-
-def _groups(trials: list) -> list[list]:
-    """Trials grouped by their static settings (one compile each), in trial-number order."""
-    groups: dict[tuple, list] = {}
-    for t in sorted(trials, key=lambda t: t.number):
-        groups.setdefault(_static_key(t.params), []).append(t)
-    return list(groups.values())
-
-
 def _finish_pending(sw: _Sweep) -> tuple[bool, list]:
     """Claim this worker's trials left RUNNING by its killed predecessor (heartbeats again), continue
     their batches, and return the others (asked, but killed before their batch was written down)
