@@ -2,6 +2,7 @@
 a resumed run ends bit for bit where an uninterrupted one does, the output is a run that
 load_policy and `eval --run` read, and bad input is one line."""
 
+import dataclasses
 import json
 import shutil
 
@@ -75,6 +76,7 @@ def test_the_student_learns_the_teacher(improved):
         assert loss.shape == (2, 4) and np.all(loss[:, -1] < loss[:, 0])  # the loss falls within the round
         assert np.all(np.asarray(r["train_loss_after"]) < loss[:, 0])
         assert np.all(np.asarray(r["train_agreement_after"]) > np.asarray(r["train_agreement_before"]))
+        assert np.all(np.asarray(r["relabelled"]) == 0)  # min_gain 0: every target is the teacher's
     # over rounds, the student agrees more with its teacher on the states it flies
     first, last = (np.mean(recs[k]["train_agreement_before"]) for k in (1, -1))
     assert last > first
@@ -83,6 +85,17 @@ def test_the_student_learns_the_teacher(improved):
     saved = runs.read_json(improved / "config.json")
     assert saved["improve"]["rounds"] == 3 and saved["improve"]["beta"] == 0.5
     assert "no validation set" in saved["validation"]["source"]
+
+
+def test_min_gain_keeps_the_students_own_action_where_the_teacher_gains_less(trained, tmp_path):
+    """With a gain no rollout reaches, every state's target is the student's own argmax: the states
+    relabelled are exactly those where the teacher chose otherwise."""
+    ic = dataclasses.replace(IC, rounds=1, min_gain=1e9)
+    improve_run(trained, tmp_path / "g", ic, progress=False)
+    r = runs.MetricsLog(tmp_path / "g" / "metrics.jsonl").read()[-1]
+    relabelled, before = np.asarray(r["relabelled"]), np.asarray(r["train_agreement_before"])
+    assert np.all(relabelled > 0)
+    np.testing.assert_allclose(relabelled, 1 - before, atol=1e-6)
 
 
 def test_resume_is_bit_for_bit(trained, improved, tmp_path):
@@ -133,6 +146,7 @@ def test_bad_input_is_one_line(trained, improved, tmp_path, capsys):
     cases = [
         (["--run", str(trained), "--out", str(tmp_path / "a"), "--rounds", "0"], "--rounds: must be an int >= 1"),
         (["--run", str(trained), "--out", str(tmp_path / "b"), "--beta", "1.5"], "--beta: a probability"),
+        (["--run", str(trained), "--out", str(tmp_path / "b"), "--min-gain", "-1"], "--min-gain: must be >= 0"),
         (["--run", str(d3qn), "--out", str(tmp_path / "c")], "a d3qn run; improve needs a MAPPO run"),
         (["--run", str(unfinished), "--out", str(tmp_path / "d")], "not a finished training run"),
         (["--run", str(tmp_path), "--out", str(tmp_path / "e")], "no config.json"),

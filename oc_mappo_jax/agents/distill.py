@@ -70,6 +70,7 @@ class ImproveConfig:
     lr: float = 3e-4  # Adam's learning rate (actor and critic)
     max_grad_norm: float = 0.5  # global-norm clipping of each network's gradient (0: none)
     critic_coef: float = 0.0  # weight of the critic's regression on the returns flown (0: the critic stays)
+    min_gain: float = 0.0  # learn the teacher's choice only where it beats the student's by this much (0: always)
     seed: int = 0  # the rounds' RNG (scenarios, DAgger's coin, minibatch order)
     scenario_space: str = ""  # the space the rounds draw from and validate on ("": the run's own)
 
@@ -85,6 +86,8 @@ class ImproveConfig:
             raise ValueError(f"--beta: a probability in [0, 1], got {self.beta}")
         if not self.lr > 0:
             raise ValueError(f"--lr: must be > 0, got {self.lr}")
+        if not self.min_gain >= 0:
+            raise ValueError(f"--min-gain: must be >= 0, got {self.min_gain}")
         if self.max_grad_norm < 0 or self.critic_coef < 0:
             raise ValueError(f"--max-grad-norm / --critic-coef: must be >= 0, got {self.max_grad_norm} / "
                              f"{self.critic_coef}")

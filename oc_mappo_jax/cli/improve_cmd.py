@@ -46,6 +46,10 @@ def register(sub) -> None:
     p.add_argument("--critic-coef", type=float, default=None,
                    help="weight of the critic's regression on the discounted OC returns flown "
                         f"(default: {_D.critic_coef:g}: the critic is kept as it is)")
+    p.add_argument("--min-gain", type=float, default=None,
+                   help="learn the teacher's choice only where its rollout to the end scores at least this much above "
+                        "the student's own action (the OC return's units), the student's own elsewhere; 2 rollouts "
+                        f"more a state (default: {_D.min_gain:g}: always the teacher's; docs/learning.md measured 0.5)")
     p.add_argument("--seed", type=int, default=None, help=f"PRNG seed of the rounds (default: {_D.seed})")
     p.add_argument("--scenario-space", choices=sorted(SPACES), default=None,
                    help="the scenario space the rounds draw from and validate on, and the final report's evaluation "
@@ -55,7 +59,7 @@ def register(sub) -> None:
 
 
 _FIELDS = ("rounds", "episodes", "epochs", "minibatches", "teacher", "beta", "lr", "max_grad_norm", "critic_coef",
-           "seed", "scenario_space")
+           "min_gain", "seed", "scenario_space")
 
 
 def run(args) -> int:

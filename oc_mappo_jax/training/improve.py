@@ -59,10 +59,32 @@ from .loop import load_run
 from .programs import build_algorithm
 from .report import report
 
-def _fly(logits_fn, teacher, actor, scen, key, beta):
+def _rollout_gain(logits_fn, actor, s, label, student, oc):
+    """How much the rollout to the end (the student's argmax after the first step) scores the
+    teacher's joint action `label` above the student's own `student`, in the teacher's units: the OC
+    rewards' sum -scale * log(1 - P) less the separation penalties (planners/lookahead.py's)."""
+    def gain(info):
+        return -oc.reward_scale * info["log_miss"] - oc.separation_penalty * info["violations"]
+
+    def score(first):
+        k = jax.random.PRNGKey(0)  # the model is deterministic: the key is read by nothing that matters
+        s1, _, _, _, info1 = step_state(k, s, first, oc)
+
+        def body(c):
+            s_, total = c
+            s2, _, _, _, info = step_state(k, s_, jnp.argmax(logits_fn(actor, s_), -1).astype(jnp.int32), oc)
+            return s2, total + gain(info)
+
+        return jax.lax.while_loop(lambda c: c[0].t < oc.max_steps, body, (s1, gain(info1)))[1]
+
+    return score(label) - score(student)
+
+
+def _fly(logits_fn, teacher, actor, scen, key, beta, min_gain=0.0):
     """One episode of scenario `scen` under the OC objective: at each step the teacher's choice
-    (with probability beta) or the student's argmax. -> (states [T], teacher's [T, U], student's
-    [T, U], OC rewards [T], P)."""
+    (with probability beta) or the student's argmax. -> (states [T], teacher's [T, U], targets
+    [T, U], student's [T, U], OC rewards [T], P). The target is the teacher's choice, or with
+    min_gain > 0 the student's own where the teacher's gain over it (_rollout_gain) is below min_gain."""
     oc = scen.replace(reward_mode="oc") if scen.reward_mode != "oc" else scen
     k_reset, k_steps = jax.random.split(key)
     _, s0 = reset(k_reset, oc)
@@ -71,12 +93,16 @@ def _fly(logits_fn, teacher, actor, scen, key, beta):
         k_teacher, k_mix, k_env = jax.random.split(k, 3)
         student = jnp.argmax(logits_fn(actor, s), -1).astype(jnp.int32)
         label = teacher(k_teacher, s, oc).astype(jnp.int32)
+        target = label
+        if min_gain > 0:
+            target = jnp.where(_rollout_gain(logits_fn, actor, s, label, student, oc) >= min_gain, label, student)
         flown = jnp.where(jax.random.bernoulli(k_mix, beta), label, student)
         s2, r, _, _, info = step_state(k_env, s, flown, oc)
-        return s2, (s, label, student, r, info["log_miss"])
+        return s2, (s, label, target, student, r, info["log_miss"])
 
-    _, (states, labels, student, rewards, log_miss) = jax.lax.scan(step, s0, jax.random.split(k_steps, oc.max_steps))
-    return states, labels, student, rewards, 1.0 - jnp.exp(jnp.sum(log_miss))
+    _, (states, labels, targets, student, rewards, log_miss) = jax.lax.scan(step, s0,
+                                                                           jax.random.split(k_steps, oc.max_steps))
+    return states, labels, targets, student, rewards, 1.0 - jnp.exp(jnp.sum(log_miss))
 
 
 def _return_to_go(rewards, gamma):
@@ -113,12 +139,13 @@ def make_round(config: TrainConfig, ic: ImproveConfig):
         params, gamma = ls.params, ls.hparams.gamma
         teacher = teacher_of(params, gamma)
         scen = jax.vmap(draw)(jax.random.split(k_scn, n))
-        fly = lambda s, k: _fly(logits_fn, teacher, params.actor, s, k, ic.beta)  # noqa: E731
-        states, labels, student, rewards, p = jax.vmap(fly)(scen, jax.random.split(k_fly, n))  # [N, T, ...]
+        fly = lambda s, k: _fly(logits_fn, teacher, params.actor, s, k, ic.beta, ic.min_gain)  # noqa: E731
+        states, labels, targets, student, rewards, p = jax.vmap(fly)(scen, jax.random.split(k_fly, n))  # [N, T, ...]
         returns = jax.vmap(_return_to_go, (0, None))(rewards, gamma)
         flat = lambda x: x.reshape((size,) + x.shape[2:])  # noqa: E731
-        data = jax.tree.map(flat, (states, labels, returns))
-        before = agreement(flat(student), data[1])
+        data = jax.tree.map(flat, (states, targets, returns))
+        labels = flat(labels)  # the teacher's own choices: the agreement is measured against them
+        before = agreement(flat(student), labels)
 
         def loss(p_, batch):
             st, lab, ret = batch
@@ -143,14 +170,16 @@ def make_round(config: TrainConfig, ic: ImproveConfig):
             return jax.lax.scan(minibatch, carry, order)
 
         (new, opt), (a_loss, c_loss) = jax.lax.scan(epoch, (params, ls.opt), jax.random.split(k_perm, ic.epochs))
-        final_loss, after = imitation_loss(logits_fn, new.actor, *data[:2])
+        final_loss, _ = imitation_loss(logits_fn, new.actor, *data[:2])
+        _, after = imitation_loss(logits_fn, new.actor, data[0], labels)
         metrics = {"train_loss": jnp.mean(a_loss, -1), "train_loss_after": final_loss,
                    "critic_loss": jnp.mean(c_loss, -1), "train_p": jnp.mean(p),
                    "train_agreement_before": before["agreement"],
                    "train_agreement_before_per_uav": before["agreement_per_uav"],
                    "train_agreement_after": after["agreement"],
                    "train_agreement_after_per_uav": after["agreement_per_uav"],
-                   "masked_labels": after["masked_labels"]}
+                   "masked_labels": after["masked_labels"],
+                   "relabelled": jnp.mean(jnp.any(data[1] != labels, -1))}
         return ls.replace(params=new, opt=opt, key=key), metrics
 
     return round_fn
@@ -167,7 +196,7 @@ def make_validation(config: TrainConfig, ic: ImproveConfig, scenarios):
         teacher = teacher_of(params, gamma)
         keys = jax.random.split(key, scen.target_start.shape[0])
         fly = lambda beta: jax.vmap(lambda s, k: _fly(logits_fn, teacher, params.actor, s, k, beta))(scen, keys)  # noqa: E731
-        _, labels, student, _, p_student = fly(0.0)
+        _, labels, _, student, _, p_student = fly(0.0)
         p_teacher = fly(1.0)[-1]
         u = labels.shape[-1]
         agree = agreement(student.reshape(-1, u), labels.reshape(-1, u))
