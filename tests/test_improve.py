@@ -20,7 +20,7 @@ from oc_mappo_jax.planners.lookahead import BY_AGENT
 from oc_mappo_jax.training.improve import improve_run
 from oc_mappo_jax.training.loop import load_run
 
-from helpers import TINY_FLAGS, error_line, records
+from helpers import error_line, records
 
 # one program shape for every run of this file (the compiled round is kept between them); a DAgger
 # mix, and the critic regressed too, so every part of a round runs
@@ -30,12 +30,9 @@ IC = ImproveConfig(rounds=3, episodes=8, epochs=4, minibatches=2, lr=0.003, seed
 
 
 @pytest.fixture(scope="module")
-def trained(tmp_path_factory):
-    """test_eval_scenarios' tiny two-seed run (the same flags: the compile cache serves both)."""
-    out = tmp_path_factory.mktemp("train") / "run"
-    assert main(["train", *TINY_FLAGS, "--target-spread", "1", "--num-updates", "2", "--num-seeds", "2",
-                 "--out", str(out)]) == 0
-    return out
+def trained(two_seed_run):
+    """conftest.py's tiny two-seed run, shared with test_eval_scenarios and test_experiment (read only)."""
+    return two_seed_run
 
 
 @pytest.fixture(scope="module")
