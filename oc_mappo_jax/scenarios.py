@@ -20,6 +20,14 @@ border; else the formation on an edge; else lost 8-12 steps; else the rest), and
 `per_stratum` of each kept, in stratum order. `anywhere_sets()` draws the `anywhere` space's
 evaluation set (seed 3101) and its validation set (seed 3102, for choosing rounds and checkpoints;
 the evaluation set is never used for that); `write_anywhere_sets()` writes both files.
+
+Sets over sizes (`fleet_sets`, the `fleet` space): a JSON object whose "cells" each hold one
+(side, fleet) cell: its sizes ("env": the static size fields and the cell's base formation, applied
+to the evaluation's base), how it was drawn and its stratified scenarios (`draw_strata` around
+`fleet_params(side, fleet)`, the cell's own seed `cell_seed`). One cell is one compiled size
+bucket: `load_cells` returns them cell by cell, and `load_scenarios` the one cell of the base's
+sizes. `write_fleet_sets()` writes fleet_eval.json (64 a cell: every trained cell, then the sizes
+never trained) and fleet_valid.json (16 a cell, for choosing checkpoints).
 """
 
 from __future__ import annotations
@@ -34,6 +42,7 @@ import numpy as np
 
 from .env import EnvParams, get_preset, get_space, sample_scenario
 from .env.params import SCENARIO_FIELDS
+from .env.presets import check_fleet_size, fleet_cells, fleet_params
 
 # EnvParams fields that are compile-time constants: one value per evaluation, not per scenario.
 STATIC_FIELDS = tuple(f.name for f in dataclasses.fields(EnvParams) if f.name not in SCENARIO_FIELDS)
@@ -124,12 +133,23 @@ def load_scenarios(path, base: EnvParams) -> list[EnvParams]:
         entries = json.loads(text)
     except json.JSONDecodeError as e:
         raise ValueError(f"{where}: not valid JSON ({e})") from None
+    if isinstance(entries, dict) and "cells" in entries:  # a set over sizes: the cell of the base's sizes
+        return _cell_of(entries, base, where)
     if isinstance(entries, dict) and "scenarios" in entries:  # a committed set with its record
         entries = entries["scenarios"]
     if not isinstance(entries, list) or not entries:
         raise ValueError(f"{where}: must be a non-empty JSON list of EnvParams overrides, e.g. "
                          '[{"target_start": [14, 25]}, {"time_since_lost": 3}]')
     return [apply_overrides(base, e, f"{where}, entry {i}") for i, e in enumerate(entries)]
+
+
+def check_size_range(trained: EnvParams, overrides: dict) -> None:
+    """An evaluation of a trained run at a size other than its own: the grid and fleet must lie in
+    the accepted range (env/presets.py ACCEPTED_SIDES, ACCEPTED_UAVS); one-line ValueError naming
+    the flag. The run's own size is always accepted (the tests' runs are 8x8)."""
+    size = {k: overrides.get(k, getattr(trained, k)) for k in NETWORK_FIELDS}
+    if any(size[k] != getattr(trained, k) for k in NETWORK_FIELDS):
+        check_fleet_size(size["height"], size["width"], size["num_uavs"])
 
 
 def check_network_fields(trained: EnvParams, params: EnvParams) -> None:
@@ -239,3 +259,117 @@ def load_strata(path, base: EnvParams) -> dict[str, list[EnvParams]]:
     obj = json.loads(Path(path).read_text())
     scen = load_scenarios(path, base)
     return {s["name"]: scen[s["first"]:s["first"] + s["count"]] for s in obj["strata"]}
+
+
+# --------------------------------------------------------------------------- sets over sizes
+SIZE_FIELDS = ("height", "width", "num_uavs", "max_steps")  # what a cell of a set over sizes sets
+FLEET_EVAL_SEED, FLEET_VALIDATION_SEED = 3201, 3202
+FLEET_PER_STRATUM = {"eval": 16, "validation": 4}  # x 4 strata: 64 and 16 scenarios a cell
+FLEET_WRITE_COMMAND = 'python -c "from oc_mappo_jax.scenarios import write_fleet_sets; write_fleet_sets()"'
+
+
+def cell_seed(seed: int, side: int, num_uavs: int) -> int:
+    """A cell's own seed, readable in the file: 3201323 for seed 3201 at (32, 3)."""
+    return seed * 1000 + side * 10 + num_uavs
+
+
+def cell_env(params: EnvParams) -> dict:
+    """The fields a cell sets on the evaluation's base: its sizes and its base formation."""
+    d = params.to_dict()
+    return {k: d[k] for k in (*SIZE_FIELDS, "target_start", "uav_starts", "uav_headings")}
+
+
+def draw_cells(space: str, cells: list[tuple[int, int]], per_stratum: int, seed: int) -> dict:
+    """A set over sizes: per (side, fleet) cell, `draw_strata(fleet_params(side, fleet), space,
+    per_stratum, cell_seed(seed, side, fleet))`, as a JSON object (module docstring)."""
+    trained = set(fleet_cells(space))
+    out = []
+    for side, u in cells:
+        base = fleet_params(side, u)
+        drawn = draw_strata(base, space, per_stratum, cell_seed(seed, side, u), f"fleet_params({side}, {u})")
+        out.append({"side": side, "num_uavs": u, "trained": (side, u) in trained, "env": cell_env(base),
+                    **{k: drawn[k] for k in ("seed", "drawn_by", "strata", "scenarios")}})
+    return {"space": space, "seed": seed, "cell_seed": "seed * 1000 + side * 10 + num_uavs", "cells": out}
+
+
+def fleet_sets() -> dict[str, dict]:
+    """The `fleet` space's committed sets: {"eval": 64 a cell over the trained cells and the untrained
+    sizes, "validation": 16 a cell over the same cells}, each drawn with its own seed."""
+    cells = fleet_cells("fleet", untrained=True)
+    return {"eval": draw_cells("fleet", cells, FLEET_PER_STRATUM["eval"], FLEET_EVAL_SEED),
+            "validation": draw_cells("fleet", cells, FLEET_PER_STRATUM["validation"], FLEET_VALIDATION_SEED)}
+
+
+def cell_set_text(obj: dict, command: str) -> str:
+    """A set over sizes as written: its record, then each cell's record and its scenarios one a line."""
+    head = {k: v for k, v in obj.items() if k != "cells"}
+    head["command"] = command
+    cells = []
+    for c in obj["cells"]:
+        rec = json.dumps({k: v for k, v in c.items() if k != "scenarios"})[:-1]
+        cells.append(rec + ', "scenarios": [\n' + ",\n".join(json.dumps(e) for e in c["scenarios"]) + "\n]}")
+    return json.dumps(head)[:-1] + ', "cells": [\n' + ",\n".join(cells) + "\n]}\n"
+
+
+def write_fleet_sets() -> None:
+    """Write fleet_sets() into the package data."""
+    sets = fleet_sets()
+    for which, path in (("eval", space_eval_file("fleet")), ("validation", space_validation_file("fleet"))):
+        path.write_text(cell_set_text(sets[which], FLEET_WRITE_COMMAND))
+
+
+def read_cell_set(path) -> dict | None:
+    """The JSON object of a set over sizes at `path`, or None where the file is another list (or unreadable:
+    load_scenarios says why)."""
+    try:
+        obj = json.loads(Path(path).read_text())
+    except (OSError, json.JSONDecodeError):
+        return None
+    return obj if isinstance(obj, dict) and isinstance(obj.get("cells"), list) else None
+
+
+def cell_base(base: EnvParams, cell: dict, where: str) -> EnvParams:
+    """`base` at a cell's sizes and base formation (its other static fields, the modes, kept)."""
+    try:
+        return EnvParams.from_dict({**base.to_dict(), **cell["env"]})
+    except (ValueError, TypeError, KeyError) as e:
+        raise ValueError(f"{where}: {e}") from None
+
+
+def cell_name(cell: dict) -> str:
+    return f"{cell['env']['height']}x{cell['env']['width']}_u{cell['env']['num_uavs']}"
+
+
+def load_cells(path, base: EnvParams, select=None) -> list[tuple[dict, list[EnvParams]]]:
+    """A set over sizes, cell by cell: [(the cell's record without its scenarios, its scenarios on
+    `cell_base(base, cell)`)], in the file's order; `select`: only the (side, fleet) cells listed,
+    in that order (a one-line ValueError for one the file lacks)."""
+    where = f"--scenarios {path}"
+    obj = read_cell_set(path)
+    if obj is None:
+        raise ValueError(f"{where}: not a set over sizes (a JSON object with \"cells\")")
+    by_size = {(c["side"], c["num_uavs"]): c for c in obj["cells"]}
+    if select is not None:
+        missing = [s for s in select if tuple(s) not in by_size]
+        if missing:
+            raise ValueError(f"--cells: {path} holds no cell {missing}; it holds {sorted(by_size)}")
+    chosen = obj["cells"] if select is None else [by_size[tuple(s)] for s in select]
+    out = []
+    for c in chosen:
+        b = cell_base(base, c, f"{where}, cell {cell_name(c)}")
+        scen = [apply_overrides(b, e, f"{where}, cell {cell_name(c)}, entry {i}") for i, e in enumerate(c["scenarios"])]
+        out.append(({k: v for k, v in c.items() if k != "scenarios"}, scen))
+    return out
+
+
+def _cell_of(obj: dict, base: EnvParams, where: str) -> list[EnvParams]:
+    """The scenarios of the cell whose sizes are the base's (a run's own evaluation on its space)."""
+    now = base.to_dict()
+    for c in obj["cells"]:
+        if all(c["env"][k] == now[k] for k in SIZE_FIELDS):
+            b = cell_base(base, c, where)
+            return [apply_overrides(b, e, f"{where}, cell {cell_name(c)}, entry {i}")
+                    for i, e in enumerate(c["scenarios"])]
+    have = ", ".join(cell_name(c) + f" ({c['env']['max_steps']} steps)" for c in obj["cells"])
+    raise ValueError(f"{where}: a set over sizes with no cell of the base's {base.height}x{base.width}, "
+                     f"{base.num_uavs} UAVs, {base.max_steps} steps; it holds {have}")

@@ -27,7 +27,11 @@ class ScenarioSpace:
     `edges` then puts half the draws' formation on an edge instead (`edge_formation`);
     `clear_of_uavs` draws the target start only among the cells outside every UAV's start footprint.
     `eval_file`: the committed evaluation set of the space (oc_mappo_jax/data/), scored by default;
-    `validation_file`: its committed validation set, for choosing rounds and checkpoints."""
+    `validation_file`: its committed validation set, for choosing rounds and checkpoints.
+    `sides`, `fleets`: a space over sizes (square grids of these sides, fleets of these sizes), one
+    (side, fleet) cell per pair, each drawn around its own `fleet_params`; () for one size.
+    `edge_along`: on an edge, the formation's row-0 arm lies along the edge whichever the edge (the
+    fleet's line of UAVs); False transposes it for a column edge (the `anywhere` draws, kept)."""
 
     name: str
     doc: str
@@ -38,6 +42,9 @@ class ScenarioSpace:
     edges: bool = False
     clear_of_uavs: bool = False
     validation_file: str | None = None
+    sides: tuple[int, ...] = ()
+    fleets: tuple[int, ...] = ()
+    edge_along: bool = False
 
 
 SPACES: dict[str, ScenarioSpace] = {}
@@ -75,6 +82,16 @@ ANYWHERE = register_space(ScenarioSpace(
     "anywhere", "target start on any cell outside the UAVs' start footprints, time since lost 0..12, the "
     "formation at a corner (half the draws) or on an edge", target_margin=0, max_time_since_lost=12, corners=True,
     edges=True, clear_of_uavs=True, eval_file="anywhere_eval.json", validation_file="anywhere_valid.json"))
+# the sizes the fleet policy trains on, the sizes its evaluation adds that it never trains on, and the
+# range `eval --run` accepts (docs/model.md, "Scenario spaces": the trained cells and the untrained ones)
+FLEET_SIDES, FLEET_UAVS = (20, 24, 32, 40), (2, 3, 4)
+FLEET_UNTRAINED = ((48, 5), (28, 3), (16, 2))
+ACCEPTED_SIDES, ACCEPTED_UAVS = (16, 48), (2, 5)
+FLEET = register_space(ScenarioSpace(
+    "fleet", "the 'anywhere' draws on square grids of side 20, 24, 32 or 40 with 2, 3 or 4 UAVs, the horizon "
+    "round(60 side / 32), each (side, fleet) cell its own compiled size", target_margin=0, max_time_since_lost=12,
+    corners=True, edges=True, clear_of_uavs=True, eval_file="fleet_eval.json", validation_file="fleet_valid.json",
+    sides=FLEET_SIDES, fleets=FLEET_UAVS, edge_along=True))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -117,6 +134,55 @@ def check_space(params: EnvParams, space: str | ScenarioSpace, target_spread: in
     return sp
 
 
+def fleet_horizon(side: int) -> int:
+    """The episode length of a side x side grid: the paper's 60 steps scaled with the side,
+    round(60 side / 32) rounded half up (38 at 20, 53 at 28)."""
+    return (60 * side + 16) // 32
+
+
+def fleet_formation(num_uavs: int) -> tuple[tuple[tuple[int, int], ...], tuple[int, ...]]:
+    """(uav_starts, uav_headings) of a fleet in the lower-left corner, headed north-east: the UAVs 2
+    cells apart along row 0 from the corner, the last one stepped 2 cells in from the corner where
+    there are 3 or more (the paper's L for 3: (0, 0), (0, 2), (2, 0))."""
+    if isinstance(num_uavs, bool) or not isinstance(num_uavs, int) or num_uavs < 1:
+        raise ValueError(f"num_uavs: must be a positive int, got {num_uavs!r}")
+    on_edge = num_uavs - 1 if num_uavs >= 3 else num_uavs
+    starts = tuple((0, 2 * i) for i in range(on_edge)) + (((2, 0),) if num_uavs >= 3 else ())
+    return starts, (1,) * num_uavs
+
+
+def fleet_params(side: int, num_uavs: int, base: EnvParams | None = None) -> EnvParams:
+    """The base scenario of one (side, fleet) cell: `base` (default: the paper's, separation
+    shielded) on a side x side grid with `num_uavs` UAVs in `fleet_formation`, the horizon
+    `fleet_horizon(side)` and the target lost at the paper's (20, 20) scaled to the side."""
+    base = EnvParams(separation="shield") if base is None else base
+    starts, heads = fleet_formation(num_uavs)
+    lost = (20 * side) // 32
+    return base.replace(height=side, width=side, num_uavs=num_uavs, max_steps=fleet_horizon(side),
+                        uav_starts=starts, uav_headings=heads, target_start=(lost, lost))
+
+
+def fleet_cells(space: str | ScenarioSpace = "fleet", untrained: bool = False) -> list[tuple[int, int]]:
+    """The (side, fleet) cells of a space over sizes, side-major; with `untrained`, then the sizes
+    its evaluation adds (FLEET_UNTRAINED)."""
+    sp = get_space(space) if isinstance(space, str) else space
+    cells = [(s, u) for s in sp.sides for u in sp.fleets]
+    return cells + (list(FLEET_UNTRAINED) if untrained else [])
+
+
+def check_fleet_size(height: int, width: int, num_uavs: int) -> None:
+    """One-line ValueError naming the flag where a size lies outside the accepted range (ACCEPTED_SIDES,
+    ACCEPTED_UAVS: the sizes the fleet policy is meant to fly)."""
+    (lo, hi), (ulo, uhi) = ACCEPTED_SIDES, ACCEPTED_UAVS
+    for flag, v in (("--height", height), ("--width", width)):
+        if not lo <= v <= hi:
+            raise ValueError(f"{flag} {v}: outside the accepted range, grid sides {lo}..{hi} with {ulo}..{uhi} UAVs "
+                             f"(docs/model.md, \"Scenario spaces\")")
+    if not ulo <= num_uavs <= uhi:
+        raise ValueError(f"--num-uavs {num_uavs}: outside the accepted range, {ulo}..{uhi} UAVs on grid sides "
+                         f"{lo}..{hi} (docs/model.md, \"Scenario spaces\")")
+
+
 def corner_formation(params: EnvParams, corner: jax.Array) -> tuple[jax.Array, jax.Array]:
     """The base formation (uav_starts, uav_headings) mirrored into corner 0..3: bit 0 mirrors the
     columns (col -> W-1-col, heading k -> 4-k), bit 1 the rows (row -> H-1-row, k -> -k), mod 8.
@@ -131,14 +197,17 @@ def corner_formation(params: EnvParams, corner: jax.Array) -> tuple[jax.Array, j
     return jnp.stack([rows, cols], -1), heads
 
 
-def edge_formation(params: EnvParams, edge: jax.Array, along: jax.Array) -> tuple[jax.Array, jax.Array]:
+def edge_formation(params: EnvParams, edge: jax.Array, along: jax.Array,
+                   arm_along: bool = False) -> tuple[jax.Array, jax.Array]:
     """The base formation laid on edge 0..3 (row 0, row H-1, column 0, column W-1), every UAV headed
     straight in: its offsets from their lower-left corner, transposed for a column edge (so the
     paper's L keeps its foot on the edge) and mirrored for the far edge; `along` is the corner's
-    place along the edge, in 0 .. (edge length - 1 - the formation's extent along it)."""
+    place along the edge, in 0 .. (edge length - 1 - the formation's extent along it). `arm_along`:
+    not transposed, so the formation's row-0 arm lies along every edge (the fleet's line of UAVs)."""
     starts = jnp.asarray(params.uav_starts, jnp.int32).reshape(params.num_uavs, 2)
     off = starts - jnp.min(starts, 0)
-    off = jnp.where(edge >= 2, off[:, ::-1], off)  # [U, (inward, along)] -> cells below
+    if not arm_along:
+        off = jnp.where(edge >= 2, off[:, ::-1], off)  # [U, (inward, along)] -> cells below
     far = (edge == 1) | (edge == 3)
     inward = jnp.where(far, jnp.where(edge == 1, params.height, params.width) - 1 - off[:, 0], off[:, 0])
     cells = jnp.stack([inward, along + off[:, 1]], -1)
@@ -190,9 +259,10 @@ def _formation_first(key: jax.Array, params: EnvParams, sp: ScenarioSpace) -> En
     if sp.edges:
         edge = jax.random.randint(k_edge, (), 0, 4, jnp.int32)
         span = jnp.ptp(jnp.asarray(params.uav_starts, jnp.int32).reshape(params.num_uavs, 2), 0)  # [rows, cols]
-        room = jnp.where(edge >= 2, params.height - span[0], params.width - span[1])  # places along the edge
+        extent = span[1] if sp.edge_along else jnp.where(edge >= 2, span[0], span[1])  # along the edge
+        room = jnp.where(edge >= 2, params.height, params.width) - extent  # places along the edge
         along = jax.random.randint(k_along, (), 0, room, jnp.int32)
-        e_starts, e_heads = edge_formation(params, edge, along)
+        e_starts, e_heads = edge_formation(params, edge, along, sp.edge_along)
         on_edge = jax.random.bernoulli(k_which)
         starts, heads = jnp.where(on_edge, e_starts, starts), jnp.where(on_edge, e_heads, heads)
     m = sp.target_margin or 0
@@ -274,5 +344,16 @@ register_preset(
         "cell outside the UAVs' start footprints, lost 0-12 steps before, the formation at a corner "
         "headed at the centre or on an edge headed straight in; separation shielded.",
         space="anywhere",
+    )
+)
+register_preset(
+    Preset(
+        "fleet",
+        fleet_params(32, 3),
+        0,
+        "The anywhere draws over grid sides 20-40 and fleets of 2-4 UAVs, one cell per (side, fleet), the "
+        "horizon scaled with the side; its base is the (32, 3) cell, the anywhere preset's scenario. Its "
+        "evaluation set adds 48x48 with 5 UAVs, 28x28 with 3 and 16x16 with 2, sizes never trained.",
+        space="fleet",
     )
 )
