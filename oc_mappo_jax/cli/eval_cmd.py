@@ -8,9 +8,14 @@ scenario space's committed set (256 scenarios on `generalist`), else every targe
 +-target_spread of the nominal one (169 on `various`), else the scenario alone. The
 scenario flags (--target-start, --time-since-lost, --p-detect, ...) change the base that the list
 starts from; with --run the base is the run's own scenario (--preset is not read), and height,
-width and num_uavs cannot change (the trained networks' input shapes). Writes config.json,
+width and num_uavs cannot change (the trained networks' input shapes) and a size outside the accepted
+range (grid sides 16..48, 2..5 UAVs; docs/model.md) is refused first. Writes config.json,
 plans.jsonl (one plan per scenario, in order, each re-scorable with `rollout`), plan.json (its first
 line), tracks.png and summary.json.
+
+A set over sizes (the `fleet` space's, `--preset fleet` or `--scenarios fleet`) is evaluated cell
+by cell, one compile per (side, fleet) cell (--cells picks some): each cell's files in
+cells/SIDExSIDE_uU/, and summary.json's "cells" holds a row per cell.
 """
 
 from __future__ import annotations
@@ -41,8 +46,12 @@ def register(sub) -> None:
         "PRNG seed of the evaluation (default: with --run, the run's seed + 2, the key of train's own "
         "summary, so its figures come back; else 0)")
     p.add_argument("--scenarios", metavar="FILE", default=None,
-                   help="JSON list of EnvParams overrides, one scenario each (default: the +-target-spread "
-                        "square of starts, or the scenario alone)")
+                   help="JSON list of EnvParams overrides, one scenario each, or a scenario space's name for its "
+                        "evaluation set (e.g. fleet) (default: the space's set, the +-target-spread square of "
+                        "starts, or the scenario alone)")
+    p.add_argument("--cells", type=_cells, default=None, metavar="SIDE,U;...",
+                   help="a set over sizes (fleet): evaluate only these (side, fleet) cells, in this order (default: "
+                        "every cell; with --run, the cells its networks fly)")
     p.add_argument("--num-episodes", "--num-scenarios", dest="num_episodes", type=int, default=None,
                    help="episodes per evaluation, at least one per scenario: each scenario is played "
                         "ceil(N / scenarios) times, a deterministic policy once with that many times the walks "
@@ -54,7 +63,9 @@ def register(sub) -> None:
                         "a lookahead of K steps over its critic at every decision (0 = its argmax; 'end': every "
                         "candidate rolled to the episode's end by the policy and scored by its P, no critic; "
                         "'end-by-agent': that rollout agent by agent, the UAVs choosing in turn among their 3 "
-                        "actions, the later ones on the policy: 2 + 2U rollouts per decision instead of 3^U)")
+                        "actions, the later ones on the policy: 2 + 2U rollouts per decision instead of 3^U; 'end' "
+                        "is every joint action up to 3 UAVs and agent by agent above, unless --candidates picks "
+                        "some; 'end-joint': every joint action whatever the fleet)")
     p.add_argument("--candidates", type=int, default=0,
                    help="--run --lookahead: joint actions rolled per decision, the policy's likeliest (0 = all 3^U; "
                         "end-by-agent takes only 0: it picks its own)")
@@ -70,21 +81,35 @@ def register(sub) -> None:
     p.set_defaults(func=run)
 
 
+_ENDS = ("end", "end-by-agent", "end-joint")
+
+
 def _steps_or_end(text: str):
-    """--lookahead's value: 'end', 'end-by-agent' or an int (its range is checked where it is used)."""
-    if text in ("end", "end-by-agent"):
+    """--lookahead's value: 'end', 'end-by-agent', 'end-joint' or an int (its range is checked where it is used)."""
+    if text in _ENDS:
         return text
     try:
         return int(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"must be an int, 'end' or 'end-by-agent', got {text!r}") from None
+        raise argparse.ArgumentTypeError(f"must be an int or one of {_ENDS}, got {text!r}") from None
+
+
+def _cells(text: str) -> tuple[tuple[int, int], ...]:
+    """--cells: 'SIDE,U;SIDE,U'."""
+    try:
+        out = tuple(tuple(int(x) for x in c.split(",")) for c in text.split(";"))
+    except ValueError:
+        out = ()
+    if not out or any(len(c) != 2 for c in out):
+        raise argparse.ArgumentTypeError(f"expected 'SIDE,U;SIDE,U', e.g. '24,2;40,4', got {text!r}")
+    return out
 
 
 def _check_args(args) -> None:
     for flag, v in (("--num-episodes", args.num_episodes), ("--num-walks", args.num_walks)):
         if v is not None and v < 1:
             raise ValueError(f"{flag}: must be >= 1, got {v}")
-    if args.policy == "greedy" and args.lookahead in ("end", "end-by-agent"):
+    if args.policy == "greedy" and args.lookahead in _ENDS:
         raise ValueError(f"--lookahead {args.lookahead}: only with --run (the greedy planner looks ahead an int K "
                          "steps)")
     if args.propose and (not args.run or args.lookahead is None):
@@ -92,8 +117,13 @@ def _check_args(args) -> None:
 
 
 def _scenarios(args, base, spread, space):
-    from ..scenarios import scenario_set
+    from ..scenarios import apply_overrides, scenario_set
 
+    cell = getattr(args, "cell", None)  # one cell of a set over sizes (_eval_cells): base is at its sizes
+    if cell is not None:
+        name, path, entries = cell
+        scen = [apply_overrides(base, e, f"--scenarios {path}, cell {name}, entry {i}") for i, e in enumerate(entries)]
+        return scen, {"source": f"cell {name} of {path}", "num_scenarios": len(scen)}
     return scenario_set(base, spread, args.scenarios, spread_given=args.target_spread is not None, space=space)
 
 
@@ -103,10 +133,11 @@ def _episode_steps(fig: dict, max_steps: int) -> int:
 
 
 def _load_run(args):
-    from ..scenarios import check_network_fields
+    from ..scenarios import check_network_fields, check_size_range
     from ..training.loop import load_run
 
     config, algo, (state, best), meta = load_run(args.run)
+    check_size_range(config.env, env_overrides(args))
     params = dataclasses.replace(config.env, **env_overrides(args))
     check_network_fields(config.env, params)
     spread = config.target_spread if args.target_spread is None else args.target_spread
@@ -145,7 +176,7 @@ def _eval_lookahead(args, held):
     from ..agents.mappo import make_policy_fns
     from ..evaluate import evaluate_to_dir, public
     from ..planners.classic import get_policy
-    from ..planners.lookahead import check_lookahead, lookahead_policy
+    from ..planners.lookahead import check_lookahead, lookahead_policy, resolve_end
     from ..training.report import lookahead_args
 
     config, _, state, _, _, params, spread, scenarios, source, episodes, walks, seed, what = _load_run(args)
@@ -155,7 +186,8 @@ def _eval_lookahead(args, held):
     if args.checkpoint != "last":
         raise ValueError("--lookahead --checkpoint best: a run keeps no critic of its best policy; the lookahead "
                          "flies the last checkpoint's actor with its critic")
-    k, m = check_lookahead(args.lookahead, args.candidates, params.num_uavs)
+    k, m = check_lookahead(resolve_end(args.lookahead, args.candidates, params.num_uavs), args.candidates,
+                           params.num_uavs)
     _, _, logits_fn, value_fn = make_policy_fns(config)
     i = args.member
     policy_args = lookahead_args(state, i)
@@ -236,11 +268,124 @@ def _write_config(args, held, what, params, spread, source, episodes, walks, see
     return out
 
 
+def _scenarios_path(args):
+    """--scenarios as given, or, for a scenario space's name (and no file of that name), its set."""
+    from pathlib import Path
+
+    from ..env import SPACES
+    from ..scenarios import space_eval_file
+
+    text = args.scenarios
+    if text is None or text not in SPACES or Path(text).exists():
+        return text
+    path = space_eval_file(text)
+    if path is None:
+        raise ValueError(f"--scenarios {text}: the {text!r} space has no committed evaluation set; give a FILE")
+    return path
+
+
+def _cell_set(args):
+    """(path, its JSON object) where the evaluation reads a set over sizes cell by cell, else None:
+    --scenarios naming one, or (no --run, no --target-spread) the preset's space's set."""
+    from ..scenarios import read_cell_set, space_eval_file
+
+    path = args.scenarios
+    if path is None and not args.run and args.target_spread is None:
+        path = space_eval_file(get_preset(args.preset).space)
+    obj = None if path is None else read_cell_set(path)
+    if obj is None and args.cells is not None:
+        raise ValueError("--cells: picks cells of a set over sizes; give --scenarios fleet (or, without --run, "
+                         "--preset fleet)")
+    return None if obj is None else (path, obj)
+
+
+_CELL_FIELDS = ("height", "width", "num_uavs", "max_steps", "target_start", "uav_starts", "uav_headings")
+_ROW_FIGURES = ("detection_prob_predicted", "detection_prob_monte_carlo", "stderr", "separation_violations",
+                "shielded_steps", "num_scenarios")
+
+
+def _flyable(args, cells: list[dict]) -> list[dict]:
+    """--run without --cells: the cells whose sizes its networks fly (one-line error where none is)."""
+    import types
+
+    from ..scenarios import check_network_fields
+    from ..training.loop import load_run
+
+    trained = load_run(args.run)[0].env
+    ok = []
+    for c in cells:
+        try:
+            check_network_fields(trained, types.SimpleNamespace(**c["env"]))  # reads the size fields alone
+        except ValueError:
+            continue
+        ok.append(c)
+    if not ok:
+        raise ValueError(f"--run {args.run}: its networks fly {trained.height}x{trained.width} grids with "
+                         f"{trained.num_uavs} UAVs; the set over sizes has no such cell (name one with --cells "
+                         "to see why not)")
+    return ok
+
+
+def _eval_cells(args, held, path, obj):
+    """The set over sizes, cell by cell: each cell's evaluation in cells/NAME/, a row per cell."""
+    from ..scenarios import cell_name
+
+    given = [f for f in _CELL_FIELDS if getattr(args, f, None) is not None]
+    if given:
+        raise ValueError(f"--{given[0].replace('_', '-')}: a set over sizes gives each cell its own; pick cells with "
+                         "--cells")
+    by_size = {(c["side"], c["num_uavs"]): c for c in obj["cells"]}
+    missing = [list(s) for s in args.cells or () if s not in by_size]
+    if missing:
+        raise ValueError(f"--cells: {path} holds no cell {missing}; it holds {[list(s) for s in by_size]}")
+    cells = [by_size[s] for s in args.cells] if args.cells else list(by_size.values())
+    if args.run and not args.cells:
+        cells = _flyable(args, cells)
+    out = held.enter_context(runs.claimed_out_dir(args.out))
+    rows, steps, title = [], 0, ""
+    for c in cells:
+        name = cell_name(c)
+        ns = argparse.Namespace(**vars(args))
+        env = c["env"]
+        ns.height, ns.width, ns.num_uavs, ns.max_steps = env["height"], env["width"], env["num_uavs"], env["max_steps"]
+        ns.target_start, ns.uav_headings = tuple(env["target_start"]), tuple(env["uav_headings"])
+        ns.uav_starts = tuple(map(tuple, env["uav_starts"]))
+        ns.out, ns.cell = out / "cells" / name, (name, path, c["scenarios"])
+        t0 = time.perf_counter()
+        with contextlib.ExitStack() as cell_held:
+            c_out, summary, what, c_steps, title = (_eval_run if args.run else _eval_policy)(ns, cell_held)
+            runs.write_json(c_out / "summary.json", {**summary, **what, "wall_s": time.perf_counter() - t0})
+        steps += c_steps
+        row = {"cell": name, "side": c["side"], "num_uavs": c["num_uavs"], "trained": c["trained"],
+               **{k: summary[k] for k in _ROW_FIGURES if k in summary}, "wall_s": time.perf_counter() - t0}
+        rows.append(row)
+        print(f"  {name}{'' if c['trained'] else ' (untrained)'}: predicted {row['detection_prob_predicted']:.3f}, "
+              f"Monte Carlo {row['detection_prob_monte_carlo']:.3f} +- {row['stderr']:.3f}, separation violations "
+              f"{row['separation_violations']:.2f}")
+    n = sum(r["num_scenarios"] for r in rows)
+
+    def mean(k):
+        return sum(r[k] * r["num_scenarios"] for r in rows) / n
+
+    summary = {k: mean(k) for k in ("detection_prob_predicted", "detection_prob_monte_carlo", "separation_violations",
+                                    "shielded_steps")}
+    summary.update(stderr=sum((r["stderr"] * r["num_scenarios"]) ** 2 for r in rows) ** 0.5 / n, num_scenarios=n,
+                   cells=rows, scenarios=f"{len(rows)} cells of {path}")
+    runs.write_json(out / "config.json", {"eval": {"cells": [r["cell"] for r in rows]}, "scenarios": str(path)})
+    what = {"run": str(args.run)} if args.run else {"policy": args.policy}
+    return out, summary, what, steps, f"{title.split(' (')[0]}, {len(rows)} cells"
+
+
 def run(args) -> int:
     _check_args(args)
+    args.scenarios = _scenarios_path(args)
     t0 = time.perf_counter()
     with contextlib.ExitStack() as held:  # --out's lock, from its creation to its summary.json
-        out, summary, what, env_steps, title = (_eval_run if args.run else _eval_policy)(args, held)
+        cells = _cell_set(args)
+        if cells is not None:
+            out, summary, what, env_steps, title = _eval_cells(args, held, *cells)
+        else:
+            out, summary, what, env_steps, title = (_eval_run if args.run else _eval_policy)(args, held)
         wall = time.perf_counter() - t0
         summary.update(what, wall_s=wall, env_steps=env_steps, env_steps_per_s=env_steps / wall)
         runs.write_json(out / "summary.json", summary)

@@ -39,6 +39,11 @@ the argmax's own proposal may be unsafe, scored last, while the shield flies a s
 only with that one among the candidates is the policy it makes never below its argmax (the same
 argument as above). The chosen joint action is the better of the last stage's and that one (ties:
 the last stage's); `propose` adds its joint action there too.
+
+What `--lookahead end` flies (`resolve_end`): the rollout over every joint action up to
+JOINT_UP_TO = 3 UAVs (27 rollouts a decision for the paper's fleet), agent by agent above (10 for
+4 UAVs against 81, 12 for 5 against 243), unless --candidates picks joint actions; "end-joint" is
+every joint action whatever the fleet.
 """
 
 from __future__ import annotations
@@ -51,6 +56,19 @@ from ..env import dynamics as dyn
 
 _UNSAFE = 1e6  # taken off an unsafe candidate's score: more than any return
 BY_AGENT = "end-by-agent"  # k: the rollout to the end, agent by agent
+JOINT = "end-joint"  # --lookahead: the rollout to the end over every joint action, whatever the fleet
+JOINT_UP_TO = 3  # --lookahead end: over every joint action up to this many UAVs, agent by agent above
+
+
+def resolve_end(k, candidates, num_uavs: int):
+    """--lookahead's value as lookahead_policy takes it: "end" is the rollout over every joint action
+    up to JOINT_UP_TO UAVs and agent by agent above (where --candidates is 0: picked joint actions
+    are rolled as given); "end-joint" is "end" over every joint action; anything else unchanged."""
+    if k == JOINT:
+        return "end"
+    if k == "end" and num_uavs > JOINT_UP_TO and candidates == 0:
+        return BY_AGENT
+    return k
 
 
 def check_lookahead(k, candidates, num_uavs: int) -> tuple[int | str, int]:

@@ -69,8 +69,9 @@ def export_member(run_dir, member: int, out) -> dict:
 def load_policy(path, *, member: int = 0, checkpoint: str = "last", lookahead=None, candidates: int = 0):
     """The argmax policy of a run directory's member (an exported one has member 0 only), as the
     planners' interface: a pure, jittable `policy(key, state, params) -> actions [U]`. With
-    `lookahead` (an int K, or "end" for the rollout to the episode's end), that policy flown by
-    planners/lookahead.py over `candidates` joint actions (0: all): a MAPPO run's last checkpoint,
+    `lookahead` (an int K; "end" for the rollout to the episode's end, agent by agent above 3 UAVs;
+    "end-joint", "end-by-agent"), that policy flown by planners/lookahead.py over `candidates` joint
+    actions (0: all): a MAPPO run's last checkpoint,
     `eval --run --lookahead` in one's own code."""
     if checkpoint not in ("last", "best"):
         raise ValueError(f"checkpoint: 'last' or 'best', got {checkpoint!r}")
@@ -84,9 +85,9 @@ def load_policy(path, *, member: int = 0, checkpoint: str = "last", lookahead=No
         raise ValueError(f"lookahead: needs a MAPPO run's last checkpoint (the lookahead reads its critic); "
                          f"got {config.algo}, checkpoint {checkpoint!r}")
     from ..agents.mappo import make_policy_fns
-    from ..planners.lookahead import check_lookahead, lookahead_policy
+    from ..planners.lookahead import check_lookahead, lookahead_policy, resolve_end
     from .report import lookahead_args
 
-    k, m = check_lookahead(lookahead, candidates, config.env.num_uavs)
+    k, m = check_lookahead(resolve_end(lookahead, candidates, config.env.num_uavs), candidates, config.env.num_uavs)
     _, _, logits_fn, value_fn = make_policy_fns(config)
     return lookahead_policy(logits_fn, value_fn, lookahead_args(state, member), k=k, candidates=m)
