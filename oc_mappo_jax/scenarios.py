@@ -42,7 +42,7 @@ import numpy as np
 
 from .env import EnvParams, get_preset, get_space, sample_scenario
 from .env.params import SCENARIO_FIELDS
-from .env.presets import check_fleet_size, fleet_cells, fleet_params
+from .env.presets import ACCEPTED_SIDES, ACCEPTED_UAVS, check_fleet_size, fleet_cells, fleet_params
 
 # EnvParams fields that are compile-time constants: one value per evaluation, not per scenario.
 STATIC_FIELDS = tuple(f.name for f in dataclasses.fields(EnvParams) if f.name not in SCENARIO_FIELDS)
@@ -144,12 +144,14 @@ def load_scenarios(path, base: EnvParams) -> list[EnvParams]:
 
 
 def check_size_range(trained: EnvParams, overrides: dict) -> None:
-    """An evaluation of a trained run at a size other than its own: the grid and fleet must lie in
-    the accepted range (env/presets.py ACCEPTED_SIDES, ACCEPTED_UAVS); one-line ValueError naming
-    the flag. The run's own size is always accepted (the tests' runs are 8x8)."""
-    size = {k: overrides.get(k, getattr(trained, k)) for k in NETWORK_FIELDS}
-    if any(size[k] != getattr(trained, k) for k in NETWORK_FIELDS):
-        check_fleet_size(size["height"], size["width"], size["num_uavs"])
+    """An evaluation of a trained run at a size other than its own: each size field it changes must
+    lie in the accepted range (env/presets.py ACCEPTED_SIDES, ACCEPTED_UAVS); one-line ValueError
+    naming the flag. The run's own values are always accepted (the tests' runs are 8x8)."""
+    changed = {k: overrides[k] for k in NETWORK_FIELDS if k in overrides and overrides[k] != getattr(trained, k)}
+    if changed:
+        lo, hi = ACCEPTED_SIDES
+        ulo = ACCEPTED_UAVS[0]
+        check_fleet_size(changed.get("height", lo), changed.get("width", hi), changed.get("num_uavs", ulo))
 
 
 def check_network_fields(trained: EnvParams, params: EnvParams) -> None:

@@ -87,12 +87,21 @@ def test_bad_scenarios_are_one_line_errors(tmp_path, capsys, trained):
         err = capsys.readouterr().err
         assert msg in err and err.count("\n") == 1, err
     # a trained network's input shapes cannot change; what keeps them can
-    assert main(["eval", "--run", str(trained), "--height", "10", "--out", str(tmp_path / "x")]) == 2
+    assert main(["eval", "--run", str(trained), "--height", "16", "--out", str(tmp_path / "x")]) == 2
     err = capsys.readouterr().err
     assert "EnvParams.height" in err and err.count("\n") == 1
     assert main(["eval", "--run", str(trained), "--num-uavs", "3", "--uav-starts", "0,0;0,3;0,6",
                  "--uav-headings", "1,1,1", "--out", str(tmp_path / "x")]) == 2
     assert "num_uavs" in capsys.readouterr().err
+    # a size outside the accepted range is refused first, in one line; so is a set over sizes with no
+    # cell the networks fly, and a cell of another size
+    for flags, msg in ((["--height", "64"], "--height 64: outside the accepted range"),
+                       (["--num-uavs", "6"], "--num-uavs 6: outside the accepted range"),
+                       (["--scenarios", "fleet"], "the set over sizes has no such cell"),
+                       (["--scenarios", "fleet", "--cells", "16,2"], "EnvParams.height")):
+        assert main(["eval", "--run", str(trained), *flags, "--out", str(tmp_path / "x")]) == 2
+        err = capsys.readouterr().err
+        assert msg in err and err.count("\n") == 1, err
     assert not (tmp_path / "x").exists()  # nothing half-written
 
 

@@ -326,6 +326,36 @@ def _flyable(args, cells: list[dict]) -> list[dict]:
     return ok
 
 
+def _check_cells(args, path, cells: list[dict]) -> None:
+    """What would refuse a cell, checked before --out is made: its sizes (--run: the accepted range, then
+    the networks'), its scenarios, the beam's width, the lookahead's arguments."""
+    import types
+
+    from ..planners.beam import check_width
+    from ..planners.lookahead import check_lookahead, resolve_end
+    from ..scenarios import check_network_fields, check_size_range, load_cells
+
+    if args.run:
+        from ..training.loop import load_run
+
+        config = load_run(args.run)[0]
+        base = config.env
+        for c in cells:
+            check_size_range(base, c["env"])
+            check_network_fields(base, types.SimpleNamespace(**c["env"]))
+        if args.lookahead is not None:
+            if config.algo != "mappo" or args.checkpoint != "last":
+                raise ValueError("--lookahead: needs a MAPPO run's last checkpoint (it reads the critic)")
+            for c in cells:
+                u = c["num_uavs"]
+                check_lookahead(resolve_end(args.lookahead, args.candidates, u), args.candidates, u)
+    else:
+        base = env_from_args(args)[0]
+    load_cells(path, base, [(c["side"], c["num_uavs"]) for c in cells])
+    if args.policy == "beam":
+        check_width(args.beam_width)
+
+
 def _eval_cells(args, held, path, obj):
     """The set over sizes, cell by cell: each cell's evaluation in cells/NAME/, a row per cell."""
     from ..scenarios import cell_name
@@ -341,6 +371,7 @@ def _eval_cells(args, held, path, obj):
     cells = [by_size[s] for s in args.cells] if args.cells else list(by_size.values())
     if args.run and not args.cells:
         cells = _flyable(args, cells)
+    _check_cells(args, path, cells)
     out = held.enter_context(runs.claimed_out_dir(args.out))
     rows, steps, title = [], 0, ""
     for c in cells:
