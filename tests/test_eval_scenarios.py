@@ -212,7 +212,7 @@ def test_eval_run_lookahead_flies_the_argmax_at_k0_and_replans_safely_at_k2(tmp_
         main(["eval", "--run", str(trained), "--lookahead", "far", "--out", str(tmp_path / "bad")])
     err = capsys.readouterr().err
     assert stop.value.code == 2 and err.count("\n") == 1
-    assert "--lookahead: must be an int, 'end' or 'end-by-agent', got 'far'" in err
+    assert "--lookahead: must be an int, 'end', 'end-by-agent' or 'end-joint', got 'far'" in err
     assert not (tmp_path / "bad").exists()
 
 

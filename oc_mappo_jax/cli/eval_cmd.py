@@ -91,7 +91,8 @@ def _steps_or_end(text: str):
     try:
         return int(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"must be an int or one of {_ENDS}, got {text!r}") from None
+        raise argparse.ArgumentTypeError(f"must be an int, 'end', 'end-by-agent' or 'end-joint', "
+                                         f"got {text!r}") from None
 
 
 def _cells(text: str) -> tuple[tuple[int, int], ...]:
@@ -132,12 +133,26 @@ def _episode_steps(fig: dict, max_steps: int) -> int:
     return steps + (_episode_steps(fig["stochastic"], max_steps) if "stochastic" in fig else 0)
 
 
+def _run_config(run):
+    """The run's TrainConfig from its config.json alone, or None where it is no run (load_run says why)."""
+    from pathlib import Path
+
+    from ..agents.config import TrainConfig
+
+    try:
+        return TrainConfig.from_dict(runs.read_json(Path(run) / "config.json")["train"])
+    except (OSError, KeyError, TypeError, ValueError):
+        return None
+
+
 def _load_run(args):
     from ..scenarios import check_network_fields, check_size_range
     from ..training.loop import load_run
 
+    trained = _run_config(args.run)
+    if trained is not None:  # before the checkpoint is restored: a size out of range costs nothing
+        check_size_range(trained.env, env_overrides(args))
     config, algo, (state, best), meta = load_run(args.run)
-    check_size_range(config.env, env_overrides(args))
     params = dataclasses.replace(config.env, **env_overrides(args))
     check_network_fields(config.env, params)
     spread = config.target_spread if args.target_spread is None else args.target_spread
@@ -311,7 +326,7 @@ def _flyable(args, cells: list[dict]) -> list[dict]:
     from ..scenarios import check_network_fields
     from ..training.loop import load_run
 
-    trained = load_run(args.run)[0].env
+    trained = (_run_config(args.run) or load_run(args.run)[0]).env
     ok = []
     for c in cells:
         try:
@@ -338,7 +353,7 @@ def _check_cells(args, path, cells: list[dict]) -> None:
     if args.run:
         from ..training.loop import load_run
 
-        config = load_run(args.run)[0]
+        config = _run_config(args.run) or load_run(args.run)[0]
         base = config.env
         for c in cells:
             check_size_range(base, c["env"])
@@ -402,9 +417,11 @@ def _eval_cells(args, held, path, obj):
                                     "shielded_steps")}
     summary.update(stderr=sum((r["stderr"] * r["num_scenarios"]) ** 2 for r in rows) ** 0.5 / n, num_scenarios=n,
                    cells=rows, scenarios=f"{len(rows)} cells of {path}")
-    runs.write_json(out / "config.json", {"eval": {"cells": [r["cell"] for r in rows]}, "scenarios": str(path)})
     what = {"run": str(args.run)} if args.run else {"policy": args.policy}
-    return out, summary, what, steps, f"{title.split(' (')[0]}, {len(rows)} cells"
+    runs.write_json(out / "config.json", {"eval": {**what, "cells": [r["cell"] for r in rows]}, "scenarios": str(path),
+                                          "num_episodes": args.num_episodes, "num_walks": args.num_walks,
+                                          "seed": args.seed})
+    return out, summary, what, steps, f"{title.split(' (')[0]}, {len(rows)} cell{'s' if len(rows) > 1 else ''}"
 
 
 def run(args) -> int:
