@@ -111,25 +111,61 @@ def _tiny_cells(path):
     return path
 
 
-def test_eval_reads_a_set_over_sizes_cell_by_cell(tmp_path, capsys):
+def test_eval_flies_a_cell_at_its_own_size(tmp_path, capsys):
     path = _tiny_cells(tmp_path / "cells.json")
     out = tmp_path / "e"
-    assert main(["eval", "--policy", "greedy", "--lookahead", "1", "--scenarios", str(path), "--num-walks", "10",
-                 "--out", str(out)]) == 0
+    assert main(["eval", "--policy", "greedy", "--lookahead", "1", "--scenarios", str(path), "--cells", "10,3",
+                 "--num-walks", "10", "--out", str(out)]) == 0
     summary = json.loads((out / "summary.json").read_text())
-    rows = summary["cells"]
-    assert [(r["cell"], r["trained"], r["num_scenarios"]) for r in rows] == [("8x8_u2", True, 2),
-                                                                            ("10x10_u3", False, 2)]
-    for r in rows:
-        lines = [json.loads(x) for x in (out / "cells" / r["cell"] / "plans.jsonl").read_text().splitlines()]
-        ps = []
-        for line in lines:  # each cell's plans, re-scored at the cell's own size
-            params = EnvParams.from_dict(line["scenario"])
-            assert (params.height, params.num_uavs, params.max_steps) == (r["side"], r["num_uavs"], 6)
-            ps.append(float(detection_probability(rollout(params, jnp.asarray(line["actions"], jnp.int32)))))
-        assert sum(ps) / len(ps) == pytest.approx(r["detection_prob_predicted"], abs=1e-5)
-    assert summary["detection_prob_predicted"] == pytest.approx(sum(r["detection_prob_predicted"] for r in rows) / 2)
+    (row,) = summary["cells"]
+    assert (row["cell"], row["trained"], row["num_scenarios"]) == ("10x10_u3", False, 2)
+    lines = [json.loads(x) for x in (out / "cells" / "10x10_u3" / "plans.jsonl").read_text().splitlines()]
+    ps = []
+    for line in lines:  # the cell's plans, re-scored at the cell's own size
+        params = EnvParams.from_dict(line["scenario"])
+        assert (params.height, params.num_uavs, params.max_steps) == (10, 3, 6)
+        ps.append(float(detection_probability(rollout(params, jnp.asarray(line["actions"], jnp.int32)))))
+    assert sum(ps) / len(ps) == pytest.approx(row["detection_prob_predicted"], abs=1e-5)
+    assert summary["detection_prob_predicted"] == row["detection_prob_predicted"]
     assert "10x10_u3 (untrained)" in capsys.readouterr().out
+
+
+def test_eval_reads_a_set_over_sizes_cell_by_cell(tmp_path, capsys, monkeypatch):
+    """Each cell goes to the planner's evaluation at its own sizes, in order, and the rows pool by
+    scenario count (a stand-in evaluation: the compiles are the test above's)."""
+    from oc_mappo_jax.cli import eval_cmd
+    from oc_mappo_jax.cli.common import env_from_args
+    from oc_mappo_jax.training import runs
+
+    seen = []
+
+    def fake(ns, held):
+        out = held.enter_context(runs.claimed_out_dir(ns.out))
+        params, spread = env_from_args(ns)
+        scen, _ = eval_cmd._scenarios(ns, params, spread, "fleet")
+        seen.append((params.height, params.num_uavs, params.max_steps, len(scen), scen[-1].time_since_lost))
+        fig = {"detection_prob_predicted": params.height / 100, "detection_prob_monte_carlo": params.height / 100,
+               "stderr": 0.01 * params.num_uavs, "separation_violations": 0.0, "shielded_steps": 0.0,
+               "num_scenarios": len(scen)}
+        return out, fig, {"policy": ns.policy}, 1, "stand-in planner"
+
+    monkeypatch.setattr(eval_cmd, "_eval_policy", fake)
+    path = _tiny_cells(tmp_path / "cells.json")
+    assert main(["eval", "--policy", "greedy", "--scenarios", str(path), "--cells", "10,3;8,2",
+                 "--out", str(tmp_path / "a")]) == 0
+    assert seen == [(10, 3, 6, 2, 1), (8, 2, 6, 2, 2)]  # in --cells' order, each at its sizes
+    summary = json.loads((tmp_path / "a" / "summary.json").read_text())
+    assert [r["cell"] for r in summary["cells"]] == ["10x10_u3", "8x8_u2"]
+    assert summary["detection_prob_predicted"] == pytest.approx(0.09)
+    assert summary["stderr"] == pytest.approx(((2 * 0.03) ** 2 + (2 * 0.02) ** 2) ** 0.5 / 4)
+    seen.clear()
+    assert main(["eval", "--policy", "greedy", "--preset", "fleet", "--cells", "48,5;16,2",
+                 "--out", str(tmp_path / "b")]) == 0  # the preset's space's committed set
+    assert [x[:4] for x in seen] == [(48, 5, 90, 64), (16, 2, 30, 64)]
+
+
+def test_eval_over_sizes_refuses_in_one_line(tmp_path, capsys):
+    path = _tiny_cells(tmp_path / "cells.json")
     # one-line errors: a cell the set lacks, a size flag beside a set over sizes, --cells without a set
     for extra, msg in ((["--scenarios", str(path), "--cells", "12,2"], "--cells: " + str(path) + " holds no cell"),
                        (["--scenarios", str(path), "--height", "8"], "--height: a set over sizes"),
