@@ -3,7 +3,9 @@
 Order inside one step (docs/model.md, paper Algorithm 1): the shield, move every UAV, diffuse the TPM
 with M, then scan-update it with B for each UAV in index order, the reward. The model is
 env/dynamics.py; the step runs its belief update as env/kernels.py's fused form, which measures faster.
-Reset does not scan: the UAVs first look after their first move.
+Reset does not scan: the UAVs first look after their first move. A smaller env padded into the
+static shapes (EnvParams' size leaves) runs in the same program: docs/model.md says what the
+masks mean.
 """
 
 from __future__ import annotations
@@ -43,19 +45,22 @@ class Trajectory:
 
 def initial_tpm(params: EnvParams) -> tuple[jax.Array, jax.Array]:
     """The TPM at reset: a one-hot (or Gaussian blob) at target_start, diffused time_since_lost
-    times. Returns (tpm, off_mass)."""
+    times. Returns (tpm, off_mass). On a padded grid the blob is cut to the valid area."""
     start = jnp.asarray(params.target_start, jnp.int32)
+    area = dyn.valid_area(params)
     if params.tpm_init == "onehot":
         tpm = jnp.zeros((params.height, params.width), jnp.float32).at[start[0], start[1]].set(1.0)
     else:
         r = jnp.arange(params.height)[:, None] - start[0]
         c = jnp.arange(params.width)[None, :] - start[1]
         blob = jnp.exp(-(r**2 + c**2) / (2.0 * jnp.asarray(params.init_sigma, jnp.float32) ** 2))
+        if area is not None:
+            blob = jnp.where(dyn.area_mask(params), blob, 0.0)
         tpm = blob / jnp.sum(blob)
 
     def body(_, carry):
         tpm, off = carry
-        tpm, d_off = dyn.diffuse(tpm, params.boundary)
+        tpm, d_off = dyn.diffuse(tpm, params.boundary, area)
         return tpm, off + d_off
 
     n = jnp.asarray(params.time_since_lost, jnp.int32)
@@ -109,16 +114,18 @@ def step_state(key: jax.Array, state: EnvState, actions: jax.Array, params: EnvP
 
     # shield: the joint action flown, and the pairs the proposal breaks, which the reward charges
     # (under the shield too: the learner is told what it would have broken)
+    # (a masked UAV breaks no pair: it is neither shielded nor charged)
+    fleet = None if params.active is None else dyn.active_mask(params)
     if params.separation == "shield":
         flown, shielded, charged = dyn.shield(state.pos, state.heading, actions, params)
     else:
         flown, shielded = actions, jnp.zeros((), bool)
         charged = dyn.separation_violations(dyn.move(state.pos, state.heading, actions, params)[0],
-                                            params.min_separation)
+                                            params.min_separation, fleet)
 
     # move
     pos, heading = dyn.move(state.pos, state.heading, flown, params)
-    violations = dyn.separation_violations(pos, params.min_separation)
+    violations = dyn.separation_violations(pos, params.min_separation, fleet)
 
     # belief: the target's walk M, then the scan update B of every UAV
     tpm, off, up = kernels.diffuse_and_scan(state.tpm, state.off_mass, pos, params)
@@ -139,7 +146,7 @@ def step_state(key: jax.Array, state: EnvState, actions: jax.Array, params: EnvP
     # termination: detection (sparse mode); the horizon is a truncation (Gymnax 1.0)
     t = state.t + 1
     terminated = detected
-    truncated = (t >= params.max_steps) & ~terminated
+    truncated = (t >= dyn.episode_length(params)) & ~terminated
 
     new_state = EnvState(tpm=tpm, off_mass=off, pos=pos, heading=heading, t=t, target=target)
     info = {

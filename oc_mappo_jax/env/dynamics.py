@@ -2,6 +2,10 @@
 update B, in plain jnp.
 
 Every function works on one environment; batching is `jax.vmap`'s job. Grid shapes are static.
+A smaller env padded into them (EnvParams' size leaves) keeps its target, belief and UAV moves in
+the valid area, rows and columns from 0, with the border rules at that area's border; a masked
+UAV is parked, scans nothing and breaks no separation (docs/model.md). Unpadded, none of it is
+traced.
 The env runs the belief update (M then B) in a fused form that XLA:CPU runs faster
 (env/kernels.py); tests/test_kernels.py holds the two equal.
 """
@@ -22,6 +26,37 @@ NUM_ACTIONS = 3  # 0 = turn left, 1 = straight, 2 = turn right
 LOG_GUARD = 1e-6  # up is clipped to 1 - LOG_GUARD before the log
 
 
+# --------------------------------------------------------------------------- padding and masks
+def valid_area(params: EnvParams) -> jax.Array | None:
+    """int32 [2]: (valid_height, valid_width), the static size where one is unset; None when the
+    env is not padded (both unset), which the callers tell apart at trace time."""
+    if params.valid_height is None and params.valid_width is None:
+        return None
+    vh = params.height if params.valid_height is None else params.valid_height
+    vw = params.width if params.valid_width is None else params.valid_width
+    return jnp.stack([jnp.asarray(vh, jnp.int32), jnp.asarray(vw, jnp.int32)])
+
+
+def area_mask(params: EnvParams) -> jax.Array:
+    """bool [H, W]: the cells of the valid area (every cell when the env is not padded)."""
+    area = valid_area(params)
+    if area is None:
+        return jnp.ones((params.height, params.width), bool)
+    return (jnp.arange(params.height)[:, None] < area[0]) & (jnp.arange(params.width)[None, :] < area[1])
+
+
+def active_mask(params: EnvParams) -> jax.Array:
+    """bool [U]: the UAVs that fly (every one unless params.active masks some out)."""
+    if params.active is None:
+        return jnp.ones((params.num_uavs,), bool)
+    return jnp.asarray(params.active).reshape(params.num_uavs).astype(bool)
+
+
+def episode_length(params: EnvParams):
+    """T: params.horizon where a shorter episode is padded into max_steps, else max_steps (an int)."""
+    return params.max_steps if params.horizon is None else jnp.asarray(params.horizon, jnp.int32)
+
+
 # --------------------------------------------------------------------------- target motion M
 def neighbour_count(height: int, width: int) -> np.ndarray:
     """In-grid cells of each cell's 3x3 neighbourhood (itself included): 4, 6 or 9."""
@@ -33,6 +68,17 @@ def neighbour_count(height: int, width: int) -> np.ndarray:
     return np.outer(in_grid(height), in_grid(width)).astype(np.float32)
 
 
+def area_neighbour_count(shape: tuple[int, int], area: jax.Array) -> jax.Array:
+    """`neighbour_count` of the valid area [2] (traced) inside a static grid `shape`: the in-area
+    cells of each in-area cell's 3x3 neighbourhood; 1 outside the area, where the map is 0."""
+
+    def in_area(n, v):
+        i = jnp.arange(n)
+        return jnp.where(i < v, jnp.minimum(i + 1, v - 1) - jnp.maximum(i - 1, 0) + 1, 1)
+
+    return (in_area(shape[0], area[0])[:, None] * in_area(shape[1], area[1])[None, :]).astype(jnp.float32)
+
+
 def box_sum(x: jax.Array) -> jax.Array:
     """The zero-padded 3x3 box sum of a map (its convolution with a 3x3 kernel of ones): each cell
     gets the sum of its 3x3 neighbourhood, written as the sum of the kernel's 9 taps. Not lax.conv:
@@ -42,17 +88,25 @@ def box_sum(x: jax.Array) -> jax.Array:
     return sum(padded[i : i + h, j : j + w] for i in range(3) for j in range(3))
 
 
-def diffuse(tpm: jax.Array, boundary: str) -> tuple[jax.Array, jax.Array]:
+def diffuse(tpm: jax.Array, boundary: str, area: jax.Array | None = None) -> tuple[jax.Array, jax.Array]:
     """One step of the target's random walk applied to the map: returns (tpm', mass that left).
 
     reflect: each cell's mass is split equally among its in-grid neighbours (mass conserved).
     absorb:  the literal zero-padded 3x3 mean filter; the mass walking off the grid is returned.
+    With a valid area (`valid_area(params)`; the map 0 outside it) "the grid" is that area: what the
+    box sum spills past its border is cut off.
     """
-    n = jnp.asarray(neighbour_count(*tpm.shape))
+    if area is None:
+        n = jnp.asarray(neighbour_count(*tpm.shape))
+        cut = lambda x: x  # noqa: E731
+    else:
+        n = area_neighbour_count(tpm.shape, area)
+        inside = (jnp.arange(tpm.shape[0])[:, None] < area[0]) & (jnp.arange(tpm.shape[1])[None, :] < area[1])
+        cut = lambda x: jnp.where(inside, x, 0.0)  # noqa: E731
     if boundary == "reflect":
-        return box_sum(tpm * (1.0 / n)), jnp.zeros((), tpm.dtype)
-    if boundary == "absorb":
-        return box_sum(tpm) * (1.0 / 9.0), jnp.sum(tpm * ((9.0 - n) / 9.0))  # (9 - n) / 9 of a cell leaves
+        return cut(box_sum(tpm * (1.0 / n))), jnp.zeros((), tpm.dtype)
+    if boundary == "absorb":  # (9 - n) / 9 of a cell leaves
+        return cut(box_sum(tpm) * (1.0 / 9.0)), jnp.sum(tpm * ((9.0 - n) / 9.0))
     raise ValueError(f"EnvParams.boundary: unknown mode {boundary!r}")
 
 
@@ -68,31 +122,48 @@ def heading_delta(heading: jax.Array) -> jax.Array:
 
 
 def _limits(params: EnvParams) -> jax.Array:
-    return jnp.array([params.height - 1, params.width - 1], jnp.int32)
+    """int32 [2]: the last row and column of the grid (of the valid area, padded)."""
+    area = valid_area(params)
+    return jnp.array([params.height - 1, params.width - 1], jnp.int32) if area is None else area - 1
 
 
 def move(pos: jax.Array, heading: jax.Array, actions: jax.Array, params: EnvParams):
-    """Turn, then move one cell along the new heading, clipped to the grid. pos [U, 2], heading [U]."""
+    """Turn, then move one cell along the new heading, clipped to the grid. pos [U, 2], heading [U].
+    A masked UAV stays parked where it is, whatever its action."""
     new_heading = turn(heading, actions, params.turn_steps)
     new_pos = jnp.clip(pos + heading_delta(new_heading), 0, _limits(params))
-    return new_pos, new_heading
+    if params.active is None:
+        return new_pos, new_heading
+    on = active_mask(params)
+    return jnp.where(on[:, None], new_pos, pos), jnp.where(on, new_heading, heading)
 
 
 def available_actions(pos: jax.Array, heading: jax.Array, params: EnvParams) -> jax.Array:
     """bool [U, 3]: actions whose move stays on the grid. A UAV with none (facing out of a
-    corner) gets all three, since the clipped move is then the only thing that can happen."""
+    corner) gets all three, since the clipped move is then the only thing that can happen; so does
+    a masked UAV, whose action does nothing."""
     cand = turn(heading[:, None], jnp.arange(NUM_ACTIONS)[None, :], params.turn_steps)  # [U, 3]
     dest = pos[:, None, :] + heading_delta(cand)  # [U, 3, 2]
     ok = jnp.all((dest >= 0) & (dest <= _limits(params)), axis=-1)
+    if params.active is not None:
+        ok = ok & active_mask(params)[:, None]
     return ok | ~jnp.any(ok, axis=-1, keepdims=True)
 
 
-def separation_violations(pos: jax.Array, min_separation: int) -> jax.Array:
-    """Number of UAV pairs closer than min_separation (Chebyshev)."""
+def separation_violations(pos: jax.Array, min_separation: int, active: jax.Array | None = None) -> jax.Array:
+    """Number of UAV pairs closer than min_separation (Chebyshev); with `active` [U], of pairs of
+    active UAVs only (`active_mask(params)`; a masked UAV breaks nothing)."""
     u = pos.shape[0]
     dist = jnp.max(jnp.abs(pos[:, None, :] - pos[None, :, :]), axis=-1)  # [U, U]
     pairs = np.triu(np.ones((u, u), bool), 1)
+    if active is not None:
+        pairs = pairs & active[:, None] & active[None, :]
     return jnp.sum((dist < min_separation) & pairs).astype(jnp.int32)
+
+
+def _fleet(params: EnvParams) -> jax.Array | None:
+    """The active mask where some UAV may be masked out, else None (nothing traced)."""
+    return None if params.active is None else active_mask(params)
 
 
 def joint_actions(num_uavs: int) -> np.ndarray:
@@ -113,7 +184,8 @@ def joint_moves(pos: jax.Array, heading: jax.Array, params: EnvParams):
     one = jax.vmap(lambda a: move(pos, heading, jnp.full((params.num_uavs,), a), params), out_axes=1)
     cells, headings = (x[u, joint] for x in one(acts))  # [U, 3, ...] -> [J, U, ...]
     avail = available_actions(pos, heading, params)[u, joint]
-    breaches = jax.vmap(lambda p: separation_violations(p, params.min_separation))(cells)
+    fleet = _fleet(params)
+    breaches = jax.vmap(lambda p: separation_violations(p, params.min_separation, fleet))(cells)
     return joint, cells, headings, avail, breaches
 
 
@@ -124,10 +196,13 @@ def shield(pos: jax.Array, heading: jax.Array, actions: jax.Array, params: EnvPa
     safe joint action: the fewest UAVs changed, each changed UAV taking one of its available actions
     (the shield never steers a UAV into the border clip); ties go to the first in `joint_actions`
     order. With no such action the proposal is flown (and penalised as under "penalty"). All 3^U
-    joint actions are tried at once: 27 for the paper's 3 UAVs, cheap beside the scan update."""
+    joint actions are tried at once: 27 for the paper's 3 UAVs, cheap beside the scan update.
+    A masked UAV breaks nothing, so changing its action never helps and it keeps its proposal: the
+    active UAVs' actions and `shielded` do not depend on what it was given."""
     cand, _, _, avail, breaches = joint_moves(pos, heading, params)
     n = cand.shape[0]
-    proposed_breaches = separation_violations(move(pos, heading, actions, params)[0], params.min_separation)
+    proposed_breaches = separation_violations(move(pos, heading, actions, params)[0], params.min_separation,
+                                              _fleet(params))
     safe = breaches == 0
     changed = cand != actions[None, :]
     allowed = jnp.all(~changed | avail, -1)
@@ -139,10 +214,14 @@ def shield(pos: jax.Array, heading: jax.Array, actions: jax.Array, params: EnvPa
 
 # --------------------------------------------------------------------------- scan update B
 def footprint_masks(pos: jax.Array, params: EnvParams) -> jax.Array:
-    """float [U, H, W]: D_u, 1 on each UAV's square footprint of Chebyshev radius sensor_radius."""
+    """float [U, H, W]: D_u, 1 on each UAV's square footprint of Chebyshev radius sensor_radius; 0
+    for a masked UAV, which scans nothing. (On a padded grid D_u may reach past the valid area,
+    where the map is 0.)"""
     r = params.sensor_radius
     rows = jnp.abs(jnp.arange(params.height)[None, :] - pos[:, 0:1]) <= r  # [U, H]
     cols = jnp.abs(jnp.arange(params.width)[None, :] - pos[:, 1:2]) <= r  # [U, W]
+    if params.active is not None:
+        rows = rows & active_mask(params)[:, None]
     return (rows[:, :, None] & cols[:, None, :]).astype(jnp.float32)
 
 
@@ -189,7 +268,7 @@ def scan_update(tpm: jax.Array, off_mass: jax.Array, pos: jax.Array, params: Env
 
 def diffuse_and_scan(tpm: jax.Array, off_mass: jax.Array, pos: jax.Array, params: EnvParams):
     """One step of the belief: M, then B. -> (tpm', off_mass', up [U])."""
-    tpm, left = diffuse(tpm, params.boundary)
+    tpm, left = diffuse(tpm, params.boundary, valid_area(params))
     return scan_update(tpm, off_mass + left, pos, params)
 
 
@@ -237,6 +316,8 @@ def target_miss_prob(target: jax.Array, pos: jax.Array, params: EnvParams) -> ja
     """Chance every UAV misses a target at `target` [2]: prod_u (1 - p 1[target in D_u])."""
     inside = jnp.all(jnp.abs(pos - target[None, :]) <= params.sensor_radius, axis=-1)
     inside = inside & jnp.all(target >= 0)
+    if params.active is not None:
+        inside = inside & active_mask(params)
     return jnp.prod(jnp.where(inside, 1.0 - params.p_detect, 1.0))
 
 
@@ -245,8 +326,11 @@ def targets_miss_prob(targets: jax.Array, pos: jax.Array, params: EnvParams) -> 
     Chebyshev test done on rows and columns apart, so XLA runs it as one elementwise pass."""
     r = params.sensor_radius
     on = targets[:, 0] >= 0
+    fleet = _fleet(params)
     miss = jnp.ones(targets.shape[:1], jnp.float32)
     for u in range(pos.shape[0]):
         inside = on & (jnp.abs(targets[:, 0] - pos[u, 0]) <= r) & (jnp.abs(targets[:, 1] - pos[u, 1]) <= r)
+        if fleet is not None:
+            inside = inside & fleet[u]
         miss = miss * jnp.where(inside, 1.0 - params.p_detect, 1.0)
     return miss

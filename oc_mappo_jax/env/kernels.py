@@ -14,7 +14,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .dynamics import neighbour_count
+from .dynamics import active_mask, area_neighbour_count, neighbour_count, valid_area
 from .params import EnvParams
 
 
@@ -25,20 +25,31 @@ def diffuse_and_scan(tpm: jax.Array, off_mass: jax.Array, pos: jax.Array, params
     pass writing the posterior. The per-UAV sums come from each UAV's footprint block alone, its
     cells read from the padded source (9 taps each). The mass comes from the input map (M moves
     mass and never creates it; absorb: what leaves goes to off_mass), and Z is that mass less what
-    the UAVs removed, so no full-map pass over TPM * L is needed."""
+    the UAVs removed, so no full-map pass over TPM * L is needed. On a padded grid the diffused
+    map, full and in blocks, is cut to the valid area (what the box sum spills past its border)."""
     h, w = tpm.shape
+    area = valid_area(params)
+    n = jnp.asarray(neighbour_count(h, w)) if area is None else area_neighbour_count((h, w), area)
     if params.boundary == "reflect":
-        src, scale, off = tpm * jnp.asarray(1.0 / neighbour_count(h, w)), 1.0, off_mass
+        inv_n = jnp.asarray(1.0 / neighbour_count(h, w)) if area is None else 1.0 / n
+        src, scale, off = tpm * inv_n, 1.0, off_mass
     elif params.boundary == "absorb":
-        leave = (9.0 - jnp.asarray(neighbour_count(h, w))) / 9.0  # share of each cell leaving
+        leave = (9.0 - n) / 9.0  # share of each cell leaving
         src, scale, off = tpm, 1.0 / 9.0, off_mass + jnp.sum(tpm * leave)
     else:
         raise ValueError(f"EnvParams.boundary: unknown mode {params.boundary!r}")
     padded = jnp.pad(src, 1)
     full = _box_of_padded(padded, h, w) * scale
+    if area is not None:
+        full = jnp.where((jnp.arange(h)[:, None] < area[0]) & (jnp.arange(w)[None, :] < area[1]), full, 0.0)
 
     def gather(corner, f):  # block of the diffused map = scale x 3x3 sums of an (F+2)^2 block of `padded`
-        return _box_of_padded(_gather_block(padded, corner, f + 2), f, f) * scale
+        block = _box_of_padded(_gather_block(padded, corner, f + 2), f, f) * scale
+        if area is None:
+            return block
+        a = jnp.arange(f)
+        inside = ((corner[:, 0:1] + a < area[0])[:, :, None]) & ((corner[:, 1:2] + a < area[1])[:, None, :])
+        return jnp.where(inside, block, 0.0)
 
     return _scan(full, gather, jnp.sum(tpm) + off_mass, off, pos, params)
 
@@ -54,6 +65,11 @@ def _scan(tpm: jax.Array, gather, mass: jax.Array, off_mass: jax.Array, pos: jax
     rows, cols = _footprint_rows_cols(pos, params)
     inside = [rows[u][:, None] & cols[u][None, :] for u in range(n_uav)]  # fused, not stored
     blocks, own, cover = _footprint_blocks(gather, pos, params)
+    if params.active is not None:  # a masked UAV scans nothing: no footprint, in the map or a block
+        on = active_mask(params)
+        inside = [m & on[u] for u, m in enumerate(inside)]
+        own = own & on[:, None, None]
+        cover = cover & on[:, None, None, None]
     if params.bayes == "exact":
         like = jnp.where(inside[0], q, one)
         for m in inside[1:]:

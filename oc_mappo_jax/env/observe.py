@@ -8,6 +8,8 @@ Global state (critic), GLOBAL_CHANNELS:
 Actor observation for UAV u: the global channels, then
   5 own position (one-hot), 6 own cos(heading), 7 own sin(heading) at that cell,
   8.. one-hot UAV ID as constant planes (parameter sharing tells the UAVs apart by it).
+Padded (EnvParams' size leaves): a masked UAV is on no plane (its own planes are 0 too), the
+global channels are 0 outside the valid area, and the time left counts down to `horizon`.
 """
 
 from __future__ import annotations
@@ -16,6 +18,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .dynamics import active_mask, area_mask, episode_length
 from .params import EnvParams
 
 GLOBAL_CHANNELS = 5
@@ -38,13 +41,17 @@ def uav_planes(state, params: EnvParams) -> jax.Array:
     rows = jnp.arange(params.height)[None, :, None]
     cols = jnp.arange(params.width)[None, None, :]
     at = (rows == state.pos[:, 0, None, None]) & (cols == state.pos[:, 1, None, None])
+    if params.active is not None:
+        at = at & active_mask(params)[:, None, None]
     return at.astype(jnp.float32)[..., None] * uav_plane_values(state.heading)[:, None, None, :]
 
 
 def _global_from_planes(state, params: EnvParams, planes: jax.Array) -> jax.Array:
     tpm = state.tpm / jnp.maximum(jnp.max(state.tpm), 1e-30)
-    left = 1.0 - state.t.astype(jnp.float32) / params.max_steps
+    left = 1.0 - state.t.astype(jnp.float32) / episode_length(params)
     left = jnp.full((params.height, params.width), left, jnp.float32)
+    if params.valid_height is not None or params.valid_width is not None:
+        left = jnp.where(area_mask(params), left, 0.0)  # the other channels are 0 there already
     return jnp.concatenate([tpm[..., None], planes.sum(0), left[..., None]], axis=-1)
 
 

@@ -4,6 +4,12 @@ Shape-defining fields (grid size, number of UAVs, footprint radius, modes, separ
 (`pytree_node=False`): changing them means a new compile. Scenario fields (target start, time since
 lost, UAV starts and headings, p_detect, penalties) are pytree leaves, so a batch of *different*
 scenarios is one EnvParams whose leaves carry a leading batch axis, and `jax.vmap` maps over it.
+
+Size fields (SIZE_FIELDS: `active`, `valid_height`, `valid_width`, `horizon`) let one compiled
+program run smaller envs padded into its static shapes: a valid area inside the static grid, a
+fleet of which some UAVs are masked out, an episode shorter than max_steps (docs/model.md,
+"Padded grids and masked UAVs"). They are leaves too; None, the default, means "no padding", which
+the env tells apart at trace time, so an unpadded env compiles exactly as it did without them.
 """
 
 from __future__ import annotations
@@ -35,6 +41,13 @@ SCENARIO_FIELDS = (
     "reward_scale",
     "init_sigma",
 )
+# Pytree leaves that pad a smaller env into the static shapes; None (the default) = no padding.
+SIZE_FIELDS = ("active", "valid_height", "valid_width", "horizon")
+
+
+def _size(help: str):
+    """A size leaf: None by default (no padding). No CLI flag: programs that mix sizes set it."""
+    return dataclasses.field(default=None, metadata={"doc": help})
 
 
 def _static(default, *, help: str, choices: tuple = ()):
@@ -78,11 +91,16 @@ class EnvParams:
     uav_headings: Any = _leaf((1, 1, 1), help="UAV start headings 0..7 'K,K,...'")
     reward_scale: Any = _leaf(10.0, help="OC reward scale (paper: 10)")
     init_sigma: Any = _leaf(1.0, help="width in cells of the initial map with --tpm-init gaussian")
+    # --- size leaves (None = no padding) ------------------------------------------------------
+    active: Any = _size("bool [num_uavs]: the UAVs that fly; a masked one is parked and scans nothing")
+    valid_height: Any = _size("rows of the valid area (rows 0..valid_height-1); the rest is padding")
+    valid_width: Any = _size("columns of the valid area (columns 0..valid_width-1)")
+    horizon: Any = _size("episode length <= max_steps: truncation and the time-left plane use it")
 
     def __post_init__(self):
         # flax re-runs __init__ when JAX unflattens the pytree (under jit/vmap the leaves are
         # tracers or placeholders); validate only values a user actually handed us.
-        leaves = [getattr(self, f) for f in SCENARIO_FIELDS]
+        leaves = [getattr(self, f) for f in SCENARIO_FIELDS + SIZE_FIELDS]
         if all(_is_concrete(x) for x in jax.tree_util.tree_leaves(leaves)):
             validate(self)
 
@@ -116,7 +134,7 @@ class EnvParams:
                 v = tuple(v)
             elif k == "uav_starts" and isinstance(v, list):
                 v = tuple(tuple(x) for x in v)
-            elif k == "uav_headings" and isinstance(v, list):
+            elif k in ("uav_headings", "active") and isinstance(v, list):
                 v = tuple(v)
             kw[k] = v
         return cls(**kw)
@@ -187,17 +205,46 @@ def validate(p: EnvParams) -> None:
     if not np.all(tsl >= 0):
         raise _err("time_since_lost", f"must be >= 0, got {p.time_since_lost!r}")
 
+    # the size leaves: a valid area inside the static grid, the UAVs that fly, the horizon
+    if p.horizon is not None:
+        hz = arr("horizon", int)
+        if not np.all((hz >= 1) & (hz <= p.max_steps)):
+            raise _err("horizon", f"must lie in 1..max_steps={p.max_steps}, got {p.horizon!r}")
+    area = []
+    for name, static in (("valid_height", p.height), ("valid_width", p.width)):
+        if getattr(p, name) is None:
+            area.append(np.asarray(static))
+            continue
+        v = arr(name, int)
+        if not np.all((v >= p.footprint) & (v <= static)):
+            raise _err(name, f"must lie in {p.footprint}..{static} (the footprint's side up to the static grid's), "
+                             f"got {getattr(p, name)!r}")
+        area.append(v)
+    vh, vw = area
+    where = "" if p.valid_height is None and p.valid_width is None else " valid area of the"
+
     ts = arr("target_start", int)
     if ts.shape[-1:] != (2,):
         raise _err("target_start", f"must be (row, col), got shape {ts.shape}")
-    if not np.all((ts[..., 0] >= 0) & (ts[..., 0] < p.height) & (ts[..., 1] >= 0) & (ts[..., 1] < p.width)):
-        raise _err("target_start", f"{p.target_start!r} is off the {p.height}x{p.width} grid")
+    if not np.all((ts[..., 0] >= 0) & (ts[..., 0] < vh) & (ts[..., 1] >= 0) & (ts[..., 1] < vw)):
+        raise _err("target_start", f"{p.target_start!r} is off the{where} {p.height}x{p.width} grid")
 
     us = arr("uav_starts", int)
     if us.shape[-2:] != (p.num_uavs, 2):
         raise _err("uav_starts", f"must be {p.num_uavs} (row, col) pairs (num_uavs), got shape {us.shape}")
     if not np.all((us[..., 0] >= 0) & (us[..., 0] < p.height) & (us[..., 1] >= 0) & (us[..., 1] < p.width)):
         raise _err("uav_starts", f"{p.uav_starts!r} puts a UAV off the {p.height}x{p.width} grid")
+    act = np.ones(us.shape[:-1], bool)
+    if p.active is not None:
+        a = arr("active")
+        if a.shape[-1:] != (p.num_uavs,) or not np.all((a == 0) | (a == 1)):
+            raise _err("active", f"must be {p.num_uavs} flags 0/1 (num_uavs), got {p.active!r}")
+        if not np.all(np.any(a, -1)):
+            raise _err("active", f"masks every UAV out: {p.active!r}")
+        act = act & a.astype(bool)
+    inside = (us[..., 0] < np.asarray(vh)[..., None]) & (us[..., 1] < np.asarray(vw)[..., None])
+    if not np.all(inside | ~act):
+        raise _err("uav_starts", f"{p.uav_starts!r} puts an active UAV off the{where} {p.height}x{p.width} grid")
     uh = arr("uav_headings", int)
     if uh.shape[-1:] != (p.num_uavs,):
         raise _err("uav_headings", f"must be {p.num_uavs} ints (num_uavs), got shape {uh.shape}")
@@ -205,8 +252,9 @@ def validate(p: EnvParams) -> None:
         raise _err("uav_headings", f"headings are 0..7 (k * 45 degrees), got {p.uav_headings!r}")
     if p.min_separation > 0 and p.num_uavs > 1:
         d = np.abs(us[..., :, None, :] - us[..., None, :, :]).max(-1)
+        both = act[..., :, None] & act[..., None, :]  # masked UAVs break nothing
         iu = np.triu_indices(p.num_uavs, 1)
-        if np.any(d[..., iu[0], iu[1]] < p.min_separation):
+        if np.any((d < p.min_separation)[..., iu[0], iu[1]] & both[..., iu[0], iu[1]]):
             raise _err(
                 "uav_starts",
                 f"{p.uav_starts!r} already breaks min_separation={p.min_separation} (Chebyshev)",
