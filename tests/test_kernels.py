@@ -1,5 +1,6 @@
 """env/kernels.py's fused belief update against env/dynamics.py's plain model, on random states:
-equal to float32 rounding (a few ulps of a map whose mass is at most 1)."""
+equal to float32 rounding (a few ulps of a map whose mass is at most 1). Also padded: a random
+valid area inside the grid and random masked UAVs per state, traced under vmap."""
 
 import jax
 import jax.numpy as jnp
@@ -52,3 +53,52 @@ def test_fused_belief_update_equals_the_model(case):
     # the comparison sees real work: the scans found mass, and the posterior moved from the prior
     assert float(jnp.max(model[2])) > 0.01
     assert float(jnp.max(jnp.abs(model[0] - jax.vmap(lambda t: dyn.diffuse(t, boundary)[0])(tpm)))) > 0.01
+
+
+# (height, width, num_uavs, sensor_radius, bayes, boundary) of the padded cases: both modes, both borders
+PADDED_CASES = [
+    (8, 8, 3, 1, "exact", "absorb"),
+    (7, 9, 4, 1, "paper", "reflect"),
+]
+
+
+def padded_states(key, params: EnvParams, n: int):
+    """n random padded states: (tpm, off_mass, pos, valid_height, valid_width, active) with the mass
+    in a random valid area (from the footprint's side to the grid's), each UAV active with chance
+    0.6 (UAV 0 where none is), active UAVs in the area and masked ones anywhere on the grid."""
+    h, w, u, f = params.height, params.width, params.num_uavs, params.footprint
+    k = jax.random.split(key, 8)
+    vh, vw = jax.random.randint(k[0], (n,), f, h + 1), jax.random.randint(k[1], (n,), f, w + 1)
+    area = (jnp.arange(h)[None, :, None] < vh[:, None, None]) & (jnp.arange(w)[None, None, :] < vw[:, None, None])
+    logits = jax.random.normal(k[2], (n, h, w)) * jax.random.uniform(k[3], (n, 1, 1), maxval=6.0)
+    mass = jax.nn.softmax(jnp.where(area, logits, -jnp.inf).reshape(n, -1), axis=-1).reshape(n, h, w)
+    off = jax.random.uniform(k[4], (n,), maxval=0.3) if params.boundary == "absorb" else jnp.zeros(n)
+    active = jax.random.uniform(k[5], (n, u)) < 0.6
+    active = active.at[:, 0].set(active[:, 0] | ~jnp.any(active, -1))
+    lim = jnp.stack([jnp.where(active, vh[:, None], h), jnp.where(active, vw[:, None], w)], -1)  # [n, U, 2]
+    pos = jnp.floor(jax.random.uniform(k[6], (n, u, 2)) * lim).astype(jnp.int32)
+    return mass * (1.0 - off)[:, None, None], off, pos, vh, vw, active
+
+
+@pytest.mark.parametrize("case", PADDED_CASES, ids=lambda c: "x".join(map(str, c[:4])) + f"-{c[4]}-{c[5]}")
+def test_fused_belief_update_equals_the_model_padded(case):
+    h, w, u, r, bayes, boundary = case
+    params = EnvParams(height=h, width=w, num_uavs=u, sensor_radius=r, min_separation=0, bayes=bayes,
+                       boundary=boundary, p_detect=0.8, target_start=(0, 0),
+                       uav_starts=((0, 0),) * u, uav_headings=(1,) * u)
+    tpm, off, pos, vh, vw, active = padded_states(jax.random.PRNGKey(sum(case[:4])), params, BATCH)
+
+    def both(tpm, off, pos, vh, vw, active):
+        padded = params.replace(valid_height=vh, valid_width=vw, active=active)
+        return dyn.diffuse_and_scan(tpm, off, pos, padded), kernels.diffuse_and_scan(tpm, off, pos, padded)
+
+    model, fused = jax.jit(jax.vmap(both))(tpm, off, pos, vh, vw, active)
+    for name, got, want in zip(("tpm", "off_mass", "up"), fused, model):
+        np.testing.assert_allclose(got, want, rtol=32 * EPS, atol=8 * EPS, err_msg=name)
+    # the model keeps the mass in the valid area and a masked UAV scans nothing
+    area = (np.arange(h)[None, :, None] < vh[:, None, None]) & (np.arange(w)[None, None, :] < vw[:, None, None])
+    assert np.all(np.asarray(model[0])[~area] == 0.0) and np.all(np.asarray(fused[0])[~area] == 0.0)
+    assert np.all(np.asarray(model[2])[~np.asarray(active)] == 0.0)
+    # real work: padding and masks drawn, scans that found mass
+    assert np.any(vh < h) and np.any(vw < w) and not np.all(active)
+    assert float(jnp.max(model[2])) > 0.01
