@@ -6,6 +6,8 @@ from .core import EnvState, Trajectory, available_actions, check_actions, initia
 from .dynamics import (
     HEADING_DELTAS,
     NUM_ACTIONS,
+    active_mask,
+    area_mask,
     diffuse,
     footprint_masks,
     miss_likelihood,
@@ -15,6 +17,7 @@ from .dynamics import (
     joint_moves,
     separation_violations,
     shield,
+    valid_area,
     walk_target,
 )
 from .montecarlo import (
