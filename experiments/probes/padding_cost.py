@@ -1,6 +1,8 @@
 """What padding costs the env: env-steps/s of a smaller env padded into larger static shapes (EnvParams'
 size leaves, docs/model.md) beside the same env compiled at its own size, and, given a copy of the
-package from before the size leaves, the paper's env before and after them.
+package from before the size leaves, the paper's env before and after them: their rates, and
+whether the vmapped `step` compiles to the same HLO (metadata aside) under every Bayes mode, border
+and separation rule.
 
 Every env runs `oc-mappo bench env`'s loop (bench/env.py's `make_runner`: `lax.scan` of the vmapped
 `step_state`, random available actions, resets where an episode ends) over N envs. All variants are
@@ -8,7 +10,7 @@ compiled first, then timed round-robin, one call of each per round, so that the 
 on all of them alike; each figure is the best call's, in wall time and in CPU time of this process.
 
     python experiments/probes/padding_cost.py                    # the padding figures
-    git archive HEAD~3 oc_mappo_jax | tar -x -C DIR && mv DIR/oc_mappo_jax DIR/oc_mappo_jax_base
+    git archive COMMIT oc_mappo_jax | tar -x -C DIR && mv DIR/oc_mappo_jax DIR/oc_mappo_jax_base   # a commit before
     python experiments/probes/padding_cost.py --base DIR         # ... and the paper's env before/after
 """
 
@@ -16,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import itertools
 import sys
 import time
 
@@ -44,6 +47,23 @@ def variants(env_params):
         ("40x40, 4 UAVs, masks at full size", paper.replace(**big, valid_height=40, valid_width=40, horizon=60,
                                                             **fleet(4, active=(True,) * 4))),
     ]
+
+
+def step_hlo(env, params) -> str:
+    """The compiled HLO text of `env`'s vmapped `step` over 8 envs, without its metadata."""
+    import re
+
+    import jax
+    import jax.numpy as jnp
+
+    _, state = env.reset(jax.random.PRNGKey(0), params)
+    state = jax.tree.map(lambda x: jnp.broadcast_to(x, (8,) + x.shape), state)
+    keys = jax.random.split(jax.random.PRNGKey(1), 8)
+    actions = jnp.ones((8, params.num_uavs), jnp.int32)
+    fn = jax.jit(jax.vmap(lambda k, s, a: env.step(k, s, a, params)))
+    text = fn.lower(keys, state, actions).compile().as_text()
+    text = re.sub(r", metadata=\{[^}]*\}", "", text[text.index("HloModule"):])
+    return re.sub(r"\n(FileNames|FunctionNames|FileLocations|StackFrames)\n.*?\n\n", "\n", text, flags=re.S)
 
 
 def runner(bench_env, params, num_envs: int, steps: int):
@@ -77,6 +97,13 @@ def main(argv=None) -> int:
         old = importlib.import_module("oc_mappo_jax_base.bench.env")
         old_params = importlib.import_module("oc_mappo_jax_base.env").EnvParams
         todo += [("paper, before the size leaves", old, old_params()), ("paper, after", bench_env, EnvParams())]
+        old_env = importlib.import_module("oc_mappo_jax_base.env")
+        import oc_mappo_jax.env as new_env
+
+        for modes in itertools.product(("exact", "paper"), ("reflect", "absorb"), ("penalty", "shield")):
+            kw = dict(zip(("bayes", "boundary", "separation"), modes))
+            same = step_hlo(old_env, old_params(**kw)) == step_hlo(new_env, EnvParams(**kw))
+            print(f"paper preset, {'/'.join(modes)}: step's compiled HLO {'the same' if same else 'DIFFERS'}")
     todo += [(name, bench_env, p) for name, p in variants(EnvParams)]
 
     compiled = [(name, *runner(b, p, args.num_envs, args.steps)) for name, b, p in todo]
