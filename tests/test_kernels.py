@@ -43,7 +43,7 @@ def test_fused_belief_update_equals_the_model(case):
     params = EnvParams(height=h, width=w, num_uavs=u, sensor_radius=r, min_separation=0, bayes=bayes,
                        boundary=boundary, p_detect=0.8, target_start=(h // 2, w // 2),
                        uav_starts=((0, 0),) * u, uav_headings=(1,) * u)
-    tpm, off, pos = random_states(jax.random.PRNGKey(sum(case[:4])), params, BATCH)
+    tpm, off, pos = jax.jit(lambda key: random_states(key, params, BATCH))(jax.random.PRNGKey(sum(case[:4])))
     both = jax.jit(jax.vmap(lambda *s: (dyn.diffuse_and_scan(*s, params), kernels.diffuse_and_scan(*s, params))))
     model, fused = both(tpm, off, pos)
     # float32 reordering of sums of a few hundred terms, and a normaliser Z whose relative rounding
@@ -52,7 +52,7 @@ def test_fused_belief_update_equals_the_model(case):
         np.testing.assert_allclose(got, want, rtol=32 * EPS, atol=8 * EPS, err_msg=name)
     # the comparison sees real work: the scans found mass, and the posterior moved from the prior
     assert float(jnp.max(model[2])) > 0.01
-    assert float(jnp.max(jnp.abs(model[0] - jax.vmap(lambda t: dyn.diffuse(t, boundary)[0])(tpm)))) > 0.01
+    assert float(jnp.max(jnp.abs(model[0] - jax.jit(jax.vmap(lambda t: dyn.diffuse(t, boundary)[0]))(tpm)))) > 0.01
 
 
 # (height, width, num_uavs, sensor_radius, bayes, boundary) of the padded cases: both modes, both borders
@@ -86,7 +86,8 @@ def test_fused_belief_update_equals_the_model_padded(case):
     params = EnvParams(height=h, width=w, num_uavs=u, sensor_radius=r, min_separation=0, bayes=bayes,
                        boundary=boundary, p_detect=0.8, target_start=(0, 0),
                        uav_starts=((0, 0),) * u, uav_headings=(1,) * u)
-    tpm, off, pos, vh, vw, active = padded_states(jax.random.PRNGKey(sum(case[:4])), params, BATCH)
+    key = jax.random.PRNGKey(sum(case[:4]))
+    tpm, off, pos, vh, vw, active = jax.jit(lambda key: padded_states(key, params, BATCH))(key)
 
     def both(tpm, off, pos, vh, vw, active):
         padded = params.replace(valid_height=vh, valid_width=vw, active=active)
