@@ -92,6 +92,7 @@ def test_padded_env_flies_the_native_episode(mode):
         np.testing.assert_array_equal(pad[k], nat[k], err_msg=k)
     assert bool(np.all(np.asarray(nat["truncated"])[:, -1])) and not np.any(np.asarray(nat["truncated"])[:, :-1])
     np.testing.assert_array_equal(pad["pos"][:, :, 1], np.broadcast_to(np.asarray(parked)[:, None], (S, T, 2)))
+    assert np.all(np.asarray(pad["avail"])[:, :, 1])  # the masked UAV: every action, each does nothing
     # the observations: the global and own planes of the active UAVs, 0 outside the valid area
     for o_pad, o_nat in ((obs0_p, obs0_n), (pad["obs"], nat["obs"])):
         o_pad, o_nat = np.asarray(o_pad)[..., ACTIVE, :, :, :8], np.asarray(o_nat)[..., :8]
@@ -150,7 +151,9 @@ def test_target_walks_in_the_valid_area():
         @jax.jit
         def walk_and_miss(u, targets):
             got, want = (dyn.walk_target_uniform(u, targets, p) for p in (pad, native))
-            return got, want, dyn.targets_miss_prob(got, uavs, pad), dyn.targets_miss_prob(got, uavs[ACTIVE], native)
+            one = jax.vmap(dyn.target_miss_prob, in_axes=(0, None, None))  # the sparse reward's test
+            miss = (dyn.targets_miss_prob(got, uavs, pad), one(got, uavs, pad))
+            return got, want, miss, (dyn.targets_miss_prob(got, uavs[ACTIVE], native), one(got, uavs[ACTIVE], native))
 
         got, want, miss, want_miss = walk_and_miss(u, targets)
         np.testing.assert_array_equal(got, want)
@@ -158,7 +161,7 @@ def test_target_walks_in_the_valid_area():
         assert bool(jnp.any(got == dyn.OFF_GRID)) == (boundary == "absorb")
         # and is missed as by the native fleet: the masked UAV parked among them sees nothing
         np.testing.assert_array_equal(miss, want_miss)
-        assert bool(jnp.any(miss < 1))
+        assert bool(jnp.any(miss[0] < 1))
 
 
 @pytest.mark.parametrize("field, value, match", [
