@@ -22,6 +22,7 @@ RATIOS = ("joint", "per_agent")
 ALGOS = ("mappo", "d3qn")
 CRITIC_INPUTS = ("global", "per_uav")
 MEMBER_BATCHING = ("map", "vmap")
+NETWORKS = ("fixed", "fleet")
 
 
 def setting(default, help: str, choices: tuple = ()):
@@ -63,6 +64,9 @@ class TrainConfig:
     anneal_lr: bool = setting(False, "decay both learning rates linearly to 0 over the run")
     normalize_advantages: bool = setting(True, "normalise the advantages per minibatch (paper Algorithm 1)")
     # --- networks (paper Fig. 4; conv sizes are ours: the paper leaves them open)
+    network: str = setting("fixed", "the network family: fixed (sized by the grid and the fleet it trains on, with "
+                                    "UAV-ID planes; every run before this setting) or fleet (any grid, any fleet: "
+                                    "the map pooled to 4x4, teammates as a set, no IDs)", NETWORKS)
     hidden: int = setting(128, "width of the three dense layers")
     conv_features: tuple[int, ...] = setting((16, 32), "channels of each patch-conv layer, e.g. 16,32")
     conv_patches: tuple[int, ...] = setting((4, 2), "patch size (= stride) of each conv layer, e.g. 4,2")
@@ -101,7 +105,7 @@ class TrainConfig:
         for f in ("anneal_lr", "normalize_advantages"):
             if not isinstance(getattr(self, f), bool):
                 bad(f, f"must be true or false, got {getattr(self, f)!r}")
-        for f in ("preset", "algo", "ratio", "critic_input", "activation"):
+        for f in ("preset", "algo", "ratio", "critic_input", "activation", "network"):
             if not isinstance(getattr(self, f), str):
                 bad(f, f"must be a string, got {getattr(self, f)!r}")
         if not isinstance(self.target_spread, int) or isinstance(self.target_spread, bool):
@@ -138,6 +142,10 @@ class TrainConfig:
             bad("ego_radius", f"must be an int >= 0, got {self.ego_radius!r}")
         if self.critic_input not in CRITIC_INPUTS:
             bad("critic_input", f"unknown {self.critic_input!r}; choose one of {CRITIC_INPUTS}")
+        if self.network not in NETWORKS:
+            bad("network", f"unknown {self.network!r}; choose one of {NETWORKS}")
+        if self.network == "fleet" and self.algo != "mappo":
+            bad("network", f"fleet: MAPPO's networks only (algo {self.algo!r} has its own)")
         if self.member_batching not in MEMBER_BATCHING:
             bad("member_batching", f"unknown {self.member_batching!r}; choose one of {MEMBER_BATCHING}")
         if self.activation not in ("tanh", "relu"):

@@ -30,8 +30,9 @@ EGO_CHANNELS = 3
 EGO_SCALARS = 8  # time left, diagonal flag, 3 available actions, row / H, col / W, bias 1
 
 
-def ego_view(state, params: EnvParams, radius: int) -> tuple[jax.Array, jax.Array]:
-    """-> (crops [U, 2r+1, 2r+1, EGO_CHANNELS], scalars [U, EGO_SCALARS]).
+def ego_view(state, params: EnvParams, radius: int, active: jax.Array | None = None) -> tuple[jax.Array, jax.Array]:
+    """-> (crops [U, 2r+1, 2r+1, EGO_CHANNELS], scalars [U, EGO_SCALARS]). With `active` [U] bool, the
+    other-UAV channel shows only the active UAVs (masked, padding UAVs are nowhere).
 
     The crop, turned by `rotate_to_heading`, is read straight from the grid: cell (i, j) of UAV u's
     turned crop is grid cell pos_u - r + (A_q[i, j], B_q[i, j]), with (A_q, B_q) the static index
@@ -53,6 +54,8 @@ def ego_view(state, params: EnvParams, radius: int) -> tuple[jax.Array, jax.Arra
     others = jnp.zeros(rows.shape, jnp.float32)
     for v in range(u):  # UAVs written out: every UAV but u at each cell
         at_v = (rows == state.pos[v, 0]) & (cols == state.pos[v, 1]) & (jnp.arange(u) != v)[:, None, None]
+        if active is not None:
+            at_v = at_v & active[v]
         others = others + at_v.astype(jnp.float32)
     crops = jnp.stack([b, inside.astype(jnp.float32), others], -1)
     left = 1.0 - state.t.astype(jnp.float32) / params.max_steps

@@ -33,7 +33,7 @@ from .episodes import EpisodeStats, episode_metrics, reset_env, step_envs
 from .features import ego_view
 from .config import HParams, TrainConfig
 from .gae import gae
-from .nets import ActorNet, Board, CriticNet, masked_logits
+from .nets import ActorNet, Board, CriticNet, FleetActorNet, FleetCriticNet, masked_logits
 
 
 class Params(NamedTuple):
@@ -115,35 +115,51 @@ def clipped_surrogate(logp, logp_old, adv, clip_eps, ratio_mode):
 def networks(config: TrainConfig):
     kw = dict(features=config.conv_features, patches=config.conv_patches, hidden=config.hidden,
               activation=config.activation)
+    if config.network == "fleet":
+        return FleetActorNet(**kw), FleetCriticNet(critic_input=config.critic_input, **kw)
     return ActorNet(num_uavs=config.env.num_uavs, **kw), CriticNet(critic_input=config.critic_input, **kw)
 
 
+def active_mask(state: EnvState) -> jax.Array | None:
+    """The per-UAV active mask [U] of a masked, padded fleet where the state carries one; else None
+    (every UAV flies). Only the fleet networks read it."""
+    return getattr(state, "active", None)
+
+
 def network_inputs(config: TrainConfig):
-    """-> (actor_inputs(state) -> ActorNet's arguments, critic_input(state) -> CriticNet's), one env."""
-    params = config.env
+    """-> (actor_inputs(state, env) -> the actor's arguments, critic_inputs(state, env) -> the
+    critic's), one env; `env` (default: the config's) is the environment the state is of, which the
+    fleet networks may take of any size."""
 
-    def actor_inputs(state: EnvState):
-        ego = ego_view(state, params, config.ego_radius) if config.ego_radius > 0 else None
-        return Board.of(state, params), ego
+    def actor_inputs(state: EnvState, env=None):
+        env = config.env if env is None else env
+        if config.network == "fleet":
+            active = active_mask(state)
+            ego = ego_view(state, env, config.ego_radius, active) if config.ego_radius > 0 else None
+            return Board.of(state, env), ego, active
+        ego = ego_view(state, env, config.ego_radius) if config.ego_radius > 0 else None
+        return Board.of(state, env), ego
 
-    def critic_input(state: EnvState):
-        return Board.of(state, params)
+    def critic_inputs(state: EnvState, env=None):
+        board = Board.of(state, config.env if env is None else env)
+        return (board, active_mask(state)) if config.network == "fleet" else (board,)
 
-    return actor_inputs, critic_input
+    return actor_inputs, critic_inputs
 
 
 def make_policy_fns(config: TrainConfig):
-    """Pure functions on ONE environment: logits(actor_params, state), value(critic_params, state)."""
+    """Pure functions on ONE environment: logits(actor_params, state), value(critic_params, state),
+    each with an optional `env`, the state's environment (default: the config's)."""
     actor, critic = networks(config)
-    params = config.env
-    actor_inputs, critic_input = network_inputs(config)
+    actor_inputs, critic_inputs = network_inputs(config)
 
-    def logits_fn(actor_params, state: EnvState):
-        lg = actor.apply(actor_params, *actor_inputs(state))
-        return masked_logits(lg, available_actions(state, params))
+    def logits_fn(actor_params, state: EnvState, env=None):
+        env = config.env if env is None else env
+        lg = actor.apply(actor_params, *actor_inputs(state, env))
+        return masked_logits(lg, available_actions(state, env))
 
-    def value_fn(critic_params, state: EnvState):
-        return critic.apply(critic_params, critic_input(state))
+    def value_fn(critic_params, state: EnvState, env=None):
+        return critic.apply(critic_params, *critic_inputs(state, env))
 
     return actor, critic, logits_fn, value_fn
 
@@ -171,7 +187,7 @@ def make_trainer(config: TrainConfig) -> Trainer:
     env = config.env
     n, t_roll = config.num_envs, config.rollout_steps
     actor, critic, logits_fn, value_fn = make_policy_fns(config)
-    actor_inputs, critic_input = network_inputs(config)
+    actor_inputs, critic_inputs = network_inputs(config)
 
     def fresh_env(key):
         return reset_env(key, env, config.target_spread, config.scenario_space)
@@ -184,7 +200,7 @@ def make_trainer(config: TrainConfig) -> Trainer:
         hparams = HParams.from_config(config) if hparams is None else hparams
         k_a, k_c, k_env, key = jax.random.split(key, 4)
         _, s0 = reset(k_env, env)
-        params = Params(actor.init(k_a, *actor_inputs(s0)), critic.init(k_c, critic_input(s0)))
+        params = Params(actor.init(k_a, *actor_inputs(s0)), critic.init(k_c, *critic_inputs(s0)))
         opt = OptStates(optimizer(hparams.actor_lr, hparams.max_grad_norm).init(params.actor),
                         optimizer(hparams.critic_lr, hparams.max_grad_norm).init(params.critic))
         env_state = jax.vmap(fresh_env)(jax.random.split(k_env, n))

@@ -111,16 +111,20 @@ def patch_of(pos: jax.Array, p: int, hp: int, wp: int) -> jax.Array:
     return jax.nn.one_hot(pos[:, 0] // p, hp)[:, :, None] * jax.nn.one_hot(pos[:, 1] // p, wp)[:, None, :]
 
 
-def first_patch_conv(kernel: jax.Array, board: Board, left_channel: int, uav_channels: np.ndarray) -> jax.Array:
+def first_patch_conv(kernel: jax.Array, board: Board, left_channel: int, uav_channels: np.ndarray,
+                     active: jax.Array | None = None) -> jax.Array:
     """[h', w', f]: the patch conv (no bias) of the image whose channel 0 is tpm / max(tpm), channel
     `left_channel` the constant `board.left`, UAV u's planes (position, cos, sin) the channels
-    uav_channels[u] [3], and every other channel zero. kernel [p, p, C, f]."""
+    uav_channels[u] [3], and every other channel zero. kernel [p, p, C, f]. With `active` [U] bool,
+    the planes of the UAVs it masks are left out (they are zero)."""
     p, f = kernel.shape[0], kernel.shape[-1]
     h, w = board.tpm.shape
     belief = patchify(pad_to_multiple(board.tpm[..., None], p), p) @ kernel[:, :, 0].reshape(p * p, f)
     x = belief / jnp.maximum(jnp.max(board.tpm), 1e-30)  # the map's scale, applied after the (linear) conv
     x = x + board.left * (in_grid(h, w, p) @ kernel[:, :, left_channel].reshape(p * p, f))
     taps = point_taps(kernel, board.pos, uav_plane_values(board.heading), uav_channels)  # [U, f]
+    if active is not None:
+        taps = taps * active.astype(taps.dtype)[:, None]
     return x + jnp.einsum("uij,uf->ijf", patch_of(board.pos, p, *x.shape[:2]), taps)  # summed over the UAVs
 
 
@@ -148,19 +152,43 @@ class _DenseParams(nn.Module):
                 self.param("bias", nn.initializers.zeros, (self.features,)))
 
 
+def pool_matrix(n_in: int, n_out: int) -> np.ndarray:
+    """[n_out, n_in]: adaptive average pooling of one axis, bin i the mean of the cells
+    floor(i n_in / n_out) .. ceil((i + 1) n_in / n_out) - 1 (bins overlap or repeat cells where
+    n_out does not divide n_in). The identity when n_in == n_out."""
+    m = np.zeros((n_out, n_in), np.float32)
+    for i in range(n_out):
+        lo, hi = (i * n_in) // n_out, -((-(i + 1) * n_in) // n_out)
+        m[i, lo:hi] = 1.0 / (hi - lo)
+    return m
+
+
+def adaptive_avg_pool(x: jax.Array, size: int) -> jax.Array:
+    """[..., h, w, c] -> [..., size, size, c] by `pool_matrix` on both axes (x itself at h = w = size)."""
+    h, w = x.shape[-3], x.shape[-2]
+    if h == size and w == size:
+        return x
+    return jnp.einsum("ah,bw,...hwc->...abc", jnp.asarray(pool_matrix(h, size)), jnp.asarray(pool_matrix(w, size)), x)
+
+
 class PatchConvStack(nn.Module):
-    """Patch convs after the first one, then flatten and the dense head trunk."""
+    """Patch convs after the first one, then flatten and the dense head trunk. With `pool`, the last
+    feature map is average-pooled to pool x pool first, so the trunk's input does not depend on the
+    grid's size (the fleet networks)."""
 
     features: Sequence[int]
     patches: Sequence[int]
     hidden: int
     activation: str
+    pool: int = 0  # 0: flatten the map as it is
 
     @nn.compact
     def __call__(self, x, extra=None):  # x: [..., h, w, c] after the first layer; extra: [..., E]
         for f, p in zip(self.features, self.patches):
             x = pad_to_multiple(x, p)
             x = nn.relu(nn.Dense(f, kernel_init=orthogonal())(patchify(x, p)))
+        if self.pool:
+            x = adaptive_avg_pool(x, self.pool)
         x = x.reshape(*x.shape[:-3], -1)
         if extra is not None:  # per-sample features beside the map's (the actor's egocentric view)
             x = jnp.concatenate([x, extra], -1)
@@ -236,6 +264,134 @@ class ActorNet(nn.Module):
             extra = jnp.concatenate([e, scalars], -1)
         x = PatchConvStack(self.features[1:], self.patches[1:], self.hidden, self.activation)(x, extra)
         return nn.Dense(self.num_actions, kernel_init=orthogonal(0.01))(x)
+
+
+# ----------------------------------------------------------------------------- the fleet networks
+# Networks that depend on neither the grid's size nor the fleet's (TrainConfig.network "fleet"): the
+# map through the patch convs pooled to POOLED x POOLED, every UAV on summed planes, teammates as a
+# set; no UAV-ID planes. An `active` mask [U] bool (None: every UAV flies) leaves masked (padding)
+# UAVs out of everything an active UAV or the critic reads.
+
+POOLED = 4  # the map features' side after pooling: what the conv stack leaves of a 32x32 grid (4, 2 patches)
+FLEET_ACTOR_CHANNELS = GLOBAL_CHANNELS + 3  # observe()'s channels less the one-hot ID planes
+TEAM_SCALE = 16.0  # cells: the teammates' offsets are read in units of this
+TEAMMATE_FEATURES = 6  # ahead, across, Chebyshev distance (all / TEAM_SCALE), 1 / (1 + distance), relative cos, sin
+UAV_FEATURES = 5  # row / (H - 1), col / (W - 1), cos, sin of the heading, 1
+
+
+def teammate_features(pos: jax.Array, heading: jax.Array) -> jax.Array:
+    """[U, U, TEAMMATE_FEATURES]: UAV j as UAV i sees it, in i's heading frame: the offset along and
+    across i's heading, the Chebyshev distance, and j's heading relative to i's (cos, sin)."""
+    angle = jnp.asarray(np.arange(8) * np.pi / 4, jnp.float32)[heading]  # heading k moves (sin, cos) k pi/4
+    s, c = jnp.sin(angle)[:, None], jnp.cos(angle)[:, None]
+    d = (pos[None, :, :] - pos[:, None, :]).astype(jnp.float32)  # [i, j, 2] offset of j from i
+    ahead = d[..., 0] * s + d[..., 1] * c
+    across = d[..., 0] * c - d[..., 1] * s
+    dist = jnp.max(jnp.abs(d), -1)
+    rel = angle[None, :] - angle[:, None]
+    return jnp.stack([ahead / TEAM_SCALE, across / TEAM_SCALE, dist / TEAM_SCALE, 1.0 / (1.0 + dist),
+                      jnp.cos(rel), jnp.sin(rel)], -1)
+
+
+def uav_features(board: Board) -> jax.Array:
+    """[U, UAV_FEATURES]: each UAV's cell as fractions of the grid and its heading."""
+    h, w = board.tpm.shape
+    angle = jnp.asarray(np.arange(8) * np.pi / 4, jnp.float32)[board.heading]
+    return jnp.stack([board.pos[:, 0].astype(jnp.float32) / max(h - 1, 1),
+                      board.pos[:, 1].astype(jnp.float32) / max(w - 1, 1),
+                      jnp.cos(angle), jnp.sin(angle), jnp.ones_like(angle)], -1)
+
+
+def pool_set(x: jax.Array, member: jax.Array) -> jax.Array:
+    """[..., N, F] (non-negative, after a ReLU), member [..., N] bool -> [..., 2F]: the members' mean
+    and max, zeros where there are none; the others change nothing."""
+    m = member.astype(x.dtype)[..., None]
+    mean = jnp.sum(x * m, -2) / jnp.maximum(jnp.sum(m, -2), 1.0)
+    return jnp.concatenate([mean, jnp.max(x * m, -2)], -1)
+
+
+class SetEncoder(nn.Module):
+    """Two dense ReLU layers on every member of a set, then `pool_set` over the members."""
+
+    features: int
+
+    @nn.compact
+    def __call__(self, x, member):
+        for _ in range(2):
+            x = nn.relu(nn.Dense(self.features, kernel_init=orthogonal())(x))
+        return pool_set(x, member)
+
+
+def all_active(active: jax.Array | None, u: int) -> jax.Array:
+    return jnp.ones((u,), bool) if active is None else active.astype(bool)
+
+
+class FleetActorNet(nn.Module):
+    """Shared policy of any fleet on any grid: a Board -> logits [U, 3], one UAV at a time with the
+    same weights, so permuting the UAVs permutes the logits.
+
+    UAV u reads: the image of `observe(state)` less its ID planes (belief, the active UAVs' summed
+    planes, time left, its own planes) through the patch convs, pooled to POOLED x POOLED; its
+    egocentric view `ego` (agents/features.py, as ActorNet reads it); and its active teammates as
+    a set (`teammate_features`, encoded and mean/max pooled). Works on one environment.
+    """
+
+    features: Sequence[int] = (16, 32)
+    patches: Sequence[int] = (4, 2)
+    hidden: int = 128
+    activation: str = "tanh"
+    num_actions: int = 3
+    ego_features: int = 64
+    team_features: int = 32
+
+    @nn.compact
+    def __call__(self, board: Board, ego=None, active=None):
+        u, p0, f0 = board.pos.shape[0], self.patches[0], self.features[0]
+        cg, c = GLOBAL_CHANNELS, FLEET_ACTOR_CHANNELS
+        active = all_active(active, u)
+        kernel = self.param("first_kernel", orthogonal(), (p0 * p0 * c, f0)).reshape(p0, p0, c, f0)
+        bias = self.param("first_bias", nn.initializers.zeros, (f0,))
+        _, left, uav = global_channels(u)
+        shared = first_patch_conv(kernel, board, left, uav, active)  # [h', w', f0], once per environment
+        hp, wp = shared.shape[:2]
+        own = point_taps(kernel, board.pos, uav_plane_values(board.heading), np.tile(np.arange(cg, c), (u, 1)))
+        x = nn.relu(shared[None] + patch_of(board.pos, p0, hp, wp)[..., None] * own[:, None, None, :] + bias)
+        others = active[None, :] & ~jnp.eye(u, dtype=bool)  # [i, j]: j is an active teammate of i
+        extra = [SetEncoder(self.team_features, name="team")(teammate_features(board.pos, board.heading), others)]
+        if ego is not None:
+            crops, scalars = ego
+            extra += [nn.relu(nn.Dense(self.ego_features, kernel_init=orthogonal(), name="ego")(crops.reshape(u, -1))),
+                      scalars]
+        x = PatchConvStack(self.features[1:], self.patches[1:], self.hidden, self.activation, pool=POOLED)(
+            x, jnp.concatenate(extra, -1))
+        return nn.Dense(self.num_actions, kernel_init=orthogonal(0.01))(x)
+
+
+class FleetCriticNet(nn.Module):
+    """V of any fleet on any grid: a Board -> []. It reads the image of `global_state(state)` (the
+    active UAVs' planes summed, so any order of the UAVs gives the same V) through the patch convs,
+    pooled to POOLED x POOLED; with critic_input "per_uav", beside it the active UAVs as a set
+    (`uav_features`, encoded and mean/max pooled), which tells apart UAVs that the summed planes
+    blur together."""
+
+    features: Sequence[int] = (16, 32)
+    patches: Sequence[int] = (4, 2)
+    hidden: int = 128
+    activation: str = "tanh"
+    critic_input: str = "per_uav"
+    team_features: int = 32
+
+    @nn.compact
+    def __call__(self, board: Board, active=None):
+        p0, f0, u = self.patches[0], self.features[0], board.pos.shape[0]
+        active = all_active(active, u)
+        c, left, uav = global_channels(u)
+        kernel, bias = _DenseParams(p0 * p0 * c, f0, name="Dense_0")()
+        x = nn.relu(first_patch_conv(kernel.reshape(p0, p0, c, f0), board, left, uav, active) + bias)
+        extra = SetEncoder(self.team_features, name="team")(uav_features(board), active) \
+            if self.critic_input == "per_uav" else None
+        x = PatchConvStack(self.features[1:], self.patches[1:], self.hidden, self.activation, pool=POOLED)(x, extra)
+        return nn.Dense(1, kernel_init=orthogonal(1.0), name="Dense_1")(x)[..., 0]
 
 
 def masked_logits(logits: jax.Array, avail: jax.Array) -> jax.Array:

@@ -54,7 +54,7 @@ def layer_table(config, rs, repeats: int) -> list[dict]:
     s = jax.tree.map(lambda x: x[0], rs.env_state)
     mb = config.batch_size // config.num_minibatches
     layers = (_dense_layers(actor, rs.params.actor, actor_inputs(s), mb)
-              + [("critic/" + p, x, k) for p, x, k in _dense_layers(critic, rs.params.critic, (critic_input(s),), mb)])
+              + [("critic/" + p, x, k) for p, x, k in _dense_layers(critic, rs.params.critic, critic_input(s), mb)])
     rows = []
     for path, (m, k), (_, f) in layers:
         x = jax.random.normal(jax.random.PRNGKey(1), (m, k), jnp.float32)
