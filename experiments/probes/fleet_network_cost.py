@@ -50,8 +50,9 @@ def main(argv=None) -> int:
         adv, hp = jnp.linspace(-1, 1, mb), HParams.from_config(config)
         fns[net] = {
             "actor_forward": jax.jit(jax.vmap(tr.logits_fn, (None, 0))),
-            "actor_fwd_bwd": jax.jit(jax.grad(lambda a, t, x: tr.loss_actor(a, t, x, hp)[0])),
-            "critic_fwd_bwd": jax.jit(jax.grad(lambda c, t, x: tr.loss_critic(c, t, x, hp))),
+            # (tr and hp bound now: a lambda reads loop variables when called)
+            "actor_fwd_bwd": jax.jit(jax.grad(lambda a, t, x, tr=tr, hp=hp: tr.loss_actor(a, t, x, hp)[0])),
+            "critic_fwd_bwd": jax.jit(jax.grad(lambda c, t, x, tr=tr, hp=hp: tr.loss_critic(c, t, x, hp))),
         }
         inputs[net] = {"actor_forward": (ls.params.actor, states), "actor_fwd_bwd": (ls.params.actor, traj, adv),
                        "critic_fwd_bwd": (ls.params.critic, traj, adv)}
