@@ -15,8 +15,8 @@ import pytest
 from oc_mappo_jax.agents.config import TrainConfig, default_config
 from oc_mappo_jax.agents.features import ego_view
 from oc_mappo_jax.agents.mappo import make_policy_fns, network_inputs
-from oc_mappo_jax.agents.nets import (POOLED, Board, FleetActorNet, FleetCriticNet, PatchConvStack, adaptive_avg_pool,
-                                      pad_to_multiple, patchify, pool_matrix)
+from oc_mappo_jax.agents.nets import (POOLED, Board, FleetActorNet, FleetCriticNet, PatchConvStack, PooledDense,
+                                      adaptive_avg_pool, pad_to_multiple, patchify, pool_matrix)
 from oc_mappo_jax.env import EnvParams, reset
 from oc_mappo_jax.env.observe import uav_planes
 
@@ -105,6 +105,17 @@ def test_pooling_averages_bins_and_is_the_identity_at_its_own_size():
     np.testing.assert_array_equal(np.asarray(adaptive_avg_pool(square, 4)), np.asarray(square))
 
 
+@pytest.mark.parametrize("side", [2, 5])  # fewer cells than pooled (the pooling folded into the kernel), more
+def test_the_pooled_dense_layer_is_a_dense_layer_on_the_pooled_map(side):
+    x = jax.random.normal(jax.random.PRNGKey(0), (3, side, side, 4))
+    extra = jax.random.normal(jax.random.PRNGKey(1), (3, 5))
+    layer = PooledDense(POOLED, 6)
+    v = perturbed(layer.init(jax.random.PRNGKey(2), x, extra))
+    k, b = v["params"]["Dense_0"]["kernel"], v["params"]["Dense_0"]["bias"]
+    flat = jnp.concatenate([adaptive_avg_pool(x, POOLED).reshape(3, -1), extra], -1)
+    np.testing.assert_allclose(np.asarray(layer.apply(v, x, extra)), np.asarray(flat @ k + b), rtol=1e-5, atol=1e-5)
+
+
 def test_at_32x32_the_conv_stack_leaves_4x4_so_the_pooling_is_the_identity():
     """The paper's grid and convs: the fleet trunk reads as many map features as today's flattened one."""
     widths = {}
@@ -114,7 +125,9 @@ def test_at_32x32_the_conv_stack_leaves_4x4_so_the_pooling_is_the_identity():
         actor_inputs, _ = network_inputs(config)
         _, s0 = reset(jax.random.PRNGKey(0), config.env)
         shapes = jax.eval_shape(lambda k: actor.init(k, *actor_inputs(s0)), jax.random.PRNGKey(0))
-        widths[network] = shapes["params"]["PatchConvStack_0"]["Dense_1"]["kernel"].shape[0]
+        stack = shapes["params"]["PatchConvStack_0"]
+        first = stack["PooledDense_0"]["Dense_0"] if network == "fleet" else stack["Dense_1"]
+        widths[network] = first["kernel"].shape[0]
     assert widths["fleet"] - widths["fixed"] == 2 * 32  # the same 4x4x32 map features, plus the teammates
 
 
@@ -191,3 +204,12 @@ def test_train_network_fleet_trains_checkpoints_and_flies(tmp_path):
     assert actions.shape == (config.env.num_uavs,)
     summary = json.loads((out / "summary.json").read_text())
     assert 0.0 <= summary["detection_prob_predicted"] <= 1.0
+    # the trained actor (8x8, 2 UAVs) on a 12x12 grid with 3, through the trainer's own logits_fn
+    from oc_mappo_jax.training.loop import load_run
+
+    _, algo, (ls, _), _ = load_run(out)
+    _, _, logits_fn, _ = make_policy_fns(config)
+    state, params = fleet_state(12, 3)
+    actor = jax.tree.map(lambda x: x[0], algo.policy_params(ls))
+    lg = jax.jit(lambda a, s: logits_fn(a, s, params))(actor, state)
+    assert lg.shape == (3, 3) and np.all(np.isfinite(np.asarray(lg)))

@@ -171,10 +171,34 @@ def adaptive_avg_pool(x: jax.Array, size: int) -> jax.Array:
     return jnp.einsum("ah,bw,...hwc->...abc", jnp.asarray(pool_matrix(h, size)), jnp.asarray(pool_matrix(w, size)), x)
 
 
+class PooledDense(nn.Module):
+    """A dense layer on the map [..., h, w, c] average-pooled to pool x pool (`adaptive_avg_pool`),
+    flattened, and `extra` [..., E] beside it. The pooling is linear: on a map of fewer than
+    pool x pool cells it is folded into the kernel instead (the pool matrices times the kernel), so
+    the matmul reads h w c inputs, not pool^2 c: the same numbers, less work on small grids."""
+
+    pool: int
+    features: int
+
+    @nn.compact
+    def __call__(self, x, extra=None):
+        (h, w, c), n, f = x.shape[-3:], self.pool, self.features
+        e = 0 if extra is None else extra.shape[-1]
+        kernel, bias = _DenseParams(n * n * c + e, f, name="Dense_0")()
+        k_map = kernel[: n * n * c].reshape(n, n, c, f)
+        if h * w < n * n:
+            rows, cols = jnp.asarray(pool_matrix(h, n)), jnp.asarray(pool_matrix(w, n))
+            k_map = jnp.einsum("ah,bw,abcf->hwcf", rows, cols, k_map)
+        else:
+            x = adaptive_avg_pool(x, n)
+        y = x.reshape(*x.shape[:-3], -1) @ k_map.reshape(-1, f) + bias
+        return y if extra is None else y + extra @ kernel[n * n * c:]
+
+
 class PatchConvStack(nn.Module):
     """Patch convs after the first one, then flatten and the dense head trunk. With `pool`, the last
-    feature map is average-pooled to pool x pool first, so the trunk's input does not depend on the
-    grid's size (the fleet networks)."""
+    feature map is average-pooled to pool x pool first (`PooledDense`, the trunk's first layer), so
+    the trunk's input does not depend on the grid's size (the fleet networks)."""
 
     features: Sequence[int]
     patches: Sequence[int]
@@ -187,13 +211,14 @@ class PatchConvStack(nn.Module):
         for f, p in zip(self.features, self.patches):
             x = pad_to_multiple(x, p)
             x = nn.relu(nn.Dense(f, kernel_init=orthogonal())(patchify(x, p)))
-        if self.pool:
-            x = adaptive_avg_pool(x, self.pool)
-        x = x.reshape(*x.shape[:-3], -1)
-        if extra is not None:  # per-sample features beside the map's (the actor's egocentric view)
-            x = jnp.concatenate([x, extra], -1)
         act = ACTIVATIONS[self.activation]
-        for _ in range(3):  # three dense layers of `hidden` (paper 5.3)
+        if self.pool:
+            x = act(PooledDense(self.pool, self.hidden)(x, extra))
+        else:
+            x = x.reshape(*x.shape[:-3], -1)
+            if extra is not None:  # per-sample features beside the map's (the actor's egocentric view)
+                x = jnp.concatenate([x, extra], -1)
+        for _ in range(2 if self.pool else 3):  # three dense layers of `hidden` (paper 5.3)
             x = act(nn.Dense(self.hidden, kernel_init=orthogonal())(x))
         return x
 
