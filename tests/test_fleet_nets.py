@@ -195,7 +195,9 @@ def test_train_network_fleet_trains_checkpoints_and_flies(tmp_path):
     from oc_mappo_jax.cli.main import main
 
     out = tmp_path / "run"
-    assert main(["train", *TINY_FLAGS, "--network", "fleet", "--num-updates", "1", "--out", str(out)]) == 0
+    # (no crop, summed critic planes: the branches the networks' tests above do not take, and less to compile)
+    assert main(["train", *TINY_FLAGS, "--network", "fleet", "--ego-radius", "0", "--critic-input", "global",
+                 "--num-updates", "1", "--out", str(out)]) == 0
     assert json.loads((out / "config.json").read_text())["train"]["network"] == "fleet"
     policy = load_policy(out)
     config = TrainConfig.from_dict(json.loads((out / "config.json").read_text())["train"])
