@@ -4,6 +4,7 @@ logits, masked (padding) UAVs change nothing, and a run trains, checkpoints and 
 run's config reads as today's networks."""
 
 import dataclasses
+import functools
 import json
 from pathlib import Path
 
@@ -24,39 +25,65 @@ SMALL = dict(features=(8, 8), patches=(2, 2), hidden=16)
 RADIUS = 2
 
 
-def fleet_state(side, uavs):
-    """A state of a side x side grid with `uavs` UAVs placed apart at several headings, 3 steps in
-    (placed by hand: an eager env step costs seconds of op-by-op compiling)."""
+ACTOR = FleetActorNet(**SMALL, ego_features=8, team_features=8)
+CRITIC = FleetCriticNet(**SMALL, team_features=8)
+
+
+@functools.partial(jax.jit, static_argnums=1)
+def fleet_state(key, params):
+    _, state = reset(key, params)
+    return state.replace(heading=jnp.array((1, 2, 6, 3)[:params.num_uavs]), t=jnp.array(3))
+
+
+def fleet_params(side, uavs):
     cells = ((1, 2), (3, 0), (2, 5), (side - 2, side - 3))[:uavs]
-    params = EnvParams(height=side, width=side, num_uavs=uavs, max_steps=10, target_start=(side // 2, side // 2),
-                       time_since_lost=2, uav_starts=cells, uav_headings=(1,) * uavs)
-    _, state = reset(jax.random.PRNGKey(0), params)
-    return state.replace(heading=jnp.array((1, 2, 6, 3)[:uavs]), t=jnp.array(3)), params
+    return EnvParams(height=side, width=side, num_uavs=uavs, max_steps=10, target_start=(side // 2, side // 2),
+                     time_since_lost=2, uav_starts=cells, uav_headings=(1,) * uavs)
+
+
+def fleet_case(side, uavs):
+    """(state, params) of a side x side grid with `uavs` UAVs apart at several headings, 3 steps in.
+    (Placed by hand, and every helper here one jitted program: op-by-op env steps and crops would
+    compile dozens of small programs that the persistent cache does not keep.)"""
+    params = fleet_params(side, uavs)
+    return fleet_state(jax.random.PRNGKey(0), params), params
 
 
 def perturbed(variables):
     return jax.tree.map(lambda x: x + 0.01 * jnp.arange(x.size).reshape(x.shape) / x.size, variables)
 
 
+@functools.partial(jax.jit, static_argnums=1)
+def init_nets(key, params):
+    state = fleet_state(key, params)
+    board = Board.of(state, params)
+    k_a, k_c = jax.random.split(key)
+    return (perturbed(ACTOR.init(k_a, board, ego_view(state, params, RADIUS))),
+            perturbed(CRITIC.init(k_c, board)))
+
+
 @pytest.fixture(scope="module")
 def nets():
     """Actor and critic weights made on a 12x12 grid with 3 UAVs, read everywhere below."""
-    state, params = fleet_state(12, 3)
-    actor, critic = FleetActorNet(**SMALL, ego_features=8, team_features=8), FleetCriticNet(**SMALL, team_features=8)
-    board = Board.of(state, params)
-    a = perturbed(jax.jit(actor.init)(jax.random.PRNGKey(1), board, ego_view(state, params, RADIUS)))
-    c = perturbed(jax.jit(critic.init)(jax.random.PRNGKey(2), board))
-    return actor, jax.jit(actor.apply), a, critic, jax.jit(critic.apply), c
+    return init_nets(jax.random.PRNGKey(1), fleet_params(12, 3))
+
+
+@functools.partial(jax.jit, static_argnums=2)
+def _actor(a, state, params, active):
+    return ACTOR.apply(a, Board.of(state, params), ego_view(state, params, RADIUS, active), active)
+
+
+@functools.partial(jax.jit, static_argnums=2)
+def _critic(c, state, params, active):
+    return CRITIC.apply(c, Board.of(state, params), active)
 
 
 def run_actor(nets, state, params, active=None):
-    _, apply, a, *_ = nets
-    return apply(a, Board.of(state, params), ego_view(state, params, RADIUS, active), active)
+    return _actor(nets[0], state, params, active)
 
 
 def run_critic(nets, state, params, active=None):
-    *_, apply, c = nets
-    return apply(c, Board.of(state, params), active)
+    return _critic(nets[1], state, params, active)
 
 
 def direct_actor(net, p, state, params, active):
@@ -86,11 +113,11 @@ def direct_actor(net, p, state, params, active):
         h = np.maximum(h @ p["team"]["Dense_1"]["kernel"] + p["team"]["Dense_1"]["bias"], 0)
         mates = [j for j in range(u) if j != i and active[j]]
         team.append(np.concatenate([h[mates].mean(0), h[mates].max(0)]) if mates else np.zeros(2 * h.shape[1]))
-    crops, scalars = ego_view(state, params, RADIUS, jnp.asarray(active))
+    crops, scalars = jax.jit(ego_view, static_argnums=(1, 2))(state, params, RADIUS, jnp.asarray(active))
     e = jax.nn.relu(crops.reshape(u, -1) @ p["ego"]["kernel"] + p["ego"]["bias"])
     extra = jnp.concatenate([jnp.asarray(np.array(team), jnp.float32), e, scalars], -1)
     stack = PatchConvStack(net.features[1:], net.patches[1:], net.hidden, net.activation, pool=POOLED)
-    x = stack.apply({"params": p["PatchConvStack_0"]}, x, extra)
+    x = jax.jit(stack.apply)({"params": p["PatchConvStack_0"]}, x, extra)
     return x @ p["Dense_0"]["kernel"] + p["Dense_0"]["bias"]
 
 
@@ -110,10 +137,11 @@ def test_the_pooled_dense_layer_is_a_dense_layer_on_the_pooled_map(side):
     x = jax.random.normal(jax.random.PRNGKey(0), (3, side, side, 4))
     extra = jax.random.normal(jax.random.PRNGKey(1), (3, 5))
     layer = PooledDense(POOLED, 6)
-    v = perturbed(layer.init(jax.random.PRNGKey(2), x, extra))
+    v = perturbed(jax.jit(layer.init)(jax.random.PRNGKey(2), x, extra))
     k, b = v["params"]["Dense_0"]["kernel"], v["params"]["Dense_0"]["bias"]
     flat = jnp.concatenate([adaptive_avg_pool(x, POOLED).reshape(3, -1), extra], -1)
-    np.testing.assert_allclose(np.asarray(layer.apply(v, x, extra)), np.asarray(flat @ k + b), rtol=1e-5, atol=1e-5)
+    got = jax.jit(layer.apply)(v, x, extra)
+    np.testing.assert_allclose(np.asarray(got), np.asarray(flat @ k + b), rtol=1e-5, atol=1e-5)
 
 
 def test_at_32x32_the_conv_stack_leaves_4x4_so_the_pooling_is_the_identity():
@@ -123,8 +151,7 @@ def test_at_32x32_the_conv_stack_leaves_4x4_so_the_pooling_is_the_identity():
         config = TrainConfig(**{**default_config("paper").__dict__, "network": network})
         actor, _, _, _ = make_policy_fns(config)
         actor_inputs, _ = network_inputs(config)
-        _, s0 = reset(jax.random.PRNGKey(0), config.env)
-        shapes = jax.eval_shape(lambda k: actor.init(k, *actor_inputs(s0)), jax.random.PRNGKey(0))
+        shapes = jax.eval_shape(lambda k: actor.init(k, *actor_inputs(reset(k, config.env)[1])), jax.random.PRNGKey(0))
         stack = shapes["params"]["PatchConvStack_0"]
         first = stack["PooledDense_0"]["Dense_0"] if network == "fleet" else stack["Dense_1"]
         widths[network] = first["kernel"].shape[0]
@@ -133,15 +160,15 @@ def test_at_32x32_the_conv_stack_leaves_4x4_so_the_pooling_is_the_identity():
 
 @pytest.mark.parametrize("active", [(1, 1, 1), (1, 0, 1)])
 def test_fleet_actor_equals_the_direct_computation(nets, active):
-    state, params = fleet_state(12, 3)
+    state, params = fleet_case(12, 3)
     active = np.array(active, bool)
     got = run_actor(nets, state, params, jnp.asarray(active))
-    want = direct_actor(nets[0], nets[2]["params"], state, params, active)
+    want = direct_actor(ACTOR, nets[0]["params"], state, params, active)
     np.testing.assert_allclose(np.asarray(got), np.asarray(want), rtol=1e-4, atol=1e-5)
 
 
 def test_permuting_the_uavs_permutes_the_logits_and_keeps_the_value(nets):
-    state, params = fleet_state(12, 3)
+    state, params = fleet_case(12, 3)
     perm = np.array([2, 0, 1])
     swapped = state.replace(pos=state.pos[perm], heading=state.heading[perm])
     active = jnp.array([True, True, False])
@@ -155,7 +182,7 @@ def test_permuting_the_uavs_permutes_the_logits_and_keeps_the_value(nets):
 
 def test_a_masked_uav_changes_nothing_the_active_ones_read(nets):
     """A fleet of 3 with UAV 2 masked flies as the fleet of its 2 active UAVs, wherever UAV 2 is."""
-    state, params = fleet_state(12, 3)
+    state, params = fleet_case(12, 3)
     active = jnp.array([True, True, False])
     moved = state.replace(pos=state.pos.at[2].set(jnp.array([6, 7])), heading=state.heading.at[2].set(5))
     base = np.asarray(run_actor(nets, state, params, active))
@@ -173,7 +200,7 @@ def test_one_set_of_weights_flies_grids_and_fleets_of_several_sizes(nets):
     """The weights made on 12x12 with 3 UAVs (the fixture's), on 8x8 with 2 and 16x16 with 4."""
     seen = {}
     for side, uavs in ((8, 2), (12, 3), (16, 4)):
-        state, params = fleet_state(side, uavs)
+        state, params = fleet_case(side, uavs)
         lg, v = run_actor(nets, state, params), run_critic(nets, state, params)
         assert lg.shape == (uavs, 3) and np.all(np.isfinite(np.asarray(lg))) and np.isfinite(float(v))
         seen[side] = np.asarray(lg)[:2]
@@ -211,7 +238,7 @@ def test_train_network_fleet_trains_checkpoints_and_flies(tmp_path):
 
     _, algo, (ls, _), _ = load_run(out)
     _, _, logits_fn, _ = make_policy_fns(config)
-    state, params = fleet_state(12, 3)
+    state, params = fleet_case(12, 3)
     actor = jax.tree.map(lambda x: x[0], algo.policy_params(ls))
     lg = jax.jit(lambda a, s: logits_fn(a, s, params))(actor, state)
     assert lg.shape == (3, 3) and np.all(np.isfinite(np.asarray(lg)))
