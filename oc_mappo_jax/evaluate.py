@@ -242,7 +242,8 @@ def score_plans(scenarios: list[EnvParams], actions, key: jax.Array, num_walks: 
 def make_quick_eval(make: ActorMaker, scenarios: list[EnvParams]):
     """-> jitted (actor params [M], keys [M]) -> predicted P [M] of each member's argmax policy,
     averaged over `scenarios` (one episode each, no Monte Carlo): the figure the training loop keeps
-    the best policy by; it equals the final report's detection_prob_predicted."""
+    the best policy by (on scenarios.selection_scenarios); on the same scenarios it equals the
+    final report's detection_prob_predicted."""
     scen = stack(scenarios)
     return jax.jit(jax.vmap(lambda ap, k: jnp.mean(_episodes(make(ap, True), scen, k, 1, 1, False)["p"])))
 

@@ -78,6 +78,18 @@ def default_scenarios(params: EnvParams, target_spread: int, space: str = "sprea
     return [params.replace(target_start=rc) for rc in spread_starts(params, target_spread)]
 
 
+def selection_scenarios(params: EnvParams, target_spread: int, space: str = "spread") -> tuple[list[EnvParams], str]:
+    """The scenarios a run chooses its best checkpoint or round by: the space's committed validation
+    set, never its evaluation set; a space without one falls back on its evaluation scenarios
+    (default_scenarios), the only set it has. -> (scenarios, where they came from, in words)."""
+    path = space_validation_file(space)
+    if path is not None:
+        return load_scenarios(path, params), f"the {space!r} space's validation set ({path.name})"
+    scen = default_scenarios(params, target_spread, space)
+    return scen, (f"the {space!r} space has no validation set: its evaluation scenarios ({len(scen)}), which the "
+                  "final report reads too")
+
+
 def draw_scenarios(base: EnvParams, space: str, num: int, seed: int) -> list[dict]:
     """`num` scenarios drawn from `space` around `base` by the trainer's own sampler, as the
     `--scenarios FILE` overrides of the fields a space draws (the committed sets are these)."""

@@ -52,7 +52,7 @@ from ..agents.distill import ImproveConfig, agreement, imitation_loss, value_reg
 from ..agents.mappo import OptStates, Params, make_policy_fns, optimizer
 from ..env import reset, sample_scenario, step_state
 from ..planners.lookahead import lookahead_policy
-from ..scenarios import default_scenarios, load_scenarios, space_validation_file, stack
+from ..scenarios import selection_scenarios, stack
 from .checkpoint import Checkpoints
 from .guards import WriteFailed
 from .loop import load_run
@@ -207,14 +207,10 @@ def make_validation(config: TrainConfig, ic: ImproveConfig, scenarios):
 
 
 def validation_scenarios(config: TrainConfig) -> tuple[list, dict]:
-    """The space's validation set, else (said so in the description) its evaluation scenarios."""
-    path = space_validation_file(config.scenario_space)
-    if path is not None:
-        return load_scenarios(path, config.env), {"source": f"the {config.scenario_space!r} space's validation "
-                                                            f"set ({path.name})"}
-    scen = default_scenarios(config.env, config.target_spread, config.scenario_space)
-    return scen, {"source": f"the {config.scenario_space!r} space has no validation set: its evaluation "
-                            f"scenarios ({len(scen)}), which the final report reads too"}
+    """The space's validation set, else (said so in the description) its evaluation scenarios: the
+    set train's best checkpoint is chosen on too (scenarios.selection_scenarios)."""
+    scen, source = selection_scenarios(config.env, config.target_spread, config.scenario_space)
+    return scen, {"source": source}
 
 
 # (config, improve settings that shape the programs, members, validation) -> compiled (round, validate):

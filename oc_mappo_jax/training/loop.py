@@ -15,9 +15,10 @@ members are `num_seeds` seeds of the config; with `hparams` (a list of K dicts o
 a sweep gives) member k * num_seeds + s is setting k with seed s, and every setting sees the same
 seed keys, so a setting trained inside a batch equals that setting trained alone.
 
-Best checkpoint: after every block each member's argmax policy is evaluated; the best evaluated
-policy so far is kept beside the last one (in the same checkpoint), and both are reported, so a run
-that falls late never ends below where it has been.
+Best checkpoint: after every block each member's argmax policy is evaluated, on the space's
+validation set where it has one (scenarios.selection_scenarios; never the evaluation set); the best
+evaluated policy so far is kept beside the last one (in the same checkpoint), and both are
+reported, so a run that falls late never ends below where it has been.
 
 Crash safety: a block's metrics are appended before its checkpoint is saved, and a resume cuts
 metrics.jsonl back to the last checkpoint (a torn last line included), so a kill at any moment

@@ -15,7 +15,7 @@ from . import sharding
 from ..agents.config import HParams, TrainConfig
 from ..agents.mappo import PER_ENV_FIELDS, make_trainer
 from ..evaluate import ActorMaker, make_quick_eval
-from ..scenarios import default_scenarios
+from ..scenarios import selection_scenarios
 
 
 class Algorithm(NamedTuple):
@@ -97,7 +97,8 @@ def initial_state(algo: Algorithm, keys, hp, mesh, made=None):
 
 class Programs(NamedTuple):
     """What train_run compiles for one config: its algorithm, the quick evaluation the best policy
-    is kept by, the device mesh, and the compiled programs, filled in as the loop makes them."""
+    is kept by (on scenarios.selection_scenarios: the space's validation set where it has one), the
+    device mesh, and the compiled programs, filled in as the loop makes them."""
 
     algo: Algorithm
     quick_eval: Callable
@@ -135,7 +136,8 @@ class ProgramCache:
         if key in self._kept:
             self._kept.move_to_end(key)
             return self._kept[key]
-        scenarios = default_scenarios(config.env, config.target_spread, config.scenario_space)
+        # the best checkpoint is chosen on the validation set (the evaluation set only reports)
+        scenarios, _ = selection_scenarios(config.env, config.target_spread, config.scenario_space)
         self._kept[key] = Programs(algo, make_quick_eval(algo.make_policy, scenarios), sharding.make_mesh(n_dev),
                                    {}, {})
         while len(self._kept) > self.keep:

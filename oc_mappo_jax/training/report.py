@@ -78,8 +78,9 @@ def report(config: TrainConfig, algo: Algorithm, state, best: dict, out: Path, s
            labels: list[dict], *, scenarios=None, num_episodes: int | None = None, num_walks: int | None = None,
            key=None, headline: tuple[int, str] = (0, "last")) -> dict:
     """Evaluate every member's last and best policy (argmax, and sampled where the algorithm has
-    one) on `scenarios` (default: scenarios.default_scenarios of the run's env, spread and space, the set the
-    training loop kept its best policy by) with num_episodes / num_walks (default: the config's
+    one) on `scenarios` (default: scenarios.default_scenarios of the run's env, spread and space, its
+    evaluation set; the training loop kept its best policy by selection_scenarios, the space's
+    validation set where it has one) with num_episodes / num_walks (default: the config's
     eval_envs / eval_walks) and the key PRNGKey(seed + 2) unless given. The headline policy
     (member, "last" | "best") writes plans.jsonl, plan.json and tracks.png and is the top level.
     -> summary figures: the headline at top level, every member under per_seed (its best policy
