@@ -12,12 +12,13 @@ import numpy as np
 import pytest
 
 from oc_mappo_jax import load_policy
-from oc_mappo_jax.agents.distill import TEACHERS, ImproveConfig, agreement, imitation_loss
+from oc_mappo_jax.agents.distill import (TEACHERS, ImproveConfig, agreement, imitation_loss, soft_imitation_loss,
+                                         soft_targets)
 from oc_mappo_jax.cli.main import main
 from oc_mappo_jax.env import reset
 from oc_mappo_jax.training import runs
 from oc_mappo_jax.planners.lookahead import BY_AGENT
-from oc_mappo_jax.training.improve import improve_run
+from oc_mappo_jax.training.improve import improve_run, undo
 from oc_mappo_jax.training.loop import load_run
 
 from helpers import error_line, records
@@ -57,6 +58,53 @@ def test_distill_loss_is_the_per_uav_cross_entropy():
     assert float(a["agreement"]) == pytest.approx(1 / 3)
     np.testing.assert_allclose(np.asarray(a["agreement_per_uav"]), [2 / 3, 2 / 3])
     assert TEACHERS == ("end", BY_AGENT)  # the flag's names are the lookahead's
+
+
+def test_soft_targets_weigh_the_teachers_scores_and_the_anchor_the_student():
+    values = np.array([[[1.0, 0.0, 0.0], [0.0, 0.0, 2.0]]])  # [1, U=2, 3]: the teacher's per-UAV scores
+    probs = np.array([[[0.2, 0.3, 0.5], [0.6, 0.4, 1.0]]])
+    logits = np.log(probs)
+    logits[0, 1, 2] = -1e9  # UAV 1's action 2 unavailable: no target mass on it, whatever its score
+    t = np.asarray(soft_targets(values, logits, 0.5, 0.0))
+    np.testing.assert_allclose(t[0, 0], np.exp([2, 0, 0]) / np.exp([2, 0, 0]).sum(), rtol=1e-6)
+    np.testing.assert_allclose(t[0, 1], [0.5, 0.5, 0.0], atol=1e-7)
+    np.testing.assert_allclose(np.asarray(soft_targets(values, logits, 1e-3, 0.0))[0, 0], [1, 0, 0], atol=1e-6)
+    # anchored, equal scores: the student's own distribution; a gain pulls it the gain's way
+    flat = np.asarray(soft_targets(np.zeros_like(values), logits, 0.3, 1.0))
+    np.testing.assert_allclose(flat[0], [[0.2, 0.3, 0.5], [0.6, 0.4, 0.0]], rtol=1e-5, atol=1e-7)
+    pulled = np.asarray(soft_targets(values, logits, 1.0, 1.0))
+    np.testing.assert_allclose(pulled[0, 0], probs[0, 0] * np.exp([1, 0, 0]) / (probs[0, 0] * np.exp([1, 0, 0])).sum(),
+                               rtol=1e-5)
+    # one-hot targets: the hard labels' cross-entropy
+    fn = lambda p, s: jnp.asarray(logits)[s]  # noqa: E731
+    hard, _ = imitation_loss(fn, None, np.array([0]), np.array([[2, 0]]))
+    soft, _ = soft_imitation_loss(fn, None, np.array([0]), jax.nn.one_hot(np.array([[2, 0]]), 3))
+    assert float(soft) == pytest.approx(float(hard), rel=1e-6)
+
+
+def test_a_worse_round_is_undone(trained, improved):
+    """`undo` sets the members it names back to their state before the round, and a run's records
+    hold to it: a round is undone exactly where its student scores below the kept one, the kept
+    P never falls, and the run ends on the kept student."""
+    _, _, (rs, _), _ = load_run(trained)
+    after = rs.replace(params=jax.tree.map(lambda x: x + 1, rs.params), opt=jax.tree.map(lambda x: x + 1, rs.opt),
+                       key=jax.vmap(lambda k: jax.random.split(k)[0])(rs.key))
+    back = undo(rs, after, np.array([True, False]))
+    for x, b, a in zip(*(jax.tree.leaves((s.params, s.opt)) for s in (rs, back, after))):
+        np.testing.assert_array_equal(np.asarray(b)[0], np.asarray(x)[0])
+        np.testing.assert_array_equal(np.asarray(b)[1], np.asarray(a)[1])
+    np.testing.assert_array_equal(np.asarray(back.key), np.asarray(after.key))
+    recs = runs.MetricsLog(improved / "metrics.jsonl").read()
+    kept = np.asarray(recs[0]["valid_student_p"])
+    for r in recs[1:]:
+        p = np.asarray(r["valid_student_p"])
+        np.testing.assert_array_equal(r["undone"], p < kept)
+        kept = np.where(p < kept, kept, p)
+        np.testing.assert_allclose(r["kept_student_p"], kept, rtol=1e-6)
+    summary = runs.read_json(improved / "summary.json")
+    np.testing.assert_allclose(summary["improve"]["valid_student_p"], kept, rtol=1e-6)
+    for member in summary["per_seed"]:  # the last student is the best: the same policy, the same P
+        assert member["detection_prob_predicted"] == pytest.approx(member["best"]["detection_prob_predicted"], abs=1e-6)
 
 
 def test_the_student_learns_the_teacher(improved):

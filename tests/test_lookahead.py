@@ -151,19 +151,21 @@ def _episode_objective(policy, params, first=None):
 def _sequential_choice(v, base, flown):
     """The agent-by-agent rule worked out from v [9], every first joint action's score (unsafe ones
     already last): UAV 0 then UAV 1 choose, each keeping its action on a tie, then the better of
-    that and the argmax as flown; None where two options are within rounding of each other."""
+    that and the argmax as flown; None where two options are within rounding of each other. -> (the
+    choice, each UAV's stage scores [2, 3]), or (None, None)."""
     order = [tuple(a) for a in np.asarray(joint_actions(2))]
-    cur = list(base)
+    cur, stages = list(base), []
     for u in range(2):
         vals = np.array([v[order.index(tuple(cur[:u] + [a] + cur[u + 1:]))] for a in range(3)])
+        stages.append(vals)
         top = np.sort(vals)
         if top[-1] - top[-2] < 1e-3:
-            return None
+            return None, None
         cur[u] = int(np.argmax(vals))
     fv, cv = v[order.index(tuple(flown))], v[order.index(tuple(cur))]
     if abs(fv - cv) < 1e-3:
-        return None
-    return list(flown) if fv > cv else cur
+        return None, None
+    return (list(flown) if fv > cv else cur), np.stack(stages)
 
 
 def test_the_rollouts_to_the_end_never_score_below_their_policy():
@@ -171,11 +173,13 @@ def test_the_rollouts_to_the_end_never_score_below_their_policy():
     # breaking joint action only where none is safe, so a continuation through a breach is not its
     # to take. The full rollout also never scores below any first joint action followed by the
     # policy; the agent-by-agent one ("end-by-agent") makes its first decision by the sequential
-    # rule worked out from those first actions' scores.
+    # rule worked out from those first actions' scores, and the per-UAV scores it returns with
+    # with_values (what improve's soft targets read) are those of that rule's stages.
     joint = jnp.asarray(joint_actions(2))
     argmax = lookahead_policy(LOGITS, VALUE, ARGS, k=0)
     ahead = lookahead_policy(LOGITS, None, ARGS, k="end", candidates=0)
     by_agent = lookahead_policy(LOGITS, None, ARGS, k="end-by-agent")
+    by_agent_values = lookahead_policy(LOGITS, None, ARGS, k="end-by-agent", with_values=True)
     key = jax.random.PRNGKey(0)
 
     def one(target, separation):
@@ -186,13 +190,14 @@ def test_the_rollouts_to_the_end_never_score_below_their_policy():
         _, _, _, avail, breaches = dyn.joint_moves(s0.pos, s0.heading, params)
         b = argmax(key, s0, params)
         flown = dyn.shield(s0.pos, s0.heading, b, params)[0] if separation == "shield" else b
-        decision = (jnp.all(avail, -1) & (breaches == 0), b, flown, by_agent(key, s0, params))
+        decision = (jnp.all(avail, -1) & (breaches == 0), b, flown, by_agent(key, s0, params),
+                    by_agent_values(key, s0, params))
         return _episode_objective(ahead, params), _episode_objective(by_agent, params), base, firsts, decision
 
     compared, decided = 0, 0
     for separation in ("penalty", "shield"):
         targets = jnp.array([[5, 4], [2, 6], [6, 1], [4, 4], [1, 1], [7, 7]])
-        (got, got_br), (seq, seq_br), base, firsts, (safe, b, flown, first) = jax.tree.map(
+        (got, got_br), (seq, seq_br), base, firsts, (safe, b, flown, first, (first_v, values)) = jax.tree.map(
             np.asarray, jax.jit(jax.vmap(lambda t: one(t, separation)))(targets))
         assert (got_br == 0).all() and (seq_br == 0).all()
         others = np.concatenate([base[0][:, None], firsts[0]], 1)  # [scenario, episode]
@@ -203,9 +208,11 @@ def test_the_rollouts_to_the_end_never_score_below_their_policy():
         assert (seq >= base[0] - 1e-5 * np.abs(base[0]))[kept[:, 0]].all(), (separation, seq, base[0])
         assert (seq > base[0] + 0.1).any(), separation
         for i in range(len(targets)):
-            want = _sequential_choice(firsts[0][i] - 1e6 * ~safe[i], list(b[i]), list(flown[i]))
+            want, stages = _sequential_choice(firsts[0][i] - 1e6 * ~safe[i], list(b[i]), list(flown[i]))
+            np.testing.assert_array_equal(first_v[i], first[i])  # with_values changes only what it returns
             if want is not None:
                 np.testing.assert_array_equal(first[i], want, err_msg=f"{separation}, target {targets[i]}")
+                np.testing.assert_allclose(values[i], stages, rtol=1e-5, atol=1e-3)
                 decided += 1
     assert compared >= 60  # most of the 120 episodes keep separation
     assert decided >= 6  # most first decisions here are clear of rounding

@@ -2,6 +2,7 @@
 joint actions, and optionally the critic toward returns, as pure functions of a batch of states.
 
     loss, aux = imitation_loss(logits_fn, actor_params, states, labels)       # labels [B, U]
+    loss, aux = soft_imitation_loss(logits_fn, actor_params, states, targets)  # targets [B, U, 3]
     loss = value_regression(value_fn, critic_params, states, returns)         # returns [B]
 
 and the settings of a run of it, `ImproveConfig` (the flags of `oc-mappo improve`).
@@ -12,6 +13,12 @@ mean over UAVs of each UAV's cross-entropy toward its own action. A label the ma
 teacher chose an action not available to that UAV, as the rollout does where no joint action is
 safe) has a logit of nets.masked_logits' -1e9: it is left out of the loss and counted in
 aux["masked_labels"].
+
+Soft targets (`soft_targets`, --tau T > 0): each UAV's target is a distribution over its 3
+actions, softmax(Q / T) of the agent-by-agent teacher's stage scores Q (planners/lookahead.py), so
+a near-tie teaches a near-even split instead of a coin's side; with --anchor A the round's starting
+student's log-probabilities are added, A log pi_0 + Q / T, the closed-form minimiser of
+-E[Q] + T A KL(pi || pi_0) at A = 1 (a step of mirror descent that stays near the student).
 """
 
 from __future__ import annotations
@@ -43,6 +50,25 @@ def imitation_loss(logits_fn, actor_params, states, labels: jax.Array):
     return loss, agreement(jnp.argmax(logits, -1), labels) | {"masked_labels": jnp.sum(~finite)}
 
 
+def soft_targets(values: jax.Array, logits: jax.Array, tau: float, anchor: float) -> jax.Array:
+    """values [..., U, 3] (the teacher's per-UAV stage scores), logits [..., U, 3] (the starting
+    student's, masked) -> target distributions [..., U, 3]: softmax(Q / tau + anchor log pi_0) over
+    the actions the mask allows (0 on the others)."""
+    z = (values - jnp.max(values, -1, keepdims=True)) / tau + anchor * jax.nn.log_softmax(logits, -1)
+    return jax.nn.softmax(jnp.where(logits > _MASKED, z, -jnp.inf), -1)
+
+
+def soft_imitation_loss(logits_fn, actor_params, states, targets: jax.Array):
+    """Per-UAV cross-entropy of the actor toward target distributions `targets` [B, U, 3] (0 on the
+    masked actions) on the env states `states` [B]. -> (loss, aux as imitation_loss's, the labels
+    being the targets' likeliest actions)."""
+    logits = jax.vmap(logits_fn, (None, 0))(actor_params, states)  # [B, U, 3]
+    logp = jnp.where(targets > 0, jax.nn.log_softmax(logits, -1), 0.0)
+    loss = -jnp.sum(targets * logp) / (targets.shape[0] * targets.shape[1])
+    aux = agreement(jnp.argmax(logits, -1), jnp.argmax(targets, -1))
+    return loss, aux | {"masked_labels": jnp.zeros((), jnp.int32)}
+
+
 def agreement(actions: jax.Array, labels: jax.Array, weight: jax.Array | None = None) -> dict:
     """actions, labels [B, U] -> {"agreement": the fraction of samples whose joint action equals the
     label's, "agreement_per_uav": [U] each UAV's fraction}; `weight` [B] (0/1) counts only some."""
@@ -71,6 +97,9 @@ class ImproveConfig:
     max_grad_norm: float = 0.5  # global-norm clipping of each network's gradient (0: none)
     critic_coef: float = 0.0  # weight of the critic's regression on the returns flown (0: the critic stays)
     min_gain: float = 0.0  # learn the teacher's choice only where it beats the student's by this much (0: always)
+    tau: float = 0.0  # soft targets softmax(Q / tau) of the teacher's per-UAV scores (0: its choices, hard)
+    anchor: float = 0.0  # weight of the starting student's log-probabilities in the soft targets
+    keep_worse: bool = False  # keep a round's student even where it lowers the validation P (False: undo it)
     seed: int = 0  # the rounds' RNG (scenarios, DAgger's coin, minibatch order)
     scenario_space: str = ""  # the space the rounds draw from and validate on ("": the run's own)
 
@@ -88,6 +117,15 @@ class ImproveConfig:
             raise ValueError(f"--lr: must be > 0, got {self.lr}")
         if not self.min_gain >= 0:
             raise ValueError(f"--min-gain: must be >= 0, got {self.min_gain}")
+        if not self.tau >= 0 or not self.anchor >= 0:
+            raise ValueError(f"--tau / --anchor: must be >= 0, got {self.tau} / {self.anchor}")
+        if self.tau > 0 and self.teacher != "end-by-agent":
+            raise ValueError(f"--tau: soft targets read the end-by-agent teacher's per-UAV scores; --teacher "
+                             f"{self.teacher} has none")
+        if self.tau > 0 and self.min_gain > 0:
+            raise ValueError("--tau / --min-gain: give one of them (soft targets weigh every gain already)")
+        if self.anchor > 0 and self.tau == 0:
+            raise ValueError("--anchor: weighs the student in the soft targets; give --tau > 0 too")
         if self.max_grad_norm < 0 or self.critic_coef < 0:
             raise ValueError(f"--max-grad-norm / --critic-coef: must be >= 0, got {self.max_grad_norm} / "
                              f"{self.critic_coef}")

@@ -11,6 +11,8 @@ line in metrics.jsonl and on stderr: the student's P (argmax), the teacher's P, 
 overall and per UAV) and the round's wall time. --out becomes a run directory like train's
 (config.json, metrics.jsonl, checkpoints every round, summary.json last), read by `eval --run`,
 `export` and load_policy; `--resume DIR` continues it bit for bit (give a larger --rounds to go on).
+A round that lowers the validation P is undone (the student stays as it was; --keep-worse keeps
+it), so the student the run ends with is never below the one it started from on that set.
 """
 
 from __future__ import annotations
@@ -50,6 +52,16 @@ def register(sub) -> None:
                    help="learn the teacher's choice only where its rollout to the end scores at least this much above "
                         "the student's own action (the OC return's units), the student's own elsewhere; 2 rollouts "
                         f"more a state (default: {_D.min_gain:g}: always the teacher's; docs/learning.md measured 0.5)")
+    p.add_argument("--tau", type=float, default=None,
+                   help="soft targets: each UAV learns softmax(Q / TAU) of the end-by-agent teacher's scores of its 3 "
+                        f"actions instead of the teacher's choice (default: {_D.tau:g}: the choice, hard)")
+    p.add_argument("--anchor", type=float, default=None,
+                   help="with --tau: the soft targets are softmax(Q / TAU + ANCHOR log pi_0), pi_0 the round's "
+                        f"starting student, so the student moves only as far as the gains pull it (default: "
+                        f"{_D.anchor:g})")
+    p.add_argument("--keep-worse", action="store_const", const=True, default=None,
+                   help="keep a round's student even where it lowers the validation P (default: such a round is "
+                        "undone, the student kept as it was, and metrics.jsonl says so in `undone`)")
     p.add_argument("--seed", type=int, default=None, help=f"PRNG seed of the rounds (default: {_D.seed})")
     p.add_argument("--scenario-space", choices=sorted(SPACES), default=None,
                    help="the scenario space the rounds draw from and validate on, and the final report's evaluation "
@@ -59,7 +71,7 @@ def register(sub) -> None:
 
 
 _FIELDS = ("rounds", "episodes", "epochs", "minibatches", "teacher", "beta", "lr", "max_grad_norm", "critic_coef",
-           "min_gain", "seed", "scenario_space")
+           "min_gain", "tau", "anchor", "keep_worse", "seed", "scenario_space")
 
 
 def run(args) -> int:

@@ -38,7 +38,10 @@ and each stage rolls the 2 other actions: 2 + 2U rollouts per decision (8 for 3 
 the argmax's own proposal may be unsafe, scored last, while the shield flies a safe one, and
 only with that one among the candidates is the policy it makes never below its argmax (the same
 argument as above). The chosen joint action is the better of the last stage's and that one (ties:
-the last stage's); `propose` adds its joint action there too.
+the last stage's); `propose` adds its joint action there too. With `with_values`, the policy
+also returns each UAV's stage scores [U, 3] in action order (UAV u's 3 actions with UAVs 0..u-1 on
+their choices and u+1.. on the argmax, an unsafe one less _UNSAFE): the values a student can learn
+softly (training/improve.py).
 """
 
 from __future__ import annotations
@@ -71,12 +74,16 @@ def check_lookahead(k, candidates, num_uavs: int) -> tuple[int | str, int]:
     return k, candidates or j
 
 
-def lookahead_policy(logits_fn, value_fn, args, *, k: int | str, candidates: int = 0, propose=None):
+def lookahead_policy(logits_fn, value_fn, args, *, k: int | str, candidates: int = 0, propose=None,
+                     with_values: bool = False):
     """The policy of the module docstring; args = (actor_params, critic_params, gamma) (k = "end"
     reads neither the critic nor gamma, nor does "end-by-agent"); `propose`: a policy(key, state,
-    params) -> actions [U] whose joint action is one more candidate."""
+    params) -> actions [U] whose joint action is one more candidate. with_values ("end-by-agent"
+    only): the policy returns (actions [U], the UAVs' stage scores [U, 3])."""
     actor_params, critic_params, gamma = args
     check_lookahead(k, 0, 1)
+    if with_values and k != BY_AGENT:
+        raise ValueError(f"with_values: the per-UAV scores are {BY_AGENT}'s stages, not --lookahead {k!r}'s")
 
     def argmax(state):
         return jnp.argmax(logits_fn(actor_params, state), -1).astype(jnp.int32)
@@ -114,7 +121,8 @@ def lookahead_policy(logits_fn, value_fn, args, *, k: int | str, candidates: int
 
         if k == BY_AGENT:
             proposed = None if propose is None else propose(key, state, params)
-            return _by_agent(score, argmax(state), state, params, proposed)
+            action, values = _by_agent(score, argmax(state), state, params, proposed)
+            return (action, values) if with_values else action
 
         joint, _, _, avail, breaches = dyn.joint_moves(state.pos, state.heading, params)  # [J, U], ...
         logp = jax.nn.log_softmax(logits_fn(actor_params, state), -1)  # [U, 3], -inf where masked
@@ -133,7 +141,8 @@ def lookahead_policy(logits_fn, value_fn, args, *, k: int | str, candidates: int
 
 def _by_agent(score, base, state, params, proposed=None):
     """The agent-by-agent choice of the module docstring: `score(joint action) -> its rollout's
-    objective`, `base` the policy's argmax [U]."""
+    objective`, `base` the policy's argmax [U]. -> (the joint action [U], each UAV's stage scores
+    [U, 3] in action order)."""
     avail = dyn.available_actions(state.pos, state.heading, params)  # [U, 3]
     uix = jnp.arange(params.num_uavs)
 
@@ -147,12 +156,14 @@ def _by_agent(score, base, state, params, proposed=None):
     first = jax.vmap(value)(jnp.stack([base, *ends]))  # the argmax's score, and the end candidates'
 
     def stage(u, carry):  # UAV u tries its 2 other actions; the kept one is its first (ties: kept)
-        cur, cur_v = carry
+        cur, cur_v, values = carry
         alts = jnp.stack([cur.at[u].set((cur[u] + d) % NUM_ACTIONS) for d in (1, 2)])
         v = jnp.concatenate([cur_v[None], jax.vmap(value)(alts)])
         best = jnp.argmax(v)
-        return jnp.where(best == 0, cur, alts[jnp.maximum(best - 1, 0)]), v[best]
+        values = values.at[u, (cur[u] + jnp.arange(NUM_ACTIONS)) % NUM_ACTIONS].set(v)
+        return jnp.where(best == 0, cur, alts[jnp.maximum(best - 1, 0)]), v[best], values
 
-    cur, cur_v = jax.lax.fori_loop(0, params.num_uavs, stage, (base, first[0]))
+    values = jnp.zeros((params.num_uavs, NUM_ACTIONS), first.dtype)
+    cur, cur_v, values = jax.lax.fori_loop(0, params.num_uavs, stage, (base, first[0], values))
     cand = jnp.stack([cur, *ends])
-    return cand[jnp.argmax(jnp.concatenate([cur_v[None], first[1:]]))]
+    return cand[jnp.argmax(jnp.concatenate([cur_v[None], first[1:]]))], values

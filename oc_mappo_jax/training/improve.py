@@ -12,18 +12,22 @@ inside):
 2. LABEL: every visited state with the teacher's joint action: the rollout to the end over the
    round's student (planners/lookahead.py, `teacher` "end": every joint action, or
    "end-by-agent": the UAVs in turn), the policy it makes never below the student's argmax;
-3. LEARN: `epochs` passes of `minibatches` Adam steps on the per-UAV cross-entropy toward the
-   labels (agents/distill.py), and, with critic_coef > 0, the critic regressed on the discounted
-   OC return-to-go of the episodes flown (the teacher's returns where beta is 1).
+3. LEARN (`make_learner`): `epochs` passes of `minibatches` Adam steps on the per-UAV
+   cross-entropy toward the labels (agents/distill.py), or with tau > 0 toward soft targets from
+   the teacher's per-UAV scores (distill.soft_targets, anchored to the round's starting student
+   with anchor > 0), and, with critic_coef > 0, the critic regressed on the discounted OC
+   return-to-go of the episodes flown (the teacher's returns where beta is 1).
 The next round's teacher is the rollout over the new student (Anthony et al., NeurIPS 2017;
 Bertsekas, IEEE/CAA JAS 2021).
 
 After each round (`make_validation`), on the space's validation set (scenarios.py; a space
 without one: its evaluation scenarios, recorded as such in config.json): the student's P (argmax),
 the teacher's P (the rollout over that student), and the agreement, the fraction of the student's
-visited states where its argmax joint action is the teacher's, overall and per UAV. The run keeps
-the student of the best validation P as its "best" policy; the evaluation set is never read until
-the final report.
+visited states where its argmax joint action is the teacher's, overall and per UAV. A round whose
+student scores below the kept one is undone, member by member (`undo`; metrics.jsonl's "undone"
+and "kept_student_p" say so), unless keep_worse: the student a run ends with is never below its
+start on the validation set. The run keeps the student of the best validation P as its "best"
+policy; the evaluation set is never read until the final report.
 
 The output is a run directory like train's: config.json ("train": the source's config, "improve":
 these settings and where they came from), metrics.jsonl (a line for the starting student, round
@@ -48,7 +52,8 @@ import optax
 
 from . import runlock, runs
 from ..agents.config import TrainConfig
-from ..agents.distill import ImproveConfig, agreement, imitation_loss, value_regression
+from ..agents.distill import (ImproveConfig, agreement, imitation_loss, soft_imitation_loss, soft_targets,
+                              value_regression)
 from ..agents.mappo import OptStates, Params, make_policy_fns, optimizer
 from ..env import reset, sample_scenario, step_state
 from ..planners.lookahead import lookahead_policy
@@ -80,22 +85,29 @@ def _rollout_gain(logits_fn, actor, s, label, student, oc):
     return score(label) - score(student)
 
 
-def _fly(logits_fn, teacher, actor, scen, key, beta, min_gain=0.0):
+def _fly(logits_fn, teacher, actor, scen, key, beta, min_gain=0.0, soft=None):
     """One episode of scenario `scen` under the OC objective: at each step the teacher's choice
-    (with probability beta) or the student's argmax. -> (states [T], teacher's [T, U], targets
-    [T, U], student's [T, U], OC rewards [T], P). The target is the teacher's choice, or with
-    min_gain > 0 the student's own where the teacher's gain over it (_rollout_gain) is below min_gain."""
+    (with probability beta) or the student's argmax. -> (states [T], teacher's [T, U], targets,
+    student's [T, U], OC rewards [T], P). The targets [T, U] are the teacher's choices, or with
+    min_gain > 0 the student's own where the teacher's gain over it (_rollout_gain) is below min_gain;
+    with soft = (tau, anchor) (a teacher that returns its per-UAV scores too) they are the
+    distributions [T, U, 3] of distill.soft_targets."""
     oc = scen.replace(reward_mode="oc") if scen.reward_mode != "oc" else scen
     k_reset, k_steps = jax.random.split(key)
     _, s0 = reset(k_reset, oc)
 
     def step(s, k):
         k_teacher, k_mix, k_env = jax.random.split(k, 3)
-        student = jnp.argmax(logits_fn(actor, s), -1).astype(jnp.int32)
-        label = teacher(k_teacher, s, oc).astype(jnp.int32)
-        target = label
-        if min_gain > 0:
-            target = jnp.where(_rollout_gain(logits_fn, actor, s, label, student, oc) >= min_gain, label, student)
+        logits = logits_fn(actor, s)
+        student = jnp.argmax(logits, -1).astype(jnp.int32)
+        if soft is None:
+            label = teacher(k_teacher, s, oc).astype(jnp.int32)
+            target = label
+            if min_gain > 0:
+                target = jnp.where(_rollout_gain(logits_fn, actor, s, label, student, oc) >= min_gain, label, student)
+        else:
+            label, values = teacher(k_teacher, s, oc)
+            label, target = label.astype(jnp.int32), soft_targets(values, logits, *soft)
         flown = jnp.where(jax.random.bernoulli(k_mix, beta), label, student)
         s2, r, _, _, info = step_state(k_env, s, flown, oc)
         return s2, (s, label, target, student, r, info["log_miss"])
@@ -113,45 +125,32 @@ def _return_to_go(rewards, gamma):
     return jax.lax.scan(back, jnp.zeros((), jnp.float32), rewards, reverse=True)[1]
 
 
-def make_teacher(config: TrainConfig, ic: ImproveConfig):
+def make_teacher(config: TrainConfig, ic: ImproveConfig, with_values: bool = False):
     """-> teacher(params: Params, gamma) -> policy(key, state, env params): the rollout over the
-    student whose params are given."""
+    student whose params are given (with_values: it returns its per-UAV scores too)."""
     _, _, logits_fn, value_fn = make_policy_fns(config)
     return lambda params, gamma: lookahead_policy(logits_fn, value_fn, (params.actor, params.critic, gamma),
-                                                  k=ic.teacher)
+                                                  k=ic.teacher, with_values=with_values)
 
 
-def make_round(config: TrainConfig, ic: ImproveConfig):
-    """-> round(ls: LearnerState) -> (ls, metrics) for one member (module docstring)."""
+def make_learner(config: TrainConfig, ic: ImproveConfig):
+    """-> learn(params, opt, data, key) -> (params, opt, actor loss [epochs, minibatches], critic
+    loss [same]): the round's LEARN step (module docstring) on data = (states [B], targets: the
+    labels [B, U], or with ic.tau > 0 the distributions [B, U, 3], returns [B])."""
     _, _, logits_fn, value_fn = make_policy_fns(config)
-    teacher_of = make_teacher(config, ic)
-    env, n = config.env, ic.episodes
-    size = n * env.max_steps
-    mb = size // ic.minibatches
+    fit = imitation_loss if ic.tau == 0 else soft_imitation_loss
     tx = optimizer(ic.lr, ic.max_grad_norm)
     learn_critic = ic.critic_coef > 0
 
-    def draw(k):
-        return sample_scenario(k, env, config.target_spread, config.scenario_space)
+    def loss(p_, batch):
+        st, lab, ret = batch
+        actor_loss, _ = fit(logits_fn, p_.actor, st, lab)
+        critic_loss = value_regression(value_fn, p_.critic, st, ret) if learn_critic else jnp.zeros(())
+        return actor_loss + ic.critic_coef * critic_loss, (actor_loss, critic_loss)
 
-    def round_fn(ls):
-        key, k_scn, k_fly, k_perm = jax.random.split(ls.key, 4)
-        params, gamma = ls.params, ls.hparams.gamma
-        teacher = teacher_of(params, gamma)
-        scen = jax.vmap(draw)(jax.random.split(k_scn, n))
-        fly = lambda s, k: _fly(logits_fn, teacher, params.actor, s, k, ic.beta, ic.min_gain)  # noqa: E731
-        states, labels, targets, student, rewards, p = jax.vmap(fly)(scen, jax.random.split(k_fly, n))  # [N, T, ...]
-        returns = jax.vmap(_return_to_go, (0, None))(rewards, gamma)
-        flat = lambda x: x.reshape((size,) + x.shape[2:])  # noqa: E731
-        data = jax.tree.map(flat, (states, targets, returns))
-        labels = flat(labels)  # the teacher's own choices: the agreement is measured against them
-        before = agreement(flat(student), labels)
-
-        def loss(p_, batch):
-            st, lab, ret = batch
-            actor_loss, aux = imitation_loss(logits_fn, p_.actor, st, lab)
-            critic_loss = value_regression(value_fn, p_.critic, st, ret) if learn_critic else jnp.zeros(())
-            return actor_loss + ic.critic_coef * critic_loss, (actor_loss, critic_loss)
+    def learn(params, opt, data, key):
+        size = jax.tree.leaves(data[0])[0].shape[0]
+        mb = size // ic.minibatches
 
         def minibatch(carry, idx):
             p_, opt = carry
@@ -169,8 +168,40 @@ def make_round(config: TrainConfig, ic: ImproveConfig):
             order = jax.random.permutation(k, size)[:mb * ic.minibatches].reshape(ic.minibatches, mb)
             return jax.lax.scan(minibatch, carry, order)
 
-        (new, opt), (a_loss, c_loss) = jax.lax.scan(epoch, (params, ls.opt), jax.random.split(k_perm, ic.epochs))
-        final_loss, _ = imitation_loss(logits_fn, new.actor, *data[:2])
+        (new, opt), (a_loss, c_loss) = jax.lax.scan(epoch, (params, opt), jax.random.split(key, ic.epochs))
+        return new, opt, a_loss, c_loss
+
+    return learn
+
+
+def make_round(config: TrainConfig, ic: ImproveConfig):
+    """-> round(ls: LearnerState) -> (ls, metrics) for one member (module docstring)."""
+    _, _, logits_fn, _ = make_policy_fns(config)
+    soft = (ic.tau, ic.anchor) if ic.tau > 0 else None
+    teacher_of = make_teacher(config, ic, with_values=soft is not None)
+    fit = imitation_loss if soft is None else soft_imitation_loss  # toward the targets
+    learn = make_learner(config, ic)
+    env, n = config.env, ic.episodes
+    size = n * env.max_steps
+
+    def draw(k):
+        return sample_scenario(k, env, config.target_spread, config.scenario_space)
+
+    def round_fn(ls):
+        key, k_scn, k_fly, k_perm = jax.random.split(ls.key, 4)
+        params, gamma = ls.params, ls.hparams.gamma
+        teacher = teacher_of(params, gamma)
+        scen = jax.vmap(draw)(jax.random.split(k_scn, n))
+        fly = lambda s, k: _fly(logits_fn, teacher, params.actor, s, k, ic.beta, ic.min_gain, soft)  # noqa: E731
+        states, labels, targets, student, rewards, p = jax.vmap(fly)(scen, jax.random.split(k_fly, n))  # [N, T, ...]
+        returns = jax.vmap(_return_to_go, (0, None))(rewards, gamma)
+        flat = lambda x: x.reshape((size,) + x.shape[2:])  # noqa: E731
+        data = jax.tree.map(flat, (states, targets, returns))
+        labels = flat(labels)  # the teacher's own choices: the agreement is measured against them
+        before = agreement(flat(student), labels)
+
+        new, opt, a_loss, c_loss = learn(params, ls.opt, data, k_perm)
+        final_loss, _ = fit(logits_fn, new.actor, *data[:2])
         _, after = imitation_loss(logits_fn, new.actor, data[0], labels)
         metrics = {"train_loss": jnp.mean(a_loss, -1), "train_loss_after": final_loss,
                    "critic_loss": jnp.mean(c_loss, -1), "train_p": jnp.mean(p),
@@ -179,7 +210,9 @@ def make_round(config: TrainConfig, ic: ImproveConfig):
                    "train_agreement_after": after["agreement"],
                    "train_agreement_after_per_uav": after["agreement_per_uav"],
                    "masked_labels": after["masked_labels"],
-                   "relabelled": jnp.mean(jnp.any(data[1] != labels, -1))}
+                   # the share of states whose target (its likeliest actions, if soft) is not the teacher's
+                   "relabelled": jnp.mean(jnp.any((data[1] if soft is None else jnp.argmax(data[1], -1)) != labels,
+                                                  -1))}
         return ls.replace(params=new, opt=opt, key=key), metrics
 
     return round_fn
@@ -219,7 +252,7 @@ _COMPILED: dict = {}
 
 
 def _programs(config: TrainConfig, ic: ImproveConfig, rs, scenarios):
-    shaping = {k: v for k, v in ic.to_dict().items() if k not in ("rounds", "seed", "scenario_space")}
+    shaping = {k: v for k, v in ic.to_dict().items() if k not in ("rounds", "seed", "scenario_space", "keep_worse")}
     key = (json.dumps(config.to_dict(), sort_keys=True), json.dumps(shaping, sort_keys=True),
            jax.tree.leaves(rs)[0].shape[0], json.dumps([s.to_dict() for s in scenarios], sort_keys=True, default=str))
     if key not in _COMPILED:
@@ -232,6 +265,29 @@ def _programs(config: TrainConfig, ic: ImproveConfig, rs, scenarios):
         _COMPILED[key] = (round_c, valid_c, time.perf_counter() - t0)
         return _COMPILED[key]
     return (*_COMPILED[key][:2], 0.0)
+
+
+def undo(before, after, undone):
+    """The LearnerStates [M] after a round, with the members where `undone` [M] (bool) set back to
+    their networks and Adam states before it (the RNG key goes on: the next round draws anew)."""
+    back = lambda a, b: jnp.where(np.asarray(undone).reshape((-1,) + (1,) * (a.ndim - 1)), a, b)  # noqa: E731
+    return after.replace(params=jax.tree.map(back, before.params, after.params),
+                         opt=jax.tree.map(back, before.opt, after.opt))
+
+
+# the validation figures of the student a run keeps (the summary's "improve")
+KEPT_FIGURES = ("valid_student_p", "valid_teacher_p", "valid_agreement", "valid_agreement_per_uav")
+
+
+def _kept_figures(recs: list[dict], m: int) -> dict:
+    """From metrics.jsonl's records: per member, the figures of the last round not undone."""
+    kept = {k: list(recs[0][k]) for k in KEPT_FIGURES}
+    for r in recs[1:]:
+        for i in range(m):
+            if not r["undone"][i]:
+                for k in KEPT_FIGURES:
+                    kept[k][i] = r[k][i]
+    return kept
 
 
 def _host(tree) -> dict:
@@ -247,6 +303,9 @@ def _progress(rnd: int, rounds: int, rec: dict) -> str:
         loss = np.mean(np.asarray(rec["train_loss"]), 0)
         text += (f"  loss {loss[0]:.3f} -> {float(np.mean(rec['train_loss_after'])):.3f}"
                  f"  train agreement {mean('train_agreement_before'):.3f} -> {mean('train_agreement_after'):.3f}")
+    if any(rec["undone"]):
+        who = ",".join(str(i) for i, u in enumerate(rec["undone"]) if u)
+        text += f"  undone (member {who}: below the kept student's P; kept P {mean('kept_student_p'):.4f})"
     return text + f"  {rec['round_wall_s']:.1f} s"
 
 
@@ -346,45 +405,55 @@ def _improve_run(held, run_dir, out: Path, ic, resume, progress, stop_after) -> 
     ckpt = held.enter_context(contextlib.closing(Checkpoints(out / "checkpoints")))
     t_start = time.perf_counter() - wall_before
 
-    def record(rnd, rs, metrics, t0):
-        nonlocal best
+    def record(rnd, rs, metrics, t0, before=None):
+        """Validate the round's student, undo it (per member) where it lowers the kept student's P
+        unless keep_worse, keep the best, log, checkpoint -> the state the next round starts from."""
+        nonlocal best, kept
         figs = _host(valid_c(rs.params, rs.hparams.gamma, valid_keys))
         p = np.asarray(figs["valid_student_p"], np.float32)
+        undone = np.zeros(m, bool) if before is None or ic.keep_worse else p < best["eval"]
+        if undone.any():
+            rs = undo(before, rs, undone)
+        kept = {k: [old if u else new for u, old, new in zip(undone, kept[k], figs[k])] if kept else figs[k]
+                for k in KEPT_FIGURES}
         better = p > best["eval"]
         best = {"params": jax.tree.map(lambda a, b: jnp.where(better.reshape((-1,) + (1,) * (a.ndim - 1)), a, b),
                                        rs.params.actor, best["params"]),
                 "eval": np.where(better, p, best["eval"]).astype(np.float32),
                 "update": np.where(better, rnd, best["update"]).astype(np.int32)}
-        rec = {"round": rnd, **metrics, **figs, "round_wall_s": time.perf_counter() - t0,
-               "wall_s": time.perf_counter() - t_start}
+        rec = {"round": rnd, **metrics, **figs, "undone": undone.tolist(), "kept_student_p": kept["valid_student_p"],
+               "round_wall_s": time.perf_counter() - t0, "wall_s": time.perf_counter() - t_start}
         log.write(rec)
         ckpt.save(rnd, (rs, best), {"update": rnd, "wall_s": time.perf_counter() - t_start})
         if progress:
             print(_progress(rnd, ic.rounds, rec), file=sys.stderr, flush=True)
+        return rs
 
+    kept: dict = {}
     if done is None:  # the starting student: round 0
-        record(0, rs, {}, time.perf_counter())
+        rs = record(0, rs, {}, time.perf_counter())
         done = 0
     else:
         best = {**best, "eval": np.asarray(best["eval"], np.float32), "update": np.asarray(best["update"], np.int32)}
         ckpt.drop_beyond_kept()
         log.truncate_after(done, key="round")
+        kept = _kept_figures(log.read(), m)
     while done < ic.rounds:
         if stop_after is not None and done >= stop_after:
             return {}
         t0 = time.perf_counter()
+        before = rs
         rs, metrics = round_c(rs)
         metrics = _host(metrics)
         done += 1
-        record(done, rs, metrics, t0)
+        rs = record(done, rs, metrics, t0, before)
     ckpt.close()
     wall = time.perf_counter() - t_start
     algo = build_algorithm(config)
     labels = [{"seed_index": i} for i in range(m)]
     summary = report(config, algo, rs, best, out, ic.seed, labels)
-    last = log.read()[-1]
-    summary.update(improve={k: last[k] for k in ("valid_student_p", "valid_teacher_p", "valid_agreement",
-                                                 "valid_agreement_per_uav")},
+    recs = log.read()
+    summary.update(improve={**kept, "undone_rounds": [sum(r["undone"][i] for r in recs) for i in range(m)]},
                    rounds=ic.rounds, wall_s=wall, compile_s=compile_s, num_members=m)
     runs.write_json(out / "summary.json", summary)
     return summary
