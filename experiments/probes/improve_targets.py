@@ -46,12 +46,10 @@ from oc_mappo_jax.training.report import take_member
 
 # (name, tau, anchor, Adam's learning rate, share of the episodes learnt from); tau 0: the teacher's
 # joint actions, hard
-VARIANTS = [("hard", 0.0, 0.0, 1e-3, 1.0), ("hard", 0.0, 0.0, 1e-4, 1.0), ("hard", 0.0, 0.0, 3e-5, 1.0),
-            ("soft tau 0.3", 0.3, 0.0, 1e-3, 1.0), ("soft tau 0.3", 0.3, 0.0, 1e-4, 1.0),
-            ("soft tau 0.1", 0.1, 0.0, 1e-4, 1.0), ("anchored tau 0.3", 0.3, 1.0, 1e-4, 1.0),
-            ("anchored tau 1", 1.0, 1.0, 1e-4, 1.0), ("anchored tau 0.3", 0.3, 1.0, 3e-5, 1.0),
-            ("hard, a quarter of the episodes", 0.0, 0.0, 1e-4, 0.25),
-            ("anchored tau 0.3, a quarter", 0.3, 1.0, 1e-4, 0.25)]
+VARIANTS = [("hard", 0.0, 0.0, 1e-3, 1.0), ("hard", 0.0, 0.0, 1e-4, 1.0), ("soft tau 0.3", 0.3, 0.0, 1e-3, 1.0),
+            ("anchored tau 0.3", 0.3, 1.0, 1e-3, 1.0), ("anchored tau 1", 1.0, 1.0, 1e-3, 1.0),
+            ("soft tau 1", 1.0, 0.0, 1e-3, 1.0), ("hard, a quarter of the episodes", 0.0, 0.0, 1e-3, 0.25),
+            ("anchored tau 0.3", 0.3, 1.0, 1e-4, 1.0)]
 _UNSAFE = -1e5  # a stage score below this is an unsafe candidate's
 
 
@@ -86,7 +84,8 @@ def margins(values, labels) -> dict:
     """The teacher's per-UAV decisions: best score less the second best (safe candidates only)."""
     v = np.asarray(values, np.float64)
     top = np.sort(np.where(v > _UNSAFE, v, -np.inf), -1)
-    gap = (top[..., -1] - top[..., -2])[np.isfinite(top[..., -2])]
+    two = np.isfinite(top[..., -2])  # at least two safe candidates: a decision to make
+    gap = top[..., -1][two] - top[..., -2][two]
     stage_choice = np.argmax(v, -1)
     return {"decisions": int(gap.size), "median": float(np.median(gap)),
             "share_below": {str(t): float(np.mean(gap < t)) for t in (0.001, 0.01, 0.1, 0.5)},
@@ -116,7 +115,7 @@ def main(argv=None) -> int:
     quick = make_quick_eval(build_algorithm(config).make_policy, valid)
     keys = jax.random.split(jax.random.PRNGKey(0), 1)
     p_of = lambda actor: float(quick(jax.tree.map(lambda x: x[None], actor), keys)[0])  # noqa: E731
-    result = {"command": "nice -n 15 python experiments/probes/improve_targets.py " + " ".join(argv),
+    result = {"command": " ".join(["nice -n 15 python experiments/probes/improve_targets.py", *argv]),
               "run": args.run, "episodes": args.episodes, "states": int(labels.shape[0]), "seed": args.seed,
               "beta": args.beta, "epochs": args.epochs, "minibatches": 4, "max_grad_norm": 0.0,
               "validation": f"{len(valid)} scenarios of anywhere_valid.json", "label_wall_s": label_s,
