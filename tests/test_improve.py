@@ -24,10 +24,12 @@ from oc_mappo_jax.training.loop import load_run
 from helpers import error_line, records
 
 # one program shape for every run of this file (the compiled round is kept between them); a DAgger
-# mix, and the critic regressed too, so every part of a round runs
+# mix, and the critic regressed too, so every part of a round runs; hard labels (the default's soft
+# targets are held to their definition below, and min_gain needs hard ones)
 SETTINGS = ["--episodes", "8", "--epochs", "4", "--minibatches", "2", "--lr", "0.003", "--seed", "1", "--beta", "0.5",
-            "--critic-coef", "0.5"]
-IC = ImproveConfig(rounds=3, episodes=8, epochs=4, minibatches=2, lr=0.003, seed=1, beta=0.5, critic_coef=0.5)
+            "--critic-coef", "0.5", "--max-grad-norm", "0.5", "--tau", "0", "--anchor", "0"]
+IC = ImproveConfig(rounds=3, episodes=8, epochs=4, minibatches=2, lr=0.003, seed=1, beta=0.5, critic_coef=0.5,
+                   max_grad_norm=0.5, tau=0.0, anchor=0.0)
 
 
 @pytest.fixture(scope="module")
@@ -192,6 +194,8 @@ def test_bad_input_is_one_line(trained, improved, tmp_path, capsys):
         (["--run", str(trained), "--out", str(tmp_path / "a"), "--rounds", "0"], "--rounds: must be an int >= 1"),
         (["--run", str(trained), "--out", str(tmp_path / "b"), "--beta", "1.5"], "--beta: a probability"),
         (["--run", str(trained), "--out", str(tmp_path / "b"), "--min-gain", "-1"], "--min-gain: must be >= 0"),
+        (["--run", str(trained), "--out", str(tmp_path / "b"), "--min-gain", "0.5"], "give --tau 0 with it"),
+        (["--run", str(trained), "--out", str(tmp_path / "b"), "--teacher", "end"], "give --tau 0"),
         (["--run", str(d3qn), "--out", str(tmp_path / "c")], "a d3qn run; improve needs a MAPPO run"),
         (["--run", str(unfinished), "--out", str(tmp_path / "d")], "not a finished training run"),
         (["--run", str(tmp_path), "--out", str(tmp_path / "e")], "no config.json"),

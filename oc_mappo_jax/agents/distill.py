@@ -88,17 +88,17 @@ def value_regression(value_fn, critic_params, states, returns: jax.Array) -> jax
 @dataclasses.dataclass(frozen=True)
 class ImproveConfig:
     rounds: int = 3  # rounds of fly, label, learn
-    episodes: int = 32  # scenarios flown per round and member
-    epochs: int = 4  # passes over a round's labelled states
+    episodes: int = 128  # scenarios flown per round and member
+    epochs: int = 50  # passes over a round's labelled states
     minibatches: int = 4  # Adam steps per pass
     teacher: str = "end-by-agent"  # the rollout to the end: "end" (every joint action) or "end-by-agent"
     beta: float = 0.0  # probability, per step, of flying the teacher's choice instead of the student's
-    lr: float = 3e-4  # Adam's learning rate (actor and critic)
-    max_grad_norm: float = 0.5  # global-norm clipping of each network's gradient (0: none)
+    lr: float = 1e-3  # Adam's learning rate (actor and critic)
+    max_grad_norm: float = 0.0  # global-norm clipping of each network's gradient (0: none)
     critic_coef: float = 0.0  # weight of the critic's regression on the returns flown (0: the critic stays)
     min_gain: float = 0.0  # learn the teacher's choice only where it beats the student's by this much (0: always)
-    tau: float = 0.0  # soft targets softmax(Q / tau) of the teacher's per-UAV scores (0: its choices, hard)
-    anchor: float = 0.0  # weight of the starting student's log-probabilities in the soft targets
+    tau: float = 1.0  # soft targets softmax(Q / tau) of the teacher's per-UAV scores (0: its choices, hard)
+    anchor: float = 1.0  # weight of the starting student's log-probabilities in the soft targets
     keep_worse: bool = False  # keep a round's student even where it lowers the validation P (False: undo it)
     seed: int = 0  # the rounds' RNG (scenarios, DAgger's coin, minibatch order)
     scenario_space: str = ""  # the space the rounds draw from and validate on ("": the run's own)
@@ -121,9 +121,10 @@ class ImproveConfig:
             raise ValueError(f"--tau / --anchor: must be >= 0, got {self.tau} / {self.anchor}")
         if self.tau > 0 and self.teacher != "end-by-agent":
             raise ValueError(f"--tau: soft targets read the end-by-agent teacher's per-UAV scores; --teacher "
-                             f"{self.teacher} has none")
+                             f"{self.teacher} has none: give --tau 0 (its joint actions, hard) with it")
         if self.tau > 0 and self.min_gain > 0:
-            raise ValueError("--tau / --min-gain: give one of them (soft targets weigh every gain already)")
+            raise ValueError("--min-gain: thresholds hard labels; give --tau 0 with it (soft targets weigh every "
+                             "gain already)")
         if self.anchor > 0 and self.tau == 0:
             raise ValueError("--anchor: weighs the student in the soft targets; give --tau > 0 too")
         if self.max_grad_norm < 0 or self.critic_coef < 0:
@@ -139,4 +140,9 @@ class ImproveConfig:
 
     @classmethod
     def from_dict(cls, d: dict) -> "ImproveConfig":
-        return cls(**{f.name: d[f.name] for f in dataclasses.fields(cls) if f.name in d})
+        """A run's stored settings; a field it predates takes the value it then ran with (LEGACY)."""
+        return cls(**{**LEGACY, **{f.name: d[f.name] for f in dataclasses.fields(cls) if f.name in d}})
+
+
+# what a run stored before these settings existed ran with: hard labels, every round kept
+LEGACY = {"tau": 0.0, "anchor": 0.0, "keep_worse": True}

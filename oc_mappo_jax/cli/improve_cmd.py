@@ -51,7 +51,8 @@ def register(sub) -> None:
     p.add_argument("--min-gain", type=float, default=None,
                    help="learn the teacher's choice only where its rollout to the end scores at least this much above "
                         "the student's own action (the OC return's units), the student's own elsewhere; 2 rollouts "
-                        f"more a state (default: {_D.min_gain:g}: always the teacher's; docs/learning.md measured 0.5)")
+                        f"more a state; hard labels only, with --tau 0 (default: {_D.min_gain:g}: always the "
+                        "teacher's)")
     p.add_argument("--tau", type=float, default=None,
                    help="soft targets: each UAV learns softmax(Q / TAU) of the end-by-agent teacher's scores of its 3 "
                         f"actions instead of the teacher's choice (default: {_D.tau:g}: the choice, hard)")
