@@ -98,7 +98,7 @@ class ImproveConfig:
     critic_coef: float = 0.0  # weight of the critic's regression on the returns flown (0: the critic stays)
     min_gain: float = 0.0  # learn the teacher's choice only where it beats the student's by this much (0: always)
     tau: float = 1.0  # soft targets softmax(Q / tau) of the teacher's per-UAV scores (0: its choices, hard)
-    anchor: float = 1.0  # weight of the starting student's log-probabilities in the soft targets
+    anchor: float = 1.0  # weight of the starting student's log-probabilities in the soft targets (tau > 0)
     keep_worse: bool = False  # keep a round's student even where it lowers the validation P (False: undo it)
     seed: int = 0  # the rounds' RNG (scenarios, DAgger's coin, minibatch order)
     scenario_space: str = ""  # the space the rounds draw from and validate on ("": the run's own)
@@ -125,8 +125,6 @@ class ImproveConfig:
         if self.tau > 0 and self.min_gain > 0:
             raise ValueError("--min-gain: thresholds hard labels; give --tau 0 with it (soft targets weigh every "
                              "gain already)")
-        if self.anchor > 0 and self.tau == 0:
-            raise ValueError("--anchor: weighs the student in the soft targets; give --tau > 0 too")
         if self.max_grad_norm < 0 or self.critic_coef < 0:
             raise ValueError(f"--max-grad-norm / --critic-coef: must be >= 0, got {self.max_grad_norm} / "
                              f"{self.critic_coef}")
