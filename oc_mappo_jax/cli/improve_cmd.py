@@ -3,7 +3,10 @@ after round, the rollout algorithm flown over itself: each round flies the stude
 --beta, a DAgger mix of student and teacher) over --episodes scenarios drawn from the run's
 scenario space, labels every visited state with the teacher's joint action (the rollout to the
 end over the round's student: --teacher end, every joint action, or end-by-agent, the UAVs in
-turn), and trains the actor for --epochs passes of per-UAV cross-entropy toward those labels.
+turn), and trains the actor for --epochs passes of per-UAV cross-entropy toward them: by default
+soft targets anchored to the round's starting student, softmax(Q / --tau + --anchor log pi_0), Q
+the teacher's scores of each UAV's 3 actions (docs/learning.md measured why); --tau 0: the
+teacher's joint actions, hard.
 
 After every round, on the space's validation set (its evaluation scenarios where it has none), a
 line in metrics.jsonl and on stderr: the student's P (argmax), the teacher's P, the agreement
