@@ -29,31 +29,13 @@ compile_cache.enable(os.environ.get("OC_MAPPO_TEST_CACHE", Path(__file__).parent
 
 import pytest  # noqa: E402
 
+import helpers  # noqa: E402
+
 
 # Trained runs that several test files read (never write: copy one to change it), each trained once per
 # test session: a tiny training is seconds of tracing and compiling. With pytest-xdist, every worker is
 # a session of its own, so the first worker to ask trains the run into the directory all the workers
-# share, under a file lock, and the others wait for it and read it.
-def built_once(tmp_path_factory, name: str, build) -> Path:
-    """build(dir) once per test run, in a directory shared by the xdist workers; -> dir."""
-    import fcntl
-    import shutil
-
-    if not os.environ.get("PYTEST_XDIST_WORKER"):  # one process: pytest's own temp dir
-        out = tmp_path_factory.mktemp(name)
-        build(out)
-        return out
-    out = tmp_path_factory.getbasetemp().parent / f"shared-{name}"  # the run's, above the workers' own
-    with open(f"{out}.lock", "w") as lock:
-        fcntl.flock(lock, fcntl.LOCK_EX)
-        if not (out / ".built").is_file():  # (a worker that failed to build it leaves no mark)
-            shutil.rmtree(out, ignore_errors=True)
-            out.mkdir()
-            build(out)
-            (out / ".built").touch()
-    return out
-
-
+# share, under a file lock, and the others wait for it and read it (helpers.built_once).
 @pytest.fixture(scope="session")
 def reliability_run(tmp_path_factory):
     """helpers.RELIABILITY_FLAGS on one device in one process: the uninterrupted run the kill tests
@@ -64,7 +46,7 @@ def reliability_run(tmp_path_factory):
     def build(d):
         assert main(["train", *RELIABILITY_FLAGS, "--out", str(d / "run")]) == 0
 
-    return built_once(tmp_path_factory, "reliability", build) / "run"
+    return helpers.built_once(tmp_path_factory, "reliability", build) / "run"
 
 
 @pytest.fixture(scope="session")
@@ -83,4 +65,4 @@ def two_seed_run(tmp_path_factory):
                          "--out", str(d / "run")]) == 0
         (d / "train_stdout.txt").write_text(printed.getvalue())
 
-    return built_once(tmp_path_factory, "two_seeds", build) / "run"
+    return helpers.built_once(tmp_path_factory, "two_seeds", build) / "run"

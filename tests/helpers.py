@@ -1,6 +1,9 @@
 """The tiny configurations the tests share (one place, so that tests of different files compile
 the same programs and the persistent compile cache serves them all)."""
 
+import fcntl
+import os
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -27,6 +30,25 @@ TINY_FLAGS = ["--height", "8", "--width", "8", "--num-uavs", "2", "--uav-starts"
               "--target-start", "5,5", "--max-steps", "8", "--num-envs", "4", "--rollout-steps", "8",
               "--num-minibatches", "2", "--conv-features", "8,8", "--conv-patches", "2,2", "--hidden", "16",
               "--eval-envs", "2", "--eval-walks", "20", "--log-every", "1", "--no-progress"]
+
+# Built once per test run: with pytest-xdist every worker is a session of its own, so a session or
+# module fixture would be built by each worker that runs one of its tests.
+def built_once(tmp_path_factory, name: str, build) -> Path:
+    """build(dir) once per test run, in a directory shared by the xdist workers; -> dir."""
+    if not os.environ.get("PYTEST_XDIST_WORKER"):  # one process: pytest's own temp dir
+        out = tmp_path_factory.mktemp(name)
+        build(out)
+        return out
+    out = tmp_path_factory.getbasetemp().parent / f"shared-{name}"  # the run's, above the workers' own
+    with open(f"{out}.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        if not (out / ".built").is_file():  # (a worker that failed to build it leaves no mark)
+            shutil.rmtree(out, ignore_errors=True)
+            out.mkdir()
+            build(out)
+            (out / ".built").touch()
+    return out
+
 
 # the tiny run test_reliability kills and resumes (and test_wheel runs from the wheel)
 RELIABILITY_UPDATES = 8

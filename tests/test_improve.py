@@ -20,7 +20,7 @@ from oc_mappo_jax.planners.lookahead import BY_AGENT
 from oc_mappo_jax.training.improve import improve_run
 from oc_mappo_jax.training.loop import load_run
 
-from helpers import error_line, records
+from helpers import built_once, error_line, records
 
 # one program shape for every run of this file (the compiled round is kept between them); a DAgger
 # mix, and the critic regressed too, so every part of a round runs
@@ -37,10 +37,12 @@ def trained(two_seed_run):
 
 @pytest.fixture(scope="module")
 def improved(trained, tmp_path_factory):
-    out = tmp_path_factory.mktemp("improve") / "imp"
-    assert main(["improve", "--run", str(trained), "--out", str(out), "--rounds", "3", *SETTINGS,
-                 "--no-progress"]) == 0
-    return out
+    """Three rounds on the tiny run, made once for every xdist worker (read only)."""
+    def build(d):
+        assert main(["improve", "--run", str(trained), "--out", str(d / "imp"), "--rounds", "3", *SETTINGS,
+                     "--no-progress"]) == 0
+
+    return built_once(tmp_path_factory, "improved", build) / "imp"
 
 
 def test_distill_loss_is_the_per_uav_cross_entropy():
