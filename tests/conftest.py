@@ -25,7 +25,10 @@ os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.2")
 
 from oc_mappo_jax.training import compile_cache  # noqa: E402
 
-compile_cache.enable(os.environ.get("OC_MAPPO_TEST_CACHE", Path(__file__).parent.parent / ".xla-cache-tests"))
+# the CLI's child processes the tests start compile into the same cache (their own default is the user's)
+os.environ["OC_MAPPO_COMPILE_CACHE"] = os.environ.get("OC_MAPPO_TEST_CACHE",
+                                                      str(Path(__file__).parent.parent / ".xla-cache-tests"))
+compile_cache.enable(os.environ["OC_MAPPO_COMPILE_CACHE"])
 
 import pytest  # noqa: E402
 
