@@ -33,10 +33,14 @@ def moved_state(grid, uavs):
     starts = ((0, 0), (0, 2), (2, 0))[:uavs]
     params = EnvParams(height=h, width=w, num_uavs=uavs, max_steps=10, target_start=(h // 2, w // 2),
                        time_since_lost=2, uav_starts=starts, uav_headings=(1,) * uavs)
-    _, state = reset(jax.random.PRNGKey(0), params)
-    for t in range(3):  # move off the start so positions sit at different patch offsets, time left < 1
-        _, state, *_ = step(jax.random.PRNGKey(t), state, jnp.array([0, 1, 2][:uavs]), params)
-    return state, params
+
+    def moved(key):
+        _, state = reset(key, params)
+        for t in range(3):  # move off the start so positions sit at different patch offsets, time left < 1
+            _, state, *_ = step(jax.random.PRNGKey(t), state, jnp.array([0, 1, 2][:uavs]), params)
+        return state
+
+    return jax.jit(moved)(jax.random.PRNGKey(0)), params  # one program (op by op: seconds a grid)
 
 
 def perturbed(variables):
@@ -54,7 +58,7 @@ def test_factored_actor_equals_conv_on_observation(grid, patches, uavs, ego_radi
     net = ActorNet(num_uavs=uavs, features=(8, 16), patches=patches, hidden=32, ego_features=8)
     board = Board.of(state, params)
     ego = ego_view(state, params, ego_radius) if ego_radius else None
-    variables = perturbed(net.init(jax.random.PRNGKey(1), board, ego))
+    variables = perturbed(jax.jit(net.init)(jax.random.PRNGKey(1), board, ego))
     got = net.apply(variables, board, ego)
     p = variables["params"]
     want = plain_net(net, p, observe(state, params), p["first_kernel"], p["first_bias"], p["Dense_0"], ego)
@@ -68,7 +72,7 @@ def test_factored_critic_equals_conv_on_its_state(grid, patches, uavs, critic_in
     state, params = moved_state(grid, uavs)
     net = CriticNet(features=(8, 16), patches=patches, hidden=32, critic_input=critic_input)
     board = Board.of(state, params)
-    variables = perturbed(net.init(jax.random.PRNGKey(1), board))
+    variables = perturbed(jax.jit(net.init)(jax.random.PRNGKey(1), board))
     got = net.apply(variables, board)
     p = variables["params"]
     image = critic_state(state, params) if critic_input == "per_uav" else global_state(state, params)
@@ -84,7 +88,7 @@ def test_two_uavs_in_one_cell_add_up_like_their_planes():
     state = state.replace(pos=jnp.array([[3, 5], [3, 5]]), heading=jnp.array([2, 5]))
     net = CriticNet(features=(8, 16), patches=(2, 2), hidden=32, critic_input="global")
     board = Board.of(state, params)
-    variables = perturbed(net.init(jax.random.PRNGKey(2), board))
+    variables = perturbed(jax.jit(net.init)(jax.random.PRNGKey(2), board))
     p = variables["params"]
     want = plain_net(net, p, global_state(state, params), p["Dense_0"]["kernel"], p["Dense_0"]["bias"],
                      p["Dense_1"])[..., 0]
