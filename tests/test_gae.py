@@ -56,9 +56,9 @@ def _deterministic_rollout():
     config = TrainConfig(env=TINY_ENV, preset="tiny", num_envs=3, rollout_steps=TINY_ENV.max_steps, num_updates=1,
                          num_minibatches=1, conv_features=(8, 8), conv_patches=(2, 2), hidden=16, gae_lambda=1.0)
     trainer = make_trainer(config)
-    rs = trainer.init(jax.random.PRNGKey(0))
+    rs = jax.jit(trainer.init)(jax.random.PRNGKey(0))  # (each a program: op by op is seconds)
     rs, traj, _ = jax.jit(trainer.collect)(rs)
-    adv, ret = trainer.advantages(rs, traj)
+    adv, ret = jax.jit(trainer.advantages)(rs, traj)
     return config, traj, np.asarray(ret), np.asarray(adv)
 
 

@@ -33,9 +33,9 @@ def test_joint_ratio_is_product_of_per_uav_ratios():
 def collected():
     config = tiny_config()
     trainer = make_trainer(config)
-    rs = trainer.init(jax.random.PRNGKey(0))
+    rs = jax.jit(trainer.init)(jax.random.PRNGKey(0))  # (each a program: op by op is seconds)
     rs, traj, _ = jax.jit(trainer.collect)(rs)
-    data = flatten_steps((traj, *trainer.advantages(rs, traj)))
+    data = flatten_steps((traj, *jax.jit(trainer.advantages)(rs, traj)))
     return config, trainer, rs, data, traj
 
 

@@ -235,7 +235,7 @@ def test_training_on_a_map_that_lost_almost_all_its_mass_stays_finite():
     env = _env(**{**EXTREME["absorb borders that lose almost all mass"], "height": 4, "width": 4,
                   "target_start": (1, 1), "max_steps": 6})
     trainer = make_trainer(tiny_config(env=env, ego_radius=1))
-    rs = trainer.init_seeds(jax.random.split(jax.random.PRNGKey(0), 1))
+    rs = jax.jit(trainer.init_seeds)(jax.random.split(jax.random.PRNGKey(0), 1))
     rs, m = jax.jit(jax.vmap(trainer.update))(rs)
     flags = guards.finite_flags(rs, m)
     assert all(bool(v) for v in flags.values()), [k for k, v in flags.items() if not bool(v)]
