@@ -108,14 +108,20 @@ def test_cli_writes_run_dir(tmp_path, capsys):
 
 
 # ------------------------------------------------------------------ repair: no clipped moves
+# the env's reset, step and mask, each one program (op by op, the plan checks below took seconds)
+_reset = jax.jit(lambda params: reset(jax.random.PRNGKey(0), params)[1], static_argnums=0)
+_step = jax.jit(lambda state, a, params: step_state(jax.random.PRNGKey(0), state, a, params)[0], static_argnums=2)
+_available = jax.jit(available_actions, static_argnums=1)
+
+
 def clipped_moves(params, plan) -> int:
     """How many of the plan's moves the env would clip (actions the mask rules out), by env.step."""
-    _, state = reset(jax.random.PRNGKey(0), params)
+    state = _reset(params)
     bad = 0
     for a in np.asarray(plan):
-        avail = np.asarray(available_actions(state, params))
+        avail = np.asarray(_available(state, params))
         bad += int(sum(not avail[u, a[u]] for u in range(params.num_uavs)))
-        state = step_state(jax.random.PRNGKey(0), state, jnp.asarray(a), params)[0]
+        state = _step(state, jnp.asarray(a), params)
     return bad
 
 
@@ -132,10 +138,10 @@ def test_repair_removes_every_clipped_move_and_keeps_the_rest():
         diff = np.argwhere(p != f)
         if len(diff):
             t, u = diff[0]
-            _, state = reset(jax.random.PRNGKey(0), CORNER)
+            state = _reset(CORNER)
             for a in f[:t]:
-                state = step_state(jax.random.PRNGKey(0), state, jnp.asarray(a), CORNER)[0]
-            assert not bool(available_actions(state, CORNER)[u, p[t, u]])
+                state = _step(state, jnp.asarray(a), CORNER)
+            assert not bool(_available(state, CORNER)[u, p[t, u]])
     np.testing.assert_array_equal(np.asarray(repair(CORNER, jnp.asarray(fixed[0]))), fixed[0])  # idempotent
 
 
