@@ -27,8 +27,8 @@ def test_every_heading_points_the_same_way_in_its_crop():
 def test_ego_crop_is_centred_and_marks_the_border():
     params = EnvParams(height=12, width=12, num_uavs=2, max_steps=10, target_start=(2, 3), time_since_lost=0,
                        uav_starts=((2, 3), (0, 0)), uav_headings=(2, 1))  # UAV 0 on the target, heading north
-    _, state = reset(jax.random.PRNGKey(0), params)
-    crops, scalars = ego_view(state, params, radius=4)
+    _, state = jax.jit(reset, static_argnums=1)(jax.random.PRNGKey(0), params)  # (op by op: seconds)
+    crops, scalars = jax.jit(ego_view, static_argnums=(1, 2))(state, params, 4)
     assert crops.shape == (2, 9, 9, 3) and scalars.shape[0] == 2
     c = np.asarray(crops)
     assert c[0, 4, 4, 0] == 1.0  # the one-hot belief sits under UAV 0, at the centre
