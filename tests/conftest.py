@@ -25,13 +25,20 @@ os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.2")
 
 from oc_mappo_jax.training import compile_cache  # noqa: E402
 
-compile_cache.enable(os.environ.get("OC_MAPPO_TEST_CACHE", Path(__file__).parent.parent / ".xla-cache-tests"))
+# the CLI's child processes the tests start compile into the same cache (their own default is the user's)
+os.environ["OC_MAPPO_COMPILE_CACHE"] = os.environ.get("OC_MAPPO_TEST_CACHE",
+                                                      str(Path(__file__).parent.parent / ".xla-cache-tests"))
+compile_cache.enable(os.environ["OC_MAPPO_COMPILE_CACHE"])
 
 import pytest  # noqa: E402
 
+import helpers  # noqa: E402
+
 
 # Trained runs that several test files read (never write: copy one to change it), each trained once per
-# test process rather than once per file: a tiny training is seconds of tracing and compiling.
+# test session: a tiny training is seconds of tracing and compiling. With pytest-xdist, every worker is
+# a session of its own, so the first worker to ask trains the run into the directory all the workers
+# share, under a file lock, and the others wait for it and read it (helpers.built_once).
 @pytest.fixture(scope="session")
 def reliability_run(tmp_path_factory):
     """helpers.RELIABILITY_FLAGS on one device in one process: the uninterrupted run the kill tests
@@ -39,9 +46,10 @@ def reliability_run(tmp_path_factory):
     from oc_mappo_jax.cli.main import main
     from helpers import RELIABILITY_FLAGS
 
-    out = tmp_path_factory.mktemp("reliability") / "run"
-    assert main(["train", *RELIABILITY_FLAGS, "--out", str(out)]) == 0
-    return out
+    def build(d):
+        assert main(["train", *RELIABILITY_FLAGS, "--out", str(d / "run")]) == 0
+
+    return helpers.built_once(tmp_path_factory, "reliability", build) / "run"
 
 
 @pytest.fixture(scope="session")
@@ -53,10 +61,11 @@ def two_seed_run(tmp_path_factory):
     import contextlib
     import io
 
-    out = tmp_path_factory.mktemp("two_seeds") / "run"
-    printed = io.StringIO()  # what it printed goes beside the run, in train_stdout.txt
-    with contextlib.redirect_stdout(printed):
-        assert main(["train", *TINY_FLAGS, "--target-spread", "1", "--num-updates", "2", "--num-seeds", "2",
-                     "--out", str(out)]) == 0
-    (out.parent / "train_stdout.txt").write_text(printed.getvalue())
-    return out
+    def build(d):
+        printed = io.StringIO()  # what it printed goes beside the run, in train_stdout.txt
+        with contextlib.redirect_stdout(printed):
+            assert main(["train", *TINY_FLAGS, "--target-spread", "1", "--num-updates", "2", "--num-seeds", "2",
+                         "--out", str(d / "run")]) == 0
+        (d / "train_stdout.txt").write_text(printed.getvalue())
+
+    return helpers.built_once(tmp_path_factory, "two_seeds", build) / "run"
