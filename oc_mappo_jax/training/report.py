@@ -5,6 +5,8 @@ P on the same scenarios beside it (yardsticks)."""
 from __future__ import annotations
 
 import collections
+import functools
+import hashlib
 import json
 import sys
 import time
@@ -16,6 +18,7 @@ import numpy as np
 from ..agents.config import TrainConfig
 from ..env import detection_probability, predicted_detection_of_plan
 from ..evaluate import evaluate_to_dir, mean_stderr, public
+from ..files import read_json, write_json
 from ..planners.beam import beam_search, beam_search_batch
 from ..planners.classic import get_policy, run_policy
 from ..scenarios import default_scenarios, stack
@@ -132,27 +135,65 @@ BEAM_WIDTH = 64  # the beam of `eval --policy beam`'s default width
 _YARDSTICKS: collections.OrderedDict = collections.OrderedDict()  # scenario list -> figures, latest 8
 
 
+@functools.lru_cache(maxsize=1)
+def _planner_code() -> str:
+    """A digest of the code the yardsticks come from: a stored figure is read only by the same code."""
+    root = Path(__file__).resolve().parent.parent
+    digest = hashlib.sha256()
+    for path in sorted([*(root / "env").glob("*.py"), *(root / "planners").glob("*.py"), Path(__file__)]):
+        digest.update(path.read_bytes())
+    return digest.hexdigest()
+
+
+def _stored(key: str) -> Path | None:
+    """Where the figures for `key` are kept across processes: beside JAX's compilation cache, so
+    OC_MAPPO_COMPILE_CACHE=off (or no cache) keeps nothing on disk."""
+    cache = jax.config.jax_compilation_cache_dir
+    if not cache:
+        return None
+    name = hashlib.sha256((_planner_code() + key).encode()).hexdigest()
+    return Path(cache).with_name(Path(cache).name + "-yardsticks") / f"{name}.json"
+
+
+def _compute_yardsticks(scenarios) -> dict:
+    greedy = get_policy("greedy", scenarios[0], k=GREEDY_LOOKAHEAD)
+
+    def both(scen):
+        greedy_p = jax.vmap(lambda s: detection_probability(run_policy(greedy, s, jax.random.PRNGKey(0))[1]))(scen)
+        if len(scenarios) <= 8:  # one vmap: beam_search_batch's lax.map would trace the search twice
+            plans, _ = jax.vmap(lambda p: beam_search(p, BEAM_WIDTH))(scen)
+        else:
+            plans, _ = beam_search_batch(scen, width=BEAM_WIDTH)
+        return greedy_p, jax.vmap(predicted_detection_of_plan)(scen, plans)
+
+    greedy_p, beam_p = (float(np.mean(x)) for x in jax.jit(both)(stack(scenarios)))
+    return {"greedy": {"detection_prob_predicted": greedy_p, "lookahead": GREEDY_LOOKAHEAD},
+            "beam": {"detection_prob_predicted": beam_p, "width": BEAM_WIDTH},
+            "num_scenarios": len(scenarios)}
+
+
 def yardsticks(scenarios) -> dict:
     """Greedy's and the width-64 beam's predicted P, the mean over `scenarios` (the list the run's
     policy was reported on), as `eval --policy greedy` / `--policy beam` score them: each plan as
     flown, re-scored by rollout. Both are deterministic, so the figures are kept for the next run on
-    the same scenarios in this process (a sweep's batches pay once)."""
+    the same scenarios: in this process (a sweep's batches pay once) and beside the compilation
+    cache, keyed by the scenarios and the planners' code (a machine's runs of one preset pay once)."""
     key = json.dumps([s.to_dict() for s in scenarios], sort_keys=True)
     if key not in _YARDSTICKS:
-        greedy = get_policy("greedy", scenarios[0], k=GREEDY_LOOKAHEAD)
-
-        def both(scen):
-            greedy_p = jax.vmap(lambda s: detection_probability(run_policy(greedy, s, jax.random.PRNGKey(0))[1]))(scen)
-            if len(scenarios) <= 8:  # one vmap: beam_search_batch's lax.map would trace the search twice
-                plans, _ = jax.vmap(lambda p: beam_search(p, BEAM_WIDTH))(scen)
-            else:
-                plans, _ = beam_search_batch(scen, width=BEAM_WIDTH)
-            return greedy_p, jax.vmap(predicted_detection_of_plan)(scen, plans)
-
-        greedy_p, beam_p = (float(np.mean(x)) for x in jax.jit(both)(stack(scenarios)))
-        _YARDSTICKS[key] = {"greedy": {"detection_prob_predicted": greedy_p, "lookahead": GREEDY_LOOKAHEAD},
-                            "beam": {"detection_prob_predicted": beam_p, "width": BEAM_WIDTH},
-                            "num_scenarios": len(scenarios)}
+        path = _stored(key)
+        try:
+            figures = read_json(path) if path is not None and path.exists() else None
+        except (OSError, ValueError):  # a damaged file is computed again and replaced
+            figures = None
+        if not (isinstance(figures, dict) and {"greedy", "beam"} <= figures.keys()):
+            figures = _compute_yardsticks(scenarios)
+            if path is not None:
+                try:
+                    path.parent.mkdir(parents=True, exist_ok=True)
+                    write_json(path, figures)
+                except OSError:  # a read-only or full cache costs the next run the computation, nothing else
+                    pass
+        _YARDSTICKS[key] = figures
         while len(_YARDSTICKS) > 8:
             _YARDSTICKS.popitem(last=False)
     return _YARDSTICKS[key]
