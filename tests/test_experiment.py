@@ -53,6 +53,30 @@ def test_train_cli_writes_a_complete_run_directory(tmp_path, two_seed_run):
     assert f"greedy {greedy_p:.3f}, width-64 beam {float(beam_p):.3f}" in (out.parent / "train_stdout.txt").read_text()
 
 
+
+def test_the_yardsticks_are_computed_once_per_machine_and_a_damaged_copy_again(tmp_path, monkeypatch):
+    from oc_mappo_jax.env import EnvParams
+    from oc_mappo_jax.training import report
+
+    monkeypatch.setattr(report, "_compilation_cache_dir", lambda: str(tmp_path / "xla"))
+    scenarios = [EnvParams(height=6, width=6, num_uavs=1, uav_starts=((0, 0),), uav_headings=(1,), max_steps=4,
+                           target_start=(3, t)) for t in (2, 4)]
+    computed = []
+    compute = report._compute_yardsticks
+    monkeypatch.setattr(report, "_compute_yardsticks", lambda s: computed.append(1) or compute(s))
+    first = report.yardsticks(scenarios)
+    stored = list((tmp_path / "xla-yardsticks").glob("*.json"))
+    assert len(stored) == 1 and json.loads(stored[0].read_text()) == first and computed == [1]
+    report._YARDSTICKS.clear()  # another process: read from disk, not computed
+    assert report.yardsticks(scenarios) == first and computed == [1]
+    report._YARDSTICKS.clear()
+    stored[0].write_text('{"greedy": 1')  # torn: computed again and replaced
+    assert report.yardsticks(scenarios) == first and computed == [1, 1]
+    assert json.loads(stored[0].read_text()) == first
+    report._YARDSTICKS.clear()
+    key = json.dumps([s.to_dict() for s in scenarios[:1]], sort_keys=True)
+    assert report._stored(key) != stored[0]  # other scenarios, other figures
+
 def test_cli_errors_are_clear(tmp_path, capsys):
     with pytest.raises(SystemExit) as e:
         main(["train", "--no-such-option", "1", "--out", str(tmp_path / "x")])

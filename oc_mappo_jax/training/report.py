@@ -145,10 +145,14 @@ def _planner_code() -> str:
     return digest.hexdigest()
 
 
+def _compilation_cache_dir() -> str | None:
+    return jax.config.jax_compilation_cache_dir
+
+
 def _stored(key: str) -> Path | None:
     """Where the figures for `key` are kept across processes: beside JAX's compilation cache, so
     OC_MAPPO_COMPILE_CACHE=off (or no cache) keeps nothing on disk."""
-    cache = jax.config.jax_compilation_cache_dir
+    cache = _compilation_cache_dir()
     if not cache:
         return None
     name = hashlib.sha256((_planner_code() + key).encode()).hexdigest()
