@@ -25,12 +25,12 @@ GAMMA = 0.9
 # Small stand-ins for the trained networks, with parameters (the lookahead takes any such
 # functions; their compiles cost a fraction of the conv networks'): masked logits that vary with
 # the state, and a value that depends on the map and the UAV cells.
-def LOGITS(w, state):
+def LOGITS(w, state, env=None):
     raw = jnp.sin(w[0] * state.pos[:, :1] + w[1] * state.pos[:, 1:] + w[2] * state.heading[:, None] + jnp.arange(3))
     return jnp.where(dyn.available_actions(state.pos, state.heading, ENV), raw, -jnp.inf)
 
 
-def VALUE(c, state):
+def VALUE(c, state, env=None):
     rows = jnp.arange(ENV.height)[:, None, None]
     cols = jnp.arange(ENV.width)[None, :, None]
     d = jnp.maximum(jnp.abs(rows - state.pos[:, 0]), jnp.abs(cols - state.pos[:, 1])).min(-1)  # [H, W]
@@ -85,10 +85,10 @@ def test_never_unsafe_where_a_safe_joint_action_exists():
     state = EnvState(tpm=jnp.full((8, 8), 1 / 64), off_mass=jnp.zeros(()), pos=jnp.array([[4, 2], [4, 5]]),
                      heading=jnp.array([0, 4]), t=jnp.zeros((), jnp.int32), target=jnp.zeros(2, jnp.int32))
 
-    def logits(_, s):
+    def logits(_, s, env=None):
         return jnp.array([[0.0, 3.0, 0.0]] * 2)
 
-    def value(_, s):
+    def value(_, s, env=None):
         return -100.0 * jnp.max(jnp.abs(s.pos[0] - s.pos[1])).astype(jnp.float32)
 
     def unsafe(a):

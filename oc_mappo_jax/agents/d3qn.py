@@ -273,7 +273,7 @@ def make_d3qn(config: TrainConfig, d3qn_config: D3QNConfig | None = None) -> D3Q
     def q_fn(params, state: EnvState):
         return net.apply(params, Board.of(state, env))
 
-    def logits_fn(params, state: EnvState):
+    def logits_fn(params, state: EnvState, params_env=None):  # the env the Q-network was sized for: its own
         return masked_logits(q_fn(params, state), available_actions(state, env))
 
     def fresh_env(key):

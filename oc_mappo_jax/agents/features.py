@@ -23,6 +23,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..env import available_actions
+from ..env.dynamics import episode_length, valid_area
 from ..env.observe import uav_planes
 from ..env.params import EnvParams
 
@@ -32,7 +33,9 @@ EGO_SCALARS = 8  # time left, diagonal flag, 3 available actions, row / H, col /
 
 def ego_view(state, params: EnvParams, radius: int, active: jax.Array | None = None) -> tuple[jax.Array, jax.Array]:
     """-> (crops [U, 2r+1, 2r+1, EGO_CHANNELS], scalars [U, EGO_SCALARS]). With `active` [U] bool, the
-    other-UAV channel shows only the active UAVs (masked, padding UAVs are nowhere).
+    other-UAV channel shows only the active UAVs (masked, padding UAVs are nowhere). On a padded grid
+    (EnvParams' size leaves) "the grid" is its valid area and the time left counts to the horizon,
+    so a padded env's views are the native env's.
 
     The crop, turned by `rotate_to_heading`, is read straight from the grid: cell (i, j) of UAV u's
     turned crop is grid cell pos_u - r + (A_q[i, j], B_q[i, j]), with (A_q, B_q) the static index
@@ -50,7 +53,9 @@ def ego_view(state, params: EnvParams, radius: int, active: jax.Array | None = N
     cols = state.pos[:, 1, None, None] - radius + pick(b_tab)
     w_pad = params.width + 2 * radius
     b = padded.reshape(-1).at[(rows + radius) * w_pad + cols + radius].get(mode="promise_in_bounds")
-    inside = (rows >= 0) & (rows < params.height) & (cols >= 0) & (cols < params.width)
+    area = valid_area(params)
+    last = (params.height, params.width) if area is None else (area[0], area[1])
+    inside = (rows >= 0) & (rows < last[0]) & (cols >= 0) & (cols < last[1])
     others = jnp.zeros(rows.shape, jnp.float32)
     for v in range(u):  # UAVs written out: every UAV but u at each cell
         at_v = (rows == state.pos[v, 0]) & (cols == state.pos[v, 1]) & (jnp.arange(u) != v)[:, None, None]
@@ -58,13 +63,17 @@ def ego_view(state, params: EnvParams, radius: int, active: jax.Array | None = N
             at_v = at_v & active[v]
         others = others + at_v.astype(jnp.float32)
     crops = jnp.stack([b, inside.astype(jnp.float32), others], -1)
-    left = 1.0 - state.t.astype(jnp.float32) / params.max_steps
+    left = 1.0 - state.t.astype(jnp.float32) / episode_length(params)
+    if area is None:
+        last_r, last_c = max(params.height - 1, 1), max(params.width - 1, 1)
+    else:
+        last_r, last_c = (jnp.maximum(area[i] - 1, 1).astype(jnp.float32) for i in (0, 1))
     scalars = jnp.concatenate([
         jnp.full((u, 1), left),
         (state.heading % 2).astype(jnp.float32)[:, None],
         available_actions(state, params).astype(jnp.float32),
-        state.pos[:, :1].astype(jnp.float32) / max(params.height - 1, 1),
-        state.pos[:, 1:].astype(jnp.float32) / max(params.width - 1, 1),
+        state.pos[:, :1].astype(jnp.float32) / last_r,
+        state.pos[:, 1:].astype(jnp.float32) / last_c,
         jnp.ones((u, 1), jnp.float32),
     ], -1)
     return crops, scalars
@@ -92,7 +101,7 @@ def critic_state(state, params: EnvParams) -> jax.Array:
     """[H, W, 2 + 3U]: belief, time left, then each UAV's position / cos / sin planes in ID order."""
     planes = uav_planes(state, params)  # [U, H, W, 3]
     belief = state.tpm / jnp.maximum(jnp.max(state.tpm), 1e-30)
-    left = jnp.full(belief.shape, 1.0 - state.t.astype(jnp.float32) / params.max_steps)
+    left = jnp.full(belief.shape, 1.0 - state.t.astype(jnp.float32) / episode_length(params))
     per_uav = jnp.moveaxis(planes, 0, 2).reshape(params.height, params.width, -1)
     return jnp.concatenate([belief[..., None], left[..., None], per_uav], -1)
 

@@ -28,6 +28,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ..env.dynamics import episode_length, valid_area
 from ..env.observe import GLOBAL_CHANNELS, obs_channels, uav_plane_values
 from .features import critic_channels
 
@@ -82,15 +83,37 @@ class Board(NamedTuple):
     left: jax.Array  # [] fraction of the episode left
     pos: jax.Array  # [U, 2] int cells
     heading: jax.Array  # [U] int 0..7
+    area: jax.Array | None = None  # int32 [2]: the valid (rows, cols) of a padded grid; None: the whole grid
 
     @classmethod
     def of(cls, state, params) -> "Board":
-        return cls(state.tpm, 1.0 - state.t.astype(jnp.float32) / params.max_steps, state.pos, state.heading)
+        left = 1.0 - state.t.astype(jnp.float32) / episode_length(params)
+        return cls(state.tpm, left, state.pos, state.heading, valid_area(params))
 
 
-def in_grid(h: int, w: int, p: int) -> jax.Array:
-    """[h', w', p*p]: 1 where a patch's pixel lies on the grid, 0 in the padding."""
-    return patchify(pad_to_multiple(jnp.ones((h, w, 1), jnp.float32), p), p)
+def in_grid(h: int, w: int, p: int, area: jax.Array | None = None) -> jax.Array:
+    """[h', w', p*p]: 1 where a patch's pixel lies on the grid (in the valid `area` of a padded
+    one), 0 in the padding."""
+    if area is None:
+        return patchify(pad_to_multiple(jnp.ones((h, w, 1), jnp.float32), p), p)
+    inside = (jnp.arange(h)[:, None] < area[0]) & (jnp.arange(w)[None, :] < area[1])
+    return patchify(pad_to_multiple(inside[..., None].astype(jnp.float32), p), p)
+
+
+def patches_of(area: jax.Array, p: int) -> jax.Array:
+    """int32 [2]: the patches of side p that hold a cell of the valid `area` [2]: what is left of
+    the valid part of a map after a patch conv (ceil(area / p))."""
+    return -((-area) // p)
+
+
+def mask_map(x: jax.Array, area: jax.Array | None) -> jax.Array:
+    """x [..., h, w, c] zero outside its first area[0] rows and area[1] columns: a padded grid's
+    feature map is what the native grid's map, zero-padded, would be (None: x itself)."""
+    if area is None:
+        return x
+    h, w = x.shape[-3], x.shape[-2]
+    inside = (jnp.arange(h)[:, None] < area[0]) & (jnp.arange(w)[None, :] < area[1])
+    return x * inside[:, :, None].astype(x.dtype)
 
 
 def point_taps(kernel: jax.Array, pos: jax.Array, values: jax.Array, channels: np.ndarray) -> jax.Array:
@@ -121,7 +144,7 @@ def first_patch_conv(kernel: jax.Array, board: Board, left_channel: int, uav_cha
     h, w = board.tpm.shape
     belief = patchify(pad_to_multiple(board.tpm[..., None], p), p) @ kernel[:, :, 0].reshape(p * p, f)
     x = belief / jnp.maximum(jnp.max(board.tpm), 1e-30)  # the map's scale, applied after the (linear) conv
-    x = x + board.left * (in_grid(h, w, p) @ kernel[:, :, left_channel].reshape(p * p, f))
+    x = x + board.left * (in_grid(h, w, p, board.area) @ kernel[:, :, left_channel].reshape(p * p, f))
     taps = point_taps(kernel, board.pos, uav_plane_values(board.heading), uav_channels)  # [U, f]
     if active is not None:
         taps = taps * active.astype(taps.dtype)[:, None]
@@ -163,6 +186,14 @@ def pool_matrix(n_in: int, n_out: int) -> np.ndarray:
     return m
 
 
+def pool_matrix_of(n_valid: jax.Array, n_in: int, n_out: int) -> jax.Array:
+    """[n_out, n_in]: `pool_matrix(n_valid, n_out)` for a traced n_valid <= n_in, zero on the cells
+    n_valid.. (the padding of a padded grid's map)."""
+    i, j = jnp.arange(n_out)[:, None], jnp.arange(n_in)[None, :]
+    lo, hi = (i * n_valid) // n_out, -((-(i + 1) * n_valid) // n_out)
+    return jnp.where((j >= lo) & (j < hi), 1.0 / (hi - lo).astype(jnp.float32), 0.0)
+
+
 def adaptive_avg_pool(x: jax.Array, size: int) -> jax.Array:
     """[..., h, w, c] -> [..., size, size, c] by `pool_matrix` on both axes (x itself at h = w = size)."""
     h, w = x.shape[-3], x.shape[-2]
@@ -175,22 +206,28 @@ class PooledDense(nn.Module):
     """A dense layer on the map [..., h, w, c] average-pooled to pool x pool (`adaptive_avg_pool`),
     flattened, and `extra` [..., E] beside it. The pooling is linear: on a map of fewer than
     pool x pool cells it is folded into the kernel instead (the pool matrices times the kernel), so
-    the matmul reads h w c inputs, not pool^2 c: the same numbers, less work on small grids."""
+    the matmul reads h w c inputs, not pool^2 c: the same numbers, less work on small grids.
+    With `area` [2] (a padded grid), only the map's first area rows and columns are pooled."""
 
     pool: int
     features: int
 
     @nn.compact
-    def __call__(self, x, extra=None):
+    def __call__(self, x, extra=None, area=None):
         (h, w, c), n, f = x.shape[-3:], self.pool, self.features
         e = 0 if extra is None else extra.shape[-1]
         kernel, bias = _DenseParams(n * n * c + e, f, name="Dense_0")()
         k_map = kernel[: n * n * c].reshape(n, n, c, f)
-        if h * w < n * n:
-            rows, cols = jnp.asarray(pool_matrix(h, n)), jnp.asarray(pool_matrix(w, n))
+        if area is not None:
+            rows, cols = pool_matrix_of(area[0], h, n), pool_matrix_of(area[1], w, n)
+        if area is None and h * w >= n * n:
+            x = adaptive_avg_pool(x, n)
+        elif area is None or h * w < n * n:
+            if area is None:
+                rows, cols = jnp.asarray(pool_matrix(h, n)), jnp.asarray(pool_matrix(w, n))
             k_map = jnp.einsum("ah,bw,abcf->hwcf", rows, cols, k_map)
         else:
-            x = adaptive_avg_pool(x, n)
+            x = jnp.einsum("ah,bw,...hwc->...abc", rows, cols, x)
         y = x.reshape(*x.shape[:-3], -1) @ k_map.reshape(-1, f) + bias
         return y if extra is None else y + extra @ kernel[n * n * c:]
 
@@ -207,13 +244,18 @@ class PatchConvStack(nn.Module):
     pool: int = 0  # 0: flatten the map as it is
 
     @nn.compact
-    def __call__(self, x, extra=None):  # x: [..., h, w, c] after the first layer; extra: [..., E]
+    def __call__(self, x, extra=None, area=None):
+        # x: [..., h, w, c] after the first layer; extra: [..., E]; area: x's valid part on a padded
+        # grid (int32 [2]), each layer's output zero outside it, as the native grid's padding is
         for f, p in zip(self.features, self.patches):
             x = pad_to_multiple(x, p)
             x = nn.relu(nn.Dense(f, kernel_init=orthogonal())(patchify(x, p)))
+            if area is not None:
+                area = patches_of(area, p)
+                x = mask_map(x, area)
         act = ACTIVATIONS[self.activation]
         if self.pool:
-            x = act(PooledDense(self.pool, self.hidden)(x, extra))
+            x = act(PooledDense(self.pool, self.hidden)(x, extra, area))
         else:
             x = x.reshape(*x.shape[:-3], -1)
             if extra is not None:  # per-sample features beside the map's (the actor's egocentric view)
@@ -319,11 +361,15 @@ def teammate_features(pos: jax.Array, heading: jax.Array) -> jax.Array:
 
 
 def uav_features(board: Board) -> jax.Array:
-    """[U, UAV_FEATURES]: each UAV's cell as fractions of the grid and its heading."""
+    """[U, UAV_FEATURES]: each UAV's cell as fractions of the grid (of its valid area) and its heading."""
     h, w = board.tpm.shape
+    if board.area is None:
+        last_r, last_c = max(h - 1, 1), max(w - 1, 1)
+    else:
+        last_r, last_c = (jnp.maximum(board.area[i] - 1, 1).astype(jnp.float32) for i in (0, 1))
     angle = jnp.asarray(np.arange(8) * np.pi / 4, jnp.float32)[board.heading]
-    return jnp.stack([board.pos[:, 0].astype(jnp.float32) / max(h - 1, 1),
-                      board.pos[:, 1].astype(jnp.float32) / max(w - 1, 1),
+    return jnp.stack([board.pos[:, 0].astype(jnp.float32) / last_r,
+                      board.pos[:, 1].astype(jnp.float32) / last_c,
                       jnp.cos(angle), jnp.sin(angle), jnp.ones_like(angle)], -1)
 
 
@@ -381,6 +427,8 @@ class FleetActorNet(nn.Module):
         hp, wp = shared.shape[:2]
         own = point_taps(kernel, board.pos, uav_plane_values(board.heading), np.tile(np.arange(cg, c), (u, 1)))
         x = nn.relu(shared[None] + patch_of(board.pos, p0, hp, wp)[..., None] * own[:, None, None, :] + bias)
+        area = None if board.area is None else patches_of(board.area, p0)
+        x = mask_map(x, area)
         others = active[None, :] & ~jnp.eye(u, dtype=bool)  # [i, j]: j is an active teammate of i
         extra = [SetEncoder(self.team_features, name="team")(teammate_features(board.pos, board.heading), others)]
         if ego is not None:
@@ -388,7 +436,7 @@ class FleetActorNet(nn.Module):
             extra += [nn.relu(nn.Dense(self.ego_features, kernel_init=orthogonal(), name="ego")(crops.reshape(u, -1))),
                       scalars]
         x = PatchConvStack(self.features[1:], self.patches[1:], self.hidden, self.activation, pool=POOLED)(
-            x, jnp.concatenate(extra, -1))
+            x, jnp.concatenate(extra, -1), area)
         return nn.Dense(self.num_actions, kernel_init=orthogonal(0.01))(x)
 
 
@@ -413,9 +461,12 @@ class FleetCriticNet(nn.Module):
         c, left, uav = global_channels(u)
         kernel, bias = _DenseParams(p0 * p0 * c, f0, name="Dense_0")()
         x = nn.relu(first_patch_conv(kernel.reshape(p0, p0, c, f0), board, left, uav, active) + bias)
+        area = None if board.area is None else patches_of(board.area, p0)
+        x = mask_map(x, area)
         extra = SetEncoder(self.team_features, name="team")(uav_features(board), active) \
             if self.critic_input == "per_uav" else None
-        x = PatchConvStack(self.features[1:], self.patches[1:], self.hidden, self.activation, pool=POOLED)(x, extra)
+        x = PatchConvStack(self.features[1:], self.patches[1:], self.hidden, self.activation, pool=POOLED)(
+            x, extra, area)
         return nn.Dense(1, kernel_init=orthogonal(1.0), name="Dense_1")(x)[..., 0]
 
 

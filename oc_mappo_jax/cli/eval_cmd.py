@@ -154,7 +154,7 @@ def _load_run(args):
         check_size_range(trained.env, env_overrides(args))
     config, algo, (state, best), meta = load_run(args.run)
     params = dataclasses.replace(config.env, **env_overrides(args))
-    check_network_fields(config.env, params)
+    check_network_fields(config.env, params, config.network)
     spread = config.target_spread if args.target_spread is None else args.target_spread
     if spread < 0:
         raise ValueError(f"--target-spread: must be >= 0, got {spread}")
@@ -326,11 +326,12 @@ def _flyable(args, cells: list[dict]) -> list[dict]:
     from ..scenarios import check_network_fields
     from ..training.loop import load_run
 
-    trained = (_run_config(args.run) or load_run(args.run)[0]).env
+    config = _run_config(args.run) or load_run(args.run)[0]
+    trained = config.env
     ok = []
     for c in cells:
         try:
-            check_network_fields(trained, types.SimpleNamespace(**c["env"]))  # reads the size fields alone
+            check_network_fields(trained, types.SimpleNamespace(**c["env"]), config.network)  # the sizes alone
         except ValueError:
             continue
         ok.append(c)
@@ -357,7 +358,7 @@ def _check_cells(args, path, cells: list[dict]) -> None:
         base = config.env
         for c in cells:
             check_size_range(base, c["env"])
-            check_network_fields(base, types.SimpleNamespace(**c["env"]))
+            check_network_fields(base, types.SimpleNamespace(**c["env"]), config.network)
         if args.lookahead is not None:
             if config.algo != "mappo" or args.checkpoint != "last":
                 raise ValueError("--lookahead: needs a MAPPO run's last checkpoint (it reads the critic)")

@@ -3,9 +3,10 @@
     policy = lookahead_policy(logits_fn, value_fn, (actor_params, critic_params, gamma), k=2, candidates=9)
 
 `policy(key, state, params) -> actions [U]`, the planners' interface (pure, jittable, vmappable).
-`logits_fn(actor_params, state) -> masked logits [U, 3]` and `value_fn(critic_params, state) -> V`
-are the trained networks' functions on one environment (agents/mappo.make_policy_fns); they come in
-as arguments, so this module depends on the env alone.
+`logits_fn(actor_params, state, params) -> masked logits [U, 3]` and `value_fn(critic_params, state,
+params) -> V` are the trained networks' functions on one environment (agents/mappo.make_policy_fns),
+told the env they fly (a fleet policy flies any size); they come in as arguments, so this module
+depends on the env alone.
 
 At each step, with K = k >= 1:
 - the candidates: the M = `candidates` likeliest joint actions under the policy (the per-UAV
@@ -96,11 +97,11 @@ def lookahead_policy(logits_fn, value_fn, args, *, k: int | str, candidates: int
     actor_params, critic_params, gamma = args
     check_lookahead(k, 0, 1)
 
-    def argmax(state):
-        return jnp.argmax(logits_fn(actor_params, state), -1).astype(jnp.int32)
+    def argmax(state, params):
+        return jnp.argmax(logits_fn(actor_params, state, params), -1).astype(jnp.int32)
 
     if k == 0:
-        return lambda key, state, params: argmax(state)
+        return lambda key, state, params: argmax(state, params)
 
     def policy(key, state, params):
         u_n = params.num_uavs
@@ -119,7 +120,7 @@ def lookahead_policy(logits_fn, value_fn, args, *, k: int | str, candidates: int
 
             def body(carry):
                 s, total, live, i = carry
-                s2, r, _, _, info = step_state(key, s, argmax(s), oc)
+                s2, r, _, _, info = step_state(key, s, argmax(s, params), oc)
                 total = total + jnp.where(live, g**i * gain(r, info), 0.0)
                 return s2, total, live & (s2.t < params.max_steps), i + 1
 
@@ -128,14 +129,14 @@ def lookahead_policy(logits_fn, value_fn, args, *, k: int | str, candidates: int
                                                      (s1, gain(r1, info1), s1.t < params.max_steps, jnp.int32(1)))
             if to_end:
                 return total
-            return total + jnp.where(live, g**k * value_fn(critic_params, s_k), 0.0)
+            return total + jnp.where(live, g**k * value_fn(critic_params, s_k, params), 0.0)
 
         if k == BY_AGENT:
             proposed = None if propose is None else propose(key, state, params)
-            return _by_agent(score, argmax(state), state, params, proposed)
+            return _by_agent(score, argmax(state, params), state, params, proposed)
 
         joint, _, _, avail, breaches = dyn.joint_moves(state.pos, state.heading, params)  # [J, U], ...
-        logp = jax.nn.log_softmax(logits_fn(actor_params, state), -1)  # [U, 3], -inf where masked
+        logp = jax.nn.log_softmax(logits_fn(actor_params, state, params), -1)  # [U, 3], -inf where masked
         jl = jnp.sum(logp[jnp.arange(u_n), joint], -1)  # [J]
         safe = jnp.all(avail, -1) & (breaches == 0)
         idx = jnp.lexsort((-jl, ~safe))[:m]  # safe first, then the likeliest (stable: ties keep index order)
@@ -157,7 +158,8 @@ def _by_agent(score, base, state, params, proposed=None):
 
     def value(a):  # the rollout's score, an unsafe proposal scored last
         pos, _ = dyn.move(state.pos, state.heading, a, params)
-        safe = jnp.all(avail[uix, a]) & (dyn.separation_violations(pos, params.min_separation) == 0)
+        fleet = None if params.active is None else dyn.active_mask(params)  # the default program unchanged
+        safe = jnp.all(avail[uix, a]) & (dyn.separation_violations(pos, params.min_separation, fleet) == 0)
         return score(a) + jnp.where(safe, 0.0, -_UNSAFE)
 
     flown = dyn.shield(state.pos, state.heading, base, params)[0] if params.separation == "shield" else base
