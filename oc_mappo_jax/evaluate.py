@@ -44,10 +44,11 @@ from .scenarios import default_scenarios, stack
 
 
 def actor_policy(logits_fn, actor_params, deterministic: bool):
-    """A trained actor as a policy: argmax (deterministic) or a sample of the masked softmax."""
+    """A trained actor as a policy: argmax (deterministic) or a sample of the masked softmax. The
+    actor reads the env it flies (`params`), so a fleet policy flies any size."""
 
     def policy(key, state, params):
-        lg = logits_fn(actor_params, state)
+        lg = logits_fn(actor_params, state, params)
         return jnp.argmax(lg, -1) if deterministic else jax.random.categorical(key, lg)
 
     return policy
@@ -90,6 +91,12 @@ def _score(ep: EnvParams, actions: jax.Array, key: jax.Array, walks: int, with_m
     any shield: what plans.jsonl records, so that `rollout` of it gives its P back) and the first
     trajectory."""
     traj = jax.vmap(rollout)(ep, actions)
+    if ep.horizon is not None:  # padded episodes (scenarios of several sizes in one batch) end at their horizon
+        if with_mc:
+            raise ValueError("evaluate: Monte Carlo walks of padded episodes are not counted to their horizon; "
+                             "evaluate them cell by cell")
+        live = jnp.arange(actions.shape[1])[None, :] < jnp.asarray(ep.horizon)[:, None]  # [n, T]
+        traj = traj.replace(up=jnp.where(live[..., None], traj.up, 0.0), violations=jnp.where(live, traj.violations, 0))
     fig = jax.vmap(episode_figures)(traj.up)
     out = {"actions": traj.actions, "p": fig["p"], "ttd": fig["ttd"], "violations": jnp.sum(traj.violations, -1),
            "shielded": jnp.sum(traj.shielded, -1),

@@ -40,12 +40,14 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .env import EnvParams, get_preset, get_space, sample_scenario
+from .env import EnvParams, get_preset, get_space, pad_params, sample_scenario
 from .env.params import SCENARIO_FIELDS
+from .env.params import SIZE_FIELDS as PAD_FIELDS
 from .env.presets import ACCEPTED_SIDES, ACCEPTED_UAVS, check_fleet_size, fleet_cells, fleet_params
 
-# EnvParams fields that are compile-time constants: one value per evaluation, not per scenario.
-STATIC_FIELDS = tuple(f.name for f in dataclasses.fields(EnvParams) if f.name not in SCENARIO_FIELDS)
+# EnvParams fields that are compile-time constants: one value per evaluation, not per scenario (the
+# size leaves, PAD_FIELDS, are traced: scenarios padded into one shape may differ in them).
+STATIC_FIELDS = tuple(f.name for f in dataclasses.fields(EnvParams) if f.name not in SCENARIO_FIELDS + PAD_FIELDS)
 # Fields that set the trained networks' input shapes (grid and the one-hot UAV ID planes).
 NETWORK_FIELDS = ("height", "width", "num_uavs")
 _INT_FIELDS = ("target_start", "time_since_lost", "uav_starts", "uav_headings")
@@ -154,8 +156,12 @@ def check_size_range(trained: EnvParams, overrides: dict) -> None:
         check_fleet_size(changed.get("height", lo), changed.get("width", hi), changed.get("num_uavs", ulo))
 
 
-def check_network_fields(trained: EnvParams, params: EnvParams) -> None:
-    """A trained run is evaluated only where its networks' input shapes stay the same."""
+def check_network_fields(trained: EnvParams, params: EnvParams, network: str = "fixed") -> None:
+    """A trained run is evaluated only where its networks' input shapes stay the same; the fleet
+    networks (TrainConfig.network "fleet") have none: they fly any size (check_size_range keeps it in
+    the accepted range)."""
+    if network == "fleet":
+        return
     for k in NETWORK_FIELDS:
         if getattr(params, k) != getattr(trained, k):
             raise ValueError(f"{_flag(k)} (EnvParams.{k}): the run's networks were trained on {trained.height}x"
@@ -182,8 +188,15 @@ def scenario_set(base: EnvParams, target_spread: int, scenarios_file=None,
     return scen, {"source": src, "target_spread": target_spread, "num_scenarios": len(scen)}
 
 
+def _unpadded(params: EnvParams, field: str):
+    """The value of a size leaf that pads nothing (every UAV active, the whole grid, max_steps)."""
+    return {"active": (True,) * params.num_uavs, "valid_height": params.height, "valid_width": params.width,
+            "horizon": params.max_steps}[field]
+
+
 def stack(scenarios: list[EnvParams]) -> EnvParams:
-    """One EnvParams whose scenario leaves carry a leading axis [S] (the statics must agree)."""
+    """One EnvParams whose scenario leaves carry a leading axis [S] (the statics must agree), and so
+    do the size leaves (PAD_FIELDS) that any scenario sets (the others' unpadded values beside them)."""
     first = scenarios[0]
     for s in scenarios[1:]:
         for k in STATIC_FIELDS:
@@ -191,6 +204,10 @@ def stack(scenarios: list[EnvParams]) -> EnvParams:
                 raise ValueError(f"EnvParams.{k}: differs between scenarios of one evaluation")
     leaves = {f: np.stack([np.asarray(getattr(s, f), np.int32 if f in _INT_FIELDS else np.float32)
                            for s in scenarios]) for f in SCENARIO_FIELDS}
+    for f in PAD_FIELDS:
+        if any(getattr(s, f) is not None for s in scenarios):
+            vals = [_unpadded(s, f) if getattr(s, f) is None else getattr(s, f) for s in scenarios]
+            leaves[f] = np.stack([np.asarray(v, bool if f == "active" else np.int32) for v in vals])
     return first.replace(**leaves)
 
 
@@ -375,3 +392,27 @@ def _cell_of(obj: dict, base: EnvParams, where: str) -> list[EnvParams]:
     have = ", ".join(cell_name(c) + f" ({c['env']['max_steps']} steps)" for c in obj["cells"])
     raise ValueError(f"{where}: a set over sizes with no cell of the base's {base.height}x{base.width}, "
                      f"{base.num_uavs} UAVs, {base.max_steps} steps; it holds {have}")
+
+
+def padded_selection(static: EnvParams, cells, space: str) -> tuple[list[EnvParams], str]:
+    """What a run over sizes (TrainConfig.train_cells) chooses its best checkpoint by, every scenario
+    padded into the run's static shapes (`pad_params`), so one program scores them all: per trained
+    cell, the space's committed validation set's scenarios of that cell (never its evaluation set),
+    or, for a cell the set lacks (or a space with none), the cell's base scenario alone.
+    -> (scenarios, where they came from, in words)."""
+    path = space_validation_file(space)
+    by_size = {}
+    if path is not None:
+        obj = read_cell_set(path)
+        have = {(c["side"], c["num_uavs"]) for c in obj["cells"]} if obj else set()
+        chosen = [c for c in cells if tuple(c) in have]
+        if chosen:
+            by_size = {(rec["side"], rec["num_uavs"]): scen for rec, scen in load_cells(path, static, chosen)}
+    out = []
+    for side, u in cells:
+        native = by_size.get((side, u)) or [fleet_params(side, u, static)]
+        out += [pad_params(s, static) for s in native]
+    where = (f"{path.name}'s cells {sorted(by_size)}" if by_size else "") + \
+        (f"{', and ' if by_size else ''}the base scenario of {[c for c in cells if tuple(c) not in by_size]}"
+         if len(by_size) < len(cells) else "")
+    return out, f"padded into {static.height}x{static.width} with {static.num_uavs} UAVs: {where}"

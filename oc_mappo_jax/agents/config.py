@@ -16,7 +16,7 @@ from flax import struct
 
 from ..config_io import check_fields
 from ..env import EnvParams, get_preset
-from ..env.presets import SPACES, check_space
+from ..env.presets import SPACES, check_cells, check_space, envelope, fleet_cells
 
 RATIOS = ("joint", "per_agent")
 ALGOS = ("mappo", "d3qn")
@@ -39,6 +39,9 @@ class TrainConfig:
     env: EnvParams = dataclasses.field(default_factory=lambda: get_preset("quick").env)
     target_spread: int = 0  # training distribution of the target start (paper 5.3)
     scenario_space: str = "spread"  # what each reset draws (env/presets.py SPACES); the preset's
+    # training over sizes: the (side, fleet) cells each reset draws one of, padded into env's static
+    # shapes (env/presets.py sample_cells); () = env's one size. The preset's (`fleet`: its trained cells)
+    train_cells: tuple = ()
     preset: str = "quick"  # the name the env came from (informational)
     algo: str = setting("mappo", "the learner: OC-MAPPO, or the value-based D3QN baseline", ALGOS)
     # --- sampling: num_envs x rollout_steps env-steps per update (paper: 10 x 819 ~ 8192)
@@ -144,6 +147,16 @@ class TrainConfig:
             bad("critic_input", f"unknown {self.critic_input!r}; choose one of {CRITIC_INPUTS}")
         if self.network not in NETWORKS:
             bad("network", f"unknown {self.network!r}; choose one of {NETWORKS}")
+        if self.train_cells:
+            try:
+                object.__setattr__(self, "train_cells", check_cells(self.env, self.train_cells))
+            except ValueError as e:
+                raise ValueError(f"TrainConfig.{e}") from None
+            if self.network != "fleet":
+                bad("network", f"{self.network!r}: training over sizes ({len(self.train_cells)} (side, fleet) cells, "
+                               "--preset fleet) needs --network fleet; the fixed networks fly one grid and fleet")
+            if not SPACES[self.scenario_space].sides:
+                bad("scenario_space", f"{self.scenario_space!r}: training over sizes draws from a space over sizes")
         if self.network == "fleet" and self.algo != "mappo":
             bad("network", f"fleet: MAPPO's networks only (algo {self.algo!r} has its own)")
         if self.member_batching not in MEMBER_BATCHING:
@@ -164,6 +177,7 @@ class TrainConfig:
         d["env"] = self.env.to_dict()
         d["conv_features"] = list(self.conv_features)
         d["conv_patches"] = list(self.conv_patches)
+        d["train_cells"] = [list(c) for c in self.train_cells]
         return d
 
     def to_json(self) -> str:
@@ -183,6 +197,8 @@ class TrainConfig:
         for k in ("conv_features", "conv_patches"):
             if isinstance(d.get(k), list):
                 d[k] = tuple(d[k])
+        if isinstance(d.get("train_cells"), list):
+            d["train_cells"] = tuple(tuple(c) if isinstance(c, list) else c for c in d["train_cells"])
         return cls(**d)
 
 
@@ -228,6 +244,9 @@ TRAIN_DEFAULTS: dict[str, dict[str, Any]] = {
     "various": dict(num_envs=128, rollout_steps=60, num_updates=90, num_minibatches=8, log_every=10),
     # as various (not measured apart yet)
     "generalist": dict(num_envs=128, rollout_steps=60, num_updates=90, num_minibatches=8, log_every=10),
+    # one policy over the fleet space's trained cells, padded into the (40, 4) cell (not measured yet)
+    "fleet": dict(train_cells=tuple(fleet_cells("fleet")), num_envs=128, rollout_steps=75, num_updates=90,
+                  num_minibatches=8, log_every=10),
 }
 
 
@@ -237,4 +256,16 @@ def default_config(preset: str, **overrides) -> TrainConfig:
     kw: dict[str, Any] = dict(env=p.env, target_spread=p.target_spread, scenario_space=p.space, preset=preset)
     kw.update(TRAIN_DEFAULTS.get(preset, {}))
     kw.update(overrides)
+    if kw.get("train_cells"):  # over sizes: the static shapes are the cells' envelope, the modes the env's
+        env, sizes = kw["env"], ("height", "width", "num_uavs", "max_steps")
+        try:
+            pad = envelope([(int(a), int(b)) for a, b in kw["train_cells"]], env)
+        except (TypeError, ValueError):
+            raise ValueError(f"train_cells: a list of (side, fleet) pairs, got {kw['train_cells']!r}") from None
+        changed = [f for f in sizes if getattr(env, f) not in (getattr(p.env, f), getattr(pad, f))]
+        if changed:
+            raise ValueError(f"--{changed[0].replace('_', '-')}: --preset {preset} trains over its cells' sizes, "
+                             f"padded into {pad.height}x{pad.width} with {pad.num_uavs} UAVs; train one size with "
+                             "--cell SIDE,U")
+        kw["env"] = pad
     return TrainConfig(**kw)

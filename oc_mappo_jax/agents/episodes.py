@@ -9,7 +9,7 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from ..env import EnvParams, EnvState, reset, sample_scenario, step_state
+from ..env import EnvParams, EnvState, reset, sample_cells, sample_scenario, step_state
 
 
 def reset_env(key: jax.Array, env: EnvParams, target_spread: int, space: str = "spread") -> EnvState:
@@ -17,6 +17,15 @@ def reset_env(key: jax.Array, env: EnvParams, target_spread: int, space: str = "
     k_scn, k_reset = jax.random.split(key)
     _, state = reset(k_reset, sample_scenario(k_scn, env, target_spread, space))
     return state
+
+
+def reset_sized_env(key: jax.Array, env: EnvParams, cells, space: str = "fleet") -> tuple[EnvState, EnvParams]:
+    """Training over sizes: a reset into a (side, fleet) cell drawn from `cells` and a scenario drawn
+    in it, padded into env's static shapes (env/presets.py sample_cells) -> (state, that env)."""
+    k_scn, k_reset = jax.random.split(key)
+    drawn = sample_cells(k_scn, env, cells, space)
+    _, state = reset(k_reset, drawn)
+    return state, drawn
 
 
 def reset_where(done: jax.Array, fresh: EnvState, state: EnvState) -> EnvState:
@@ -54,6 +63,20 @@ def step_envs(keys: tuple[jax.Array, jax.Array], states: EnvState, actions: jax.
                          lambda: jax.vmap(reset_where)(done, jax.vmap(fresh_env)(k_reset), s.next_state),
                          lambda: s.next_state)
     return go_on, s
+
+
+def step_sized_envs(keys: tuple[jax.Array, jax.Array], states: EnvState, envs: EnvParams, actions: jax.Array,
+                    fresh_env: Callable) -> tuple[EnvState, EnvParams, EnvStep]:
+    """`step_envs` over sizes: each environment steps with its own EnvParams envs [N], and where its
+    episode ended (its own horizon) it is reset into `fresh_env(key)`'s (state, env).
+    -> (the states and envs to go on from [N], the steps [N])."""
+    k_step, k_reset = (jax.random.split(k, states.t.shape[0]) for k in keys)
+    s = jax.vmap(lambda k, state, a, e: EnvStep(*step_state(k, state, a, e)))(k_step, states, actions, envs)
+    done = s.done
+    go_on = jax.lax.cond(jnp.any(done),
+                         lambda: jax.vmap(reset_where)(done, jax.vmap(fresh_env)(k_reset), (s.next_state, envs)),
+                         lambda: (s.next_state, envs))
+    return *go_on, s
 
 
 @struct.dataclass

@@ -28,8 +28,9 @@ import jax.numpy as jnp
 import optax
 from flax import struct
 
-from ..env import EnvState, available_actions, reset
-from .episodes import EpisodeStats, episode_metrics, reset_env, step_envs
+from ..env import EnvParams, EnvState, available_actions, reset
+from ..env import active_mask as env_active_mask
+from .episodes import EpisodeStats, episode_metrics, reset_env, reset_sized_env, step_envs, step_sized_envs
 from .features import ego_view
 from .config import HParams, TrainConfig
 from .gae import gae
@@ -61,10 +62,13 @@ class LearnerState:
     key: jax.Array
     update: jax.Array  # [] int32 updates done
     hparams: HParams  # the continuous settings this member trains with
+    # training over sizes (TrainConfig.train_cells): each environment's own EnvParams [N], its drawn
+    # cell padded into the config's static shapes (size leaves set); None: every env is config.env
+    envs: Any = None
 
 
 # The LearnerState fields with an environment axis (N): a data-parallel run splits them over devices.
-PER_ENV_FIELDS = ("env_state", "episodes")
+PER_ENV_FIELDS = ("env_state", "episodes", "envs")
 
 
 class Transition(NamedTuple):
@@ -78,6 +82,7 @@ class Transition(NamedTuple):
     terminated: jax.Array
     truncated: jax.Array
     info: dict  # step_state's info (log_miss, violations, shielded, ...)
+    env: Any = None  # training over sizes: the EnvParams of the step's environment (its size leaves); else None
 
     @property
     def done(self) -> jax.Array:
@@ -120,29 +125,30 @@ def networks(config: TrainConfig):
     return ActorNet(num_uavs=config.env.num_uavs, **kw), CriticNet(critic_input=config.critic_input, **kw)
 
 
-def active_mask(state: EnvState) -> jax.Array | None:
-    """The per-UAV active mask [U] of a masked, padded fleet where the state carries one; else None
-    (every UAV flies). Only the fleet networks read it."""
-    return getattr(state, "active", None)
+def active_mask(env: EnvParams) -> jax.Array | None:
+    """The per-UAV active mask [U] of a masked, padded fleet (EnvParams.active, a size leaf); None
+    where the env masks no UAV (every UAV flies: nothing traced). Only the fleet networks read it."""
+    return None if env.active is None else env_active_mask(env)
 
 
 def network_inputs(config: TrainConfig):
     """-> (actor_inputs(state, env) -> the actor's arguments, critic_inputs(state, env) -> the
     critic's), one env; `env` (default: the config's) is the environment the state is of, which the
-    fleet networks may take of any size."""
+    fleet networks may take of any size, padded or not (its size leaves: the active UAVs, the
+    valid area, the horizon)."""
 
     def actor_inputs(state: EnvState, env=None):
         env = config.env if env is None else env
         if config.network == "fleet":
-            active = active_mask(state)
+            active = active_mask(env)
             ego = ego_view(state, env, config.ego_radius, active) if config.ego_radius > 0 else None
             return Board.of(state, env), ego, active
         ego = ego_view(state, env, config.ego_radius) if config.ego_radius > 0 else None
         return Board.of(state, env), ego
 
     def critic_inputs(state: EnvState, env=None):
-        board = Board.of(state, config.env if env is None else env)
-        return (board, active_mask(state)) if config.network == "fleet" else (board,)
+        env = config.env if env is None else env
+        return (Board.of(state, env), active_mask(env)) if config.network == "fleet" else (Board.of(state, env),)
 
     return actor_inputs, critic_inputs
 
@@ -189,7 +195,11 @@ def make_trainer(config: TrainConfig) -> Trainer:
     actor, critic, logits_fn, value_fn = make_policy_fns(config)
     actor_inputs, critic_inputs = network_inputs(config)
 
+    sized = bool(config.train_cells)  # over sizes: every env carries its own (padded) EnvParams
+
     def fresh_env(key):
+        if sized:  # -> (state, its env)
+            return reset_sized_env(key, env, config.train_cells, config.scenario_space)
         return reset_env(key, env, config.target_spread, config.scenario_space)
 
     def learning_rate(base, update):
@@ -203,31 +213,45 @@ def make_trainer(config: TrainConfig) -> Trainer:
         params = Params(actor.init(k_a, *actor_inputs(s0)), critic.init(k_c, *critic_inputs(s0)))
         opt = OptStates(optimizer(hparams.actor_lr, hparams.max_grad_norm).init(params.actor),
                         optimizer(hparams.critic_lr, hparams.max_grad_norm).init(params.critic))
-        env_state = jax.vmap(fresh_env)(jax.random.split(k_env, n))
-        return LearnerState(params, opt, env_state, EpisodeStats.zeros(n), key, jnp.zeros((), jnp.int32), hparams)
+        env_state, envs = jax.vmap(fresh_env)(jax.random.split(k_env, n)) if sized else \
+            (jax.vmap(fresh_env)(jax.random.split(k_env, n)), None)
+        return LearnerState(params, opt, env_state, EpisodeStats.zeros(n), key, jnp.zeros((), jnp.int32), hparams,
+                            envs)
 
     def init_seeds(keys, hparams: HParams | None = None) -> LearnerState:
         """A batch of members: keys [K] and, optionally, hparams with leaves [K] (else the config's)."""
         return jax.vmap(init)(keys) if hparams is None else jax.vmap(init)(keys, hparams)
 
-    def act(params: Params, state: EnvState, key):
+    def act(params: Params, state: EnvState, key, env_k=None):
         """One env: the sampled joint action, its log-probabilities [U] and V(state)."""
-        lg = logits_fn(params.actor, state)
+        lg = logits_fn(params.actor, state, env_k)
         a = jax.random.categorical(key, lg)
         logp = jnp.take_along_axis(jax.nn.log_softmax(lg), a[:, None], -1)[:, 0]
-        return a, logp, value_fn(params.critic, state)
+        return a, logp, value_fn(params.critic, state, env_k)
+
+    def over_envs(fn, net_params, states, envs):
+        """fn(net_params, state[, env]) over a batch of states (and, over sizes, their envs)."""
+        if envs is None:
+            return jax.vmap(fn, (None, 0))(net_params, states)
+        return jax.vmap(fn, (None, 0, 0))(net_params, states, envs)
 
     def env_step(ls: LearnerState, key):
         """All N environments one step, with auto-reset. -> (ls, (Transition [N], episode totals [N]))."""
         k_act, k_step, k_reset = jax.random.split(key, 3)
-        actions, logp, value = jax.vmap(act, (None, 0, 0))(ls.params, ls.env_state, jax.random.split(k_act, n))
-        nxt, step = step_envs((k_step, k_reset), ls.env_state, actions, env, fresh_env)
-        tr = Transition(ls.env_state, actions, logp, value, step.reward, step.terminated, step.truncated, step.info)
+        keys = jax.random.split(k_act, n)
+        if sized:
+            actions, logp, value = jax.vmap(act, (None, 0, 0, 0))(ls.params, ls.env_state, keys, ls.envs)
+            nxt, envs, step = step_sized_envs((k_step, k_reset), ls.env_state, ls.envs, actions, fresh_env)
+        else:
+            actions, logp, value = jax.vmap(act, (None, 0, 0))(ls.params, ls.env_state, keys)
+            (nxt, step), envs = step_envs((k_step, k_reset), ls.env_state, actions, env, fresh_env), None
+        tr = Transition(ls.env_state, actions, logp, value, step.reward, step.terminated, step.truncated, step.info,
+                        ls.envs)
         episodes, totals = ls.episodes.add(step.reward, step.info["log_miss"], step.info["violations"], tr.done)
-        return ls.replace(env_state=nxt, episodes=episodes), (tr, totals)
+        return ls.replace(env_state=nxt, episodes=episodes, envs=envs), (tr, totals)
 
     def loss_actor(actor_params, traj: Transition, adv, hp: HParams):
-        lg = jax.vmap(logits_fn, (None, 0))(actor_params, traj.state)  # [B, U, 3]
+        lg = over_envs(logits_fn, actor_params, traj.state, traj.env)  # [B, U, 3]
         logp_all = jax.nn.log_softmax(lg)
         logp = jnp.take_along_axis(logp_all, traj.actions[..., None], -1)[..., 0]  # [B, U]
         probs = jnp.exp(logp_all)
@@ -243,7 +267,7 @@ def make_trainer(config: TrainConfig) -> Trainer:
         return pg - hp.ent_coef * ent, aux
 
     def loss_critic(critic_params, traj: Transition, targets, hp: HParams):
-        v = jax.vmap(value_fn, (None, 0))(critic_params, traj.state)
+        v = over_envs(value_fn, critic_params, traj.state, traj.env)
         return hp.vf_coef * jnp.mean((v - targets) ** 2)
 
     def collect(ls: LearnerState):
@@ -254,7 +278,7 @@ def make_trainer(config: TrainConfig) -> Trainer:
 
     def advantages(ls: LearnerState, traj: Transition):
         """GAE on the team reward; V of the state after the rollout bootstraps where it cuts an episode."""
-        last_value = jax.vmap(value_fn, (None, 0))(ls.params.critic, ls.env_state)
+        last_value = over_envs(value_fn, ls.params.critic, ls.env_state, ls.envs)
         return gae(traj.reward, traj.value, last_value, traj.done, ls.hparams.gamma, ls.hparams.gae_lambda)
 
     def learn(ls: LearnerState, batch):

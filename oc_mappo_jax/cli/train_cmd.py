@@ -8,11 +8,12 @@ from pathlib import Path
 
 from ..agents.config import PAPER_SETTINGS, TRAIN_DEFAULTS, TrainConfig, default_config
 from ..training import runlock, tracking
-from .common import HelpFormatter, add_common_args, add_parallel_args, env_from_args, init_distributed, parse_ints
+from .common import (HelpFormatter, add_common_args, add_parallel_args, env_from_args, env_overrides, init_distributed,
+                     parse_ints, positive_ints)
 
 # TrainConfig fields exposed as flags (env, preset, target_spread come from the scenario group; the
 # scenario space from the preset).
-_HIDDEN = {"env", "preset", "target_spread", "scenario_space"}
+_HIDDEN = {"env", "preset", "target_spread", "scenario_space", "train_cells"}
 
 
 def _default_text(name: str, default) -> str:
@@ -52,6 +53,10 @@ def register(sub) -> None:
     p.add_argument("--config", metavar="FILE", default=None,
                    help="train the config in FILE, a sweep's best.json or a run's config.json, with its seed "
                         "(training flags given here override it; scenario flags are refused)")
+    p.add_argument("--cell", metavar="SIDE,U", type=positive_ints, default=None,
+                   help="train a specialist at one (side, fleet) cell of the fleet space: a SIDE x SIDE grid with U "
+                        "UAVs in its formation and horizon (env/presets.py fleet_params), the fleet space's draws "
+                        "there; the preset's modes")
     p.add_argument("--resume", metavar="DIR", default=None, help="continue the stopped run in DIR")
     p.add_argument("--no-progress", action="store_true", help="no progress line on stderr")
     add_parallel_args(p)
@@ -59,9 +64,37 @@ def register(sub) -> None:
     p.set_defaults(func=run)
 
 
+# what --cell sets: a fleet cell's sizes and formation (fleet_params)
+_CELL_FIELDS = ("height", "width", "num_uavs", "max_steps", "target_start", "uav_starts", "uav_headings")
+
+
+def cell_overrides(args, env) -> dict:
+    """--cell SIDE,U: the TrainConfig fields of a specialist at that cell of the fleet space (one size,
+    no training over sizes); {} without --cell. One-line errors for a bad cell or a flag it sets."""
+    from ..env import fleet_params, get_preset, get_space
+
+    cell = getattr(args, "cell", None)
+    if cell is None:
+        return {}
+    if len(cell) != 2:
+        raise ValueError(f"--cell: expected SIDE,U (a grid side and a fleet size), got {','.join(map(str, cell))}")
+    given = [f for f in _CELL_FIELDS if f in env_overrides(args)]
+    if given:
+        raise ValueError(f"--cell: it sets the grid, the fleet and the horizon; --{given[0].replace('_', '-')} cannot "
+                         "change them")
+    side, u = cell
+    space = get_preset(args.preset).space
+    try:
+        cell_env = fleet_params(side, u, env)
+    except ValueError as e:
+        raise ValueError(f"--cell {side},{u}: {e}") from None
+    return dict(env=cell_env, train_cells=(), scenario_space=space if get_space(space).sides else "fleet")
+
+
 def config_from_args(args) -> TrainConfig:
     env, spread = env_from_args(args)
-    over = {}
+    over = cell_overrides(args, env)
+    env = over.pop("env", env)
     for f in dataclasses.fields(TrainConfig):
         if f.name in _HIDDEN:
             continue

@@ -183,6 +183,67 @@ def check_fleet_size(height: int, width: int, num_uavs: int) -> None:
                          f"{lo}..{hi} (docs/model.md, \"Scenario spaces\")")
 
 
+def check_cells(params: EnvParams, cells) -> tuple[tuple[int, int], ...]:
+    """The (side, fleet) cells a trainer over sizes draws from, as a tuple of int pairs, after checking
+    that each fits the static shapes of `params` (side <= height and width, fleet <= num_uavs, its
+    horizon `fleet_horizon(side)` <= max_steps): one-line ValueError naming the cell."""
+    out = []
+    for c in cells:
+        try:
+            side, u = (int(x) for x in c)
+        except (TypeError, ValueError):
+            raise ValueError(f"train_cells: each cell is (side, fleet), got {c!r}") from None
+        if side < 1 or u < 1:
+            raise ValueError(f"train_cells: cell {c!r}: side and fleet must be positive")
+        if side > min(params.height, params.width) or u > params.num_uavs or fleet_horizon(side) > params.max_steps:
+            raise ValueError(f"train_cells: cell ({side}, {u}) (horizon {fleet_horizon(side)}) does not fit the "
+                             f"padded {params.height}x{params.width} grid with {params.num_uavs} UAVs and "
+                             f"{params.max_steps} steps")
+        out.append((side, u))
+    if not out:
+        raise ValueError("train_cells: give at least one (side, fleet) cell")
+    return tuple(out)
+
+
+def envelope(cells, base: EnvParams | None = None) -> EnvParams:
+    """The static shapes every cell pads into: `fleet_params` of the largest side with the largest
+    fleet, its horizon the largest side's (the (40, 4) cell for the fleet space's trained cells)."""
+    side, u = max(c[0] for c in cells), max(c[1] for c in cells)
+    return fleet_params(side, u, base)
+
+
+def pad_params(cell: EnvParams, static: EnvParams) -> EnvParams:
+    """`cell` (one scenario at its own sizes) padded into the static shapes of `static`: its grid as the
+    valid area in the top-left corner, its UAVs the first of the fleet and the others masked out (parked
+    on UAV 0's cell, where they change nothing), its horizon; every leaf an array. Traceable (the cell's
+    leaves may be tracers, its sizes are static), so a draw of the cell pads inside the program."""
+    u, n = cell.num_uavs, static.num_uavs
+    starts = jnp.asarray(cell.uav_starts, jnp.int32).reshape(u, 2)
+    heads = jnp.asarray(cell.uav_headings, jnp.int32).reshape(u)
+    parked = jnp.broadcast_to(starts[:1], (n - u, 2))
+    leaves = {f: jnp.asarray(getattr(cell, f), jnp.float32) for f in
+              ("p_detect", "separation_penalty", "reward_scale", "init_sigma")}
+    return static.replace(
+        target_start=jnp.asarray(cell.target_start, jnp.int32), time_since_lost=jnp.asarray(cell.time_since_lost,
+                                                                                             jnp.int32),
+        uav_starts=jnp.concatenate([starts, parked]),
+        uav_headings=jnp.concatenate([heads, jnp.repeat(heads[:1], n - u)]),
+        active=jnp.arange(n) < u, valid_height=jnp.asarray(cell.height, jnp.int32),
+        valid_width=jnp.asarray(cell.width, jnp.int32), horizon=jnp.asarray(cell.max_steps, jnp.int32), **leaves)
+
+
+def sample_cells(key: jax.Array, params: EnvParams, cells, space: str | ScenarioSpace = "fleet") -> EnvParams:
+    """One training scenario of a trainer over sizes: a (side, fleet) cell drawn uniformly from `cells`,
+    a scenario drawn from `space` around that cell's base (`fleet_params(side, fleet, params)`), padded
+    into the static shapes of `params` (`pad_params`). Jittable and vmappable over keys: every cell's
+    draw is made and the drawn cell's kept (a traced choice between static shapes)."""
+    k_cell, k_scn = jax.random.split(key)
+    which = jax.random.randint(k_cell, (), 0, len(cells), jnp.int32)
+    drawn = [pad_params(sample_scenario(k_scn, fleet_params(side, u, params), 0, space), params)
+             for side, u in cells]
+    return jax.tree.map(lambda *xs: jnp.stack(xs)[which], *drawn)
+
+
 def corner_formation(params: EnvParams, corner: jax.Array) -> tuple[jax.Array, jax.Array]:
     """The base formation (uav_starts, uav_headings) mirrored into corner 0..3: bit 0 mirrors the
     columns (col -> W-1-col, heading k -> 4-k), bit 1 the rows (row -> H-1-row, k -> -k), mod 8.

@@ -15,7 +15,7 @@ from . import sharding
 from ..agents.config import HParams, TrainConfig
 from ..agents.mappo import PER_ENV_FIELDS, make_trainer
 from ..evaluate import ActorMaker, make_quick_eval
-from ..scenarios import default_scenarios
+from ..scenarios import default_scenarios, padded_selection
 
 
 class Algorithm(NamedTuple):
@@ -135,7 +135,10 @@ class ProgramCache:
         if key in self._kept:
             self._kept.move_to_end(key)
             return self._kept[key]
-        scenarios = default_scenarios(config.env, config.target_spread, config.scenario_space)
+        if config.train_cells:  # over sizes: the validation cells padded into one program
+            scenarios, _ = padded_selection(config.env, config.train_cells, config.scenario_space)
+        else:
+            scenarios = default_scenarios(config.env, config.target_spread, config.scenario_space)
         self._kept[key] = Programs(algo, make_quick_eval(algo.make_policy, scenarios), sharding.make_mesh(n_dev),
                                    {}, {})
         while len(self._kept) > self.keep:
