@@ -242,3 +242,6 @@ def test_train_network_fleet_trains_checkpoints_and_flies(tmp_path):
     actor = jax.tree.map(lambda x: x[0], algo.policy_params(ls))
     lg = jax.jit(lambda a, s: logits_fn(a, s, params))(actor, state)
     assert lg.shape == (3, 3) and np.all(np.isfinite(np.asarray(lg)))
+    # and load_policy's policy flies that size too: the actor is told the env it flies
+    flown = jax.jit(policy)(jax.random.PRNGKey(1), state, params)
+    np.testing.assert_array_equal(np.asarray(flown), np.argmax(np.asarray(lg), -1))
