@@ -98,7 +98,7 @@ def test_help_documents_every_option(capsys):
         main(["train", "--help"])
     text = capsys.readouterr().out
     for f in dataclasses.fields(TrainConfig):
-        if f.name not in ("env", "preset", "target_spread", "scenario_space"):  # the preset's
+        if f.name not in ("env", "preset", "target_spread", "scenario_space", "train_cells"):  # the preset's
             assert "--" + f.name.replace("_", "-") in text, f.name
     for flag in ("--preset", "--seed", "--out", "--resume", "--target-start", "--bayes"):
         assert flag in text

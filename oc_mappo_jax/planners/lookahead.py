@@ -108,7 +108,8 @@ def lookahead_policy(logits_fn, value_fn, args, *, k: int | str, candidates: int
         _, m = check_lookahead(k, candidates, u_n)
         oc = params.replace(reward_mode="oc") if params.reward_mode != "oc" else params
         to_end = k in ("end", BY_AGENT)
-        steps, g = (params.max_steps, 1.0) if to_end else (k, gamma)
+        horizon = dyn.episode_length(params)  # max_steps, or a padded env's own horizon
+        steps, g = (horizon, 1.0) if to_end else (k, gamma)
 
         def gain(r, info):  # what one step adds to a candidate's score
             if not to_end:
@@ -122,11 +123,11 @@ def lookahead_policy(logits_fn, value_fn, args, *, k: int | str, candidates: int
                 s, total, live, i = carry
                 s2, r, _, _, info = step_state(key, s, argmax(s, params), oc)
                 total = total + jnp.where(live, g**i * gain(r, info), 0.0)
-                return s2, total, live & (s2.t < params.max_steps), i + 1
+                return s2, total, live & (s2.t < horizon), i + 1
 
             # stops at the episode's end: a rollout to the end costs the steps left, not K
             s_k, total, live, _ = jax.lax.while_loop(lambda c: c[2] & (c[3] < steps), body,
-                                                     (s1, gain(r1, info1), s1.t < params.max_steps, jnp.int32(1)))
+                                                     (s1, gain(r1, info1), s1.t < horizon, jnp.int32(1)))
             if to_end:
                 return total
             return total + jnp.where(live, g**k * value_fn(critic_params, s_k, params), 0.0)
