@@ -18,6 +18,7 @@ from oc_mappo_jax.env import (EnvParams, detection_probability, envelope, fleet_
                               rollout, sample_cells, step_state)
 from oc_mappo_jax.evaluate import ActorMaker, evaluate_policy
 from oc_mappo_jax.scenarios import apply_overrides, check_network_fields, padded_selection, stack
+from oc_mappo_jax.training.checkpoint import Checkpoints
 
 CELLS = ((8, 2), (10, 3))
 STATIC = envelope(CELLS, get_preset("fleet").env)  # 10x10, 3 UAVs, fleet_horizon(10) = 19 steps
@@ -98,18 +99,27 @@ def test_the_reset_draws_every_cell_and_a_padded_episode_scores_the_native_one()
         assert float(p_nat) > 0.0
 
 
-def test_one_jitted_trainer_trains_across_the_cells():
+def test_one_jitted_trainer_trains_across_the_cells(tmp_path):
     config = TrainConfig(env=STATIC, scenario_space="fleet", train_cells=CELLS, num_envs=8, rollout_steps=16,
                          num_minibatches=2, update_epochs=1, **TINY)
     trainer = make_trainer(config)
     ls = jax.jit(trainer.init)(jax.random.PRNGKey(0))
     before = ls.params.actor
     ls, m = jax.jit(trainer.update)(ls)
-    assert set(np.asarray(ls.envs.valid_height).tolist()) <= {8, 10}
+    assert set(np.asarray(ls.envs["valid_height"]).tolist()) <= {8, 10}
     assert float(m["episodes"]) >= 1  # the 8x8 episodes end at their 15-step horizon inside the rollout
     assert all(np.isfinite(float(v)) for v in m.values())
     moved = jax.tree.map(lambda a, b: float(jnp.max(jnp.abs(a - b))), ls.params.actor, before)
     assert max(jax.tree.leaves(moved)) > 0
+    # the environments' own leaves are checkpointed and restored with the rest of the state
+    ckpt = Checkpoints(tmp_path / "checkpoints")
+    try:
+        ckpt.save(1, ls, {"update": 1, "wall_s": 0.0})
+        back, _ = ckpt.restore(jax.eval_shape(lambda: ls))
+    finally:
+        ckpt.close()
+    for k in ("active", "valid_height", "horizon", "uav_starts"):
+        np.testing.assert_array_equal(np.asarray(back.envs[k]), np.asarray(ls.envs[k]))
 
 
 def test_the_best_checkpoint_is_chosen_on_the_validation_cells_padded():
@@ -147,6 +157,7 @@ def test_size_leaves_are_per_scenario_and_fleet_networks_fly_any_size():
     mixed = stack([got, STATIC])  # a padded scenario beside an unpadded one: the latter's leaves pad nothing
     np.testing.assert_array_equal(np.asarray(mixed.valid_height), [8, 10])
     np.testing.assert_array_equal(np.asarray(mixed.active), [[1, 1, 0], [1, 1, 1]])
+    jax.tree.map(lambda _: None, pad)  # JAX's placeholder rebuild (shardings of LearnerState.envs) is no scenario
     check_network_fields(STATIC, fleet_params(20, 2), "fleet")
     with pytest.raises(ValueError, match="cannot change"):
         check_network_fields(STATIC, fleet_params(20, 2))

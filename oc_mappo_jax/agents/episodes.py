@@ -10,6 +10,7 @@ import jax.numpy as jnp
 from flax import struct
 
 from ..env import EnvParams, EnvState, reset, sample_cells, sample_scenario, step_state
+from ..env.params import SCENARIO_FIELDS, SIZE_FIELDS
 
 
 def reset_env(key: jax.Array, env: EnvParams, target_spread: int, space: str = "spread") -> EnvState:
@@ -19,13 +20,28 @@ def reset_env(key: jax.Array, env: EnvParams, target_spread: int, space: str = "
     return state
 
 
-def reset_sized_env(key: jax.Array, env: EnvParams, cells, space: str = "fleet") -> tuple[EnvState, EnvParams]:
+# what each environment of a run over sizes carries: the leaves of its drawn, padded EnvParams, as a
+# dict (a plain pytree: checkpoints restore it, where a rebuilt EnvParams would validate placeholders)
+ENV_LEAVES = SCENARIO_FIELDS + SIZE_FIELDS
+
+
+def env_leaves(params: EnvParams) -> dict:
+    """The leaves one environment of a run over sizes carries (ENV_LEAVES -> arrays)."""
+    return {f: getattr(params, f) for f in ENV_LEAVES}
+
+
+def env_of(env: EnvParams, leaves: dict) -> EnvParams:
+    """The environment those leaves stand for: `env`'s static shapes and modes, the leaves' values."""
+    return env.replace(**leaves)
+
+
+def reset_sized_env(key: jax.Array, env: EnvParams, cells, space: str = "fleet") -> tuple[EnvState, dict]:
     """Training over sizes: a reset into a (side, fleet) cell drawn from `cells` and a scenario drawn
-    in it, padded into env's static shapes (env/presets.py sample_cells) -> (state, that env)."""
+    in it, padded into env's static shapes (env/presets.py sample_cells) -> (state, its env_leaves)."""
     k_scn, k_reset = jax.random.split(key)
     drawn = sample_cells(k_scn, env, cells, space)
     _, state = reset(k_reset, drawn)
-    return state, drawn
+    return state, env_leaves(drawn)
 
 
 def reset_where(done: jax.Array, fresh: EnvState, state: EnvState) -> EnvState:
@@ -65,13 +81,14 @@ def step_envs(keys: tuple[jax.Array, jax.Array], states: EnvState, actions: jax.
     return go_on, s
 
 
-def step_sized_envs(keys: tuple[jax.Array, jax.Array], states: EnvState, envs: EnvParams, actions: jax.Array,
-                    fresh_env: Callable) -> tuple[EnvState, EnvParams, EnvStep]:
-    """`step_envs` over sizes: each environment steps with its own EnvParams envs [N], and where its
-    episode ended (its own horizon) it is reset into `fresh_env(key)`'s (state, env).
-    -> (the states and envs to go on from [N], the steps [N])."""
+def step_sized_envs(keys: tuple[jax.Array, jax.Array], states: EnvState, envs: dict, actions: jax.Array,
+                    env: EnvParams, fresh_env: Callable) -> tuple[EnvState, dict, EnvStep]:
+    """`step_envs` over sizes: each environment steps with its own env, `env_of(env, envs[i])` (envs:
+    env_leaves [N]), and where its episode ended (its own horizon) it is reset into
+    `fresh_env(key)`'s (state, env_leaves). -> (the states and envs to go on from [N], the steps [N])."""
     k_step, k_reset = (jax.random.split(k, states.t.shape[0]) for k in keys)
-    s = jax.vmap(lambda k, state, a, e: EnvStep(*step_state(k, state, a, e)))(k_step, states, actions, envs)
+    s = jax.vmap(lambda k, state, a, e: EnvStep(*step_state(k, state, a, env_of(env, e))))(k_step, states, actions,
+                                                                                         envs)
     done = s.done
     go_on = jax.lax.cond(jnp.any(done),
                          lambda: jax.vmap(reset_where)(done, jax.vmap(fresh_env)(k_reset), (s.next_state, envs)),

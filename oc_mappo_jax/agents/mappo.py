@@ -30,7 +30,8 @@ from flax import struct
 
 from ..env import EnvParams, EnvState, available_actions, reset
 from ..env import active_mask as env_active_mask
-from .episodes import EpisodeStats, episode_metrics, reset_env, reset_sized_env, step_envs, step_sized_envs
+from .episodes import (EpisodeStats, env_of, episode_metrics, reset_env, reset_sized_env, step_envs,
+                       step_sized_envs)
 from .features import ego_view
 from .config import HParams, TrainConfig
 from .gae import gae
@@ -62,8 +63,8 @@ class LearnerState:
     key: jax.Array
     update: jax.Array  # [] int32 updates done
     hparams: HParams  # the continuous settings this member trains with
-    # training over sizes (TrainConfig.train_cells): each environment's own EnvParams [N], its drawn
-    # cell padded into the config's static shapes (size leaves set); None: every env is config.env
+    # training over sizes (TrainConfig.train_cells): each environment's own env, the leaves of its
+    # drawn cell padded into the config's static shapes (episodes.env_leaves [N]); None: config.env
     envs: Any = None
 
 
@@ -82,7 +83,7 @@ class Transition(NamedTuple):
     terminated: jax.Array
     truncated: jax.Array
     info: dict  # step_state's info (log_miss, violations, shielded, ...)
-    env: Any = None  # training over sizes: the EnvParams of the step's environment (its size leaves); else None
+    env: Any = None  # training over sizes: the leaves of the step's environment (episodes.env_leaves); else None
 
     @property
     def done(self) -> jax.Array:
@@ -198,7 +199,7 @@ def make_trainer(config: TrainConfig) -> Trainer:
     sized = bool(config.train_cells)  # over sizes: every env carries its own (padded) EnvParams
 
     def fresh_env(key):
-        if sized:  # -> (state, its env)
+        if sized:  # -> (state, its env_leaves)
             return reset_sized_env(key, env, config.train_cells, config.scenario_space)
         return reset_env(key, env, config.target_spread, config.scenario_space)
 
@@ -222,18 +223,19 @@ def make_trainer(config: TrainConfig) -> Trainer:
         """A batch of members: keys [K] and, optionally, hparams with leaves [K] (else the config's)."""
         return jax.vmap(init)(keys) if hparams is None else jax.vmap(init)(keys, hparams)
 
-    def act(params: Params, state: EnvState, key, env_k=None):
+    def act(params: Params, state: EnvState, key, leaves=None):
         """One env: the sampled joint action, its log-probabilities [U] and V(state)."""
+        env_k = None if leaves is None else env_of(env, leaves)
         lg = logits_fn(params.actor, state, env_k)
         a = jax.random.categorical(key, lg)
         logp = jnp.take_along_axis(jax.nn.log_softmax(lg), a[:, None], -1)[:, 0]
         return a, logp, value_fn(params.critic, state, env_k)
 
     def over_envs(fn, net_params, states, envs):
-        """fn(net_params, state[, env]) over a batch of states (and, over sizes, their envs)."""
+        """fn(net_params, state[, env]) over a batch of states (and, over sizes, their env_leaves)."""
         if envs is None:
             return jax.vmap(fn, (None, 0))(net_params, states)
-        return jax.vmap(fn, (None, 0, 0))(net_params, states, envs)
+        return jax.vmap(lambda p, s, e: fn(p, s, env_of(env, e)), (None, 0, 0))(net_params, states, envs)
 
     def env_step(ls: LearnerState, key):
         """All N environments one step, with auto-reset. -> (ls, (Transition [N], episode totals [N]))."""
@@ -241,7 +243,7 @@ def make_trainer(config: TrainConfig) -> Trainer:
         keys = jax.random.split(k_act, n)
         if sized:
             actions, logp, value = jax.vmap(act, (None, 0, 0, 0))(ls.params, ls.env_state, keys, ls.envs)
-            nxt, envs, step = step_sized_envs((k_step, k_reset), ls.env_state, ls.envs, actions, fresh_env)
+            nxt, envs, step = step_sized_envs((k_step, k_reset), ls.env_state, ls.envs, actions, env, fresh_env)
         else:
             actions, logp, value = jax.vmap(act, (None, 0, 0))(ls.params, ls.env_state, keys)
             (nxt, step), envs = step_envs((k_step, k_reset), ls.env_state, actions, env, fresh_env), None

@@ -9,9 +9,9 @@ scenario space's committed set (256 scenarios on `generalist`), else every targe
 scenario flags (--target-start, --time-since-lost, --p-detect, ...) change the base that the list
 starts from; with --run the base is the run's own scenario (--preset is not read), and height,
 width and num_uavs cannot change (the fixed networks' input shapes; a --network fleet run flies any
-size) and a size outside the accepted range (grid sides 16..48, 2..5 UAVs; docs/model.md) is refused first. Writes config.json,
-plans.jsonl (one plan per scenario, in order, each re-scorable with `rollout`), plan.json (its first
-line), tracks.png and summary.json.
+size) and a size outside the accepted range (grid sides 16..48, 2..5 UAVs; docs/model.md) is refused
+first. Writes config.json, plans.jsonl (one plan per scenario, in order, each re-scorable with
+`rollout`), plan.json (its first line), tracks.png and summary.json.
 
 A set over sizes (the `fleet` space's, `--preset fleet` or `--scenarios fleet`) is evaluated cell
 by cell, one compile per (side, fleet) cell (--cells picks some): each cell's files in

@@ -100,8 +100,9 @@ class EnvParams:
     def __post_init__(self):
         # flax re-runs __init__ when JAX unflattens the pytree (under jit/vmap the leaves are
         # tracers or placeholders); validate only values a user actually handed us.
-        leaves = [getattr(self, f) for f in SCENARIO_FIELDS + SIZE_FIELDS]
-        if all(_is_concrete(x) for x in jax.tree_util.tree_leaves(leaves)):
+        # (JAX also rebuilds it with every leaf None, e.g. for shardings: nothing handed over then)
+        leaves = jax.tree_util.tree_leaves([getattr(self, f) for f in SCENARIO_FIELDS + SIZE_FIELDS])
+        if leaves and all(_is_concrete(x) for x in leaves):
             validate(self)
 
     # --- conveniences -------------------------------------------------------------------------
