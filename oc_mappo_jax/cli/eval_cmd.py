@@ -8,10 +8,10 @@ scenario space's committed set (256 scenarios on `generalist`), else every targe
 +-target_spread of the nominal one (169 on `various`), else the scenario alone. The
 scenario flags (--target-start, --time-since-lost, --p-detect, ...) change the base that the list
 starts from; with --run the base is the run's own scenario (--preset is not read), and height,
-width and num_uavs cannot change (the trained networks' input shapes) and a size outside the accepted
-range (grid sides 16..48, 2..5 UAVs; docs/model.md) is refused first. Writes config.json,
-plans.jsonl (one plan per scenario, in order, each re-scorable with `rollout`), plan.json (its first
-line), tracks.png and summary.json.
+width and num_uavs cannot change (the fixed networks' input shapes; a --network fleet run flies any
+size) and a size outside the accepted range (grid sides 16..48, 2..5 UAVs; docs/model.md) is refused
+first. Writes config.json, plans.jsonl (one plan per scenario, in order, each re-scorable with
+`rollout`), plan.json (its first line), tracks.png and summary.json.
 
 A set over sizes (the `fleet` space's, `--preset fleet` or `--scenarios fleet`) is evaluated cell
 by cell, one compile per (side, fleet) cell (--cells picks some): each cell's files in
@@ -154,7 +154,7 @@ def _load_run(args):
         check_size_range(trained.env, env_overrides(args))
     config, algo, (state, best), meta = load_run(args.run)
     params = dataclasses.replace(config.env, **env_overrides(args))
-    check_network_fields(config.env, params)
+    check_network_fields(config.env, params, config.network)
     spread = config.target_spread if args.target_spread is None else args.target_spread
     if spread < 0:
         raise ValueError(f"--target-spread: must be >= 0, got {spread}")
@@ -326,11 +326,12 @@ def _flyable(args, cells: list[dict]) -> list[dict]:
     from ..scenarios import check_network_fields
     from ..training.loop import load_run
 
-    trained = (_run_config(args.run) or load_run(args.run)[0]).env
+    config = _run_config(args.run) or load_run(args.run)[0]
+    trained = config.env
     ok = []
     for c in cells:
         try:
-            check_network_fields(trained, types.SimpleNamespace(**c["env"]))  # reads the size fields alone
+            check_network_fields(trained, types.SimpleNamespace(**c["env"]), config.network)  # the sizes alone
         except ValueError:
             continue
         ok.append(c)
@@ -357,7 +358,7 @@ def _check_cells(args, path, cells: list[dict]) -> None:
         base = config.env
         for c in cells:
             check_size_range(base, c["env"])
-            check_network_fields(base, types.SimpleNamespace(**c["env"]))
+            check_network_fields(base, types.SimpleNamespace(**c["env"]), config.network)
         if args.lookahead is not None:
             if config.algo != "mappo" or args.checkpoint != "last":
                 raise ValueError("--lookahead: needs a MAPPO run's last checkpoint (it reads the critic)")
