@@ -147,6 +147,8 @@ class TrainConfig:
             bad("critic_input", f"unknown {self.critic_input!r}; choose one of {CRITIC_INPUTS}")
         if self.network not in NETWORKS:
             bad("network", f"unknown {self.network!r}; choose one of {NETWORKS}")
+        if not isinstance(self.train_cells, (tuple, list)):
+            bad("train_cells", f"a list of (side, fleet) pairs (empty: one size), got {self.train_cells!r}")
         if self.train_cells:
             try:
                 object.__setattr__(self, "train_cells", check_cells(self.env, self.train_cells))
