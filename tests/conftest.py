@@ -19,9 +19,9 @@ if "xla_backend_optimization_level" not in os.environ.get("XLA_FLAGS", ""):
 
 sys.path.insert(0, str(Path(__file__).parent))  # tests import helpers.py (and crash_child.py runs from here)
 
-# programs that compile in over 0.2 s are cached, here and in the CLI's child processes (whose
-# default, 1 s, would leave each child recompiling a few seconds of small programs)
-os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.2")
+# every program is cached, here and in the CLI's child processes (whose default, 1 s, would leave
+# each of the suite's dozens of children and both workers recompiling the same small programs)
+os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0")
 
 from oc_mappo_jax.training import compile_cache  # noqa: E402
 
