@@ -9,7 +9,6 @@ minibatch, the critic's, and with --update one whole PPO update (env-steps/s) of
 from __future__ import annotations
 
 import argparse
-import json
 import time
 
 
@@ -82,8 +81,9 @@ def main(argv=None) -> int:
         print(f"{k:15s} fixed {best['fixed'][k] * 1e3:9.2f} ms  fleet {best['fleet'][k] * 1e3:9.2f} ms  "
               f"fleet / fixed {ratio:.3f}")
     if args.json:
-        with open(args.json, "w") as f:
-            json.dump(out, f, indent=2)
+        from oc_mappo_jax.files import write_results
+
+        write_results(args.json, out)
     return 0
 
 

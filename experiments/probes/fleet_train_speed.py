@@ -11,7 +11,6 @@ the best of --repeats rounds kept.
 from __future__ import annotations
 
 import argparse
-import json
 import time
 
 
@@ -56,8 +55,9 @@ def main(argv=None) -> int:
     for name in runs:
         print(f"{name}: best update {best[name]:.2f} s, {out['env_steps_per_s'][name]:,.0f} env-steps/s")
     if args.json:
-        with open(args.json, "w") as f:
-            json.dump(out, f, indent=2)
+        from oc_mappo_jax.files import write_results
+
+        write_results(args.json, out)
     return 0
 
 
