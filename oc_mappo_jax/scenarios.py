@@ -89,10 +89,15 @@ def default_scenarios(params: EnvParams, target_spread: int, space: str = "sprea
     return [params.replace(target_start=rc) for rc in spread_starts(params, target_spread)]
 
 
-def selection_scenarios(params: EnvParams, target_spread: int, space: str = "spread") -> tuple[list[EnvParams], str]:
+def selection_scenarios(params: EnvParams, target_spread: int, space: str = "spread",
+                        cells=()) -> tuple[list[EnvParams], str]:
     """The scenarios a run chooses its best checkpoint or round by: the space's committed validation
     set, never its evaluation set; a space without one falls back on its evaluation scenarios
-    (default_scenarios), the only set it has. -> (scenarios, where they came from, in words)."""
+    (default_scenarios), the only set it has. A run over sizes (`cells`, TrainConfig.train_cells)
+    reads its cells' validation scenarios padded into its shapes (padded_selection).
+    -> (scenarios, where they came from, in words)."""
+    if cells:
+        return padded_selection(params, cells, space)
     path = space_validation_file(space)
     if path is not None:
         return load_scenarios(path, params), f"the {space!r} space's validation set ({path.name})"

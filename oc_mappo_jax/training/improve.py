@@ -242,7 +242,7 @@ def make_validation(config: TrainConfig, ic: ImproveConfig, scenarios):
 def validation_scenarios(config: TrainConfig) -> tuple[list, dict]:
     """The space's validation set, else (said so in the description) its evaluation scenarios: the
     set train's best checkpoint is chosen on too (scenarios.selection_scenarios)."""
-    scen, source = selection_scenarios(config.env, config.target_spread, config.scenario_space)
+    scen, source = selection_scenarios(config.env, config.target_spread, config.scenario_space, config.train_cells)
     return scen, {"source": source}
 
 

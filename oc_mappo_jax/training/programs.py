@@ -15,7 +15,7 @@ from . import sharding
 from ..agents.config import HParams, TrainConfig
 from ..agents.mappo import PER_ENV_FIELDS, make_trainer
 from ..evaluate import ActorMaker, make_quick_eval
-from ..scenarios import padded_selection, selection_scenarios
+from ..scenarios import selection_scenarios
 
 
 class Algorithm(NamedTuple):
@@ -137,10 +137,8 @@ class ProgramCache:
             self._kept.move_to_end(key)
             return self._kept[key]
         # the best checkpoint is chosen on the validation set (the evaluation set only reports)
-        if config.train_cells:  # over sizes: the validation cells padded into one program
-            scenarios, _ = padded_selection(config.env, config.train_cells, config.scenario_space)
-        else:
-            scenarios, _ = selection_scenarios(config.env, config.target_spread, config.scenario_space)
+        scenarios, _ = selection_scenarios(config.env, config.target_spread, config.scenario_space,
+                                           config.train_cells)
         self._kept[key] = Programs(algo, make_quick_eval(algo.make_policy, scenarios), sharding.make_mesh(n_dev),
                                    {}, {})
         while len(self._kept) > self.keep:
