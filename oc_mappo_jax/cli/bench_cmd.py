@@ -104,6 +104,12 @@ def _add_settings(bp: argparse.ArgumentParser, name: str) -> None:
     if name in ("train", "hostloop"):
         for param, what in TRAIN_SIZES:
             g.add_argument(_flag(param), type=_count, default=None, help=f"{what} (default: the preset's)")
+    if name == "train":  # the host-loop trainer has the fixed networks only
+        from ..agents.config import NETWORKS
+
+        g.add_argument("--network", choices=NETWORKS, default=None,
+                       help="the network family trained (default: the preset's; fleet: any grid, any fleet, as "
+                            "`train --network fleet`), to bench the fleet networks' env-steps/s beside the fixed ones")
     for param, typ, hlp in SETTINGS[name]:
         default = sig[param].default
         if typ is bool:
@@ -147,7 +153,8 @@ def _train_config(args: argparse.Namespace):
     from ..agents.config import default_config
 
     params, spread = env_from_args(args)
-    over = {p: getattr(args, p) for p, _ in TRAIN_SIZES if getattr(args, p) is not None}
+    names = [p for p, _ in TRAIN_SIZES] + ["network"]
+    over = {p: getattr(args, p) for p in names if getattr(args, p, None) is not None}
     return default_config(args.preset, env=params, target_spread=spread, **over)
 
 
