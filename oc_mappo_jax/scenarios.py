@@ -433,3 +433,31 @@ def padded_selection(static: EnvParams, cells, space: str) -> tuple[list[EnvPara
         (f"{', and ' if by_size else ''}the base scenario of {[c for c in cells if tuple(c) not in by_size]}"
          if len(by_size) < len(cells) else "")
     return out, f"padded into {static.height}x{static.width} with {static.num_uavs} UAVs: {where}"
+
+
+def report_cells(base: EnvParams, space: str, cells=(), network: str = "fixed") -> list[tuple[dict, list[EnvParams]]]:
+    """The cells a run over sizes is reported on, each flown at its own size (unpadded): the run's
+    trained cells (`cells`, TrainConfig.train_cells; without them, the cell of the space's set at the
+    base's sizes), each with the space's committed evaluation scenarios of that cell, or its base
+    scenario alone where the set lacks it; then, for the fleet networks (they fly any size), every
+    other cell of the set, the sizes never trained included. [] where the run is not over sizes
+    (no cells, and no set over sizes holds one at its sizes). -> [(its record: cell, side, num_uavs,
+    trained, scenarios (where they came from), its scenarios on the cell's base)]."""
+    path = space_eval_file(space)
+    obj = None if path is None else read_cell_set(path)
+    in_set = {(c["side"], c["num_uavs"]): c for c in (obj["cells"] if obj else [])}
+    now = base.to_dict()
+    trained = ([(int(s), int(u)) for s, u in cells] if cells else
+               [k for k, c in in_set.items() if all(c["env"][f] == now[f] for f in SIZE_FIELDS)])
+    if not trained:
+        return []
+    order = trained + ([k for k in in_set if k not in trained] if network == "fleet" else [])
+    held = {(rec["side"], rec["num_uavs"]): scen
+            for rec, scen in (load_cells(path, base, [k for k in order if k in in_set]) if obj else [])}
+    out = []
+    for side, u in order:
+        scen = held.get((side, u)) or [fleet_params(side, u, base)]
+        src = f"{path.name}, cell {side}x{side}_u{u}" if (side, u) in held else "the cell's base scenario alone"
+        out.append(({"cell": f"{side}x{side}_u{u}", "side": side, "num_uavs": u, "trained": (side, u) in trained,
+                     "scenarios": src}, scen))
+    return out

@@ -156,3 +156,17 @@ def init_distributed(args: argparse.Namespace) -> None:
     except (RuntimeError, ValueError) as e:
         raise ValueError(f"--coordinator {coord}: jax.distributed.initialize failed: "
                          f"{str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__}") from None
+
+
+def cell_table(rows: list[dict]) -> str:
+    """The per-cell table of a report over sizes (summary.json's "cells"): the headline policy's
+    argmax P, its worst member's, its separation breaches per episode, greedy's and the beam's P on
+    the same scenarios ("-" where the beam is not afforded)."""
+    lines = [f"  {'cell':<10} {'trained':<8} {'scen':>5} {'P argmax':>9} {'worst seed':>10} {'breaches':>9} "
+             f"{'greedy':>7} {'beam':>7}"]
+    for r in rows:
+        beam = "-" if r.get("beam") is None else f"{r['beam']:.3f}"
+        lines.append(f"  {r['cell']:<10} {'yes' if r['trained'] else 'no':<8} {r['num_scenarios']:>5} "
+                     f"{r['detection_prob_predicted']:>9.3f} {min(r['per_seed_predicted']):>10.3f} "
+                     f"{r['separation_violations']:>9.2f} {r['greedy']:>7.3f} {beam:>7}")
+    return "\n".join(lines)

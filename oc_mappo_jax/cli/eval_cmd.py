@@ -29,7 +29,7 @@ import jax
 
 from ..training import runs
 from ..env import get_preset
-from .common import HelpFormatter, add_common_args, env_from_args, env_overrides
+from .common import HelpFormatter, add_common_args, cell_table, env_from_args, env_overrides
 
 
 def register(sub) -> None:
@@ -175,6 +175,9 @@ def _eval_run(args, held):
 
     if args.lookahead is not None:
         return _eval_lookahead(args, held)
+    over_sizes = _eval_over_sizes(args, held)
+    if over_sizes is not None:
+        return over_sizes
     config, algo, state, best, meta, params, spread, scenarios, source, episodes, walks, seed, what = _load_run(args)
     labels = meta["labels"]
     out = _write_config(args, held, what, params, spread, source, episodes, walks, seed)
@@ -184,6 +187,41 @@ def _eval_run(args, held):
     steps = sum(_episode_steps(r, params.max_steps) + _episode_steps(r["best"], params.max_steps)
                 for r in summary["per_seed"])
     title = f"{config.algo.upper()} from {args.run} (member {args.member}, {args.checkpoint}, argmax)"
+    return out, summary, what, steps, title
+
+
+def _eval_over_sizes(args, held):
+    """--run of a run over sizes (train_cells, or a cell of a set over sizes), no scenarios or sizes
+    given: train's own final report, cell by cell (training/report.report_over_sizes), or None."""
+    from ..scenarios import report_cells
+    from ..training.loop import load_run
+    from ..training.report import report_over_sizes
+
+    trained = _run_config(args.run)
+    given = args.scenarios is not None or args.target_spread is not None or args.cells is not None
+    if trained is None or given or any(getattr(args, f, None) is not None for f in _CELL_FIELDS):
+        return None
+    params = dataclasses.replace(trained.env, **env_overrides(args))
+    cells = report_cells(params, trained.scenario_space, trained.train_cells, trained.network)
+    if not cells:
+        return None
+    config, algo, (state, best), meta = load_run(args.run)
+    labels = meta["labels"]
+    if not 0 <= args.member < len(labels):
+        raise ValueError(f"--member: the run has members 0..{len(labels) - 1}, got {args.member}")
+    episodes, walks = args.num_episodes or config.eval_envs, args.num_walks or config.eval_walks
+    seed = meta["seed"] + 2 if args.seed is None else args.seed  # train's report uses seed + 2
+    what = {"run": str(args.run), "update": meta["update"], "algo": config.algo, "member": args.member,
+            "checkpoint": args.checkpoint}
+    source = {"source": f"the run's report over sizes: {len(cells)} cells, each at its own size",
+              "cells": [rec for rec, _ in cells], "num_scenarios": sum(len(s) for _, s in cells)}
+    out = _write_config(args, held, what, params, config.target_spread, source, episodes, walks, seed)
+    summary = report_over_sizes(config, algo, state, best, out, meta["seed"], labels, base=params, cells=cells,
+                                num_episodes=episodes, num_walks=walks, key=jax.random.PRNGKey(seed),
+                                headline=(args.member, args.checkpoint))
+    steps = sum(r["num_scenarios"] * s[0].max_steps for r, (_, s) in zip(summary["cells"], cells))  # the headline's
+    title = (f"{config.algo.upper()} from {args.run} (member {args.member}, {args.checkpoint}, argmax, "
+             f"cell {summary['headline_cell']})")
     return out, summary, what, steps, title
 
 
@@ -443,6 +481,9 @@ def run(args) -> int:
           f"scenario(s), separation violations {summary['separation_violations']:.2f}"
           + (f", shielded steps {summary['shielded_steps']:.2f}" if summary.get("shielded_steps") else "")
           + f", {wall:.1f} s -> {out}")
+    if "headline_cell" in summary:
+        print("  cell by cell, predicted P, each cell at its own size (summary.json \"cells\"):")
+        print(cell_table(summary["cells"]))
     if "over_seeds" in summary and summary["over_seeds"]["num_members"] > 1:
         o = summary["over_seeds"]
         for which in ("last", "best"):

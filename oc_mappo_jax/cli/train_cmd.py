@@ -8,8 +8,8 @@ from pathlib import Path
 
 from ..agents.config import PAPER_SETTINGS, TRAIN_DEFAULTS, TrainConfig, default_config
 from ..training import runlock, tracking
-from .common import (HelpFormatter, add_common_args, add_parallel_args, env_from_args, env_overrides, init_distributed,
-                     parse_ints, positive_ints)
+from .common import (HelpFormatter, add_common_args, add_parallel_args, cell_table, env_from_args, env_overrides,
+                     init_distributed, parse_ints, positive_ints)
 
 # TrainConfig fields exposed as flags (env, preset, target_spread come from the scenario group; the
 # scenario space from the preset).
@@ -175,9 +175,14 @@ def print_summary(summary: dict, tail: str) -> None:
     print(f"detection probability (argmax policy): predicted {summary['detection_prob_predicted']:.3f}, "
           f"Monte Carlo {summary['detection_prob_monte_carlo']:.3f} +- {summary['stderr']:.3f}; {tail}")
     y = summary["yardsticks"]
+    beam = (f", width-{y['beam']['width']} beam {y['beam']['detection_prob_predicted']:.3f}" if "beam" in y
+            else " (no beam: not afforded above 3 UAVs)")
     print(f"  beside it, predicted P on the same {y['num_scenarios']} scenario(s): greedy "
-          f"{y['greedy']['detection_prob_predicted']:.3f}, width-{y['beam']['width']} beam "
-          f"{y['beam']['detection_prob_predicted']:.3f}")
+          f"{y['greedy']['detection_prob_predicted']:.3f}{beam}")
+    if "cells" in summary:
+        print(f"  cell by cell (the top line: cell {summary['headline_cell']}), predicted P, each cell at its own "
+              "size:")
+        print(cell_table(summary["cells"]))
 
 
 def run_config_file(args) -> int:

@@ -4,7 +4,8 @@
 In order: `_set_up` (every check, the directory, the programs), `restore_or_init`, then per block
 `run_block` (the compiled updates; the NaN stop) and `after_block` (evaluate, keep the best, log,
 checkpoint), `_stop_if_asked` (signals), and `_finish` (summary.json, with greedy's and the beam's
-P on the same scenarios beside the policy's: report.yardsticks).
+P on the same scenarios beside the policy's: report.yardsticks; a run over sizes is reported cell by
+cell, report.report_over_sizes).
 
 Resuming replays nothing: the checkpoint holds the whole RunnerState (RNG included) at a block
 boundary, and the blocks after it are the same compiled computations, so a resumed run ends
@@ -54,7 +55,7 @@ from .guards import (Interrupted, NonFiniteError, StopRequests, WriteFailed, fin
                      first_nonfinite, warn_if_deterministic, warn_nonfinite)
 from ..evaluate import default_scenarios
 from .programs import Algorithm, Programs, initial_state, keep_best, members, over_members
-from .report import Progress, metric_records, progress_text, report, yardsticks
+from .report import Progress, metric_records, progress_text, report, report_over_sizes, yardsticks
 
 
 def load_run(run_dir: str | Path):
@@ -216,7 +217,8 @@ def _train_run(held: contextlib.ExitStack, config, out: Path, seed, resume, prog
                 rs, best = multihost_utils.process_allgather(rs, tiled=True), sharding.to_host(best)
             if not run.primary:
                 return {}
-            summary = report(config, run.algo, rs, best, out, run.seed, run.labels)
+            summary = (report_over_sizes(config, run.algo, rs, best, out, run.seed, run.labels)
+                       or report(config, run.algo, rs, best, out, run.seed, run.labels))
     finally:
         bar.close()
         run.ckpt.close()
@@ -360,7 +362,8 @@ def _finish(run: _Run, summary: dict, wall: float) -> dict:
     summary.update(wall_s=wall, compile_s=run.compile_s, env_steps=env_steps, env_steps_per_s=env_steps / wall,
                    updates=config.num_updates, num_seeds=config.num_seeds, num_members=run.num_members,
                    devices=run.n_dev)
-    summary["yardsticks"] = yardsticks(default_scenarios(config.env, config.target_spread, config.scenario_space))
+    if "yardsticks" not in summary:  # (a report over sizes has its headline cell's)
+        summary["yardsticks"] = yardsticks(default_scenarios(config.env, config.target_spread, config.scenario_space))
     runs.write_json(run.out / "summary.json", summary)
     return summary
 
