@@ -1,8 +1,8 @@
 """The final report of a run over sizes, cell by cell (training/report.report_over_sizes): every
 cell of the run and of its space's evaluation set flown at its own size, beside greedy and the beam
-(up to 3 UAVs); `eval --run` gives the same table. On tiny cells: a run over (8, 2) and (10, 2),
-reported against a stand-in for the space's set holding 2 scenarios of (8, 2) and a size never
-trained, (6, 2)."""
+(up to 3 UAVs); `eval --run` gives the same table. On tiny cells: (8, 2) and (10, 2) against the
+fleet space's committed set, then a run over (8, 2) reported against a stand-in for that set
+holding 2 scenarios of (8, 2) and 1 of a size never trained, (6, 2)."""
 
 import json
 
@@ -18,6 +18,7 @@ from oc_mappo_jax.agents.nets import masked_logits
 from oc_mappo_jax.env import available_actions
 from oc_mappo_jax.training import report as report_mod
 from oc_mappo_jax.training.report import report_over_sizes, yardsticks
+from oc_mappo_jax.viz import tracks
 
 CELLS = ((8, 2), (10, 2))
 STATIC = envelope(CELLS, get_preset("fleet").env)  # 10x10, 2 UAVs, 19 steps
@@ -59,15 +60,17 @@ def fixed_heading_policy(w, state, env):
 
 
 def test_a_run_over_sizes_reports_every_cell_and_eval_gives_the_same_table(tiny_set, tmp_path, monkeypatch, capsys):
-    """Two members (straight on, always left) stand in for a trained run: the report and `eval --run`
-    of its directory fly the same cells with the same key."""
+    """Two members (straight on, always left) stand in for a run trained on (8, 2): the report and
+    `eval --run` of its directory fly the same cells with the same key (tracks.png left out: 2 s a
+    plot, test_viz's)."""
     from oc_mappo_jax.cli.main import main
     from oc_mappo_jax.cli.train_cmd import print_summary
     from oc_mappo_jax.training import loop
     from oc_mappo_jax.training.programs import Algorithm
 
-    config = TrainConfig(env=STATIC, scenario_space="fleet", train_cells=CELLS, num_seeds=2, eval_envs=2,
-                         eval_walks=20, **TINY)
+    monkeypatch.setattr(tracks, "plot_tracks", lambda path, *a, **k: path.touch())
+    config = TrainConfig(env=fleet_params(8, 2, STATIC), scenario_space="fleet", train_cells=CELLS[:1], num_seeds=2,
+                         eval_envs=2, eval_walks=20, **TINY)
     algo = Algorithm(init_seeds=None, update=None, logits_fn=fixed_heading_policy, policy_params=lambda s: s,
                      sampled_eval=False, extra={}).with_maker()
     state = jnp.asarray([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0]])
@@ -76,27 +79,29 @@ def test_a_run_over_sizes_reports_every_cell_and_eval_gives_the_same_table(tiny_
     run = tmp_path / "run"
     run.mkdir()
     monkeypatch.setattr(report_mod, "BEAM_MAX_UAVS", 1)  # no beam: its figures are test_report's
-    summary = report_over_sizes(config, algo, state, best, run, 5, labels)
+    summary = report_over_sizes(config, algo, state, best, run, 3, labels)  # seed 3: eval's key below
     rows = summary["cells"]
-    assert [(r["cell"], r["trained"], r["num_scenarios"]) for r in rows] == [
-        ("8x8_u2", True, 2), ("10x10_u2", True, 1), ("6x6_u2", False, 1)]
-    assert summary["headline_cell"] == "10x10_u2"  # the run's padded shapes' own cell: the top level
-    assert summary["detection_prob_predicted"] == rows[1]["detection_prob_predicted"]
-    assert summary["yardsticks"]["num_scenarios"] == 1 and "beam" not in summary["yardsticks"]
+    assert [(r["cell"], r["trained"], r["num_scenarios"]) for r in rows] == [("8x8_u2", True, 2), ("6x6_u2", False, 1)]
+    assert summary["headline_cell"] == "8x8_u2"  # the run's padded shapes' own cell: the top level
+    assert summary["detection_prob_predicted"] == rows[0]["detection_prob_predicted"]
+    assert (run / "plans.jsonl").is_file() and (run / "cells" / "6x6_u2" / "tracks.png").is_file()
+    assert summary["yardsticks"]["num_scenarios"] == 2 and "beam" not in summary["yardsticks"]
     for r in rows:
         assert 0 < r["detection_prob_predicted"] < 1 and r["separation_violations"] >= 0 and r["beam"] is None
         assert r["detection_prob_predicted"] == r["per_seed_predicted"][0] != r["per_seed_predicted"][1]
     # each cell at its own size: greedy on the cell's own scenarios, the policy's P its own episodes'
     scen8 = [scenarios.apply_overrides(fleet_params(8, 2, STATIC), e, "t") for e in SET_ENTRIES[(8, 2)]]
     assert rows[0]["greedy"] == yardsticks(scen8, beam=False)["greedy"]["detection_prob_predicted"]
-    plans = [json.loads(x) for x in (run / "cells" / "8x8_u2" / "plans.jsonl").read_text().splitlines()]
+    plans = [json.loads(x) for x in (run / "plans.jsonl").read_text().splitlines()]
     assert len(plans) == 2 and np.mean([p["detection_prob_predicted"] for p in plans]) == pytest.approx(
         rows[0]["detection_prob_predicted"], abs=1e-6)
-    assert len(plans[0]["actions"]) == 15  # the 8x8 cell's own horizon, not the padded 19 steps
+    assert len(plans[0]["actions"]) == 15  # the 8x8 cell's own horizon
+    untrained = json.loads((run / "cells" / "6x6_u2" / "plans.jsonl").read_text())
+    assert len(untrained["actions"]) == 11 and np.shape(untrained["actions"])[1] == 2
     summary.update(env_steps=0, wall_s=0.0)
     print_summary(summary, "done")
     table = capsys.readouterr().out
-    assert "cell by cell" in table and "6x6_u2" in table and table.count(" yes ") == 2
+    assert "cell by cell" in table and "6x6_u2" in table and table.count(" yes ") == 1
 
     (run / "config.json").write_text(json.dumps({"train": config.to_dict(), "seed": 3}))
     meta = {"labels": labels, "seed": 3, "update": 0}
@@ -104,8 +109,7 @@ def test_a_run_over_sizes_reports_every_cell_and_eval_gives_the_same_table(tiny_
     assert main(["eval", "--run", str(run), "--out", str(tmp_path / "ev")]) == 0
     assert "6x6_u2" in capsys.readouterr().out
     again = json.loads((tmp_path / "ev" / "summary.json").read_text())
-    train_side = report_over_sizes(config, algo, state, best, tmp_path / "t", 3, labels)  # train's own key
-    assert again["cells"] == train_side["cells"]
+    assert again["cells"] == rows and again["headline_cell"] == "8x8_u2"
 
 
 def test_bench_train_takes_the_network():
