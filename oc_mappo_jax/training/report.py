@@ -251,7 +251,7 @@ def yardsticks(scenarios, beam: bool = True) -> dict:
         except (OSError, ValueError):  # a damaged file is computed again and replaced
             figures = None
         if not (isinstance(figures, dict) and {"greedy", *(("beam",) if beam else ())} <= figures.keys()):
-            figures = _compute_yardsticks(scenarios, beam)
+            figures = _compute_yardsticks(scenarios) if beam else _compute_yardsticks(scenarios, beam=False)
             if path is not None:
                 try:
                     path.parent.mkdir(parents=True, exist_ok=True)
