@@ -15,7 +15,9 @@ first. Writes config.json, plans.jsonl (one plan per scenario, in order, each re
 
 A set over sizes (the `fleet` space's, `--preset fleet` or `--scenarios fleet`) is evaluated cell
 by cell, one compile per (side, fleet) cell (--cells picks some): each cell's files in
-cells/SIDExSIDE_uU/, and summary.json's "cells" holds a row per cell.
+cells/SIDExSIDE_uU/, and summary.json's "cells" holds a row per cell. `--run` of a run over sizes
+(train_cells), no scenarios or sizes given, is train's own final report cell by cell: the same
+table, greedy's and the beam's P beside each cell (training/report.report_over_sizes).
 """
 
 from __future__ import annotations
