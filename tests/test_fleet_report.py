@@ -113,12 +113,12 @@ def test_a_run_over_sizes_reports_every_cell_and_eval_gives_the_same_table(tiny_
 
 
 def test_bench_train_takes_the_network():
-    from oc_mappo_jax.cli.bench_cmd import _train_config
+    from oc_mappo_jax.cli.bench_cmd import train_config
     from oc_mappo_jax.cli.main import build_parser
 
     args = build_parser().parse_args(["bench", "train", "--preset", "quick", "--network", "fleet"])
-    assert _train_config(args).network == "fleet"
+    assert train_config(args).network == "fleet"
     args = build_parser().parse_args(["bench", "train", "--preset", "quick"])
-    assert _train_config(args).network == "fixed"
+    assert train_config(args).network == "fixed"
     with pytest.raises(SystemExit):
         build_parser().parse_args(["bench", "hostloop", "--network", "fleet"])

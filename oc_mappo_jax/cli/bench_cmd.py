@@ -148,7 +148,7 @@ def register(sub) -> None:
     rp.set_defaults(func=_run_report)
 
 
-def _train_config(args: argparse.Namespace):
+def train_config(args: argparse.Namespace):
     """The preset's training config with the scenario and size flags given."""
     from ..agents.config import default_config
 
@@ -169,7 +169,7 @@ def _check_extras() -> None:
 def _subject(args: argparse.Namespace):
     """What the bench function measures: EnvParams, a TrainConfig, or (adapters) a preset name."""
     if args.bench in ("train", "hostloop"):
-        return _train_config(args)
+        return train_config(args)
     if args.bench == "adapters":
         _check_extras()
         return args.preset
