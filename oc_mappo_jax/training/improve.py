@@ -402,7 +402,8 @@ def _improve_run(held, run_dir, out: Path, ic, resume, progress, stop_after) -> 
     m = jax.tree.leaves(rs.params)[0].shape[0]
     valid_keys = jax.random.split(jax.random.PRNGKey(ic.seed + 1), m)  # the same every round: rounds compare
     log = runs.MetricsLog(out / "metrics.jsonl")
-    ckpt = held.enter_context(contextlib.closing(Checkpoints(out / "checkpoints")))
+    # every round kept (rounds + 1 with round 0): the results score each round's student (experiments/improve.py)
+    ckpt = held.enter_context(contextlib.closing(Checkpoints(out / "checkpoints", max_to_keep=ic.rounds + 1)))
     t_start = time.perf_counter() - wall_before
 
     def record(rnd, rs, metrics, t0, before=None):

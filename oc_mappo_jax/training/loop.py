@@ -57,9 +57,10 @@ from .programs import Algorithm, Programs, initial_state, keep_best, members, ov
 from .report import Progress, metric_records, progress_text, report, yardsticks
 
 
-def load_run(run_dir: str | Path):
+def load_run(run_dir: str | Path, step: int | None = None):
     """A training run directory's config, algorithm, last checkpointed state (runner states and
-    best policies) and its metadata (the checkpoint's, plus the run's "seed" and member "labels")."""
+    best policies; with `step`, that checkpoint's) and its metadata (the checkpoint's, plus the
+    run's "seed" and member "labels")."""
     run_dir = Path(run_dir)
     if not (run_dir / "config.json").is_file():
         raise ValueError(f"--run {run_dir}: no config.json; not a training run directory")
@@ -77,7 +78,7 @@ def load_run(run_dir: str | Path):
                       "update": np.zeros(m, np.int32)})
     ckpt = Checkpoints(run_dir / "checkpoints")
     try:
-        state, meta = ckpt.restore(like)
+        state, meta = ckpt.restore(like, step)
     finally:
         ckpt.close()
     return config, algo, state, {**meta, "seed": saved["seed"], "labels": labels}
