@@ -9,7 +9,10 @@
   `score_beam`, `score_plans`, `learned`): each returns {"p", "breaches", "shielded"} per scenario,
   on the predicted P of the exact belief (the trajectory's true detection probability: no walk
   noise, so methods compare scenario by scenario);
-- the scenario generator `square_starts` (target starts in a square, on scenarios.spread_starts);
+- the scenario generators: `square_starts` (target starts in a square, on scenarios.spread_starts) and
+  the generalist's sets (`generalist_sets`: its 256, the paper's scenario, three sets outside it);
+- the per-scenario score store (`scored`, in the run cache) and the tables on it (`summarise`,
+  `over_members`, `best_of_methods`);
 - the results writer (`write_results`, `write` for a figure): paths recorded relative to the repo;
   one outside it is refused when the results go into the repo;
 - the figure scripts' parser and scales, seed bands and claims.
@@ -219,20 +222,21 @@ def _flown(batch, plans) -> dict:
             "shielded": np.asarray(jnp.sum(traj.shielded, -1)).tolist()}
 
 
-def learned(run: Path, lookahead: tuple[int, int] = (0, 0), propose: str | None = None, to_end: bool = False):
+def learned(run: Path, lookahead: tuple[int, int] = (0, 0), propose: str | None = None, to_end: bool = False,
+            by_agent: bool = False, step: int | None = None):
     """-> (config, [(label, make, params)] of every member of a run directory: its argmax policy and,
     with lookahead = (K, M), K >= 1, also that policy flown with a lookahead of K steps over M
-    candidates and its own critic (planners/lookahead.py), last checkpoint; with `propose`, a
-    classic planner by name, also that lookahead with the planner's joint action as one more
-    candidate; with `to_end`, also the rollout algorithm: the lookahead to the episode's end over
-    every joint action)."""
+    candidates and its own critic (planners/lookahead.py), last checkpoint (with `step`, that
+    one); with `propose`, a classic planner by name, also that lookahead with the planner's joint
+    action as one more candidate; with `to_end`, also the rollout algorithm: the lookahead to the
+    episode's end over every joint action; with `by_agent`, also the rollout agent by agent)."""
     from oc_mappo_jax.agents.mappo import make_policy_fns
     from oc_mappo_jax.planners import get_policy
     from oc_mappo_jax.training.loop import load_run
     from oc_mappo_jax.training.report import lookahead_args, take_member
 
     run = Path(run)
-    config, algo, (state, _), meta = load_run(run)
+    config, algo, (state, _), meta = load_run(run, step)
     params, n = algo.policy_params(state), len(meta["labels"])
     out = [(f"{run.name}[{i}]", algo.make_policy, take_member(params, i)) for i in range(n)]
     k, m = lookahead
@@ -243,6 +247,8 @@ def learned(run: Path, lookahead: tuple[int, int] = (0, 0), propose: str | None 
             specs.append((f" + lookahead K={k} M={m} + {propose}", k, m, propose))
     if to_end:
         specs.append((" + rollout to the end", "end", 0, None))
+    if by_agent:
+        specs.append((" + rollout agent by agent", "end-by-agent", 0, None))
     if specs:
         _, _, logits_fn, value_fn = make_policy_fns(config)
     for tag, k_, m_, name in specs:
@@ -307,6 +313,115 @@ def square_starts(base, radius: int, step: int = 1) -> list[tuple[int, int]]:
 
     r0, c0 = (int(x) for x in np.asarray(base.target_start).reshape(2))
     return sorted((r, c) for r, c in spread_starts(base, radius) if (r - r0) % step == 0 and (c - c0) % step == 0)
+
+
+# the generalist's sets: its space's 256 evaluation scenarios, the paper's scenario and three sets
+# of 32 outside the space (the time since lost 10-12, the target 1-3 cells from a border, the
+# formation mid-edge), drawn with OUTSIDE_SEED from its draws
+OUTSIDE_SEED = 2026
+SCENARIOS = HERE / "scenarios"
+
+
+def mid_edge(edge: int, params) -> tuple[list, list]:
+    """The paper's three-UAV formation translated to the middle of edge 0..3 (bottom, top, left,
+    right: row 0 is the bottom), every UAV headed straight inward."""
+    h, w = params.height, params.width
+    m = w // 2 - 1
+    if edge == 0:
+        return [[0, m], [0, m + 2], [2, m]], [2, 2, 2]
+    if edge == 1:
+        return [[h - 1, m], [h - 1, m + 2], [h - 3, m]], [6, 6, 6]
+    m = h // 2 - 1
+    if edge == 2:
+        return [[m, 0], [m + 2, 0], [m, 2]], [0, 0, 0]
+    return [[m, w - 1], [m + 2, w - 1], [m, w - 3]], [4, 4, 4]
+
+
+def outside_sets(n: int) -> dict[str, list[dict]]:
+    """n scenarios of each kind outside the generalist space (above), from its draws."""
+    from oc_mappo_jax.env import get_preset
+    from oc_mappo_jax.scenarios import draw_scenarios
+
+    base = get_preset("generalist").env
+    rng = np.random.default_rng(OUTSIDE_SEED)
+    draws = draw_scenarios(base, "generalist", 3 * n, OUTSIDE_SEED)
+    h, w = base.height, base.width
+    late = [{**d, "time_since_lost": int(rng.integers(10, 13))} for d in draws[:n]]
+    border = []
+    for d in draws[n:2 * n]:
+        depth, side, along = int(rng.integers(1, 4)), int(rng.integers(4)), int(rng.integers(4, w - 4))
+        row = [depth, h - 1 - depth, along, along][side]
+        col = [along, along, depth, w - 1 - depth][side]
+        border.append({**d, "target_start": [row, col]})
+    edge = []
+    for i, d in enumerate(draws[2 * n:]):
+        starts, heads = mid_edge(i % 4, base)
+        edge.append({**d, "uav_starts": starts, "uav_headings": heads})
+    return {"late": late, "border": border, "mid_edge": edge}
+
+
+def generalist_sets(first: int | None = None) -> dict[str, list]:
+    """{"space", "paper", "late", "border", "mid_edge"} -> scenarios (EnvParams), each set's first
+    `first` only if given; the outside ones are written once to experiments/scenarios/ (for
+    `oc-mappo eval --scenarios`) and read from there."""
+    from oc_mappo_jax import files
+    from oc_mappo_jax.env import get_preset
+    from oc_mappo_jax.scenarios import load_scenarios, space_eval_file
+
+    base = get_preset("generalist").env  # the paper's grid, UAVs and sensor; shielded
+    sets = {"space": load_scenarios(space_eval_file("generalist"), base)[:first],
+            "paper": [get_preset("paper").env.replace(separation="shield")]}
+    for name, entries in outside_sets(32).items():
+        path = SCENARIOS / f"generalist_outside_{name}.json"
+        if not path.is_file():
+            path.write_text("[\n" + ",\n".join(files.json_line(e).strip() for e in entries) + "\n]\n")
+        sets[name] = load_scenarios(path, base)[:first]
+    return sets
+
+
+# --------------------------------------------------------------------------- per-scenario scores
+def scored(work, what: list[str], scenarios: list, measure) -> dict:
+    """measure(scenarios) -> {"p", "breaches", "shielded"} per scenario, kept in the run cache under
+    WORK/scores/ keyed by `what` (the method, in words that name all it depends on) and the
+    scenarios themselves: greedy's and the beam's minutes on 256 scenarios are spent once."""
+    text = json.dumps([s.to_dict() for s in scenarios], sort_keys=True, default=str)
+    key = ["scores", *what, "--scenarios", hashlib.sha1(text.encode()).hexdigest()]
+
+    def make(out: Path) -> None:
+        (out / "summary.json").write_text(json.dumps(measure(scenarios)))
+
+    name = "scores/" + hashlib.sha1(json.dumps(key).encode()).hexdigest()[:12]
+    return summary(cached(work, name, key, make=make))
+
+
+def summarise(per: dict, greedy: dict, beam: dict) -> dict:
+    """One method's per-scenario scores on a set -> its mean P, breaches and shielded steps per
+    episode, and its distance to greedy and to the beam (mean, and the worst scenario)."""
+    p, g, b = (np.asarray(x["p"]) for x in (per, greedy, beam))
+    return {"mean_p": float(p.mean()), "breaches_per_episode": float(np.mean(per["breaches"])),
+            "shielded_per_episode": float(np.mean(per["shielded"])), "vs_greedy": float((p - g).mean()),
+            "worst_vs_greedy": float((p - g).min()), "vs_beam": float((p - b).mean()),
+            "worst_vs_beam": float((p - b).min())}
+
+
+def over_members(summaries: dict, labels: list[str]) -> dict:
+    """A method over its members (seeds): summarise()'s figures of `labels` -> their count, mean P
+    and its min-max, breaches per episode (mean) and the worst scenario against greedy (of any)."""
+    means = [summaries[x]["mean_p"] for x in labels]
+    return {"members": len(labels), "mean_p": float(np.mean(means)), "min_p": min(means), "max_p": max(means),
+            "breaches_per_episode": float(np.mean([summaries[x]["breaches_per_episode"] for x in labels])),
+            "worst_vs_greedy": min(summaries[x]["worst_vs_greedy"] for x in labels)}
+
+
+def best_of_methods(res: dict) -> dict:
+    """Per set, the mean over scenarios of the best P any method or member found for the scenario
+    (a bound on what a plan is known to reach there), beside greedy's mean."""
+    out = {}
+    for name, per in res["per_scenario"].items():
+        p = np.array([v["p"] for v in per.values()])
+        out[name] = {"mean_p": float(p.max(0).mean()), "methods": len(per),
+                     "greedy_mean_p": float(np.mean(per["greedy"]["p"]))}
+    return out
 
 
 # --------------------------------------------------------------------------- curves and claims

@@ -38,65 +38,12 @@ import numpy as np
 
 from oc_mappo_jax import files
 from oc_mappo_jax.bench.common import machine
-from oc_mappo_jax.env import EnvParams, get_preset
-from oc_mappo_jax.scenarios import draw_scenarios, load_scenarios, space_eval_file
 
 import fig_common as fc
-from fig_common import BEAM_WIDTH, learned, score_beam, score_planner, score_policy
+from fig_common import (BEAM_WIDTH, OUTSIDE_SEED, best_of_methods, generalist_sets, learned, score_beam, score_planner,
+                        over_members, score_policy, summarise)
 
 HERE, ROOT = fc.HERE, fc.ROOT
-OUTSIDE_SEED = 2026
-SCENARIOS = HERE / "scenarios"
-BASE = get_preset("generalist").env  # the paper's grid, UAVs and sensor; shielded
-
-
-def mid_edge(edge: int, params: EnvParams) -> tuple[list, list]:
-    """The paper's three-UAV formation translated to the middle of edge 0..3 (bottom, top, left,
-    right: row 0 is the bottom), every UAV headed straight inward."""
-    h, w = params.height, params.width
-    m = w // 2 - 1
-    if edge == 0:
-        return [[0, m], [0, m + 2], [2, m]], [2, 2, 2]
-    if edge == 1:
-        return [[h - 1, m], [h - 1, m + 2], [h - 3, m]], [6, 6, 6]
-    m = h // 2 - 1
-    if edge == 2:
-        return [[m, 0], [m + 2, 0], [m, 2]], [0, 0, 0]
-    return [[m, w - 1], [m + 2, w - 1], [m, w - 3]], [4, 4, 4]
-
-
-def outside_sets(n: int) -> dict[str, list[dict]]:
-    """n scenarios of each kind outside the generalist space (module docstring), from its draws."""
-    rng = np.random.default_rng(OUTSIDE_SEED)
-    draws = draw_scenarios(BASE, "generalist", 3 * n, OUTSIDE_SEED)
-    h, w = BASE.height, BASE.width
-    late = [{**d, "time_since_lost": int(rng.integers(10, 13))} for d in draws[:n]]
-    border = []
-    for d in draws[n:2 * n]:
-        depth, side, along = int(rng.integers(1, 4)), int(rng.integers(4)), int(rng.integers(4, w - 4))
-        row = [depth, h - 1 - depth, along, along][side]
-        col = [along, along, depth, w - 1 - depth][side]
-        border.append({**d, "target_start": [row, col]})
-    edge = []
-    for i, d in enumerate(draws[2 * n:]):
-        starts, heads = mid_edge(i % 4, BASE)
-        edge.append({**d, "uav_starts": starts, "uav_headings": heads})
-    return {"late": late, "border": border, "mid_edge": edge}
-
-
-def scenario_sets(smoke: bool) -> dict[str, list[EnvParams]]:
-    """The sets of the module docstring; the outside ones are written once to experiments/scenarios/
-    (for `oc-mappo eval --scenarios`) and read from there."""
-    space = load_scenarios(space_eval_file("generalist"), BASE)
-    sets = {"space": space[:8] if smoke else space, "paper": [get_preset("paper").env.replace(separation="shield")]}
-    for name, entries in outside_sets(32).items():
-        path = SCENARIOS / f"generalist_outside_{name}.json"
-        if not path.is_file():
-            path.write_text("[\n" + ",\n".join(files.json_line(e).strip() for e in entries) + "\n]\n")
-        sets[name] = load_scenarios(path, BASE)[:8 if smoke else None]
-    return sets
-
-
 KINDS = ("generalist", "lookahead", "lookahead_propose", "rollout")
 
 
@@ -123,14 +70,6 @@ def reused(path: str, res: dict, specialist: str) -> dict:
     res["reused_from"] = old.get("reused_from") or {"path": str(path), "command": old["command"],
                                                     "wall_s": old.get("wall_s"), "machine": old.get("machine")}
     return old
-
-
-def summarise(per: dict, greedy: dict, beam: dict) -> dict:
-    p, g, b = (np.asarray(x["p"]) for x in (per, greedy, beam))
-    return {"mean_p": float(p.mean()), "breaches_per_episode": float(np.mean(per["breaches"])),
-            "shielded_per_episode": float(np.mean(per["shielded"])), "vs_greedy": float((p - g).mean()),
-            "worst_vs_greedy": float((p - g).min()), "vs_beam": float((p - b).mean()),
-            "worst_vs_beam": float((p - b).min())}
 
 
 def main(argv=None) -> int:
@@ -166,7 +105,7 @@ def main(argv=None) -> int:
     if not args.run:
         ap.error("--run: give at least one generalist training run")
     t_start = time.perf_counter()
-    sets = scenario_sets(args.smoke)
+    sets = generalist_sets(8 if args.smoke else None)
     res = {"command": fc.command("generalist.py", argv),
            "machine": machine(), "beam_width": BEAM_WIDTH, "outside_seed": OUTSIDE_SEED,
            "sets": {k: len(v) for k, v in sets.items()}, "runs": {}, "per_scenario": {}, "summary": {}}
@@ -202,9 +141,7 @@ def main(argv=None) -> int:
         for kind in KINDS:
             labels = [label for k, label, *_ in methods if k == kind]
             if labels:
-                means, breaches = ([s[x][f] for x in labels] for f in ("mean_p", "breaches_per_episode"))
-                s[kind] = {"members": len(labels), "mean_p": float(np.mean(means)), "min_p": min(means),
-                           "max_p": max(means), "breaches_per_episode": float(np.mean(breaches))}
+                s[kind] = over_members(s, labels)
         ahead = f", + lookahead {s['lookahead']['mean_p']:.4f}" if "lookahead" in s else ""
         ahead += (f", + lookahead + {args.propose} {s['lookahead_propose']['mean_p']:.4f}"
                   if "lookahead_propose" in s else "")
@@ -224,17 +161,6 @@ def main(argv=None) -> int:
     fc.write_results(args.out, res)
     plot(res, Path(args.out).with_suffix(".png"))
     return 0
-
-
-def best_of_methods(res: dict) -> dict:
-    """Per set, the mean over scenarios of the best P any method or member found for the scenario
-    (a bound on what a plan is known to reach there), beside greedy's mean."""
-    out = {}
-    for name, per in res["per_scenario"].items():
-        p = np.array([v["p"] for v in per.values()])
-        out[name] = {"mean_p": float(p.max(0).mean()), "methods": len(per),
-                     "greedy_mean_p": float(np.mean(per["greedy"]["p"]))}
-    return out
 
 
 FLOOR = -0.06  # the plot's lowest difference: the few worse scenarios are drawn on it, so the
