@@ -180,6 +180,11 @@ def test_the_output_is_a_run(improved, tmp_path):
     k = int(np.argmax([r["valid_student_p"][1] for r in recs]))
     assert best["update"] == k and best["detection_prob_predicted"] == pytest.approx(recs[k]["valid_student_p"][1],
                                                                                        abs=1e-5)
+    # every round's checkpoint is kept, and load_run reads any of them (experiments/improve.py scores each round)
+    from oc_mappo_jax.training.checkpoint import committed_steps
+
+    assert committed_steps(improved / "checkpoints") == [0, 1, 2, 3]
+    assert load_run(improved, step=1)[3]["update"] == 1
 
 
 def test_bad_input_is_one_line(trained, improved, tmp_path, capsys):
