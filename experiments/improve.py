@@ -136,6 +136,32 @@ def cost(scen: list, methods: list) -> dict:
     return out
 
 
+def today_methods(gen: Path, methods: dict) -> list:
+    """Today's generalist, argmax and rollout to the end, as score_sets takes them (its labels'
+    groups recorded in `methods`)."""
+    _, today = learned(gen, to_end=True)
+    n, out = len(today) // 2, []
+    for j, (label, make, params) in enumerate(today):
+        methods[label] = {"groups": ["generalist" if j < n else "generalist_rollout"], "run": gen.name, "member": j % n}
+        out.append((label, [label, "--run", str(gen), "--summary", digest(gen)], make, params))
+    return out
+
+
+def score_sets(work, sets: dict, methods: list) -> dict:
+    """Greedy, the beam and every (label, words its scores depend on, make, params) on every set,
+    through the score store -> per set, label: per-scenario scores."""
+    out = {}
+    for name, scen in sets.items():
+        t0 = time.perf_counter()
+        per = {"greedy": fc.scored(work, ["greedy"], scen, lambda s: score_planner("greedy", s)),
+               "beam": fc.scored(work, ["beam", "--width", str(BEAM_WIDTH)], scen, score_beam)}
+        for label, what, make, params in methods:
+            per[label] = fc.scored(work, what, scen, lambda s, make=make, params=params: score_policy(make, params, s))
+        out[name] = per
+        print(f"{name} ({len(scen)} scenarios, {time.perf_counter() - t0:.0f} s)", flush=True)
+    return out
+
+
 # --------------------------------------------------------------------------- tables and claims (pure)
 def group_tables(res: dict) -> dict:
     """Per set and group of methods (res["methods"][label]["groups"]): over_members of its labels."""
@@ -337,14 +363,7 @@ def main(argv=None) -> int:
            "generalist": str(gen), "runs": {}, "methods": {"greedy": {"groups": ["greedy"]},
                                                            "beam": {"groups": ["beam"]}},
            "per_scenario": {}, "rounds": {}}
-    # (label, words its scores depend on, make, params)
-    _, today = learned(gen, to_end=True)
-    n = len(today) // 2
-    fixed = []
-    for j, (label, make, params) in enumerate(today):
-        res["methods"][label] = {"groups": ["generalist" if j < n else "generalist_rollout"], "run": gen.name,
-                                 "member": j % n}
-        fixed.append((label, [label, "--run", str(gen), "--summary", digest(gen)], make, params))
+    fixed = today_methods(gen, res["methods"])
     students, first = [], []
     for run in runs:
         cfg = files.read_json(run / "config.json")
@@ -360,15 +379,7 @@ def main(argv=None) -> int:
                 first.append((meta["groups"][0], make, params))  # the two rollouts' cost, timed below
             students.append((label, [label, "--run", str(run), "--summary", digest(run), "--step", str(step)],
                              make, params))
-    work = args.work
-    for name, scen in sets.items():
-        t0 = time.perf_counter()
-        per = {"greedy": fc.scored(work, ["greedy"], scen, lambda s: score_planner("greedy", s)),
-               "beam": fc.scored(work, ["beam", "--width", str(BEAM_WIDTH)], scen, score_beam)}
-        for label, what, make, params in fixed + students:
-            per[label] = fc.scored(work, what, scen, lambda s, make=make, params=params: score_policy(make, params, s))
-        res["per_scenario"][name] = per
-        print(f"{name} ({len(scen)} scenarios, {time.perf_counter() - t0:.0f} s)", flush=True)
+    res["per_scenario"] = score_sets(args.work, sets, fixed + students)
     # the two rollouts' cost, member 0 of the first run, side by side
     k = args.cost_scenarios
     per_stratum = max(1, k // len(ANYWHERE))
