@@ -154,6 +154,7 @@ def page(results: Path) -> str:
         if d.get("notes"):
             out += ["", d["notes"]]
     out += generalist_section(results)
+    out += improve_section(results)
     return "\n".join(out) + "\n"
 
 
@@ -203,6 +204,36 @@ def generalist_section(results: Path) -> list[str]:
                     f"from greedy and {s['rollout']['mean_p'] - s['beam']['mean_p']:+.4f} from the beam; the best P "
                     f"any of the {best['methods']} methods and members found, scenario by scenario, is "
                     f"{best['mean_p'] - s['greedy']['mean_p']:+.4f} from greedy."]
+    return out
+
+
+IMPROVE_GROUPS = {"student": "student, argmax", "student_by_agent": "+ rollout agent by agent",
+                  "student_rollout": "+ rollout", "generalist": "today's generalist",
+                  "generalist_rollout": "+ rollout", "greedy": "greedy", "beam": "beam"}
+
+
+def improve_section(results: Path) -> list[str]:
+    """Expert iteration's students (experiments/improve.py's JSON) per set beside today's generalist,
+    greedy and the beam, and issue 31's thresholds."""
+    out = ["", '<a id="improve"></a>', "## Beyond the paper: expert iteration, the rollout distilled into the policy",
+           ""]
+    f = results / "improve.json"
+    if not f.is_file():
+        return out + ["Not produced yet: `python experiments/improve.py --run RUN` (see `--help`)."]
+    d = json.loads(f.read_text())
+    out += ["![improve](results/improve.png)", "",
+            f"`{d['command'].strip()}`: {d['wall_s']:.0f} s wall on {d['machine'].get('cpu_count')} cores; numbers "
+            "in [`results/improve.json`](results/improve.json). Mean predicted P over the seeds (min-max), breaches "
+            "per episode in brackets; every method under the shield.", ""]
+    head = list(IMPROVE_GROUPS.values()) + ["best of every method"]
+    out += ["| set (scenarios) | " + " | ".join(head) + " |", "|---" * (len(head) + 1) + "|"]
+    for name, s in d["groups"].items():
+        cells = [f"{s[k]['mean_p']:.4f} ({s[k]['min_p']:.4f}-{s[k]['max_p']:.4f}) ({s[k]['breaches_per_episode']:.2g})"
+                 for k in IMPROVE_GROUPS]
+        best = d["best_of_methods"][name]["mean_p"]
+        out.append(f"| {name} ({d['sets'][name]}) | " + " | ".join(cells) + f" | {best:.4f} |")
+    out += [""] + [f"- {_agree(c['agree'])}: {c['claim']}. Issue 31: {c['paper']}. Ours: {c['ours']}"
+                   + (f" ({c['by']})." if c["by"] else ".") for c in d["claims"]]
     return out
 
 
