@@ -184,11 +184,20 @@ def score_policy(make, args, scenarios: list) -> dict:
     return {"p": ev.predicted.tolist(), "breaches": ev.violations.tolist(), "shielded": ev.shielded.tolist()}
 
 
+_PLANNERS: dict = {}  # (name, the scenarios' static fields) -> make: one compile for every set of those shapes
+
+
 def score_planner(name: str, scenarios: list) -> dict:
     """A classic planner by name ('greedy', 'lawnmower'), closed loop."""
     from oc_mappo_jax.planners import get_policy
+    from oc_mappo_jax.scenarios import STATIC_FIELDS
 
-    return score_policy(lambda a, argmax: get_policy(name, scenarios[0]), None, scenarios)
+    d = scenarios[0].to_dict()
+    key = (name, json.dumps({k: d[k] for k in STATIC_FIELDS if k in d}, sort_keys=True, default=str))
+    if key not in _PLANNERS:
+        policy = get_policy(name, scenarios[0])
+        _PLANNERS[key] = lambda a, argmax: policy
+    return score_policy(_PLANNERS[key], None, scenarios)
 
 
 def score_beam(scenarios: list, width: int = BEAM_WIDTH, merge: bool = True) -> dict:
