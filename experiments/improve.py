@@ -175,14 +175,17 @@ def group_tables(res: dict) -> dict:
 
 def round_table(res: dict) -> list[dict]:
     """Per round: the students' mean P on every set (its argmax at that round, over the runs'
-    members), and from metrics.jsonl the teacher's and the student's validation P and the wall."""
+    members), and from metrics.jsonl the validation set's P of the teacher and of the round's
+    student (both before an undo), of the student kept (the one its checkpoint holds), and the
+    round's wall time (round 0's holds the compilation)."""
     rounds = sorted({int(g.split()[1]) for s in res["groups"].values() for g in s if g.startswith("round ")})
     out = []
     for r in rounds:
         row = {"round": r, "student_p": {name: s[f"round {r}"]["mean_p"] for name, s in res["groups"].items()
                                          if f"round {r}" in s}}
-        for k in ("valid_teacher_p", "valid_student_p", "round_wall_s"):
-            vals = [np.mean(f[k][i]) for f in res["rounds"].values() for i, rr in enumerate(f["round"]) if rr == r]
+        for k in ("valid_teacher_p", "valid_student_p", "kept_student_p", "round_wall_s"):
+            vals = [np.mean(f[k][i]) for f in res["rounds"].values() for i, rr in enumerate(f["round"])
+                    if rr == r and f.get(k) and f[k][i] is not None]
             row[k] = float(np.mean(vals)) if vals else None
         out.append(row)
     return out
@@ -319,7 +322,7 @@ def plot(res: dict, path: Path) -> None:
     for n in names:
         ax2.plot(rounds, [r["student_p"].get(n, np.nan) for r in rows], marker=".", lw=1, label=SET_NAMES[n])
     ax2.plot(rounds, [r["valid_teacher_p"] for r in rows], "k--", lw=1.5, label="teacher (validation set)")
-    ax2.plot(rounds, [r["valid_student_p"] for r in rows], "k:", lw=1.5, label="student (validation set)")
+    ax2.plot(rounds, [r["kept_student_p"] for r in rows], "k:", lw=1.5, label="student kept (validation set)")
     ax2.set_xticks(rounds)
     ax2.set_xlabel("round")
     ax2.set_ylabel("student's P (argmax), mean over seeds")

@@ -36,7 +36,8 @@ def synthetic(student=0.97, by_agent=0.978, teacher=(0.95, 0.951, 0.952, 0.953),
         return {k: scores(v) for k, v in fixed.items()} | {k: scores(v, breaches) for k, v in per_run.items()}
 
     rounds = {run: {"round": list(range(len(teacher))), "valid_teacher_p": [[t] for t in teacher],
-                    "valid_student_p": [[0.9] for _ in teacher], "round_wall_s": [10.0 * (i + 1) for i in
+                    "valid_student_p": [[0.9] for _ in teacher], "kept_student_p": [[0.91] for _ in teacher],
+                    "round_wall_s": [10.0 * (i + 1) for i in
                                                                                  range(len(teacher))]}
               for run in ("a", "b")}
     return {"sets": {n: 2 for n in SETS}, "methods": methods, "per_scenario": {n: per() for n in SETS},
@@ -57,7 +58,7 @@ def test_groups_are_over_seeds_and_best_of_methods_is_per_scenario():
     rows = res["round_table"]
     assert [r["round"] for r in rows] == [0, 1]
     assert rows[0]["student_p"]["paper"] == 0.92 and abs(rows[1]["student_p"]["paper"] - 0.971) < 1e-9
-    assert rows[1]["valid_teacher_p"] == 0.951 and rows[1]["round_wall_s"] == 20.0
+    assert rows[1]["valid_teacher_p"] == 0.951 and rows[1]["kept_student_p"] == 0.91 and rows[1]["round_wall_s"] == 20.0
 
 
 def test_a_student_that_meets_every_threshold_passes_every_claim():
