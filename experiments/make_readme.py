@@ -165,15 +165,21 @@ GENERALIST_KINDS = {"generalist": "argmax", "lookahead": "+ lookahead over its c
                     "lookahead_propose": "+ lookahead + greedy's proposal", "rollout": "+ rollout to the end"}
 
 
+def _section(results: Path, name: str, title: str) -> tuple[list[str], dict | None]:
+    """A beyond-the-paper section's head and its script's JSON (None, said in the head, if missing)."""
+    out = ["", f'<a id="{name}"></a>', f"## Beyond the paper: {title}", ""]
+    f = results / f"{name}.json"
+    if not f.is_file():
+        return out + [f"Not produced yet: `python experiments/{name}.py --run RUN` (see `--help`)."], None
+    return out, json.loads(f.read_text())
+
+
 def generalist_section(results: Path) -> list[str]:
     """The generalist (experiments/generalist.py's JSON) against greedy, the beam and the specialist,
     per scenario set, with its training cost."""
-    out = ["", '<a id="generalist"></a>', "## Beyond the paper: the generalist, one policy for any lost-target case",
-           ""]
-    f = results / "generalist.json"
-    if not f.is_file():
-        return out + ["Not produced yet: `python experiments/generalist.py --run RUN` (see `--help`)."]
-    d = json.loads(f.read_text())
+    out, d = _section(results, "generalist", "the generalist, one policy for any lost-target case")
+    if d is None:
+        return out
     load = ", ".join(f"{x:.1f}" for x in d["machine"].get("load_average_end", []))
     trained = [f"{name} {r['num_updates']} updates" + (f", {r['wall_s']:.0f} s at {r['env_steps_per_s']:,.0f} "
                                                         "env-steps/s" if r.get("wall_s") else ", its time not kept")
@@ -215,12 +221,9 @@ IMPROVE_GROUPS = {"student": "student, argmax", "student_by_agent": "+ rollout a
 def improve_section(results: Path) -> list[str]:
     """Expert iteration's students (experiments/improve.py's JSON) per set beside today's generalist,
     greedy and the beam, and issue 31's thresholds."""
-    out = ["", '<a id="improve"></a>', "## Beyond the paper: expert iteration, the rollout distilled into the policy",
-           ""]
-    f = results / "improve.json"
-    if not f.is_file():
-        return out + ["Not produced yet: `python experiments/improve.py --run RUN` (see `--help`)."]
-    d = json.loads(f.read_text())
+    out, d = _section(results, "improve", "expert iteration, the rollout distilled into the policy")
+    if d is None:
+        return out
     out += ["![improve](results/improve.png)", "",
             f"`{d['command'].strip()}`: {d['wall_s']:.0f} s wall on {d['machine'].get('cpu_count')} cores; numbers "
             "in [`results/improve.json`](results/improve.json). Mean predicted P over the seeds (min-max), breaches "
