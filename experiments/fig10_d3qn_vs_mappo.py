@@ -30,7 +30,9 @@ SCALES = {"default": dict(preset="quick", seeds=3, updates=30, log_every=3, extr
                                              "two D3QN runs of 3 seeds)"),
           "paper": dict(preset="paper", seeds=10, updates=70, log_every=5, extra=[], d3qn=["--num-envs", "10"],
                         long=250),
-          "smoke": dict(preset="quick", seeds=1, updates=2, log_every=1, extra=fc.SMOKE_TRAIN, d3qn=[], long=4)}
+          # smoke: 32 envs, so that the long run's buffer passes learning_starts (tests/test_d3qn.py trains it too)
+          "smoke": dict(preset="quick", seeds=1, updates=2, log_every=1, extra=fc.SMOKE_TRAIN,
+                        d3qn=["--num-envs", "32"], long=4)}
 
 
 def main(argv=None) -> int:

@@ -120,8 +120,13 @@ def test_cli_end_to_end(tmp_path):
     from oc_mappo_jax.cli.main import main
 
     out = tmp_path / "run"
-    rc = main(["train", "--algo", "d3qn", "--preset", "quick", "--num-updates", "4", "--log-every", "2",
-               "--num-envs", "32", "--eval-envs", "8", "--eval-walks", "50", "--out", str(out), "--no-progress"])
+    # Fig. 10's long D3QN run at `--scale smoke` (experiments/fig_common.py's SMOKE_TRAIN, fig10's D3QN
+    # flags), so that test_experiments_smoke and this test share its programs; 32 envs so that the buffer
+    # passes learning_starts within the 4 updates
+    rc = main(["train", "--preset", "quick", "--num-seeds", "1", "--num-updates", "4", "--log-every", "1",
+               "--max-steps", "12", "--num-envs", "8", "--rollout-steps", "12", "--num-minibatches", "2",
+               "--eval-envs", "4", "--eval-walks", "20", "--hidden", "16", "--algo", "d3qn", "--num-envs", "32",
+               "--out", str(out), "--no-progress"])
     assert rc == 0
     for f in ("config.json", "metrics.jsonl", "summary.json", "plan.json"):
         assert (out / f).is_file(), f
@@ -138,6 +143,6 @@ def test_cli_end_to_end(tmp_path):
     for k in ("detection_prob_predicted", "detection_prob_monte_carlo", "stderr", "separation_violations",
               "wall_s", "env_steps", "env_steps_per_s"):
         assert k in summary
-    assert summary["policy"] == "d3qn" and summary["env_steps"] == 4 * 32 * 48
+    assert summary["policy"] == "d3qn" and summary["env_steps"] == 4 * 32 * 12
     plan = json.loads((out / "plan.json").read_text())
-    assert np.asarray(plan["actions"]).shape == (24, 2)
+    assert np.asarray(plan["actions"]).shape == (12, 2)
