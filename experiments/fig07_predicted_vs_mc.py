@@ -142,7 +142,8 @@ def map_mass(lines: list[dict], bayes: str) -> dict:
     from oc_mappo_jax.scenarios import stack
 
     batch = stack([EnvParams.from_dict(x["scenario"]).replace(bayes=bayes) for x in lines])
-    traj = jax.vmap(rollout)(batch, np.asarray([x["actions"] for x in lines], np.int32))
+    # jitted: one compile per mode, where op by op each of the replay's operations compiles on its own
+    traj = jax.jit(jax.vmap(rollout))(batch, np.asarray([x["actions"] for x in lines], np.int32))
     mass = np.asarray(traj.tpm.sum((-2, -1)), np.float64)
     return {"mean": mass.mean(0).tolist(), "min": mass.min(0).tolist(), "max": mass.max(0).tolist()}
 

@@ -208,15 +208,25 @@ def score_plans(scenarios: list, plans) -> dict:
 
 
 def _flown(batch, plans) -> dict:
+    p, breaches, shielded = _fly()(batch, plans)
+    return {"p": np.asarray(p).tolist(), "breaches": np.asarray(breaches).tolist(),
+            "shielded": np.asarray(shielded).tolist()}
+
+
+@functools.cache
+def _fly():
+    """-> jitted (scenarios [S], plans [S, T, U]) -> (P, breaches, shielded steps) [S]: one compile
+    per shape, where the same calls op by op compile each of their ~100 operations on their own."""
     import jax
     import jax.numpy as jnp
 
     from oc_mappo_jax.env import detection_probability, rollout
 
-    traj = jax.vmap(rollout)(batch, plans)
-    p = jax.vmap(detection_probability)(traj)
-    return {"p": np.asarray(p).tolist(), "breaches": np.asarray(jnp.sum(traj.violations, -1)).tolist(),
-            "shielded": np.asarray(jnp.sum(traj.shielded, -1)).tolist()}
+    def fly(batch, plans):
+        traj = jax.vmap(rollout)(batch, plans)
+        return jax.vmap(detection_probability)(traj), jnp.sum(traj.violations, -1), jnp.sum(traj.shielded, -1)
+
+    return jax.jit(fly)
 
 
 def learned(run: Path, lookahead: tuple[int, int] = (0, 0), propose: str | None = None, to_end: bool = False):
