@@ -56,12 +56,18 @@ CASES = [((16, 16), (4, 2), 2), ((10, 9), (4, 2), 3), ((8, 8), (2, 2), 1)]
 def test_factored_actor_equals_conv_on_observation(grid, patches, uavs, ego_radius):
     state, params = moved_state(grid, uavs)
     net = ActorNet(num_uavs=uavs, features=(8, 16), patches=patches, hidden=32, ego_features=8)
-    board = Board.of(state, params)
-    ego = ego_view(state, params, ego_radius) if ego_radius else None
-    variables = perturbed(jax.jit(net.init)(jax.random.PRNGKey(1), board, ego))
-    got = net.apply(variables, board, ego)
-    p = variables["params"]
-    want = plain_net(net, p, observe(state, params), p["first_kernel"], p["first_bias"], p["Dense_0"], ego)
+
+    def inputs(state):
+        return Board.of(state, params), ego_view(state, params, ego_radius) if ego_radius else None
+
+    def both(variables, state):  # one program (op by op: seconds a case)
+        board, ego = inputs(state)
+        p = variables["params"]
+        return (net.apply(variables, board, ego),
+                plain_net(net, p, observe(state, params), p["first_kernel"], p["first_bias"], p["Dense_0"], ego))
+
+    variables = perturbed(jax.jit(lambda k, s: net.init(k, *inputs(s)))(jax.random.PRNGKey(1), state))
+    got, want = jax.jit(both)(variables, state)
     assert got.shape == (uavs, 3)
     np.testing.assert_allclose(np.asarray(got), np.asarray(want), rtol=1e-4, atol=1e-5)
 
@@ -71,13 +77,18 @@ def test_factored_actor_equals_conv_on_observation(grid, patches, uavs, ego_radi
 def test_factored_critic_equals_conv_on_its_state(grid, patches, uavs, critic_input):
     state, params = moved_state(grid, uavs)
     net = CriticNet(features=(8, 16), patches=patches, hidden=32, critic_input=critic_input)
-    board = Board.of(state, params)
-    variables = perturbed(jax.jit(net.init)(jax.random.PRNGKey(1), board))
-    got = net.apply(variables, board)
+    image_of = critic_state if critic_input == "per_uav" else global_state
+
+    def both(variables, state):  # one program (op by op: seconds a case)
+        p = variables["params"]
+        want = plain_net(net, p, image_of(state, params), p["Dense_0"]["kernel"], p["Dense_0"]["bias"], p["Dense_1"])
+        return net.apply(variables, Board.of(state, params)), want[..., 0]
+
+    variables = perturbed(jax.jit(lambda k, s: net.init(k, Board.of(s, params)))(jax.random.PRNGKey(1), state))
     p = variables["params"]
-    image = critic_state(state, params) if critic_input == "per_uav" else global_state(state, params)
+    image = jax.eval_shape(image_of, state, params)
     assert p["Dense_0"]["kernel"].shape[0] == patches[0] ** 2 * image.shape[-1]  # the plain conv's parameters
-    want = plain_net(net, p, image, p["Dense_0"]["kernel"], p["Dense_0"]["bias"], p["Dense_1"])[..., 0]
+    got, want = jax.jit(both)(variables, state)
     assert got.shape == ()
     np.testing.assert_allclose(np.asarray(got), np.asarray(want), rtol=1e-4, atol=1e-5)
 
@@ -87,9 +98,13 @@ def test_two_uavs_in_one_cell_add_up_like_their_planes():
     state, params = moved_state((8, 8), 2)
     state = state.replace(pos=jnp.array([[3, 5], [3, 5]]), heading=jnp.array([2, 5]))
     net = CriticNet(features=(8, 16), patches=(2, 2), hidden=32, critic_input="global")
-    board = Board.of(state, params)
-    variables = perturbed(jax.jit(net.init)(jax.random.PRNGKey(2), board))
-    p = variables["params"]
-    want = plain_net(net, p, global_state(state, params), p["Dense_0"]["kernel"], p["Dense_0"]["bias"],
-                     p["Dense_1"])[..., 0]
-    np.testing.assert_allclose(np.asarray(net.apply(variables, board)), np.asarray(want), rtol=1e-4, atol=1e-5)
+    variables = perturbed(jax.jit(lambda k, s: net.init(k, Board.of(s, params)))(jax.random.PRNGKey(2), state))
+
+    def both(variables, state):  # one program (op by op: seconds)
+        p = variables["params"]
+        want = plain_net(net, p, global_state(state, params), p["Dense_0"]["kernel"], p["Dense_0"]["bias"],
+                         p["Dense_1"])[..., 0]
+        return net.apply(variables, Board.of(state, params)), want
+
+    got, want = jax.jit(both)(variables, state)
+    np.testing.assert_allclose(np.asarray(got), np.asarray(want), rtol=1e-4, atol=1e-5)
