@@ -85,9 +85,11 @@ def test_a_setting_inside_a_vmapped_batch_equals_the_setting_alone():
     run = jax.jit(over_members(how, lambda r: jax.lax.scan(lambda r, _: trainer.update(r), r, None, length=2)))
     _, m_batch = run(jax.jit(trainer.init_seeds)(keys, hp))
     for i, h in enumerate(settings):
+        # the setting's own config, no other setting in the batch; as many members as the batch (two
+        # of the same seed), so the program is the batch's, compiled once (the settings are traced)
         alone = make_trainer(TrainConfig(**{**small, **h}))
         _, m_alone = jax.jit(over_members(how, lambda r: jax.lax.scan(lambda r, _: alone.update(r), r, None,
-                                                                      length=2)))(jax.jit(alone.init_seeds)(keys[:1]))
+                                                                      length=2)))(jax.jit(alone.init_seeds)(keys))
         assert_same_training({k: m_batch[k][i] for k in m_batch}, {k: m_alone[k][0] for k in m_alone},
                              f"setting {i}")
     assert not np.allclose(np.asarray(m_batch["actor_loss"][0]), np.asarray(m_batch["actor_loss"][1]))
