@@ -82,15 +82,16 @@ def _rollout_gain(logits_fn, actor, s, label, student, oc):
 
         return jax.lax.while_loop(lambda c: c[0].t < oc.max_steps, body, (s1, gain(info1)))[1]
 
-    return score(label) - score(student)
+    both = jax.vmap(score)(jnp.stack([label, student]))  # one rollout loop to compile, not two
+    return both[0] - both[1]
 
 
-def _fly(logits_fn, teacher, actor, scen, key, beta, min_gain=0.0, soft=None):
+def _fly(logits_fn, teacher, actor, scen, key, beta, min_gain=None, soft=None):
     """One episode of scenario `scen` under the OC objective: at each step the teacher's choice
     (with probability beta) or the student's argmax. -> (states [T], teacher's [T, U], targets,
-    student's [T, U], OC rewards [T], P). The targets [T, U] are the teacher's choices, or with
-    min_gain > 0 the student's own where the teacher's gain over it (_rollout_gain) is below min_gain;
-    with soft = (tau, anchor) (a teacher that returns its per-UAV scores too) they are the
+    student's [T, U], OC rewards [T], P). The targets [T, U] are the teacher's choices, or with a
+    (traced) min_gain > 0 the student's own where the teacher's gain over it (_rollout_gain) is below
+    min_gain; with soft = (tau, anchor) (a teacher that returns its per-UAV scores too) they are the
     distributions [T, U, 3] of distill.soft_targets."""
     oc = scen.replace(reward_mode="oc") if scen.reward_mode != "oc" else scen
     k_reset, k_steps = jax.random.split(key)
@@ -103,8 +104,10 @@ def _fly(logits_fn, teacher, actor, scen, key, beta, min_gain=0.0, soft=None):
         if soft is None:
             label = teacher(k_teacher, s, oc).astype(jnp.int32)
             target = label
-            if min_gain > 0:
-                target = jnp.where(_rollout_gain(logits_fn, actor, s, label, student, oc) >= min_gain, label, student)
+            if min_gain is not None:  # a cond: min_gain 0 rolls out nothing, and any gain is the one program
+                target = jax.lax.cond(
+                    min_gain > 0, lambda: jnp.where(_rollout_gain(logits_fn, actor, s, label, student, oc) >= min_gain,
+                                                    label, student), lambda: label)
         else:
             label, values = teacher(k_teacher, s, oc)
             label, target = label.astype(jnp.int32), soft_targets(values, logits, *soft)
@@ -175,7 +178,8 @@ def make_learner(config: TrainConfig, ic: ImproveConfig):
 
 
 def make_round(config: TrainConfig, ic: ImproveConfig):
-    """-> round(ls: LearnerState) -> (ls, metrics) for one member (module docstring)."""
+    """-> round(ls: LearnerState, min_gain) -> (ls, metrics) for one member (module docstring);
+    min_gain (ImproveConfig.min_gain) is traced, used with hard labels only."""
     _, _, logits_fn, _ = make_policy_fns(config)
     soft = (ic.tau, ic.anchor) if ic.tau > 0 else None
     teacher_of = make_teacher(config, ic, with_values=soft is not None)
@@ -187,12 +191,13 @@ def make_round(config: TrainConfig, ic: ImproveConfig):
     def draw(k):
         return sample_scenario(k, env, config.target_spread, config.scenario_space)
 
-    def round_fn(ls):
+    def round_fn(ls, min_gain):
         key, k_scn, k_fly, k_perm = jax.random.split(ls.key, 4)
         params, gamma = ls.params, ls.hparams.gamma
         teacher = teacher_of(params, gamma)
         scen = jax.vmap(draw)(jax.random.split(k_scn, n))
-        fly = lambda s, k: _fly(logits_fn, teacher, params.actor, s, k, ic.beta, ic.min_gain, soft)  # noqa: E731
+        hard_gain = min_gain if soft is None else None
+        fly = lambda s, k: _fly(logits_fn, teacher, params.actor, s, k, ic.beta, hard_gain, soft)  # noqa: E731
         states, labels, targets, student, rewards, p = jax.vmap(fly)(scen, jax.random.split(k_fly, n))  # [N, T, ...]
         returns = jax.vmap(_return_to_go, (0, None))(rewards, gamma)
         flat = lambda x: x.reshape((size,) + x.shape[2:])  # noqa: E731
@@ -252,12 +257,13 @@ _COMPILED: dict = {}
 
 
 def _programs(config: TrainConfig, ic: ImproveConfig, rs, scenarios):
-    shaping = {k: v for k, v in ic.to_dict().items() if k not in ("rounds", "seed", "scenario_space", "keep_worse")}
+    traced = ("rounds", "seed", "scenario_space", "keep_worse", "min_gain")  # not in the programs, or arguments
+    shaping = {k: v for k, v in ic.to_dict().items() if k not in traced}
     key = (json.dumps(config.to_dict(), sort_keys=True), json.dumps(shaping, sort_keys=True),
            jax.tree.leaves(rs)[0].shape[0], json.dumps([s.to_dict() for s in scenarios], sort_keys=True, default=str))
     if key not in _COMPILED:
         t0 = time.perf_counter()
-        round_c = jax.jit(jax.vmap(make_round(config, ic))).lower(rs).compile()
+        round_c = jax.jit(jax.vmap(make_round(config, ic), in_axes=(0, None))).lower(rs, jnp.float32(0)).compile()
         validate = make_validation(config, ic, scenarios)
         keys = jax.random.split(jax.random.PRNGKey(0), jax.tree.leaves(rs)[0].shape[0])
         valid_c = jax.jit(jax.vmap(validate)).lower(rs.params, rs.hparams.gamma, keys).compile()
@@ -443,7 +449,7 @@ def _improve_run(held, run_dir, out: Path, ic, resume, progress, stop_after) -> 
             return {}
         t0 = time.perf_counter()
         before = rs
-        rs, metrics = round_c(rs)
+        rs, metrics = round_c(rs, jnp.float32(ic.min_gain))
         metrics = _host(metrics)
         done += 1
         rs = record(done, rs, metrics, t0, before)
