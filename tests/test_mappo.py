@@ -42,7 +42,7 @@ def collected():
 def test_masked_actions_are_never_sampled(collected):
     config, _, _, (batch, _, _), _ = collected
     state = batch.state
-    avail = jax.vmap(lambda s: available_actions(s, config.env))(state)  # [B, U, 3]
+    avail = jax.jit(jax.vmap(lambda s: available_actions(s, config.env)))(state)  # [B, U, 3]
     taken = np.take_along_axis(np.asarray(avail), np.asarray(batch.actions)[..., None], -1)
     assert taken.all()
     assert not np.asarray(avail).all(), "the tiny grid must have unavailable actions for this test to bite"
@@ -52,10 +52,14 @@ def test_stored_logp_and_values_match_recomputation_in_loss_order(collected):
     """The flattened [T*N] batch the loss sees lines up env by env, UAV by UAV, with the rollout."""
     _, trainer, rs, (batch, adv, ret), traj = collected
     state = batch.state
-    lg = jax.vmap(trainer.logits_fn, (None, 0))(rs.params.actor, state)
-    logp = jnp.take_along_axis(jax.nn.log_softmax(lg), batch.actions[..., None], -1)[..., 0]
+
+    def recompute(params, state, actions):  # one program (op by op: seconds)
+        lg = jax.vmap(trainer.logits_fn, (None, 0))(params.actor, state)
+        logp = jnp.take_along_axis(jax.nn.log_softmax(lg), actions[..., None], -1)[..., 0]
+        return logp, jax.vmap(trainer.value_fn, (None, 0))(params.critic, state)
+
+    logp, v = jax.jit(recompute)(rs.params, state, batch.actions)
     np.testing.assert_allclose(np.asarray(logp), np.asarray(batch.logp), rtol=1e-5, atol=1e-5)
-    v = jax.vmap(trainer.value_fn, (None, 0))(rs.params.critic, state)
     np.testing.assert_allclose(np.asarray(v), np.asarray(batch.value), rtol=1e-5, atol=1e-5)
     # and the flattening is step-major: sample i*N + e is step i of env e
     n = traj.state.pos.shape[1]
