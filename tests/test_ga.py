@@ -147,9 +147,10 @@ def test_repair_removes_every_clipped_move_and_keeps_the_rest():
 
 def test_repaired_fitness_is_the_rollout_of_the_repaired_plan():
     plans = random_plans(jax.random.PRNGKey(3), 4, CORNER)
-    j, fixed = jax.vmap(make_repaired_fitness(CORNER))(plans)
-    np.testing.assert_array_equal(np.asarray(fixed), np.asarray(jax.vmap(lambda a: repair(CORNER, a))(plans)))
-    want = jax.vmap(lambda a: jnp.sum(rollout(CORNER, a).reward))(fixed)
+    # each a program of its own (op by op: seconds), so no compile shares work between them
+    j, fixed = jax.jit(jax.vmap(make_repaired_fitness(CORNER)))(plans)
+    np.testing.assert_array_equal(np.asarray(fixed), np.asarray(jax.jit(jax.vmap(lambda a: repair(CORNER, a)))(plans)))
+    want = jax.jit(jax.vmap(lambda a: jnp.sum(rollout(CORNER, a).reward)))(fixed)
     np.testing.assert_allclose(np.asarray(j), np.asarray(want), rtol=1e-5, atol=1e-5)
 
 
