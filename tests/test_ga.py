@@ -130,7 +130,7 @@ CORNER = dataclasses.replace(TINY, max_steps=10)  # from the lower-left corner: 
 
 def test_repair_removes_every_clipped_move_and_keeps_the_rest():
     plans = np.asarray(random_plans(jax.random.PRNGKey(2), 6, CORNER))
-    fixed = np.asarray(jax.vmap(lambda a: repair(CORNER, a))(jnp.asarray(plans)))
+    fixed = np.asarray(jax.jit(jax.vmap(lambda a: repair(CORNER, a)))(jnp.asarray(plans)))  # (op by op: seconds)
     assert sum(clipped_moves(CORNER, p) for p in plans) > 0  # the test means something
     for p, f in zip(plans, fixed):
         assert clipped_moves(CORNER, f) == 0
@@ -142,7 +142,8 @@ def test_repair_removes_every_clipped_move_and_keeps_the_rest():
             for a in f[:t]:
                 state = _step(state, jnp.asarray(a), CORNER)
             assert not bool(_available(state, CORNER)[u, p[t, u]])
-    np.testing.assert_array_equal(np.asarray(repair(CORNER, jnp.asarray(fixed[0]))), fixed[0])  # idempotent
+    np.testing.assert_array_equal(np.asarray(jax.jit(lambda a: repair(CORNER, a))(jnp.asarray(fixed[0]))),
+                                  fixed[0])  # idempotent
 
 
 def test_repaired_fitness_is_the_rollout_of_the_repaired_plan():
