@@ -187,6 +187,24 @@ def test_the_output_is_a_run(improved, tmp_path):
     assert load_run(improved, step=1)[3]["update"] == 1
 
 
+def test_a_run_over_sizes_is_refused_in_one_line(trained, tmp_path, monkeypatch, capsys):
+    """improve's rounds draw at one size: a run over sizes (train_cells) is refused, not improved
+    at its padded size alone."""
+    from oc_mappo_jax.agents.config import TrainConfig
+    from oc_mappo_jax.env import envelope, get_preset
+    from oc_mappo_jax.training import improve as improve_mod
+
+    cells = ((8, 2), (10, 3))
+    over_sizes = TrainConfig(env=envelope(cells, get_preset("fleet").env), scenario_space="fleet", train_cells=cells,
+                             network="fleet")
+    real = improve_mod.load_run
+    monkeypatch.setattr(improve_mod, "load_run", lambda d, step=None: (over_sizes, *real(d, step)[1:]))
+    assert main(["improve", "--run", str(trained), "--out", str(tmp_path / "o"), "--no-progress"]) == 2
+    line = error_line(capsys.readouterr().err)
+    assert "a run over sizes" in line and "improve takes runs of one size" in line, line
+    assert not (tmp_path / "o").exists()
+
+
 def test_bad_input_is_one_line(trained, improved, tmp_path, capsys):
     d3qn = tmp_path / "d3qn"
     d3qn.mkdir()

@@ -18,16 +18,16 @@ import os
 import sys
 import time
 
+from oc_mappo_jax.cli.common import positive_int
+
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--preset", default="quick")
-    ap.add_argument("--members", type=int, default=4, help="settings in the batch (default: %(default)s)")
-    ap.add_argument("--updates", type=int, default=4, help="updates per block (default: %(default)s)")
-    ap.add_argument("--reps", type=int, default=3, help="timed repetitions of each (default: %(default)s)")
+    ap.add_argument("--members", type=positive_int, default=4, help="settings in the batch (default: %(default)s)")
+    ap.add_argument("--updates", type=positive_int, default=4, help="updates per block (default: %(default)s)")
+    ap.add_argument("--reps", type=positive_int, default=3, help="timed repetitions of each (default: %(default)s)")
     args = ap.parse_args(argv)
-    if min(args.members, args.updates, args.reps) < 1:
-        ap.error("--members, --updates and --reps must be positive")
 
     import jax
     import numpy as np

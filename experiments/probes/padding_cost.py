@@ -22,6 +22,8 @@ import itertools
 import sys
 import time
 
+from oc_mappo_jax.cli.common import positive_int
+
 FORMATION = ((0, 0), (0, 2), (2, 0), (2, 2))  # the paper's L, and a fourth UAV closing the square
 
 
@@ -79,12 +81,10 @@ def runner(bench_env, params, num_envs: int, steps: int):
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--base", default=None, help="a folder holding the package from before as oc_mappo_jax_base")
-    ap.add_argument("--num-envs", type=int, default=256, help="envs stepped at once (default: %(default)s)")
-    ap.add_argument("--steps", type=int, default=100, help="env steps per timed call (default: %(default)s)")
-    ap.add_argument("--rounds", type=int, default=7, help="timed calls of each variant (default: %(default)s)")
+    ap.add_argument("--num-envs", type=positive_int, default=256, help="envs stepped at once (default: %(default)s)")
+    ap.add_argument("--steps", type=positive_int, default=100, help="env steps per timed call (default: %(default)s)")
+    ap.add_argument("--rounds", type=positive_int, default=7, help="timed calls of each variant (default: %(default)s)")
     args = ap.parse_args(argv)
-    if min(args.num_envs, args.steps, args.rounds) < 1:
-        ap.error("--num-envs, --steps and --rounds must be positive")
 
     import jax
 

@@ -37,6 +37,17 @@ def positive_ints(s: str) -> tuple[int, ...]:
     return parse_ints(s, 1)
 
 
+def positive_int(s: str) -> int:
+    """argparse type for one int >= 1."""
+    try:
+        value = int(s)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an int >= 1, got {s!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {s!r}")
+    return value
+
+
 class HelpFormatter(argparse.RawDescriptionHelpFormatter):
     """`--help` with one "(default: ...)" per flag: added where the help text does not already
     give it, and only for a real default (a None default means "the preset's value" or "unset")."""

@@ -342,6 +342,9 @@ def _source(run_dir):
         raise ValueError(f"--run {run_dir}: a {algo} run; improve needs a MAPPO run (the teacher rolls its actor "
                          "out, and the student is that actor)")
     config, _, (state, _), meta = load_run(run_dir)
+    if config.train_cells:  # its rounds would draw at the padded size alone, and its teacher roll past the horizons
+        raise ValueError(f"--run {run_dir}: a run over sizes (train_cells {list(map(list, config.train_cells))}); "
+                         "improve takes runs of one size for now")
     return config, state, meta
 
 
