@@ -121,12 +121,9 @@ def _devices(s: str) -> int | str:
     if s == "all":
         return s
     try:
-        n = int(s)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a device count or 'all', got {s!r}") from None
-    if n < 1:
-        raise argparse.ArgumentTypeError(f"expected a device count >= 1, got {s!r}")
-    return n
+        return positive_int(s)
+    except argparse.ArgumentTypeError:
+        raise argparse.ArgumentTypeError(f"expected a device count >= 1 or 'all', got {s!r}") from None
 
 
 def add_parallel_args(p: argparse.ArgumentParser) -> None:
