@@ -299,6 +299,7 @@ def load_strata(path, base: EnvParams) -> dict[str, list[EnvParams]]:
 
 # --------------------------------------------------------------------------- sets over sizes
 SIZE_FIELDS = ("height", "width", "num_uavs", "max_steps")  # what a cell of a set over sizes sets
+CELL_FIELDS = (*SIZE_FIELDS, "target_start", "uav_starts", "uav_headings")  # ... and its base formation
 FLEET_EVAL_SEED, FLEET_VALIDATION_SEED = 3201, 3202
 FLEET_PER_STRATUM = {"eval": 16, "validation": 4}  # x 4 strata: 64 and 16 scenarios a cell
 FLEET_WRITE_COMMAND = 'python -c "from oc_mappo_jax.scenarios import write_fleet_sets; write_fleet_sets()"'
@@ -312,7 +313,7 @@ def cell_seed(seed: int, side: int, num_uavs: int) -> int:
 def cell_env(params: EnvParams) -> dict:
     """The fields a cell sets on the evaluation's base: its sizes and its base formation."""
     d = params.to_dict()
-    return {k: d[k] for k in (*SIZE_FIELDS, "target_start", "uav_starts", "uav_headings")}
+    return {k: d[k] for k in CELL_FIELDS}
 
 
 def draw_cells(space: str, cells: list[tuple[int, int]], per_stratum: int, seed: int) -> dict:

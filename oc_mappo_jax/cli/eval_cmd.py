@@ -195,13 +195,13 @@ def _eval_run(args, held):
 def _eval_over_sizes(args, held):
     """--run of a run over sizes (train_cells, or a cell of a set over sizes), no scenarios or sizes
     given: train's own final report, cell by cell (training/report.report_over_sizes), or None."""
-    from ..scenarios import report_cells
+    from ..scenarios import CELL_FIELDS, report_cells
     from ..training.loop import load_run
     from ..training.report import report_over_sizes
 
     trained = _run_config(args.run)
     given = args.scenarios is not None or args.target_spread is not None or args.cells is not None
-    if trained is None or given or any(getattr(args, f, None) is not None for f in _CELL_FIELDS):
+    if trained is None or given or any(getattr(args, f, None) is not None for f in CELL_FIELDS):
         return None
     params = dataclasses.replace(trained.env, **env_overrides(args))
     cells = report_cells(params, trained.scenario_space, trained.train_cells, trained.network)
@@ -354,9 +354,6 @@ def _cell_set(args):
     return None if obj is None else (path, obj)
 
 
-_CELL_FIELDS = ("height", "width", "num_uavs", "max_steps", "target_start", "uav_starts", "uav_headings")
-_ROW_FIGURES = ("detection_prob_predicted", "detection_prob_monte_carlo", "stderr", "separation_violations",
-                "shielded_steps", "num_scenarios")
 
 
 def _flyable(args, cells: list[dict]) -> list[dict]:
@@ -414,9 +411,10 @@ def _check_cells(args, path, cells: list[dict]) -> None:
 
 def _eval_cells(args, held, path, obj):
     """The set over sizes, cell by cell: each cell's evaluation in cells/NAME/, a row per cell."""
-    from ..scenarios import cell_name
+    from ..scenarios import CELL_FIELDS, cell_name
+    from ..training.report import CELL_ROW
 
-    given = [f for f in _CELL_FIELDS if getattr(args, f, None) is not None]
+    given = [f for f in CELL_FIELDS if getattr(args, f, None) is not None]
     if given:
         raise ValueError(f"--{given[0].replace('_', '-')}: a set over sizes gives each cell its own; pick cells with "
                          "--cells")
@@ -444,7 +442,7 @@ def _eval_cells(args, held, path, obj):
             runs.write_json(c_out / "summary.json", {**summary, **what, "wall_s": time.perf_counter() - t0})
         steps += c_steps
         row = {"cell": name, "side": c["side"], "num_uavs": c["num_uavs"], "trained": c["trained"],
-               **{k: summary[k] for k in _ROW_FIGURES if k in summary}, "wall_s": time.perf_counter() - t0}
+               **{k: summary[k] for k in CELL_ROW if k in summary}, "wall_s": time.perf_counter() - t0}
         rows.append(row)
         print(f"  {name}{'' if c['trained'] else ' (untrained)'}: predicted {row['detection_prob_predicted']:.3f}, "
               f"Monte Carlo {row['detection_prob_monte_carlo']:.3f} +- {row['stderr']:.3f}, separation violations "

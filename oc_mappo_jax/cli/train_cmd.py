@@ -64,21 +64,18 @@ def register(sub) -> None:
     p.set_defaults(func=run)
 
 
-# what --cell sets: a fleet cell's sizes and formation (fleet_params)
-_CELL_FIELDS = ("height", "width", "num_uavs", "max_steps", "target_start", "uav_starts", "uav_headings")
-
-
 def cell_overrides(args, env) -> dict:
     """--cell SIDE,U: the TrainConfig fields of a specialist at that cell of the fleet space (one size,
     no training over sizes); {} without --cell. One-line errors for a bad cell or a flag it sets."""
     from ..env import fleet_params, get_preset, get_space
+    from ..scenarios import CELL_FIELDS
 
     cell = getattr(args, "cell", None)
     if cell is None:
         return {}
     if len(cell) != 2:
         raise ValueError(f"--cell: expected SIDE,U (a grid side and a fleet size), got {','.join(map(str, cell))}")
-    given = [f for f in _CELL_FIELDS if f in env_overrides(args)]
+    given = [f for f in CELL_FIELDS if f in env_overrides(args)]
     if given:
         raise ValueError(f"--cell: it sets the grid, the fleet and the horizon; --{given[0].replace('_', '-')} cannot "
                          "change them")
