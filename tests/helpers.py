@@ -1,6 +1,7 @@
 """The tiny configurations the tests share (one place, so that tests of different files compile
 the same programs and the persistent compile cache serves them all)."""
 
+import dataclasses
 import fcntl
 import os
 import shutil
@@ -11,25 +12,27 @@ from pathlib import Path
 import numpy as np
 
 from oc_mappo_jax.agents.config import TrainConfig
-from oc_mappo_jax.env import EnvParams
 from oc_mappo_jax.training import runs
-
-TINY_ENV = EnvParams(height=8, width=8, num_uavs=2, max_steps=8, target_start=(5, 5), time_since_lost=1,
-                     uav_starts=((0, 0), (0, 2)), uav_headings=(1, 1))
-
-
-def tiny_config(**kw):
-    base = dict(env=TINY_ENV, preset="tiny", num_envs=6, rollout_steps=10, num_updates=2, num_minibatches=2,
-                conv_features=(8, 8), conv_patches=(2, 2), hidden=32, log_every=1, eval_envs=4, eval_walks=50)
-    base.update(kw)
-    return TrainConfig(**base)
-
 
 # a tiny run from the command line (test_experiment, test_reliability, test_fuzz, ...)
 TINY_FLAGS = ["--height", "8", "--width", "8", "--num-uavs", "2", "--uav-starts", "0,0;0,2", "--uav-headings", "1,1",
               "--target-start", "5,5", "--max-steps", "8", "--num-envs", "4", "--rollout-steps", "8",
               "--num-minibatches", "2", "--conv-features", "8,8", "--conv-patches", "2,2", "--hidden", "16",
               "--eval-envs", "2", "--eval-walks", "20", "--log-every", "1", "--no-progress"]
+
+
+def tiny_config(**kw) -> TrainConfig:
+    """TINY_FLAGS' config with 2 updates, as `train` builds it (so that a test's in-process run shares
+    the programs of the CLI runs in its worker, and their XLA compiles), with fields replaced by kw."""
+    from oc_mappo_jax.cli.main import build_parser
+    from oc_mappo_jax.cli.train_cmd import config_from_args
+
+    base = config_from_args(build_parser().parse_args(["train", *TINY_FLAGS, "--num-updates", "2", "--out", "-"]))
+    return dataclasses.replace(base, **kw)
+
+
+TINY_ENV = tiny_config().env  # 8x8, 2 UAVs, 8 steps, the target at (5, 5)
+
 
 # Built once per test run: with pytest-xdist every worker is a session of its own, so a session or
 # module fixture would be built by each worker that runs one of its tests.

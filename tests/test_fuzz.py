@@ -190,6 +190,10 @@ def test_the_digest_sees_any_single_bit_of_any_leaf():
             "mask": jnp.array([True, False, True]), "key": jax.random.key(3), "small": jnp.ones(4, jnp.int8)}
     base = np.asarray(digest(tree))
     assert base.shape == (len(jax.tree.leaves(tree)),) and base.dtype == np.uint32
+    # the host's figures are the devices' (a run saved by several processes is read back by one)
+    wide = {**tree, "d": jnp.arange(5, dtype=jnp.float32) * 1e30, "h": jnp.arange(3, dtype=jnp.int16) - 2,
+            "host": np.arange(4, dtype=np.int64) - 9}
+    np.testing.assert_array_equal(digest(wide), digest(wide, on_devices=True))
     rng = np.random.default_rng(0)
     for name in ("w", "n", "small"):
         x = np.asarray(tree[name]).copy()

@@ -43,28 +43,54 @@ import orbax.checkpoint as ocp
 FORMAT = 2
 
 
-def _leaf_digest(x: jax.Array) -> jax.Array:
+_WEIGHT = 2654435761  # odd, so every word's weight is odd
+
+
+def _words(x, xp):
+    """An array's bits as uint32 words (8-byte values two words each), in the array module xp."""
+    if xp is jnp:
+        if x.dtype == jnp.bool_:
+            return x.astype(jnp.uint32)
+        size = x.dtype.itemsize
+        if size in (4, 8):
+            return jax.lax.bitcast_convert_type(x, jnp.uint32)  # 8 bytes: [..., 2]
+        return jax.lax.bitcast_convert_type(x, {1: jnp.uint8, 2: jnp.uint16}[size]).astype(jnp.uint32)
+    if x.dtype == np.bool_:
+        return x.astype(np.uint32)
+    size = x.dtype.itemsize
+    if size in (4, 8):
+        return np.ascontiguousarray(x).view(np.uint32)  # little-endian: as bitcast_convert_type's [..., 2]
+    return np.ascontiguousarray(x).view({1: np.uint8, 2: np.uint16}[size]).astype(np.uint32)
+
+
+def _leaf_digest(x, xp):
     """uint32 digest of an array's bits: sum of its 32-bit words times odd weights, mod 2^32, so
     any single changed bit changes it, and a random change keeps it with odds 2^-32."""
-    if jax.dtypes.issubdtype(x.dtype, jax.dtypes.prng_key):
-        x = jax.random.key_data(x)
-    size = x.dtype.itemsize
-    if x.dtype == jnp.bool_:
-        words = x.astype(jnp.uint32)
-    elif size in (4, 8):
-        words = jax.lax.bitcast_convert_type(x, jnp.uint32)  # 8 bytes: [..., 2]
-    else:
-        words = jax.lax.bitcast_convert_type(x, {1: jnp.uint8, 2: jnp.uint16}[size]).astype(jnp.uint32)
-    words = words.ravel()
-    weights = (jnp.arange(words.size, dtype=jnp.uint32) * jnp.uint32(2654435761)) | jnp.uint32(1)
-    return jnp.sum(words * weights, dtype=jnp.uint32)
+    words = _words(x, xp).ravel()
+    weights = (xp.arange(words.size, dtype=xp.uint32) * xp.uint32(_WEIGHT)) | xp.uint32(1)
+    return xp.sum(words * weights, dtype=xp.uint32)
 
 
 @jax.jit
-def digest(tree) -> jax.Array:
-    """[leaves] uint32: a digest of each leaf of `tree` (see _leaf_digest)."""
-    leaves = jax.tree.leaves(tree)
-    return jnp.stack([_leaf_digest(x) for x in leaves]) if leaves else jnp.zeros(0, jnp.uint32)
+def _digest_on_devices(leaves: list) -> jax.Array:
+    return jnp.stack([_leaf_digest(x, jnp) for x in leaves])
+
+
+def digest(tree, on_devices: bool | None = None) -> np.ndarray:
+    """[leaves] uint32: a digest of each leaf of `tree` (see _leaf_digest). On the host where this
+    process holds every leaf whole (no program to compile); on the devices where it holds only its
+    shards of a global array (several processes), or with on_devices=True: the same figures."""
+    leaves = [jax.random.key_data(x) if jax.dtypes.issubdtype(x.dtype, jax.dtypes.prng_key) else x
+              for x in jax.tree.leaves(tree)]
+    if not leaves:
+        return np.zeros(0, np.uint32)
+    if on_devices is None:
+        on_devices = not all(getattr(x, "is_fully_addressable", True) for x in leaves)
+    if not on_devices:
+        host = [np.asarray(x) for x in leaves]  # (a 64-bit host leaf goes into jit as 32 bits: so here too)
+        return np.array([_leaf_digest(x.astype(jax.dtypes.canonicalize_dtype(x.dtype), copy=False), np)
+                         for x in host], np.uint32)
+    return np.asarray(jax.device_get(_digest_on_devices(leaves)))
 
 
 class SaveFailed(OSError):
@@ -91,7 +117,7 @@ class Checkpoints:
     def save(self, step: int, state, meta: dict) -> None:
         """Start saving `step` in the background. A save that fails (its own or the previous one,
         still in flight) raises SaveFailed naming that step."""
-        meta = {**meta, "format": FORMAT, "digest": np.asarray(jax.device_get(digest(state))).tolist()}
+        meta = {**meta, "format": FORMAT, "digest": digest(state).tolist()}
         self._settle()  # Orbax waits for the previous save here anyway; its error is that step's
         self.pending = step
         try:
@@ -160,7 +186,7 @@ class Checkpoints:
                              f"oc-mappo reads (1 to {FORMAT})")
         meta.pop("format", None)
         saved = meta.pop("digest", None)  # absent in checkpoints written before digests
-        got = np.asarray(jax.device_get(digest(out["state"]))).tolist()
+        got = digest(out["state"]).tolist()
         if saved is not None and (got != saved if fmt == FORMAT else sorted(got) != sorted(saved)):
             raise ValueError(f"checkpoint {self.directory} (step {step}) cannot be read back (corrupt: its "
                              "content differs from what was saved)")  # (an old layout's leaves come in another order)
