@@ -86,11 +86,11 @@ def episode_figures(up: jax.Array) -> dict:
     return {"p": p, "ttd": ttd}
 
 
-def _score(ep: EnvParams, actions: jax.Array, key: jax.Array, walks: int, with_mc: bool) -> dict:
+def _score(ep: EnvParams, actions: jax.Array, key: jax.Array, walks: int, with_mc: bool, traj=None) -> dict:
     """Plans actions [n, T, U] on scenarios ep [n] -> per-episode figures (the actions as flown, after
     any shield: what plans.jsonl records, so that `rollout` of it gives its P back) and the first
-    trajectory."""
-    traj = jax.vmap(rollout)(ep, actions)
+    trajectory. traj: the plans' rollouts where the caller has them (run_policy's), else made here."""
+    traj = jax.vmap(rollout)(ep, actions) if traj is None else traj
     if ep.horizon is not None:  # padded episodes (scenarios of several sizes in one batch) end at their horizon
         if with_mc:
             raise ValueError("evaluate: Monte Carlo walks of padded episodes are not counted to their horizon; "
@@ -113,13 +113,9 @@ def _episodes(policy, scen: EnvParams, key: jax.Array, episodes: int, walks: int
     ep = jax.tree.map(lambda x: jnp.repeat(x, episodes, axis=0), scen) if episodes > 1 else scen
     n = ep.target_start.shape[0]
     k_play, k_mc = jax.random.split(key)
-    def play(p, k):
-        actions, traj = run_policy(policy, p, k)
-        return actions, traj.shielded
-
-    actions, shielded = jax.vmap(play)(ep, jax.random.split(k_play, n))
-    # the flown plan re-scored has nothing left to shield: the count is the play's
-    return {**_score(ep, actions, k_mc, walks, with_mc), "shielded": jnp.sum(shielded, -1)}
+    # run_policy's trajectory is the flown plan's rollout, with the play's shielded steps
+    actions, traj = jax.vmap(lambda p, k: run_policy(policy, p, k))(ep, jax.random.split(k_play, n))
+    return _score(ep, actions, k_mc, walks, with_mc, traj)
 
 
 # for planners and other module-level policy makers: one jit, keyed by the maker (a static argument)
