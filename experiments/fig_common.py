@@ -298,7 +298,12 @@ def yardsticks(work, run: Path) -> dict:
     """The planners' mean predicted P on a learner's evaluation scenarios, in this process: greedy
     and the beam search at BEAM_WIDTH per scenario, the best-known plan -> {"greedy", "beam",
     "best_known"} (best-known: the better of the two). Kept in the run cache under WORK/yardsticks/,
-    keyed by the scenarios' base, spread and space."""
+    keyed by the scenarios' base, spread and space. A training run's summary already holds them (its
+    report scored the same planners on the same scenarios): read there where it does."""
+    made = summary(run).get("yardsticks", {}) if (Path(run) / "summary.json").is_file() else {}
+    if "greedy" in made and made.get("beam", {}).get("width") == BEAM_WIDTH:
+        g, b = made["greedy"]["detection_prob_predicted"], made["beam"]["detection_prob_predicted"]
+        return {"greedy": g, "beam": b, "best_known": max(g, b)}
     c = config(run)["train"]
     key = ["yardsticks", "--env", json.dumps(c["env"], sort_keys=True), "--target-spread", str(c["target_spread"]),
            "--space", c["scenario_space"], "--beam-width", str(BEAM_WIDTH)]
