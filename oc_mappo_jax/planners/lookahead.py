@@ -174,17 +174,27 @@ def _by_agent(score, base, state, params, proposed=None):
 
     flown = dyn.shield(state.pos, state.heading, base, params)[0] if params.separation == "shield" else base
     ends = [flown] if proposed is None else [flown, proposed.astype(jnp.int32)]
-    first = jax.vmap(value)(jnp.stack([base, *ends]))  # the argmax's score, and the end candidates'
 
-    def stage(u, carry):  # UAV u tries its 2 other actions; the kept one is its first (ties: kept)
-        cur, cur_v, values = carry
-        alts = jnp.stack([cur.at[u].set((cur[u] + d) % NUM_ACTIONS) for d in (1, 2)])
-        v = jnp.concatenate([cur_v[None], jax.vmap(value)(alts)])
+    def others(cur, u):  # UAV u's 2 other actions, the rest of cur kept
+        return jnp.stack([cur.at[u].set((cur[u] + d) % NUM_ACTIONS) for d in (1, 2)])
+
+    def settle(u, cur, v, alts, values):  # v: the scores of cur, then of alts; u keeps the best (ties: cur)
         best = jnp.argmax(v)
         values = values.at[u, (cur[u] + jnp.arange(NUM_ACTIONS)) % NUM_ACTIONS].set(v)
         return jnp.where(best == 0, cur, alts[jnp.maximum(best - 1, 0)]), v[best], values
 
+    def stage(u, carry):  # UAV u tries its 2 other actions
+        cur, cur_v, values = carry
+        alts = others(cur, u)
+        return settle(u, cur, jnp.concatenate([cur_v[None], jax.vmap(value)(alts)]), alts, values)
+
+    # the argmax, the end candidates and UAV 0's stage in one batch of rollouts: U batches one after
+    # another, not U + 1, with the same scores
+    alts0 = others(base, 0)
+    first = jax.vmap(value)(jnp.stack([base, *ends, *alts0]))
+    n_end = len(ends)
     values = jnp.zeros((params.num_uavs, NUM_ACTIONS), first.dtype)
-    cur, cur_v, values = jax.lax.fori_loop(0, params.num_uavs, stage, (base, first[0], values))
+    carry = settle(0, base, jnp.concatenate([first[:1], first[1 + n_end:]]), alts0, values)
+    cur, cur_v, values = jax.lax.fori_loop(1, params.num_uavs, stage, carry)
     cand = jnp.stack([cur, *ends])
-    return cand[jnp.argmax(jnp.concatenate([cur_v[None], first[1:]]))], values
+    return cand[jnp.argmax(jnp.concatenate([cur_v[None], first[1:1 + n_end]]))], values
