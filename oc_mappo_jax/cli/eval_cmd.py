@@ -354,8 +354,6 @@ def _cell_set(args):
     return None if obj is None else (path, obj)
 
 
-
-
 def _flyable(args, cells: list[dict]) -> list[dict]:
     """--run without --cells: the cells whose sizes its networks fly (one-line error where none is)."""
     import types

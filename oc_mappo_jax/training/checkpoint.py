@@ -47,20 +47,13 @@ _WEIGHT = 2654435761  # odd, so every word's weight is odd
 
 
 def _words(x, xp):
-    """An array's bits as uint32 words (8-byte values two words each), in the array module xp."""
-    if xp is jnp:
-        if x.dtype == jnp.bool_:
-            return x.astype(jnp.uint32)
-        size = x.dtype.itemsize
-        if size in (4, 8):
-            return jax.lax.bitcast_convert_type(x, jnp.uint32)  # 8 bytes: [..., 2]
-        return jax.lax.bitcast_convert_type(x, {1: jnp.uint8, 2: jnp.uint16}[size]).astype(jnp.uint32)
-    if x.dtype == np.bool_:
-        return x.astype(np.uint32)
-    size = x.dtype.itemsize
-    if size in (4, 8):
-        return np.ascontiguousarray(x).view(np.uint32)  # little-endian: as bitcast_convert_type's [..., 2]
-    return np.ascontiguousarray(x).view({1: np.uint8, 2: np.uint16}[size]).astype(np.uint32)
+    """An array's bits as uint32 words (8-byte values two words each, adjacent once raveled), in
+    the array module xp (jnp or np)."""
+    if x.dtype == xp.bool_:
+        return x.astype(xp.uint32)
+    narrow = {1: xp.uint8, 2: xp.uint16, 4: xp.uint32, 8: xp.uint32}[x.dtype.itemsize]
+    bits = jax.lax.bitcast_convert_type(x, narrow) if xp is jnp else np.ascontiguousarray(x).view(narrow)
+    return bits.astype(xp.uint32)
 
 
 def _leaf_digest(x, xp):
