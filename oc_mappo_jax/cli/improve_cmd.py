@@ -58,7 +58,7 @@ def register(sub) -> None:
                         "teacher's)")
     p.add_argument("--tau", type=float, default=None,
                    help="soft targets: each UAV learns softmax(Q / TAU) of the end-by-agent teacher's scores of its 3 "
-                        f"actions instead of the teacher's choice (default: {_D.tau:g}: the choice, hard)")
+                        f"actions instead of the teacher's choice; 0: the choice, hard (default: {_D.tau:g})")
     p.add_argument("--anchor", type=float, default=None,
                    help="with --tau: the soft targets are softmax(Q / TAU + ANCHOR log pi_0), pi_0 the round's "
                         f"starting student, so the student moves only as far as the gains pull it (default: "

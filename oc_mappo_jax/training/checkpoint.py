@@ -28,6 +28,7 @@ import logging
 import os
 import re
 import sys
+import warnings
 from pathlib import Path
 
 import jax
@@ -134,6 +135,8 @@ class Checkpoints:
         if code is None:
             return e
         _quiet_failed_reads(self.directory)  # a failed write leaves the same kind of work behind
+        # and the write coroutines Orbax made but never scheduled, which warn when collected
+        warnings.filterwarnings("ignore", message=UNSCHEDULED_WRITE_WARNING, category=RuntimeWarning)
         _drop_failed_reads()
         return SaveFailed(code, self.directory, step)
 
@@ -316,6 +319,11 @@ def _drop_failed_reads() -> None:
     """Collect the failed read's pending asyncio tasks now, so few are left to be finalised at exit
     (what they report is dropped by the filters of _quiet_failed_reads)."""
     gc.collect()
+
+
+# What Python says of a failed save's leftover write coroutines when they are collected (pytest's
+# filterwarnings names it too: its per-test filters replace the one a failed save installs)
+UNSCHEDULED_WRITE_WARNING = r"coroutine 'async_serialize_from_host\.<locals>\.write_fragment' was never awaited"
 
 
 # Checkpoint directories being read or whose read failed, in this process: an error report that
