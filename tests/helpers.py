@@ -56,7 +56,7 @@ def built_once(tmp_path_factory, name: str, build) -> Path:
 # the tiny run test_reliability kills and resumes (and test_wheel runs from the wheel)
 RELIABILITY_UPDATES = 8
 RELIABILITY_FLAGS = [*TINY_FLAGS, "--num-updates", str(RELIABILITY_UPDATES), "--log-every", "2", "--seed", "3"]
-TIMING = {"wall_s", "env_steps_per_s"}
+TIMING = {"wall_s", "env_steps_per_s", "with_training_wall_s"}
 
 
 def records(run_dir):

@@ -5,6 +5,7 @@ load_policy and `eval --run` read, and bad input is one line."""
 import dataclasses
 import json
 import shutil
+from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -133,6 +134,11 @@ def test_the_student_learns_the_teacher(improved):
     assert np.all(critic > 0) and np.all(critic[:, :, -1] < critic[:, :, 0])  # the critic learns the returns
     saved = runs.read_json(improved / "config.json")
     assert saved["improve"]["rounds"] == 3 and saved["improve"]["beta"] == 0.5
+    # train + improve: the source run's own training time, then this run's, round by round
+    trained_s = runs.MetricsLog(Path(saved["improved_from"]["run"]) / "metrics.jsonl").read()[-1]["wall_s"]
+    assert saved["improved_from"]["training_wall_s"] == pytest.approx(trained_s)
+    for r in recs:
+        assert r["with_training_wall_s"] == pytest.approx(trained_s + r["wall_s"])
     assert "no validation set" in saved["validation"]["source"]
 
 

@@ -348,6 +348,13 @@ def _source(run_dir):
     return config, state, meta
 
 
+def _training_wall(run_dir: Path) -> float | None:
+    """The source run's training wall time, its metrics.jsonl's last record's (None where it has none)."""
+    records = runs.MetricsLog(Path(run_dir) / "metrics.jsonl").read()  # [] where the file is missing
+    wall = records[-1].get("wall_s") if records else None
+    return float(wall) if isinstance(wall, (int, float)) else None
+
+
 def _resume_settings(out: Path, ic: ImproveConfig | dict | None) -> tuple[dict, ImproveConfig]:
     saved = runs.read_json(out / "config.json")
     if "improve" not in saved:
@@ -401,7 +408,7 @@ def _improve_run(held, run_dir, out: Path, ic, resume, progress, stop_after) -> 
             print(f"improve: {where['source']}", file=sys.stderr)
         saved = {"train": config.to_dict(), "seed": ic.seed, "improve": ic.to_dict(),
                  "improved_from": {"run": str(run_dir), "update": int(meta["update"]), "seed": meta["seed"],
-                                   "members": meta["labels"]},
+                                   "members": meta["labels"], "training_wall_s": _training_wall(run_dir)},
                  "validation": {**where, "num_scenarios": len(scenarios)}}
         runs.write_json(out / "config.json", saved)
         best = {"params": state.params.actor, "eval": np.full(m, -np.inf, np.float32), "update": np.zeros(m, np.int32)}
@@ -414,6 +421,7 @@ def _improve_run(held, run_dir, out: Path, ic, resume, progress, stop_after) -> 
     # every round kept (rounds + 1 with round 0): the results score each round's student (experiments/improve.py)
     ckpt = held.enter_context(contextlib.closing(Checkpoints(out / "checkpoints", max_to_keep=ic.rounds + 1)))
     t_start = time.perf_counter() - wall_before
+    trained_s = saved["improved_from"].get("training_wall_s")  # the source run's own, where it recorded one
 
     def record(rnd, rs, metrics, t0, before=None):
         """Validate the round's student, undo it (per member) where it lowers the kept student's P
@@ -433,6 +441,8 @@ def _improve_run(held, run_dir, out: Path, ic, resume, progress, stop_after) -> 
                 "update": np.where(better, rnd, best["update"]).astype(np.int32)}
         rec = {"round": rnd, **metrics, **figs, "undone": undone.tolist(), "kept_student_p": kept["valid_student_p"],
                "round_wall_s": time.perf_counter() - t0, "wall_s": time.perf_counter() - t_start}
+        if trained_s is not None:  # train + improve, the figure issue-sized budgets are set in
+            rec["with_training_wall_s"] = trained_s + rec["wall_s"]
         log.write(rec)
         ckpt.save(rnd, (rs, best), {"update": rnd, "wall_s": time.perf_counter() - t_start})
         if progress:
