@@ -153,6 +153,18 @@ def test_min_gain_keeps_the_students_own_action_where_the_teacher_gains_less(tra
     np.testing.assert_allclose(relabelled, 1 - before, atol=1e-6)
 
 
+def test_the_student_can_start_from_the_runs_best(trained, tmp_path):
+    """--checkpoint best: the student is the source run's best actor (the critic its last one's)."""
+    assert improve_run(trained, tmp_path / "b", dataclasses.replace(IC, checkpoint="best"), progress=False,
+                       stop_after=0) == {}
+    _, _, (rs, _), _ = load_run(tmp_path / "b")
+    _, _, (last, best), _ = load_run(trained)
+    same = lambda a, b: all(np.array_equal(x, y) for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b)))  # noqa: E731
+    assert not same(best["params"], last.params.actor)  # the fixture's best is an earlier update
+    assert same(rs.params.actor, best["params"]) and same(rs.params.critic, last.params.critic)
+    assert runs.read_json(tmp_path / "b" / "config.json")["improve"]["checkpoint"] == "best"
+
+
 def test_resume_is_bit_for_bit(trained, improved, tmp_path):
     out = tmp_path / "cut"
     assert improve_run(trained, out, IC, progress=False, stop_after=1) == {}

@@ -102,6 +102,7 @@ class ImproveConfig:
     keep_worse: bool = False  # keep a round's student even where it lowers the validation P (False: undo it)
     seed: int = 0  # the rounds' RNG (scenarios, DAgger's coin, minibatch order)
     scenario_space: str = ""  # the space the rounds draw from and validate on ("": the run's own)
+    checkpoint: str = "last"  # the source run's actor the student starts from: its "last" or its "best"
 
     def check(self, max_steps: int | None = None) -> "ImproveConfig":
         """One-line ValueError naming the flag of the first bad setting."""
@@ -109,6 +110,8 @@ class ImproveConfig:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < 1:
                 raise ValueError(f"--{name}: must be an int >= 1, got {v!r}")
+        if self.checkpoint not in ("last", "best"):
+            raise ValueError(f"--checkpoint: 'last' or 'best', got {self.checkpoint!r}")
         if self.teacher not in TEACHERS:
             raise ValueError(f"--teacher: one of {', '.join(TEACHERS)}, got {self.teacher!r}")
         if not 0.0 <= self.beta <= 1.0:

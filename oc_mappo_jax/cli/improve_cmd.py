@@ -66,6 +66,9 @@ def register(sub) -> None:
     p.add_argument("--keep-worse", action="store_const", const=True, default=None,
                    help="keep a round's student even where it lowers the validation P (default: such a round is "
                         "undone, the student kept as it was, and metrics.jsonl says so in `undone`)")
+    p.add_argument("--checkpoint", choices=("last", "best"), default=None,
+                   help="the --run's actor the student starts from: its last update's or its best on the validation "
+                        f"set (default: {_D.checkpoint})")
     p.add_argument("--seed", type=int, default=None, help=f"PRNG seed of the rounds (default: {_D.seed})")
     p.add_argument("--scenario-space", choices=sorted(SPACES), default=None,
                    help="the scenario space the rounds draw from and validate on, and the final report's evaluation "
@@ -75,7 +78,7 @@ def register(sub) -> None:
 
 
 _FIELDS = ("rounds", "episodes", "epochs", "minibatches", "teacher", "beta", "lr", "max_grad_norm", "critic_coef",
-           "min_gain", "tau", "anchor", "keep_worse", "seed", "scenario_space")
+           "min_gain", "tau", "anchor", "keep_worse", "seed", "scenario_space", "checkpoint")
 
 
 def run(args) -> int:

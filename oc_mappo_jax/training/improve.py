@@ -257,7 +257,7 @@ _COMPILED: dict = {}
 
 
 def _programs(config: TrainConfig, ic: ImproveConfig, rs, scenarios):
-    traced = ("rounds", "seed", "scenario_space", "keep_worse", "min_gain")  # not in the programs, or arguments
+    traced = ("rounds", "seed", "scenario_space", "keep_worse", "min_gain", "checkpoint")  # not in them, or arguments
     shaping = {k: v for k, v in ic.to_dict().items() if k not in traced}
     key = (json.dumps(config.to_dict(), sort_keys=True), json.dumps(shaping, sort_keys=True),
            jax.tree.leaves(rs)[0].shape[0], json.dumps([s.to_dict() for s in scenarios], sort_keys=True, default=str))
@@ -331,7 +331,7 @@ def improve_run(run_dir, out, ic: ImproveConfig | None = None, *, resume: bool =
             raise WriteFailed(text.replace(" (inside a sweep: rerun the sweep with --resume)", "")) from None
 
 
-def _source(run_dir):
+def _source(run_dir, checkpoint: str = "last"):
     run_dir = Path(run_dir)
     if not (run_dir / "config.json").is_file():
         raise ValueError(f"--run {run_dir}: no config.json; not a training run directory")
@@ -341,7 +341,9 @@ def _source(run_dir):
     if algo != "mappo":
         raise ValueError(f"--run {run_dir}: a {algo} run; improve needs a MAPPO run (the teacher rolls its actor "
                          "out, and the student is that actor)")
-    config, _, (state, _), meta = load_run(run_dir)
+    config, _, (state, best), meta = load_run(run_dir)
+    if checkpoint == "best":  # the actor of the run's best validation score; the critic is the last one's
+        state = state.replace(params=state.params._replace(actor=best["params"]))
     if config.train_cells:  # its rounds would draw at the padded size alone, and its teacher roll past the horizons
         raise ValueError(f"--run {run_dir}: a run over sizes (train_cells {list(map(list, config.train_cells))}); "
                          "improve takes runs of one size for now")
@@ -395,7 +397,7 @@ def _improve_run(held, run_dir, out: Path, ic, resume, progress, stop_after) -> 
         wall_before = float(meta.get("wall_s", 0.0))
     else:
         ic = (ic or ImproveConfig()).check()
-        source, state, meta = _source(run_dir)
+        source, state, meta = _source(run_dir, ic.checkpoint)
         ic.check(source.env.max_steps)
         held.enter_context(runs.claimed_out_dir(out))
         m = jax.tree.leaves(state.params)[0].shape[0]
