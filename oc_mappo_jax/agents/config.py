@@ -246,6 +246,9 @@ TRAIN_DEFAULTS: dict[str, dict[str, Any]] = {
     "various": dict(num_envs=128, rollout_steps=60, num_updates=90, num_minibatches=8, log_every=10),
     # as various (not measured apart yet)
     "generalist": dict(num_envs=128, rollout_steps=60, num_updates=90, num_minibatches=8, log_every=10),
+    # the shipped generalist's budget (4.6 M env-steps, 26 min a seed on 2 cores): seed 0 flattens near
+    # 0.92-0.93 on the validation set from update 200 and peaks at 440 (docs/learning.md)
+    "anywhere": dict(num_envs=128, rollout_steps=60, num_updates=600, num_minibatches=8, log_every=20),
     # one policy over the fleet space's trained cells, padded into the (40, 4) cell (not measured yet)
     "fleet": dict(train_cells=tuple(fleet_cells("fleet")), num_envs=128, rollout_steps=75, num_updates=90,
                   num_minibatches=8, log_every=10),
