@@ -127,6 +127,8 @@ def test_the_student_learns_the_teacher(improved):
         assert np.all(np.asarray(r["train_loss_after"]) < loss[:, 0])
         assert np.all(np.asarray(r["train_agreement_after"]) > np.asarray(r["train_agreement_before"]))
         assert np.all(np.asarray(r["relabelled"]) == 0)  # min_gain 0: every target is the teacher's
+        # so the targets move the student to the teacher wherever they disagree
+        np.testing.assert_allclose(r["targets_take_teacher"], 1 - np.asarray(r["train_agreement_before"]), atol=1e-6)
     # over rounds, the student agrees more with its teacher on the states it flies
     first, last = (np.mean(recs[k]["train_agreement_before"]) for k in (1, -1))
     assert last > first
@@ -151,6 +153,7 @@ def test_min_gain_keeps_the_students_own_action_where_the_teacher_gains_less(tra
     relabelled, before = np.asarray(r["relabelled"]), np.asarray(r["train_agreement_before"])
     assert np.all(relabelled > 0)
     np.testing.assert_allclose(relabelled, 1 - before, atol=1e-6)
+    assert np.all(np.asarray(r["targets_take_teacher"]) == 0)  # nowhere the teacher's, where the student differs
 
 
 def test_the_student_can_start_from_the_runs_best(trained, tmp_path):

@@ -204,6 +204,7 @@ def make_round(config: TrainConfig, ic: ImproveConfig):
         data = jax.tree.map(flat, (states, targets, returns))
         labels = flat(labels)  # the teacher's own choices: the agreement is measured against them
         before = agreement(flat(student), labels)
+        top = data[1] if soft is None else jnp.argmax(data[1], -1)  # [B, U] the targets' likeliest actions
 
         new, opt, a_loss, c_loss = learn(params, ls.opt, data, k_perm)
         final_loss, _ = fit(logits_fn, new.actor, *data[:2])
@@ -216,8 +217,11 @@ def make_round(config: TrainConfig, ic: ImproveConfig):
                    "train_agreement_after_per_uav": after["agreement_per_uav"],
                    "masked_labels": after["masked_labels"],
                    # the share of states whose target (its likeliest actions, if soft) is not the teacher's
-                   "relabelled": jnp.mean(jnp.any((data[1] if soft is None else jnp.argmax(data[1], -1)) != labels,
-                                                  -1))}
+                   "relabelled": jnp.mean(jnp.any(top != labels, -1)),
+                   # and of those where the target moves the student to the teacher's choice: its argmax
+                   # differs from the teacher's, the target's does not (a confident student's anchored
+                   # targets seldom do: docs/learning.md)
+                   "targets_take_teacher": jnp.mean(jnp.any(flat(student) != labels, -1) & jnp.all(top == labels, -1))}
         return ls.replace(params=new, opt=opt, key=key), metrics
 
     return round_fn
@@ -308,7 +312,8 @@ def _progress(rnd: int, rounds: int, rec: dict) -> str:
     if "train_loss" in rec:
         loss = np.mean(np.asarray(rec["train_loss"]), 0)
         text += (f"  loss {loss[0]:.3f} -> {float(np.mean(rec['train_loss_after'])):.3f}"
-                 f"  train agreement {mean('train_agreement_before'):.3f} -> {mean('train_agreement_after'):.3f}")
+                 f"  train agreement {mean('train_agreement_before'):.3f} -> {mean('train_agreement_after'):.3f}"
+                 f"  targets take the teacher's {mean('targets_take_teacher'):.3f}")
     if any(rec["undone"]):
         who = ",".join(str(i) for i, u in enumerate(rec["undone"]) if u)
         text += f"  undone (member {who}: below the kept student's P; kept P {mean('kept_student_p'):.4f})"
