@@ -42,6 +42,9 @@ ROOT = HERE.parent
 RESULTS = HERE / "results"
 WORK = HERE / "runs" / "experiments"
 BEAM_WIDTH = 64  # the beam search's width wherever it is a yardstick (docs/planners.md: width against P)
+# a scenario this far below greedy's P is one where the policy lost the target, not one it flew a
+# little worse: an argmax's mean gap to greedy is a few of these beside a small median gap
+COLLAPSE = 0.1
 
 
 SCALE_HELP = {"default": "the quick preset on a budget for 2 CPU cores",
@@ -420,20 +423,25 @@ def scored(work, what: list[str], scenarios: list, measure) -> dict:
 
 def summarise(per: dict, greedy: dict, beam: dict) -> dict:
     """One method's per-scenario scores on a set -> its mean P, breaches and shielded steps per
-    episode, and its distance to greedy and to the beam (mean, and the worst scenario)."""
+    episode, and its distance to greedy (mean, median, the worst scenario, and the scenarios more
+    than COLLAPSE below) and to the beam (mean, and the worst)."""
     p, g, b = (np.asarray(x["p"]) for x in (per, greedy, beam))
     return {"mean_p": float(p.mean()), "breaches_per_episode": float(np.mean(per["breaches"])),
             "shielded_per_episode": float(np.mean(per["shielded"])), "vs_greedy": float((p - g).mean()),
-            "worst_vs_greedy": float((p - g).min()), "vs_beam": float((p - b).mean()),
+            "median_vs_greedy": float(np.median(p - g)), "worst_vs_greedy": float((p - g).min()),
+            "collapses": int(np.sum(p - g < -COLLAPSE)), "vs_beam": float((p - b).mean()),
             "worst_vs_beam": float((p - b).min())}
 
 
 def over_members(summaries: dict, labels: list[str]) -> dict:
     """A method over its members (seeds): summarise()'s figures of `labels` -> their count, mean P
-    and its min-max, breaches per episode (mean) and the worst scenario against greedy (of any)."""
+    and its min-max, breaches per episode, collapses and the median scenario against greedy (means)
+    and the worst scenario against greedy (of any)."""
     means = [summaries[x]["mean_p"] for x in labels]
     return {"members": len(labels), "mean_p": float(np.mean(means)), "min_p": min(means), "max_p": max(means),
             "breaches_per_episode": float(np.mean([summaries[x]["breaches_per_episode"] for x in labels])),
+            "collapses": float(np.mean([summaries[x]["collapses"] for x in labels])),
+            "median_vs_greedy": float(np.mean([summaries[x]["median_vs_greedy"] for x in labels])),
             "worst_vs_greedy": min(summaries[x]["worst_vs_greedy"] for x in labels)}
 
 

@@ -182,7 +182,10 @@ def round_table(res: dict) -> list[dict]:
     out = []
     for r in rounds:
         row = {"round": r, "student_p": {name: s[f"round {r}"]["mean_p"] for name, s in res["groups"].items()
-                                         if f"round {r}" in s}}
+                                         if f"round {r}" in s},
+               # over every set: the scenarios where the round's argmax lost the target (fig_common.COLLAPSE)
+               "collapses": float(sum(s[f"round {r}"]["collapses"] for s in res["groups"].values()
+                                      if f"round {r}" in s))}
         for k in ("valid_teacher_p", "valid_student_p", "kept_student_p", "round_wall_s"):
             vals = [np.mean(f[k][i]) for f in res["rounds"].values() for i, rr in enumerate(f["round"])
                     if rr == r and f.get(k) and f[k][i] is not None]
@@ -291,6 +294,20 @@ def derive(res: dict) -> dict:
     return res
 
 
+def report_lines(res: dict) -> list[str]:
+    """What the script prints: per set and group, the mean P (breaches per episode, the median
+    scenario against greedy, the collapses: scenarios more than fig_common.COLLAPSE below it),
+    then the claims."""
+    out = []
+    for name, groups in res["groups"].items():
+        out.append(f"{SET_NAMES[name]} ({res['sets'][name]} scenarios):")
+        for g, x in groups.items():
+            out.append(f"  {g:<22} P {x['mean_p']:.4f}  breaches {x['breaches_per_episode']:.3f}  "
+                       f"median vs greedy {x['median_vs_greedy']:+.4f}  collapses {x['collapses']:g}")
+    return out + [f"{ {True: 'pass', False: 'FAIL', None: 'waived'}[c['agree']]}: {c['claim']}: {c['ours']}"
+                  for c in res["claims"]]
+
+
 # --------------------------------------------------------------------------- the figure
 PLOTTED = {"student": "student (argmax)", "student_by_agent": "student + rollout agent by agent",
            "student_rollout": "student + rollout", "generalist": "today's generalist",
@@ -352,6 +369,7 @@ def main(argv=None) -> int:
         res = derive(files.read_json(args.out))
         fc.write_results(args.out, res)
         plot(res, Path(args.out).with_suffix(".png"))
+        print("\n".join(report_lines(res)))
         return 0
     if not args.run:
         ap.error("--run: give at least one finished improve run")
@@ -394,8 +412,7 @@ def main(argv=None) -> int:
     res["machine"]["load_average_end"] = list(os.getloadavg())
     fc.write_results(args.out, res)
     plot(res, Path(args.out).with_suffix(".png"))
-    for c in res["claims"]:
-        print(f"{ {True: 'pass', False: 'FAIL', None: 'waived'}[c['agree']]}: {c['claim']}: {c['ours']}")
+    print("\n".join(report_lines(res)))
     print(f"wrote {args.out} ({res['wall_s']:.0f} s)")
     return 0
 
