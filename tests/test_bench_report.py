@@ -45,6 +45,14 @@ def test_met_and_missed_follow_the_numbers(res):
     assert goal["`env.steps_per_s_768`"].endswith(": met") and "missed" in goal["`mc.fig7_budget_s`"]
 
 
+def test_a_train_bench_without_its_collect_split_is_a_row_still(res):
+    """bench train records collect_s None where learn alone timed longer than the whole update."""
+    unsplit = copy.deepcopy(res)
+    unsplit["train"]["collect_s"] = None
+    row = next(r for r in report.rows(unsplit) if r[0] == "`train.env_steps_per_s`")
+    assert "not measured" in row[2] and row[3] == ""
+
+
 def test_write_into_replaces_the_block_only_and_is_idempotent(res, tmp_path):
     doc = tmp_path / "doc.md"
     doc.write_text("before\n" + report.BEGIN.format(name="summary", src="x") + "\nstale 0.01\n"

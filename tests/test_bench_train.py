@@ -28,7 +28,8 @@ def test_bench_train_tiny(tmp_path, capsys):
     assert "f32 64^2 matmul" in capsys.readouterr().out
     tr = json.loads(out.read_text())["train"]
     assert (tr["num_envs"], tr["rollout_steps"], tr["samples_per_update"], tr["minibatch"]) == (4, 8, 32, 16)
-    assert 0.0 <= tr["collect_s"] <= tr["update_s"]  # the update's time less learn's
+    # the update's time less learn's, or None where learn alone timed longer than the update
+    assert tr["collect_s"] is None or 0.0 < tr["collect_s"] < tr["update_s"]
     for k in ("update_s", "learn_s", "env_steps_per_s", "flops_per_update", "matmul_flop_per_s",
               "flops_share_of_matmul"):
         assert math.isfinite(tr[k]) and tr[k] > 0, k

@@ -57,8 +57,10 @@ def rows(res: dict) -> list[tuple[str, str, str, str, str]]:
         out.append(("`train.env_steps_per_s`",
                     f"{_si(tr['env_steps_per_s'])} env-steps/s "
                     f"({tr['update_s']:.2f} s/update, learn {tr['learn_s']:.2f} s)",
-                    f"its collect alone {_si(tr['samples_per_update'] / tr['collect_s'])}/s",
-                    f"{tr['env_steps_per_s'] * tr['collect_s'] / tr['samples_per_update']:.2f}", ""))
+                    f"its collect alone {_si(tr['samples_per_update'] / tr['collect_s'])}/s" if tr["collect_s"]
+                    else "its collect alone: not measured (learn alone took longer than the update)",
+                    f"{tr['env_steps_per_s'] * tr['collect_s'] / tr['samples_per_update']:.2f}" if tr["collect_s"]
+                    else "", ""))
         out.append(("`train.flops_share_of_matmul`",
                     f"{_si(tr['achieved_flop_per_s'], 'FLOP/s')} ({tr['flops_per_env_step'] / 1e6:.0f} MFLOP/env-step)",
                     f"f32 1024² matmul {_si(tr['matmul_flop_per_s'], 'FLOP/s')}",

@@ -88,7 +88,9 @@ def measure(config, *, repeats: int = 2, matmul_size: int = 1024, layers: bool =
     rs, data = jax.jit(trainer.collect_batch)(rs)
     lrn, _ = compiled(trainer.learn, rs, data)
     learn_s, _ = best_time(lrn, rs, data, repeats=repeats)
-    collect_s = max(update_s - learn_s, 0.0)  # the rest of the update: rollout + GAE (+ metrics)
+    # the rest of the update: rollout + GAE (+ metrics); None where the learn step, compiled and timed
+    # apart, took longer than the whole update (noise, or a program fused differently): no split
+    collect_s = update_s - learn_s if update_s > learn_s else None
 
     hp = HParams.from_config(config)
     tr, adv, ret = jax.tree.map(lambda x: x[:mb], data)
@@ -116,10 +118,14 @@ def measure(config, *, repeats: int = 2, matmul_size: int = 1024, layers: bool =
     }
     print(f"bench train: preset {config.preset}, {n} envs x {r} steps, {config.update_epochs} epochs x "
           f"{config.num_minibatches} minibatches of {mb} (compile {compile_s:.1f} s)")
-    print(f"  update {update_s:.3f} s = collect {collect_s:.3f} s + learn {learn_s:.3f} s; "
-          f"{update_flops / config.batch_size / 1e6:.2f} MFLOP per env-step")
-    print(line("training env-steps/s", res["env_steps_per_s"], "st/s", "collect alone", n * r / max(collect_s, 1e-9),
-               "st/s"))
+    if collect_s is None:
+        print(f"  update {update_s:.3f} s; learn alone {learn_s:.3f} s, longer than the update, so its collect is "
+              f"not measured here (more --repeats); {update_flops / config.batch_size / 1e6:.2f} MFLOP per env-step")
+        print(f"  {'training env-steps/s':<34} {res['env_steps_per_s']:>12,.0f} st/s")
+    else:
+        print(f"  update {update_s:.3f} s = collect {collect_s:.3f} s + learn {learn_s:.3f} s; "
+              f"{update_flops / config.batch_size / 1e6:.2f} MFLOP per env-step")
+        print(line("training env-steps/s", res["env_steps_per_s"], "st/s", "collect alone", n * r / collect_s, "st/s"))
     print(line("training FLOP/s", achieved, "FLOP/s", f"f32 {matmul_size}^2 matmul", rate_mm, "FLOP/s"))
     print(line("learn-step FLOP/s", res["learn_flop_per_s"], "FLOP/s", "f32 matmul", rate_mm, "FLOP/s"))
     if layers:
