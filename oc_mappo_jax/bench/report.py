@@ -54,13 +54,14 @@ def rows(res: dict) -> list[tuple[str, str, str, str, str]]:
                     _goal(mc["fig7_budget_s"] < mc["goal_s"], f"< {mc['goal_s']:g} s")))
     tr = res.get("train")
     if tr:
+        collect = tr["collect_s"]  # None: learn alone timed longer than the update (bench/train.py)
+        alone, ratio = (("its collect alone: not measured (learn alone took longer than the update)", "")
+                        if collect is None else
+                        (f"its collect alone {_si(tr['samples_per_update'] / collect)}/s",
+                         f"{tr['env_steps_per_s'] * collect / tr['samples_per_update']:.2f}"))
         out.append(("`train.env_steps_per_s`",
                     f"{_si(tr['env_steps_per_s'])} env-steps/s "
-                    f"({tr['update_s']:.2f} s/update, learn {tr['learn_s']:.2f} s)",
-                    f"its collect alone {_si(tr['samples_per_update'] / tr['collect_s'])}/s" if tr["collect_s"]
-                    else "its collect alone: not measured (learn alone took longer than the update)",
-                    f"{tr['env_steps_per_s'] * tr['collect_s'] / tr['samples_per_update']:.2f}" if tr["collect_s"]
-                    else "", ""))
+                    f"({tr['update_s']:.2f} s/update, learn {tr['learn_s']:.2f} s)", alone, ratio, ""))
         out.append(("`train.flops_share_of_matmul`",
                     f"{_si(tr['achieved_flop_per_s'], 'FLOP/s')} ({tr['flops_per_env_step'] / 1e6:.0f} MFLOP/env-step)",
                     f"f32 1024² matmul {_si(tr['matmul_flop_per_s'], 'FLOP/s')}",
