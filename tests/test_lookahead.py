@@ -189,13 +189,13 @@ def test_the_rollouts_to_the_end_never_score_below_their_policy():
         _, s0 = reset(key, params)
         _, _, _, avail, breaches = dyn.joint_moves(s0.pos, s0.heading, params)
         b = argmax(key, s0, params)
-        flown = dyn.shield(s0.pos, s0.heading, b, params)[0] if separation == "shield" else b
+        flown = dyn.shield(s0.pos, s0.heading, b, params)[0] if dyn.shields(params) else b
         decision = (jnp.all(avail, -1) & (breaches == 0), b, flown, by_agent(key, s0, params),
                     by_agent_values(key, s0, params))
         return _episode_objective(ahead, params), _episode_objective(by_agent, params), base, firsts, decision
 
     compared, decided = 0, 0
-    for separation in ("penalty", "shield"):
+    for separation in ("penalty", "shield", "shield-ahead"):
         targets = jnp.array([[5, 4], [2, 6], [6, 1], [4, 4], [1, 1], [7, 7]])
         (got, got_br), (seq, seq_br), base, firsts, (safe, b, flown, first, (first_v, values)) = jax.tree.map(
             np.asarray, jax.jit(jax.vmap(lambda t: one(t, separation)))(targets))

@@ -119,15 +119,17 @@ SHIELDED = EnvParams(height=8, width=8, num_uavs=3, max_steps=8, min_separation=
                      active=(True, True, False))
 
 
-def test_shield_and_separation_count_ignore_masked_uavs():
-    pos, heading = jnp.asarray(SHIELDED.uav_starts), jnp.asarray(SHIELDED.uav_headings)
+@pytest.mark.parametrize("separation", ["shield", "shield-ahead"])
+def test_shield_and_separation_count_ignore_masked_uavs(separation):
+    params = SHIELDED.replace(separation=separation)
+    pos, heading = jnp.asarray(params.uav_starts), jnp.asarray(params.uav_headings)
     # UAV 2 sits next to both others: the count sees it only where it is active
     assert int(dyn.separation_violations(pos, 2)) == 2
-    assert int(dyn.separation_violations(pos, 2, dyn.active_mask(SHIELDED))) == 0
+    assert int(dyn.separation_violations(pos, 2, dyn.active_mask(params))) == 0
     # every proposal, the masked UAV's action included: the shield decides as with UAVs 0 and 1 alone
-    native = SHIELDED.replace(num_uavs=2, uav_starts=SHIELDED.uav_starts[:2], uav_headings=(0, 4), active=None)
+    native = params.replace(num_uavs=2, uav_starts=params.uav_starts[:2], uav_headings=(0, 4), active=None)
     proposals = jnp.asarray(dyn.joint_actions(3))
-    both = jax.jit(lambda: (jax.vmap(lambda a: dyn.shield(pos, heading, a, SHIELDED))(proposals),
+    both = jax.jit(lambda: (jax.vmap(lambda a: dyn.shield(pos, heading, a, params))(proposals),
                             jax.vmap(lambda a: dyn.shield(pos[:2], heading[:2], a, native))(proposals[:, :2])))
     (flown, shielded, breaches), (want_flown, want_shielded, want_breaches) = both()
     np.testing.assert_array_equal(flown[:, :2], want_flown)

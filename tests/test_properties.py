@@ -190,3 +190,35 @@ def test_shielded_step_never_breaks_separation_when_it_can_be_kept(params, pos, 
         n_changed = int(np.sum(np.asarray(flown) != a))
         assert n_changed == min(int(np.sum(np.asarray(b) != a)) for b in itertools.product(range(3), repeat=U)
                                 if breaks(b) == 0 and all(b[u] == a[u] or avail[u, b[u]] for u in range(U)))
+
+
+AHEAD = static(min_separation=2, separation="shield-ahead")
+
+
+@SETTINGS
+@given(scenarios(**AHEAD), st.lists(st.tuples(st.integers(0, H - 1), st.integers(0, W - 1)), min_size=U, max_size=U),
+       st.lists(st.integers(0, 7), min_size=U, max_size=U), st.lists(st.integers(0, 2), min_size=U, max_size=U))
+def test_shield_ahead_breaks_separation_only_when_nothing_is_safe(params, pos, heads, a):
+    """"shield-ahead", from any UAV state: a step breaks separation only when every joint action
+    would, the border clip included; it flies into a dead end (a state where every joint action
+    breaks it) only when every safe one leads into one; and it keeps the proposal where that is safe
+    and no dead end (brute force over the 3^U joint actions and their 3^U successors)."""
+    pos, heads, a = (np.asarray(x) for x in (pos, heads, a))
+    _, violations, shielded, flown = _shielded_step(params, *(jnp.asarray(x, jnp.int32) for x in (pos, heads, a)))
+    joint = list(itertools.product(range(3), repeat=U))
+
+    def breaks(p, h, b):
+        return np_separation_violations(np_move(p, h, b, params)[0], 2) > 0
+
+    def dead_end(b):
+        p1, h1 = np_move(pos, heads, b, params)
+        return all(breaks(p1, h1, c) for c in joint)
+
+    safe = [b for b in joint if not breaks(pos, heads, b)]
+    assert (int(violations) > 0) == (not safe)
+    if safe and any(not dead_end(b) for b in safe):
+        assert not dead_end(tuple(int(x) for x in flown))
+    if not breaks(pos, heads, a) and not dead_end(tuple(a)):
+        assert not bool(shielded)
+        np.testing.assert_array_equal(flown, a)
+    assert bool(shielded) == bool(np.any(np.asarray(flown) != a))

@@ -168,13 +168,14 @@ def test_numpy_batch_env_gym_style():
             np.testing.assert_allclose(env.state["tpm"][b], refs[b]["tpm"], atol=1e-5)
 
 
+@pytest.mark.parametrize("separation", ["shield", "shield-ahead"])
 @pytest.mark.parametrize("u", [2, 3])
-def test_shield_matches_reference(u):
-    """separation = "shield": plans drawn to crowd the UAVs (small grid, separation 2), rolled out by
+def test_shield_matches_reference(u, separation):
+    """Either shield rule: plans drawn to crowd the UAVs (small grid, separation 2), rolled out by
     the env and the reference; the flown actions, the shield flags, positions, breaches and rewards
     (the penalty counts the proposal's breaches) agree exactly or to float32."""
     rng = np.random.default_rng(20 + u)
-    cfg = random_static(rng, height=6, width=6, num_uavs=u, min_separation=2, separation="shield")
+    cfg = random_static(rng, height=6, width=6, num_uavs=u, min_separation=2, separation=separation)
     shielded = 0
     for _ in range(SCENARIOS_PER_CONFIG):
         params = EnvParams(**random_scenario(rng, cfg, separation_penalty=1.5))

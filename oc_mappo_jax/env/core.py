@@ -116,7 +116,7 @@ def step_state(key: jax.Array, state: EnvState, actions: jax.Array, params: EnvP
     # (under the shield too: the learner is told what it would have broken)
     # (a masked UAV breaks no pair: it is neither shielded nor charged)
     fleet = None if params.active is None else dyn.active_mask(params)
-    if params.separation == "shield":
+    if dyn.shields(params):
         flown, shielded, charged = dyn.shield(state.pos, state.heading, actions, params)
     else:
         flown, shielded = actions, jnp.zeros((), bool)

@@ -191,6 +191,7 @@ def joint_moves(pos: jax.Array, heading: jax.Array, params: EnvParams):
 
 def shield(pos: jax.Array, heading: jax.Array, actions: jax.Array, params: EnvParams):
     """The separation shield: -> (the joint action flown [U], shielded [], the proposal's breaches []).
+    The "shield" rule is below; separation "shield-ahead" ranks the safe joint actions by `_shield_ahead`.
 
     A proposal whose move leaves some pair closer than min_separation is replaced by the nearest
     safe joint action: the fewest UAVs changed, each changed UAV taking one of its available actions
@@ -206,10 +207,56 @@ def shield(pos: jax.Array, heading: jax.Array, actions: jax.Array, params: EnvPa
     safe = breaches == 0
     changed = cand != actions[None, :]
     allowed = jnp.all(~changed | avail, -1)
+    if params.separation == "shield-ahead":
+        return _shield_ahead(cand, allowed, safe, changed, actions, proposed_breaches, pos, heading, params)
     cost = jnp.sum(changed, -1) * n + jnp.arange(n)  # fewest changed, then the fixed order
     best = jnp.argmin(jnp.where(safe & allowed, cost, n * (params.num_uavs + 2)))
     shielded = (proposed_breaches > 0) & jnp.any(safe & allowed)
     return jnp.where(shielded, cand[best], actions), shielded, proposed_breaches
+
+
+def can_escape(pos: jax.Array, heading: jax.Array, params: EnvParams) -> jax.Array:
+    """bool [3^U], in `joint_actions` order: whether the state each joint action leads to has a joint
+    action that keeps every pair apart, the border clip allowed (a state without one is a dead end).
+    A UAV's moves do not depend on the others', so each UAV's 3 x 3 two-step cells are made once and
+    each pair is checked over its 81 combinations, not 3^U x 3^U joint states."""
+    u = params.num_uavs
+    acts = jnp.arange(NUM_ACTIONS, dtype=jnp.int32)
+
+    def each_move(p, h):  # -> every UAV's 3 moves: cells [U, 3, 2], headings [U, 3]
+        return jax.vmap(lambda a: move(p, h, jnp.full((u,), a), params), out_axes=1)(acts)
+
+    cells, headings = each_move(pos, heading)
+    two_step = jax.vmap(lambda c, h: each_move(c, h)[0], in_axes=1, out_axes=1)(cells, headings)  # [U, a, b, 2]
+    fleet = _fleet(params)
+    ok = jnp.ones((NUM_ACTIONS,) * (2 * u), bool)  # axes (a_0, b_0, a_1, b_1, ...)
+    for i in range(u):
+        for j in range(i + 1, u):
+            dist = jnp.max(jnp.abs(two_step[i][:, :, None, None] - two_step[j][None, None]), -1)
+            pair_ok = dist >= params.min_separation  # [a_i, b_i, a_j, b_j]
+            if fleet is not None:
+                pair_ok = pair_ok | ~(fleet[i] & fleet[j])
+            shape = [1] * (2 * u)
+            shape[2 * i] = shape[2 * i + 1] = shape[2 * j] = shape[2 * j + 1] = NUM_ACTIONS
+            ok = ok & pair_ok.reshape(shape)
+    return jnp.any(ok, axis=tuple(range(1, 2 * u, 2))).reshape(-1)
+
+
+def _shield_ahead(cand, allowed, safe, changed, actions, proposed_breaches, pos, heading, params):
+    """The "shield-ahead" rule: of the safe joint actions, one that does not lead into a dead end
+    before one that does, one without the border clip before one with it, then the fewest UAVs
+    changed and the fixed order. The proposal is flown where it ranks first, or where nothing is safe."""
+    n, u = cand.shape
+    rank = 2 * ~can_escape(pos, heading, params) + ~allowed  # 0 best .. 3 worst
+    cost = (rank * (u + 1) + jnp.sum(changed, -1)) * n + jnp.arange(n)
+    best = jnp.argmin(jnp.where(safe, cost, 4 * (u + 1) * n))
+    flown = jnp.where(jnp.any(safe), cand[best], actions)
+    return flown, jnp.any(flown != actions), proposed_breaches
+
+
+def shields(params: EnvParams) -> bool:
+    """Whether the env replaces joint actions (either shield rule) rather than only charging breaches."""
+    return params.separation != "penalty"
 
 
 # --------------------------------------------------------------------------- scan update B

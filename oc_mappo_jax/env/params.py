@@ -28,7 +28,7 @@ BAYES_MODES = ("exact", "paper")
 BOUNDARIES = ("reflect", "absorb")
 REWARD_MODES = ("oc", "sparse")
 TPM_INITS = ("onehot", "gaussian")
-SEPARATIONS = ("penalty", "shield")
+SEPARATIONS = ("penalty", "shield", "shield-ahead")
 
 # Fields that are pytree leaves: they may differ per environment inside one vmapped batch.
 SCENARIO_FIELDS = (
@@ -81,7 +81,8 @@ class EnvParams:
     tpm_init: str = _static("onehot", help="initial TPM shape", choices=TPM_INITS)
     separation: str = _static("penalty", help="penalty: a breaking pair costs --separation-penalty; shield: the "
                                               "env replaces a breaking joint action with the nearest safe one (the "
-                                              "preset's)", choices=SEPARATIONS)  # see dynamics.shield
+                                              "preset's); shield-ahead: also one leading into a dead end, the "
+                                              "border clip a last resort", choices=SEPARATIONS)  # see dynamics.shield
     # --- scenario leaves ----------------------------------------------------------------------
     p_detect: Any = _leaf(0.9, help="detection probability tp on a footprint cell, in (0, 1]")
     separation_penalty: Any = _leaf(1.0, help="penalty per breaking pair per step")

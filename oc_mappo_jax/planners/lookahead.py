@@ -172,7 +172,7 @@ def _by_agent(score, base, state, params, proposed=None):
         safe = jnp.all(avail[uix, a]) & (dyn.separation_violations(pos, params.min_separation, fleet) == 0)
         return score(a) + jnp.where(safe, 0.0, -_UNSAFE)
 
-    flown = dyn.shield(state.pos, state.heading, base, params)[0] if params.separation == "shield" else base
+    flown = dyn.shield(state.pos, state.heading, base, params)[0] if dyn.shields(params) else base
     ends = [flown] if proposed is None else [flown, proposed.astype(jnp.int32)]
 
     def others(cur, u):  # UAV u's 2 other actions, the rest of cur kept

@@ -184,6 +184,34 @@ def np_shield(pos, heading, actions, params):
     return np.array(best[1]), True
 
 
+def np_shield_ahead(pos, heading, actions, params):
+    """The "shield-ahead" rule, by search: -> (actions flown, shielded). Of the joint actions that
+    leave no pair closer than min_separation, the flown one minimises (leads into a state where every
+    joint action leaves one, steers a changed UAV into the border clip, UAVs changed), the first in
+    itertools.product order; with none, the proposal."""
+    actions = [int(a) for a in actions]
+    u = params.num_uavs
+    avail = np_available_actions(pos, heading, params)
+
+    def breaks(p, h, cand):
+        return np_separation_violations(np_move(p, h, cand, params)[0], params.min_separation) > 0
+
+    best = None
+    for cand in itertools.product(range(3), repeat=u):
+        if breaks(pos, heading, cand):
+            continue
+        p1, h1 = np_move(pos, heading, cand, params)
+        dead_end = all(breaks(p1, h1, nxt) for nxt in itertools.product(range(3), repeat=u))
+        changed = [i for i in range(u) if cand[i] != actions[i]]
+        clipped = any(not avail[i, cand[i]] for i in changed)
+        key = (dead_end, clipped, len(changed))
+        if best is None or key < best[0]:
+            best = (key, cand)
+    if best is None:
+        return np.array(actions), False
+    return np.array(best[1]), list(best[1]) != actions
+
+
 def np_footprint(pos_u, params) -> list[tuple[int, int]]:
     """The in-grid cells within Chebyshev distance sensor_radius of one UAV's cell."""
     r0, c0 = int(pos_u[0]), int(pos_u[1])
@@ -236,8 +264,11 @@ def np_step(state: dict, actions, params):
     charged = np_separation_violations(np_move(state["pos"], state["heading"], proposed, params)[0],
                                        params.min_separation)
     shielded = False
-    if getattr(params, "separation", "penalty") == "shield":
+    separation = getattr(params, "separation", "penalty")
+    if separation == "shield":
         actions, shielded = np_shield(state["pos"], state["heading"], proposed, params)
+    elif separation == "shield-ahead":
+        actions, shielded = np_shield_ahead(state["pos"], state["heading"], proposed, params)
     pos, heading = np_move(state["pos"], state["heading"], np.asarray(actions), params)
     tpm, lost = np_diffuse(state["tpm"], params.boundary)
     tpm, off, up = _scan(tpm, state["off_mass"] + lost, pos, params, s["p"])
