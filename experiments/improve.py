@@ -5,10 +5,11 @@ today's generalist, greedy and the beam, on every set, with issue 31's threshold
     python experiments/improve.py --run runs/imp_smoke --smoke --out runs/imp_smoke_results/improve.json
     python experiments/improve.py --rederive                     # tables, claims, figure from the JSON
 
-Sets, every one flown under the shield: the four strata of the `anywhere` evaluation set
-(oc_mappo_jax/data/anywhere_eval.json: the target within 2 cells of a border, else the formation on
-an edge, else lost 8-12 steps, else the rest; 64 each), the generalist's 256, the paper's scenario
-and the three sets outside the generalist space (fig_common.generalist_sets).
+Sets, every one flown under the shield (--separation picks the rule, docs/model.md): the four
+strata of the `anywhere` evaluation set (oc_mappo_jax/data/anywhere_eval.json: the target within 2
+cells of a border, else the formation on an edge, else lost 8-12 steps, else the rest; 64 each),
+the generalist's 256, the paper's scenario and the three sets outside the generalist space
+(fig_common.generalist_sets).
 
 Methods, scored per scenario on the predicted P: each --run's student by its argmax at every round
 (the round's checkpoint: round 0 is the policy it started from; a round the run undid holds the
@@ -64,8 +65,9 @@ TEACHER_NOISE = 0.002  # "to noise": a round's teacher may fall this much (64 va
 TEACHER_ROUNDS = 3
 
 
-def scenario_sets(first: int | None) -> dict[str, list]:
-    """The sets of the module docstring, each set's first `first` scenarios only if given."""
+def scenario_sets(first: int | None, separation: str = "shield") -> dict[str, list]:
+    """The sets of the module docstring, each set's first `first` scenarios only if given, flown
+    under the shield rule `separation`."""
     from oc_mappo_jax.env import get_preset
     from oc_mappo_jax.scenarios import load_strata, space_eval_file
 
@@ -73,7 +75,7 @@ def scenario_sets(first: int | None) -> dict[str, list]:
     sets = {f"anywhere_{s}": strata[s][:first] for s in ANYWHERE}
     named = {"space": "generalist_space", "paper": "paper", **{s: f"outside_{s}" for s in OUTSIDE}}
     sets.update({named[k]: v for k, v in fc.generalist_sets(first).items()})
-    return sets
+    return {name: [s.replace(separation=separation) for s in scen] for name, scen in sets.items()}
 
 
 def digest(path: Path) -> str:
@@ -359,6 +361,8 @@ def main(argv=None) -> int:
     ap.add_argument("--smoke", action="store_true", help="4 scenarios per set (a check that the script runs)")
     ap.add_argument("--cost-scenarios", type=int, default=16, metavar="N",
                     help="scenarios of the 256 and of the anywhere set on which the two rollouts are timed")
+    ap.add_argument("--separation", choices=("shield", "shield-ahead"), default="shield",
+                    help="the shield rule every set is flown under (docs/model.md; default: shield)")
     fc.add_work(ap, fc.WORK)
     ap.add_argument("--out", default=str(fc.RESULTS / "improve.json"), help="the JSON (the PNG beside it)")
     ap.add_argument("--rederive", action="store_true",
@@ -378,8 +382,9 @@ def main(argv=None) -> int:
     t_start = time.perf_counter()
     runs = [finished(Path(r), "run") for r in args.run]
     gen = finished(Path(args.generalist), "generalist")
-    sets = scenario_sets(4 if args.smoke else None)
+    sets = scenario_sets(4 if args.smoke else None, args.separation)
     res = {"command": fc.command("improve.py", argv), "machine": machine(), "beam_width": BEAM_WIDTH,
+           "separation": args.separation,
            "outside_seed": fc.OUTSIDE_SEED, "sets": {k: len(v) for k, v in sets.items()},
            "generalist": str(gen), "runs": {}, "methods": {"greedy": {"groups": ["greedy"]},
                                                            "beam": {"groups": ["beam"]}},

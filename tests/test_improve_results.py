@@ -99,3 +99,13 @@ def test_a_threshold_above_every_method_is_waived_and_the_worst_seed_counts():
     group = {"mean_p": 0.954, "min_p": 0.947, "max_p": 0.96}  # the mean passes, the worst seed is 0.006 short
     assert ir._at_least("x", "", group, 0.953)["agree"] is False
     assert ir._at_least("x", "", {**group, "min_p": 0.949}, 0.953)["agree"] is True
+
+
+def test_every_set_is_flown_under_the_rule_asked_for():
+    """--separation reaches every scenario of every set (the score store keys on them, so the two
+    rules never share a score), and the default keeps the sets as committed."""
+    default, ahead = ir.scenario_sets(2), ir.scenario_sets(2, "shield-ahead")
+    assert set(default) == set(ahead) == set(ir.SET_NAMES) - {"anywhere"}
+    for name in default:
+        assert {s.separation for s in default[name]} == {"shield"}, name
+        assert [s.replace(separation="shield-ahead") for s in default[name]] == ahead[name], name
