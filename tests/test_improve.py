@@ -256,3 +256,24 @@ def test_bad_input_is_one_line(trained, improved, tmp_path, capsys):
         line = error_line(capsys.readouterr().err)
         assert line.startswith("oc-mappo improve: error: ") and want in line, (argv, line)
     assert not (tmp_path / "a").exists() and not (tmp_path / "c").exists()
+
+
+def test_a_fresh_student_clones_a_fixed_teacher_and_resumes_bit_for_bit(trained, tmp_path):
+    """--checkpoint fresh --teacher-over source: the student starts from a new initialisation (not
+    the run's actor), the teacher rolls out the source's policy in every round (its validation P
+    the same each round), the student moves toward it, and a resume ends where a whole run does."""
+    ic = dataclasses.replace(IC, rounds=2, checkpoint="fresh", teacher_over="source")
+    improve_run(trained, tmp_path / "whole", ic, progress=False)
+    assert improve_run(trained, tmp_path / "cut", ic, progress=False, stop_after=1) == {}
+    assert main(["improve", "--resume", str(tmp_path / "cut"), "--no-progress"]) == 0
+    _, _, (source, _), _ = load_run(trained)
+    _, _, (start, _), _ = load_run(tmp_path / "whole", step=0)
+    leaves = lambda t: [np.asarray(x) for x in jax.tree.leaves(t)]  # noqa: E731
+    assert not any(np.array_equal(a, b) for a, b in zip(leaves(start.params.actor), leaves(source.params.actor)))
+    recs = records(tmp_path / "whole")
+    assert [r["valid_teacher_p"] for r in recs] == [recs[0]["valid_teacher_p"]] * 3
+    assert np.all(np.asarray(recs[-1]["train_agreement_after"]) > np.asarray(recs[1]["train_agreement_before"]))
+    _, _, (a, _), _ = load_run(tmp_path / "whole")
+    _, _, (b, _), _ = load_run(tmp_path / "cut")
+    assert all(np.array_equal(x, y) for x, y in zip(leaves(a.params), leaves(b.params)))
+    assert runs.read_json(tmp_path / "whole" / "config.json")["improve"]["teacher_over"] == "source"

@@ -29,6 +29,8 @@ import jax
 import jax.numpy as jnp
 
 TEACHERS = ("end", "end-by-agent")  # planners/lookahead.py's k of the rollout to the end
+TEACHERS_OVER = ("student", "source")  # the rollout over each round's student, or over the source run's policy
+STARTS = ("last", "best", "fresh")  # the student: the source's last or best actor, or a new initialisation
 _MASKED = -1e8  # a label whose logit is below this is masked out (masked_logits gives -1e9)
 
 
@@ -102,7 +104,8 @@ class ImproveConfig:
     keep_worse: bool = False  # keep a round's student even where it lowers the validation P (False: undo it)
     seed: int = 0  # the rounds' RNG (scenarios, DAgger's coin, minibatch order)
     scenario_space: str = ""  # the space the rounds draw from and validate on ("": the run's own)
-    checkpoint: str = "last"  # the source run's actor the student starts from: its "last" or its "best"
+    checkpoint: str = "last"  # the student starts from the source run's "last" or "best" actor, or "fresh"
+    teacher_over: str = "student"  # the rollout over each round's "student", or over the "source" run's policy
 
     def check(self, max_steps: int | None = None) -> "ImproveConfig":
         """One-line ValueError naming the flag of the first bad setting."""
@@ -110,8 +113,10 @@ class ImproveConfig:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < 1:
                 raise ValueError(f"--{name}: must be an int >= 1, got {v!r}")
-        if self.checkpoint not in ("last", "best"):
-            raise ValueError(f"--checkpoint: 'last' or 'best', got {self.checkpoint!r}")
+        if self.checkpoint not in STARTS:
+            raise ValueError(f"--checkpoint: one of {', '.join(STARTS)}, got {self.checkpoint!r}")
+        if self.teacher_over not in TEACHERS_OVER:
+            raise ValueError(f"--teacher-over: one of {', '.join(TEACHERS_OVER)}, got {self.teacher_over!r}")
         if self.teacher not in TEACHERS:
             raise ValueError(f"--teacher: one of {', '.join(TEACHERS)}, got {self.teacher!r}")
         if not 0.0 <= self.beta <= 1.0:

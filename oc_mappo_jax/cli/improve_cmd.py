@@ -16,11 +16,13 @@ overall and per UAV) and the round's wall time. --out becomes a run directory li
 `export` and load_policy; `--resume DIR` continues it bit for bit (give a larger --rounds to go on).
 A round that lowers the validation P is undone (the student stays as it was; --keep-worse keeps
 it), so the student the run ends with is never below the one it started from on that set.
+The ablation that clones a fixed teacher from scratch: --checkpoint fresh --teacher-over source
+(the rollout over the --run's own policy labels every round, and a new network learns it).
 """
 
 from __future__ import annotations
 
-from ..agents.distill import TEACHERS, ImproveConfig
+from ..agents.distill import STARTS, TEACHERS, TEACHERS_OVER, ImproveConfig
 from ..env import SPACES
 from .common import HelpFormatter
 
@@ -66,9 +68,14 @@ def register(sub) -> None:
     p.add_argument("--keep-worse", action="store_const", const=True, default=None,
                    help="keep a round's student even where it lowers the validation P (default: such a round is "
                         "undone, the student kept as it was, and metrics.jsonl says so in `undone`)")
-    p.add_argument("--checkpoint", choices=("last", "best"), default=None,
-                   help="the --run's actor the student starts from: its last update's or its best on the validation "
-                        f"set (default: {_D.checkpoint})")
+    p.add_argument("--checkpoint", choices=STARTS, default=None,
+                   help="where the student starts: the --run's actor of its last update or its best on the "
+                        "validation set, or fresh: a new random initialisation of the run's networks (--seed), the "
+                        f"ablation that clones a teacher from scratch (default: {_D.checkpoint})")
+    p.add_argument("--teacher-over", choices=TEACHERS_OVER, default=None,
+                   help="the policy the teacher rolls out: each round's student (expert iteration), or source: the "
+                        "--run's own policy (its last actor, or its best with --checkpoint best), fixed over the "
+                        f"rounds: cloning a fixed teacher (default: {_D.teacher_over})")
     p.add_argument("--seed", type=int, default=None, help=f"PRNG seed of the rounds (default: {_D.seed})")
     p.add_argument("--scenario-space", choices=sorted(SPACES), default=None,
                    help="the scenario space the rounds draw from and validate on, and the final report's evaluation "
@@ -78,7 +85,7 @@ def register(sub) -> None:
 
 
 _FIELDS = ("rounds", "episodes", "epochs", "minibatches", "teacher", "beta", "lr", "max_grad_norm", "critic_coef",
-           "min_gain", "tau", "anchor", "keep_worse", "seed", "scenario_space", "checkpoint")
+           "min_gain", "tau", "anchor", "keep_worse", "seed", "scenario_space", "checkpoint", "teacher_over")
 
 
 def run(args) -> int:

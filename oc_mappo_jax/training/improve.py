@@ -18,7 +18,9 @@ inside):
    with anchor > 0), and, with critic_coef > 0, the critic regressed on the discounted OC
    return-to-go of the episodes flown (the teacher's returns where beta is 1).
 The next round's teacher is the rollout over the new student (Anthony et al., NeurIPS 2017;
-Bertsekas, IEEE/CAA JAS 2021).
+Bertsekas, IEEE/CAA JAS 2021). The ablation of that loop: teacher_over "source" keeps the teacher
+the rollout over the source run's policy in every round, and checkpoint "fresh" starts the student
+from a new initialisation, so a fresh network clones a fixed teacher.
 
 After each round (`make_validation`), on the space's validation set (scenarios.py; a space
 without one: its evaluation scenarios, recorded as such in config.json): the student's P (argmax),
@@ -178,8 +180,9 @@ def make_learner(config: TrainConfig, ic: ImproveConfig):
 
 
 def make_round(config: TrainConfig, ic: ImproveConfig):
-    """-> round(ls: LearnerState, min_gain) -> (ls, metrics) for one member (module docstring);
-    min_gain (ImproveConfig.min_gain) is traced, used with hard labels only."""
+    """-> round(ls: LearnerState, min_gain, fixed) -> (ls, metrics) for one member (module docstring);
+    min_gain (ImproveConfig.min_gain) is traced, used with hard labels only; fixed: the Params the
+    teacher rolls out with teacher_over "source", None where it rolls out the round's student."""
     _, _, logits_fn, _ = make_policy_fns(config)
     soft = (ic.tau, ic.anchor) if ic.tau > 0 else None
     teacher_of = make_teacher(config, ic, with_values=soft is not None)
@@ -191,10 +194,10 @@ def make_round(config: TrainConfig, ic: ImproveConfig):
     def draw(k):
         return sample_scenario(k, env, config.target_spread, config.scenario_space)
 
-    def round_fn(ls, min_gain):
+    def round_fn(ls, min_gain, fixed=None):
         key, k_scn, k_fly, k_perm = jax.random.split(ls.key, 4)
         params, gamma = ls.params, ls.hparams.gamma
-        teacher = teacher_of(params, gamma)
+        teacher = teacher_of(params if fixed is None else fixed, gamma)
         scen = jax.vmap(draw)(jax.random.split(k_scn, n))
         hard_gain = min_gain if soft is None else None
         fly = lambda s, k: _fly(logits_fn, teacher, params.actor, s, k, ic.beta, hard_gain, soft)  # noqa: E731
@@ -228,14 +231,15 @@ def make_round(config: TrainConfig, ic: ImproveConfig):
 
 
 def make_validation(config: TrainConfig, ic: ImproveConfig, scenarios):
-    """-> validate(params: Params, gamma, key) -> figures of one member on `scenarios`: the
-    student's P (argmax), the teacher's P, and the agreement on the student's visited states."""
+    """-> validate(params: Params, gamma, key, fixed) -> figures of one member on `scenarios`: the
+    student's P (argmax), the teacher's P (over `fixed` where given, as make_round's), and the
+    agreement on the student's visited states."""
     _, _, logits_fn, _ = make_policy_fns(config)
     teacher_of = make_teacher(config, ic)
     scen = stack(scenarios)
 
-    def validate(params, gamma, key):
-        teacher = teacher_of(params, gamma)
+    def validate(params, gamma, key, fixed=None):
+        teacher = teacher_of(params if fixed is None else fixed, gamma)
         keys = jax.random.split(key, scen.target_start.shape[0])
         fly = lambda beta: jax.vmap(lambda s, k: _fly(logits_fn, teacher, params.actor, s, k, beta))(scen, keys)  # noqa: E731
         _, labels, _, student, _, p_student = fly(0.0)
@@ -260,17 +264,18 @@ def validation_scenarios(config: TrainConfig) -> tuple[list, dict]:
 _COMPILED: dict = {}
 
 
-def _programs(config: TrainConfig, ic: ImproveConfig, rs, scenarios):
+def _programs(config: TrainConfig, ic: ImproveConfig, rs, scenarios, fixed):
     traced = ("rounds", "seed", "scenario_space", "keep_worse", "min_gain", "checkpoint")  # not in them, or arguments
     shaping = {k: v for k, v in ic.to_dict().items() if k not in traced}
     key = (json.dumps(config.to_dict(), sort_keys=True), json.dumps(shaping, sort_keys=True),
            jax.tree.leaves(rs)[0].shape[0], json.dumps([s.to_dict() for s in scenarios], sort_keys=True, default=str))
     if key not in _COMPILED:
         t0 = time.perf_counter()
-        round_c = jax.jit(jax.vmap(make_round(config, ic), in_axes=(0, None))).lower(rs, jnp.float32(0)).compile()
+        round_c = jax.jit(jax.vmap(make_round(config, ic), in_axes=(0, None, 0))).lower(
+            rs, jnp.float32(0), fixed).compile()
         validate = make_validation(config, ic, scenarios)
         keys = jax.random.split(jax.random.PRNGKey(0), jax.tree.leaves(rs)[0].shape[0])
-        valid_c = jax.jit(jax.vmap(validate)).lower(rs.params, rs.hparams.gamma, keys).compile()
+        valid_c = jax.jit(jax.vmap(validate)).lower(rs.params, rs.hparams.gamma, keys, fixed).compile()
         _COMPILED.clear()  # one config at a time: the programs are large
         _COMPILED[key] = (round_c, valid_c, time.perf_counter() - t0)
         return _COMPILED[key]
@@ -336,7 +341,9 @@ def improve_run(run_dir, out, ic: ImproveConfig | None = None, *, resume: bool =
             raise WriteFailed(text.replace(" (inside a sweep: rerun the sweep with --resume)", "")) from None
 
 
-def _source(run_dir, checkpoint: str = "last"):
+def _source(run_dir, checkpoint: str = "last", seed: int = 0):
+    """-> (config, state with the student's params, meta, the source's own Params: what a teacher
+    over the source rolls out)."""
     run_dir = Path(run_dir)
     if not (run_dir / "config.json").is_file():
         raise ValueError(f"--run {run_dir}: no config.json; not a training run directory")
@@ -349,10 +356,15 @@ def _source(run_dir, checkpoint: str = "last"):
     config, _, (state, best), meta = load_run(run_dir)
     if checkpoint == "best":  # the actor of the run's best validation score; the critic is the last one's
         state = state.replace(params=state.params._replace(actor=best["params"]))
+    if checkpoint == "fresh":  # a new actor of the run's shape, from the rounds' seed
+        m = jax.tree.leaves(state.params)[0].shape[0]
+        fresh = build_algorithm(config).init_seeds(jax.random.split(jax.random.PRNGKey(seed), m))
+        source_actor, state = state.params.actor, state.replace(params=state.params._replace(actor=fresh.params.actor))
+        return config, state, meta, state.params._replace(actor=source_actor)
     if config.train_cells:  # its rounds would draw at the padded size alone, and its teacher roll past the horizons
         raise ValueError(f"--run {run_dir}: a run over sizes (train_cells {list(map(list, config.train_cells))}); "
                          "improve takes runs of one size for now")
-    return config, state, meta
+    return config, state, meta, state.params
 
 
 def _training_wall(run_dir: Path) -> float | None:
@@ -380,6 +392,23 @@ def _resume_settings(out: Path, ic: ImproveConfig | dict | None) -> tuple[dict, 
     return saved, ic
 
 
+def _fixed_teacher(out: Path, saved: dict, ic: ImproveConfig):
+    """On resume, the source's Params a teacher over the source rolls out, read from the source run
+    again (None where the teacher rolls out the student)."""
+    if ic.teacher_over != "source":
+        return None
+    src, update = Path(saved["improved_from"]["run"]), saved["improved_from"]["update"]
+    try:
+        _, _, meta, params = _source(src, ic.checkpoint, ic.seed)
+    except ValueError as e:
+        raise ValueError(f"--resume {out}: its teacher rolls out the policy of {src}, which it cannot read now "
+                         f"({e})") from None
+    if int(meta["update"]) != update:
+        raise ValueError(f"--resume {out}: its teacher rolled out {src} at update {update}, which is at update "
+                         f"{meta['update']} now")
+    return params
+
+
 def _improve_run(held, run_dir, out: Path, ic, resume, progress, stop_after) -> dict:
     if resume:
         if not (out / "config.json").is_file():
@@ -400,9 +429,10 @@ def _improve_run(held, run_dir, out: Path, ic, resume, progress, stop_after) -> 
         (out / "summary.json").unlink(missing_ok=True)  # going on: the directory is unfinished
         scenarios, _ = validation_scenarios(config)
         wall_before = float(meta.get("wall_s", 0.0))
+        source_params = _fixed_teacher(out, saved, ic)
     else:
         ic = (ic or ImproveConfig()).check()
-        source, state, meta = _source(run_dir, ic.checkpoint)
+        source, state, meta, source_params = _source(run_dir, ic.checkpoint, ic.seed)
         ic.check(source.env.max_steps)
         held.enter_context(runs.claimed_out_dir(out))
         m = jax.tree.leaves(state.params)[0].shape[0]
@@ -420,8 +450,9 @@ def _improve_run(held, run_dir, out: Path, ic, resume, progress, stop_after) -> 
         runs.write_json(out / "config.json", saved)
         best = {"params": state.params.actor, "eval": np.full(m, -np.inf, np.float32), "update": np.zeros(m, np.int32)}
         done, wall_before = None, 0.0
+    fixed = source_params if ic.teacher_over == "source" else None
 
-    round_c, valid_c, compile_s = _programs(config, ic, rs, scenarios)
+    round_c, valid_c, compile_s = _programs(config, ic, rs, scenarios, fixed)
     m = jax.tree.leaves(rs.params)[0].shape[0]
     valid_keys = jax.random.split(jax.random.PRNGKey(ic.seed + 1), m)  # the same every round: rounds compare
     log = runs.MetricsLog(out / "metrics.jsonl")
@@ -434,7 +465,7 @@ def _improve_run(held, run_dir, out: Path, ic, resume, progress, stop_after) -> 
         """Validate the round's student, undo it (per member) where it lowers the kept student's P
         unless keep_worse, keep the best, log, checkpoint -> the state the next round starts from."""
         nonlocal best, kept
-        figs = _host(valid_c(rs.params, rs.hparams.gamma, valid_keys))
+        figs = _host(valid_c(rs.params, rs.hparams.gamma, valid_keys, fixed))
         p = np.asarray(figs["valid_student_p"], np.float32)
         undone = np.zeros(m, bool) if before is None or ic.keep_worse else p < best["eval"]
         if undone.any():
@@ -470,7 +501,7 @@ def _improve_run(held, run_dir, out: Path, ic, resume, progress, stop_after) -> 
             return {}
         t0 = time.perf_counter()
         before = rs
-        rs, metrics = round_c(rs, jnp.float32(ic.min_gain))
+        rs, metrics = round_c(rs, jnp.float32(ic.min_gain), fixed)
         metrics = _host(metrics)
         done += 1
         rs = record(done, rs, metrics, t0, before)
