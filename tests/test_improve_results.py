@@ -109,3 +109,17 @@ def test_every_set_is_flown_under_the_rule_asked_for():
     for name in default:
         assert {s.separation for s in default[name]} == {"shield"}, name
         assert [s.replace(separation="shield-ahead") for s in default[name]] == ahead[name], name
+
+
+def test_the_docs_table_has_a_row_per_set_and_a_line_per_claim(tmp_path):
+    res = ir.derive(synthetic())
+    text = ir.markdown_table(res)
+    rows = [line for line in text.splitlines() if line.startswith("| ") and "(2)" in line]
+    assert [r.split(" (2)")[0][2:] for r in rows] == [ir.SET_NAMES[n] for n in SETS]
+    assert all(r.count("|") == len(ir.COLUMNS) + 3 for r in rows)
+    assert "0.9710 (0.9700-0.9720)" in rows[SETS.index("paper")]  # the student's seed mean and spread
+    assert sum(line.startswith("- pass: ") for line in text.splitlines()) == len(res["claims"])
+    page = tmp_path / "page.md"
+    page.write_text(f"before\n{ir.DOC_BLOCK[0]}\nstale\n{ir.DOC_BLOCK[1]}\nafter\n")
+    ir.render_docs(res, page)
+    assert ir.block_of(page.read_text()) == text.strip() and page.read_text().endswith("after\n")
