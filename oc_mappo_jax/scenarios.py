@@ -106,12 +106,14 @@ def selection_scenarios(params: EnvParams, target_spread: int, space: str = "spr
                   "final report reads too")
 
 
-def draw_scenarios(base: EnvParams, space: str, num: int, seed: int) -> list[dict]:
+def draw_scenarios(base: EnvParams, space: str, num: int, seed: int, target_spread: int = 0) -> list[dict]:
     """`num` scenarios drawn from `space` around `base` by the trainer's own sampler, as the
     `--scenarios FILE` overrides of the fields a space draws (the committed sets are these)."""
     keys = jax.random.split(jax.random.PRNGKey(seed), num)
-    drawn = jax.jit(jax.vmap(lambda k: sample_scenario(k, base, 0, space)))(keys)
     fields = ("target_start", "time_since_lost", "uav_starts", "uav_headings")
+    # as arrays, a field a space leaves as it is comes out of vmap as one [num, ...] leaf, not a tuple of them
+    base = base.replace(**{f: jnp.asarray(getattr(base, f)) for f in fields})
+    drawn = jax.jit(jax.vmap(lambda k: sample_scenario(k, base, target_spread, space)))(keys)
     cols = {f: np.asarray(jnp.broadcast_to(jnp.asarray(getattr(drawn, f)), (num, *np.shape(getattr(base, f)))))
             for f in fields}
     return [{f: cols[f][i].tolist() for f in fields} for i in range(num)]

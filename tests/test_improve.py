@@ -16,10 +16,13 @@ from oc_mappo_jax import load_policy
 from oc_mappo_jax.agents.distill import (TEACHERS, ImproveConfig, agreement, imitation_loss, soft_imitation_loss,
                                          soft_targets)
 from oc_mappo_jax.cli.main import main
-from oc_mappo_jax.env import reset
+from oc_mappo_jax.env import get_preset, reset
+from oc_mappo_jax.evaluate import evaluate_policy
 from oc_mappo_jax.training import runs
 from oc_mappo_jax.planners.lookahead import BY_AGENT
-from oc_mappo_jax.training.improve import improve_run, undo
+from oc_mappo_jax.scenarios import default_scenarios
+from oc_mappo_jax.training.improve import (improve_run, make_validation, undo, validation_draws,
+                                           validation_scenarios)
 from oc_mappo_jax.training.loop import load_run
 
 from helpers import built_once, error_line, records
@@ -277,3 +280,34 @@ def test_a_fresh_student_clones_a_fixed_teacher_and_resumes_bit_for_bit(trained,
     _, _, (b, _), _ = load_run(tmp_path / "cut")
     assert all(np.array_equal(x, y) for x, y in zip(leaves(a.params), leaves(b.params)))
     assert runs.read_json(tmp_path / "whole" / "config.json")["improve"]["teacher_over"] == "source"
+
+
+def test_validation_draws_widen_the_students_p_alone(trained):
+    """--valid-draws: scenarios drawn from the space, none of its evaluation set's, the same on
+    every call; the student's P is over the set and the draws (each draw's P that of its argmax
+    flown there), the teacher's stays on the set. A space with nothing outside its evaluation set
+    to draw (the tiny run's +-1 square) says so in one line."""
+    config = load_run(trained)[0]
+    anywhere = dataclasses.replace(config, env=get_preset("anywhere").env, scenario_space="anywhere", target_spread=0)
+    draws = validation_draws(anywhere, 24)
+    evaluation = [s.to_dict() for s in default_scenarios(anywhere.env, 0, "anywhere")]
+    assert 20 <= len(draws) <= 24 and not any(d.to_dict() in evaluation for d in draws)
+    assert [d.to_dict() for d in validation_draws(anywhere, 24)] == [d.to_dict() for d in draws]
+    with pytest.raises(ValueError, match="--valid-draws"):
+        validation_draws(config, 4)
+    # on the tiny run: its validation scenarios, and three more target starts as the draws
+    scenarios, _ = validation_scenarios(config)
+    extra = [scenarios[0].replace(target_start=t) for t in ((1, 6), (6, 1), (3, 3))]
+    _, _, (rs, _), _ = load_run(trained)
+    one = jax.tree.map(lambda x: x[0], rs)
+    key = jax.random.PRNGKey(3)
+    plain = jax.jit(make_validation(config, IC, scenarios))(one.params, one.hparams.gamma, key)
+    wide = jax.jit(make_validation(config, IC, scenarios, extra))(one.params, one.hparams.gamma, key)
+    assert float(wide["valid_student_p_set"]) == float(plain["valid_student_p"])
+    assert float(wide["valid_teacher_p"]) == float(plain["valid_teacher_p"])
+    policy = load_policy(trained)
+    ev = evaluate_policy(extra, lambda args, argmax: policy, None, num_episodes=1, num_walks=1,
+                         key=jax.random.PRNGKey(0), with_mc=False)
+    n = len(scenarios)
+    want = (n * float(plain["valid_student_p"]) + float(np.sum(ev.predicted))) / (n + len(extra))
+    assert float(wide["valid_student_p"]) == pytest.approx(want, abs=2e-6)

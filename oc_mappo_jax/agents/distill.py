@@ -106,6 +106,7 @@ class ImproveConfig:
     scenario_space: str = ""  # the space the rounds draw from and validate on ("": the run's own)
     checkpoint: str = "last"  # the student starts from the source run's "last" or "best" actor, or "fresh"
     teacher_over: str = "student"  # the rollout over each round's "student", or over the "source" run's policy
+    valid_draws: int = 0  # scenarios drawn beside the validation set for the student's P, which rounds are kept by
 
     def check(self, max_steps: int | None = None) -> "ImproveConfig":
         """One-line ValueError naming the flag of the first bad setting."""
@@ -115,6 +116,8 @@ class ImproveConfig:
                 raise ValueError(f"--{name}: must be an int >= 1, got {v!r}")
         if self.checkpoint not in STARTS:
             raise ValueError(f"--checkpoint: one of {', '.join(STARTS)}, got {self.checkpoint!r}")
+        if isinstance(self.valid_draws, bool) or not isinstance(self.valid_draws, int) or self.valid_draws < 0:
+            raise ValueError(f"--valid-draws: must be an int >= 0, got {self.valid_draws!r}")
         if self.teacher_over not in TEACHERS_OVER:
             raise ValueError(f"--teacher-over: one of {', '.join(TEACHERS_OVER)}, got {self.teacher_over!r}")
         if self.teacher not in TEACHERS:

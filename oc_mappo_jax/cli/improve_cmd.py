@@ -76,6 +76,11 @@ def register(sub) -> None:
                    help="the policy the teacher rolls out: each round's student (expert iteration), or source: the "
                         "--run's own policy (its last actor, or its best with --checkpoint best), fixed over the "
                         f"rounds: cloning a fixed teacher (default: {_D.teacher_over})")
+    p.add_argument("--valid-draws", type=int, default=None, metavar="N",
+                   help="N scenarios drawn from the space (none of its evaluation set's) beside the validation set: "
+                        "the student's P, which a round is kept or undone by, is over both (only its argmax flies "
+                        "them, so they cost little); the teacher's P and the agreement stay on the set, and "
+                        f"metrics.jsonl's valid_student_p_set holds the student's there (default: {_D.valid_draws})")
     p.add_argument("--seed", type=int, default=None, help=f"PRNG seed of the rounds (default: {_D.seed})")
     p.add_argument("--scenario-space", choices=sorted(SPACES), default=None,
                    help="the scenario space the rounds draw from and validate on, and the final report's evaluation "
@@ -85,7 +90,8 @@ def register(sub) -> None:
 
 
 _FIELDS = ("rounds", "episodes", "epochs", "minibatches", "teacher", "beta", "lr", "max_grad_norm", "critic_coef",
-           "min_gain", "tau", "anchor", "keep_worse", "seed", "scenario_space", "checkpoint", "teacher_over")
+           "min_gain", "tau", "anchor", "keep_worse", "seed", "scenario_space", "checkpoint", "teacher_over",
+           "valid_draws")
 
 
 def run(args) -> int:

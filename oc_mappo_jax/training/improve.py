@@ -59,7 +59,7 @@ from ..agents.distill import (ImproveConfig, agreement, imitation_loss, soft_imi
 from ..agents.mappo import OptStates, Params, make_policy_fns, optimizer
 from ..env import reset, sample_scenario, step_state
 from ..planners.lookahead import lookahead_policy
-from ..scenarios import selection_scenarios, stack
+from ..scenarios import apply_overrides, default_scenarios, draw_scenarios, selection_scenarios, stack
 from .checkpoint import Checkpoints
 from .guards import WriteFailed
 from .loop import load_run
@@ -230,13 +230,30 @@ def make_round(config: TrainConfig, ic: ImproveConfig):
     return round_fn
 
 
-def make_validation(config: TrainConfig, ic: ImproveConfig, scenarios):
+def _student_p(logits_fn, actor, scen, key):
+    """P of one episode of `scen` flown by the student's argmax alone (no teacher consulted)."""
+    oc = scen.replace(reward_mode="oc") if scen.reward_mode != "oc" else scen
+    k_reset, k_steps = jax.random.split(key)
+    _, s0 = reset(k_reset, oc)
+
+    def step(s, k):
+        s2, _, _, _, info = step_state(k, s, jnp.argmax(logits_fn(actor, s), -1).astype(jnp.int32), oc)
+        return s2, info["log_miss"]
+
+    log_miss = jax.lax.scan(step, s0, jax.random.split(k_steps, oc.max_steps))[1]
+    return 1.0 - jnp.exp(jnp.sum(log_miss))
+
+
+def make_validation(config: TrainConfig, ic: ImproveConfig, scenarios, draws=()):
     """-> validate(params: Params, gamma, key, fixed) -> figures of one member on `scenarios`: the
     student's P (argmax), the teacher's P (over `fixed` where given, as make_round's), and the
-    agreement on the student's visited states."""
+    agreement on the student's visited states. With `draws` (validation_draws), the student's P
+    ("valid_student_p", what a round is kept or undone by) is over the scenarios and the draws
+    together, and "valid_student_p_set" over the scenarios alone, where the teacher's is."""
     _, _, logits_fn, _ = make_policy_fns(config)
     teacher_of = make_teacher(config, ic)
     scen = stack(scenarios)
+    extra = stack(draws) if draws else None
 
     def validate(params, gamma, key, fixed=None):
         teacher = teacher_of(params if fixed is None else fixed, gamma)
@@ -246,8 +263,14 @@ def make_validation(config: TrainConfig, ic: ImproveConfig, scenarios):
         p_teacher = fly(1.0)[-1]
         u = labels.shape[-1]
         agree = agreement(student.reshape(-1, u), labels.reshape(-1, u))
-        return {"valid_student_p": jnp.mean(p_student), "valid_teacher_p": jnp.mean(p_teacher),
+        figs = {"valid_student_p": jnp.mean(p_student), "valid_teacher_p": jnp.mean(p_teacher),
                 "valid_agreement": agree["agreement"], "valid_agreement_per_uav": agree["agreement_per_uav"]}
+        if extra is not None:
+            k_extra = jax.random.split(jax.random.fold_in(key, 1), extra.target_start.shape[0])
+            p_extra = jax.vmap(lambda s, k: _student_p(logits_fn, params.actor, s, k))(extra, k_extra)
+            figs["valid_student_p_set"] = figs["valid_student_p"]
+            figs["valid_student_p"] = jnp.mean(jnp.concatenate([p_student, p_extra]))
+        return figs
 
     return validate
 
@@ -259,12 +282,31 @@ def validation_scenarios(config: TrainConfig) -> tuple[list, dict]:
     return scen, {"source": source}
 
 
+VALID_DRAW_SEED = 3103  # the anywhere sets were drawn with 3101 (evaluation) and 3102 (validation)
+
+
+def validation_draws(config: TrainConfig, num: int) -> list:
+    """`num` scenarios drawn from the run's space (seed VALID_DRAW_SEED), none of them one of the
+    space's evaluation scenarios: more scenarios for the student's P, which only its argmax flies."""
+    if num == 0:
+        return []
+    evaluation = {json.dumps(s.to_dict(), sort_keys=True, default=str)
+                  for s in default_scenarios(config.env, config.target_spread, config.scenario_space)}
+    drawn = [apply_overrides(config.env, d, "validation draw")
+             for d in draw_scenarios(config.env, config.scenario_space, num, VALID_DRAW_SEED, config.target_spread)]
+    fresh = [s for s in drawn if json.dumps(s.to_dict(), sort_keys=True, default=str) not in evaluation]
+    if not fresh:
+        raise ValueError(f"--valid-draws: the {config.scenario_space!r} space has no scenario outside its evaluation "
+                         f"set to draw (all {num} draws were in it); give 0")
+    return fresh
+
+
 # (config, improve settings that shape the programs, members, validation) -> compiled (round, validate):
 # a resume or a test in the same process compiles nothing again
 _COMPILED: dict = {}
 
 
-def _programs(config: TrainConfig, ic: ImproveConfig, rs, scenarios, fixed):
+def _programs(config: TrainConfig, ic: ImproveConfig, rs, scenarios, fixed, draws):
     traced = ("rounds", "seed", "scenario_space", "keep_worse", "min_gain", "checkpoint")  # not in them, or arguments
     shaping = {k: v for k, v in ic.to_dict().items() if k not in traced}
     key = (json.dumps(config.to_dict(), sort_keys=True), json.dumps(shaping, sort_keys=True),
@@ -273,7 +315,7 @@ def _programs(config: TrainConfig, ic: ImproveConfig, rs, scenarios, fixed):
         t0 = time.perf_counter()
         round_c = jax.jit(jax.vmap(make_round(config, ic), in_axes=(0, None, 0))).lower(
             rs, jnp.float32(0), fixed).compile()
-        validate = make_validation(config, ic, scenarios)
+        validate = make_validation(config, ic, scenarios, draws)
         keys = jax.random.split(jax.random.PRNGKey(0), jax.tree.leaves(rs)[0].shape[0])
         valid_c = jax.jit(jax.vmap(validate)).lower(rs.params, rs.hparams.gamma, keys, fixed).compile()
         _COMPILED.clear()  # one config at a time: the programs are large
@@ -312,8 +354,10 @@ def _host(tree) -> dict:
 def _progress(rnd: int, rounds: int, rec: dict) -> str:
     mean = lambda k: float(np.mean(rec[k]))  # noqa: E731  (over members)
     per_uav = ",".join(f"{x:.2f}" for x in np.mean(np.asarray(rec["valid_agreement_per_uav"]), 0))
-    text = (f"round {rnd}/{rounds}: student P {mean('valid_student_p'):.4f}  teacher P {mean('valid_teacher_p'):.4f}"
-            f"  agreement {mean('valid_agreement'):.3f} (per UAV {per_uav})")
+    text = f"round {rnd}/{rounds}: student P {mean('valid_student_p'):.4f}"
+    if "valid_student_p_set" in rec:  # the P above is over the set and the draws; the teacher's on the set
+        text += f" (on the set alone {mean('valid_student_p_set'):.4f})"
+    text += f"  teacher P {mean('valid_teacher_p'):.4f}  agreement {mean('valid_agreement'):.3f} (per UAV {per_uav})"
     if "train_loss" in rec:
         loss = np.mean(np.asarray(rec["train_loss"]), 0)
         text += (f"  loss {loss[0]:.3f} -> {float(np.mean(rec['train_loss_after'])):.3f}"
@@ -428,6 +472,7 @@ def _improve_run(held, run_dir, out: Path, ic, resume, progress, stop_after) -> 
             runs.write_json(out / "config.json", saved)
         (out / "summary.json").unlink(missing_ok=True)  # going on: the directory is unfinished
         scenarios, _ = validation_scenarios(config)
+        draws = validation_draws(config, ic.valid_draws)
         wall_before = float(meta.get("wall_s", 0.0))
         source_params = _fixed_teacher(out, saved, ic)
     else:
@@ -443,6 +488,9 @@ def _improve_run(held, run_dir, out: Path, ic, resume, progress, stop_after) -> 
         scenarios, where = validation_scenarios(config)
         if "no validation set" in where["source"]:
             print(f"improve: {where['source']}", file=sys.stderr)
+        draws = validation_draws(config, ic.valid_draws)
+        if draws:  # the student's P (what rounds are kept by) over the set and these together
+            where = {**where, "draws": len(draws), "draw_seed": VALID_DRAW_SEED}
         saved = {"train": config.to_dict(), "seed": ic.seed, "improve": ic.to_dict(),
                  "improved_from": {"run": str(run_dir), "update": int(meta["update"]), "seed": meta["seed"],
                                    "members": meta["labels"], "training_wall_s": _training_wall(run_dir)},
@@ -452,7 +500,7 @@ def _improve_run(held, run_dir, out: Path, ic, resume, progress, stop_after) -> 
         done, wall_before = None, 0.0
     fixed = source_params if ic.teacher_over == "source" else None
 
-    round_c, valid_c, compile_s = _programs(config, ic, rs, scenarios, fixed)
+    round_c, valid_c, compile_s = _programs(config, ic, rs, scenarios, fixed, draws)
     m = jax.tree.leaves(rs.params)[0].shape[0]
     valid_keys = jax.random.split(jax.random.PRNGKey(ic.seed + 1), m)  # the same every round: rounds compare
     log = runs.MetricsLog(out / "metrics.jsonl")
