@@ -121,5 +121,10 @@ def test_the_docs_table_has_a_row_per_set_and_a_line_per_claim(tmp_path):
     assert sum(line.startswith("- pass: ") for line in text.splitlines()) == len(res["claims"])
     page = tmp_path / "page.md"
     page.write_text(f"before\n{ir.DOC_BLOCK[0]}\nstale\n{ir.DOC_BLOCK[1]}\nafter\n")
-    ir.render_docs(res, page)
+    readme = tmp_path / "README.md"
+    readme.write_text(f"{ir.README_BLOCK[0]}\n{ir.README_BLOCK[1]}\n")
+    ir.render_docs(res, page, readme)
     assert ir.block_of(page.read_text()) == text.strip() and page.read_text().endswith("after\n")
+    para = ir.block_of(readme.read_text(), ir.README_BLOCK)
+    assert "2 seed(s)" in para and "network alone scores 0.971 (0.970-0.972), against greedy's 0.900" in para
+    assert f"Of issue 31's {len(res['claims'])} thresholds, {len(res['claims'])} pass" in para
