@@ -400,15 +400,15 @@ def _source(run_dir, checkpoint: str = "last", seed: int = 0):
     config, _, (state, best), meta = load_run(run_dir)
     if checkpoint == "best":  # the actor of the run's best validation score; the critic is the last one's
         state = state.replace(params=state.params._replace(actor=best["params"]))
-    if checkpoint == "fresh":  # a new actor of the run's shape, from the rounds' seed
-        m = jax.tree.leaves(state.params)[0].shape[0]
-        fresh = build_algorithm(config).init_seeds(jax.random.split(jax.random.PRNGKey(seed), m))
-        source_actor, state = state.params.actor, state.replace(params=state.params._replace(actor=fresh.params.actor))
-        return config, state, meta, state.params._replace(actor=source_actor)
     if config.train_cells:  # its rounds would draw at the padded size alone, and its teacher roll past the horizons
         raise ValueError(f"--run {run_dir}: a run over sizes (train_cells {list(map(list, config.train_cells))}); "
                          "improve takes runs of one size for now")
-    return config, state, meta, state.params
+    source = state.params
+    if checkpoint == "fresh":  # a new actor of the run's shape, from the rounds' seed; the teacher keeps the last
+        m = jax.tree.leaves(source)[0].shape[0]
+        fresh = build_algorithm(config).init_seeds(jax.random.split(jax.random.PRNGKey(seed), m))
+        state = state.replace(params=source._replace(actor=fresh.params.actor))
+    return config, state, meta, source
 
 
 def _training_wall(run_dir: Path) -> float | None:
