@@ -191,28 +191,32 @@ def joint_moves(pos: jax.Array, heading: jax.Array, params: EnvParams):
 
 def shield(pos: jax.Array, heading: jax.Array, actions: jax.Array, params: EnvParams):
     """The separation shield: -> (the joint action flown [U], shielded [], the proposal's breaches []).
-    The "shield" rule is below; separation "shield-ahead" ranks the safe joint actions by `_shield_ahead`.
 
     A proposal whose move leaves some pair closer than min_separation is replaced by the nearest
     safe joint action: the fewest UAVs changed, each changed UAV taking one of its available actions
     (the shield never steers a UAV into the border clip); ties go to the first in `joint_actions`
     order. With no such action the proposal is flown (and penalised as under "penalty"). All 3^U
     joint actions are tried at once: 27 for the paper's 3 UAVs, cheap beside the scan update.
+    separation "shield-ahead" ranks the safe joint actions first by whether they lead into a dead
+    end (`can_escape`), then by whether a changed UAV takes the border clip (its last resort, not
+    forbidden), then as above; so it also replaces a safe proposal that leads into a dead end.
     A masked UAV breaks nothing, so changing its action never helps and it keeps its proposal: the
     active UAVs' actions and `shielded` do not depend on what it was given."""
     cand, _, _, avail, breaches = joint_moves(pos, heading, params)
-    n = cand.shape[0]
+    n, u = cand.shape
     proposed_breaches = separation_violations(move(pos, heading, actions, params)[0], params.min_separation,
                                               _fleet(params))
     safe = breaches == 0
     changed = cand != actions[None, :]
     allowed = jnp.all(~changed | avail, -1)
     if params.separation == "shield-ahead":
-        return _shield_ahead(cand, allowed, safe, changed, actions, proposed_breaches, pos, heading, params)
-    cost = jnp.sum(changed, -1) * n + jnp.arange(n)  # fewest changed, then the fixed order
-    best = jnp.argmin(jnp.where(safe & allowed, cost, n * (params.num_uavs + 2)))
-    shielded = (proposed_breaches > 0) & jnp.any(safe & allowed)
-    return jnp.where(shielded, cand[best], actions), shielded, proposed_breaches
+        rank, eligible = 2 * ~can_escape(pos, heading, params) + ~allowed, safe  # rank 0 best .. 3 worst
+    else:
+        rank, eligible = jnp.zeros(n, jnp.int32), safe & allowed
+    cost = (rank * (u + 1) + jnp.sum(changed, -1)) * n + jnp.arange(n)  # then fewest changed, then the fixed order
+    best = jnp.argmin(jnp.where(eligible, cost, 4 * (u + 1) * n))
+    flown = jnp.where(jnp.any(eligible), cand[best], actions)
+    return flown, jnp.any(flown != actions), proposed_breaches
 
 
 def can_escape(pos: jax.Array, heading: jax.Array, params: EnvParams) -> jax.Array:
@@ -240,18 +244,6 @@ def can_escape(pos: jax.Array, heading: jax.Array, params: EnvParams) -> jax.Arr
             shape[2 * i] = shape[2 * i + 1] = shape[2 * j] = shape[2 * j + 1] = NUM_ACTIONS
             ok = ok & pair_ok.reshape(shape)
     return jnp.any(ok, axis=tuple(range(1, 2 * u, 2))).reshape(-1)
-
-
-def _shield_ahead(cand, allowed, safe, changed, actions, proposed_breaches, pos, heading, params):
-    """The "shield-ahead" rule: of the safe joint actions, one that does not lead into a dead end
-    before one that does, one without the border clip before one with it, then the fewest UAVs
-    changed and the fixed order. The proposal is flown where it ranks first, or where nothing is safe."""
-    n, u = cand.shape
-    rank = 2 * ~can_escape(pos, heading, params) + ~allowed  # 0 best .. 3 worst
-    cost = (rank * (u + 1) + jnp.sum(changed, -1)) * n + jnp.arange(n)
-    best = jnp.argmin(jnp.where(safe, cost, 4 * (u + 1) * n))
-    flown = jnp.where(jnp.any(safe), cand[best], actions)
-    return flown, jnp.any(flown != actions), proposed_breaches
 
 
 def shields(params: EnvParams) -> bool:

@@ -290,11 +290,13 @@ def validation_draws(config: TrainConfig, num: int) -> list:
     space's evaluation scenarios: more scenarios for the student's P, which only its argmax flies."""
     if num == 0:
         return []
-    evaluation = {json.dumps(s.to_dict(), sort_keys=True, default=str)
-                  for s in default_scenarios(config.env, config.target_spread, config.scenario_space)}
+    def key(s):
+        return json.dumps(s.to_dict(), sort_keys=True, default=str)
+
+    evaluation = {key(s) for s in default_scenarios(config.env, config.target_spread, config.scenario_space)}
     drawn = [apply_overrides(config.env, d, "validation draw")
              for d in draw_scenarios(config.env, config.scenario_space, num, VALID_DRAW_SEED, config.target_spread)]
-    fresh = [s for s in drawn if json.dumps(s.to_dict(), sort_keys=True, default=str) not in evaluation]
+    fresh = [s for s in drawn if key(s) not in evaluation]
     if not fresh:
         raise ValueError(f"--valid-draws: the {config.scenario_space!r} space has no scenario outside its evaluation "
                          f"set to draw (all {num} draws were in it); give 0")
@@ -443,7 +445,8 @@ def _fixed_teacher(out: Path, saved: dict, ic: ImproveConfig):
         return None
     src, update = Path(saved["improved_from"]["run"]), saved["improved_from"]["update"]
     try:
-        _, _, meta, params = _source(src, ic.checkpoint, ic.seed)
+        # a fresh student's teacher is the source's last policy: no new student made for it
+        _, _, meta, params = _source(src, "last" if ic.checkpoint == "fresh" else ic.checkpoint)
     except ValueError as e:
         raise ValueError(f"--resume {out}: its teacher rolls out the policy of {src}, which it cannot read now "
                          f"({e})") from None
